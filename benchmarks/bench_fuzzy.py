@@ -1,0 +1,77 @@
+"""Cost per call of skfuzzy's compute() against the compiled fuzzy evaluator, same process.
+
+Run: ``python benchmarks/bench_fuzzy.py``. Prints medians in microseconds and the speed-up.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import warnings
+
+import numpy as np
+
+from ipmj.controllers.fuzzy import CompiledFuzzyInference, FuzzyPIDController, SkfuzzyReference
+
+SKFUZZY_CALLS = 50
+COMPILED_CALLS = 20_000
+BATCH = 100  # compiled calls per timed batch: a few us each is close to the timer's resolution
+
+
+def main() -> None:
+    # numpy 2 deprecates skfuzzy's np.maximum(a, b, out) call; harmless here.
+    warnings.filterwarnings("ignore", category=DeprecationWarning, module="skfuzzy")
+    rng = np.random.default_rng(0)
+    reference = SkfuzzyReference()
+    compiled = CompiledFuzzyInference()
+
+    # Distinct inputs every call, in and beyond the universe, so skfuzzy's cache never hits.
+    pts = rng.uniform(-1.5, 1.5, (SKFUZZY_CALLS, 2)).tolist()
+    reference(*pts[0])  # warm-up
+    sim = reference.simulation
+    names = (reference.rule_base.pi_error.name, reference.rule_base.error_change.name)
+    sk = []
+    for a, b in pts:
+        sim.input[names[0]] = a
+        sim.input[names[1]] = b
+        t0 = time.perf_counter()
+        sim.compute()  # only compute(): setting the inputs adds ~0.1 ms
+        sk.append(time.perf_counter() - t0)
+    sk_us = statistics.median(sk) * 1e6
+
+    pts = rng.uniform(-1.5, 1.5, (COMPILED_CALLS, 2)).tolist()
+    for a, b in pts[:BATCH]:
+        compiled(a, b)  # warm-up
+    per_call = []
+    for k in range(0, COMPILED_CALLS, BATCH):
+        chunk = pts[k:k + BATCH]
+        t0 = time.perf_counter()
+        for a, b in chunk:
+            compiled(a, b)
+        per_call.append((time.perf_counter() - t0) / len(chunk))
+    comp_us = statistics.median(per_call) * 1e6
+
+    # Controller on a noisy cart position: Δe mostly saturates, so it is a little cheaper.
+    controller = FuzzyPIDController()
+    state = np.zeros(4)
+    xs = rng.normal(0.0, 0.05, COMPILED_CALLS).tolist()
+    ctl = []
+    for k in range(0, COMPILED_CALLS, BATCH):
+        t0 = time.perf_counter()
+        for x in xs[k:k + BATCH]:
+            state[2] = x
+            controller(0.0, state, 0.3)
+        ctl.append((time.perf_counter() - t0) / BATCH)
+    ctl_us = statistics.median(ctl) * 1e6
+
+    print(f"skfuzzy ControlSystemSimulation.compute(): {sk_us:10.1f} us per call "
+          f"(median of {SKFUZZY_CALLS} calls)")
+    print(f"CompiledFuzzyInference.__call__():         {comp_us:10.2f} us per call "
+          f"(median over {COMPILED_CALLS} calls, batches of {BATCH})")
+    print(f"FuzzyPIDController.__call__():             {ctl_us:10.2f} us per call")
+    print(f"speed-up: {sk_us / comp_us:,.0f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Controllers of the testbed: pure numpy objects implementing the Controller protocol (no mujoco import)."""

@@ -1,0 +1,230 @@
+"""The MuJoCo plant: the MJCF cart-pole in an MjModel/MjData, parametric edits, state read-out.
+
+Two ways to get a model for given parameters, proven equal by the tests:
+
+- ``build_xml(params)`` rewrites the MJCF with dm_control's ``mjcf`` and MuJoCo compiles it
+  (~0.5 ms): used once per plant, and for the model attached to run logs;
+- ``CartPolePlant.set_params(params)`` edits an existing MjModel in place (~4 us) and
+  recomputes every derived quantity with ``mj_setConst``: used for the paper's conditions.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import math
+from pathlib import Path
+
+import ipmj  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+import mujoco
+import numpy as np
+
+from ipmj.dynamics import controller_angle, hinge_offset
+from ipmj.params import TABLE_I, CartPoleParams, check_configuration
+
+__all__ = ["model_path", "build_xml", "compile_xml", "CartPolePlant", "ROD_RADIUS", "INTEGRATORS"]
+
+#: Radius of the rod's visual capsule, m (it has no mass).
+ROD_RADIUS = 0.008
+
+#: Integrators a plant accepts; RK4 is the default (see models/cartpole.xml for why).
+INTEGRATORS = {
+    "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+    "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+
+
+def model_path(name: str = "scene.xml") -> Path:
+    """Path of an MJCF file shipped with ipmj (``scene.xml`` or ``cartpole.xml``)."""
+    try:
+        path = Path(str(importlib.resources.files("ipmj.models").joinpath(name)))
+    except (ModuleNotFoundError, TypeError):
+        path = Path(__file__).resolve().parent.parent / "models" / name
+    if not path.is_file():  # a source checkout without an install
+        path = Path(__file__).resolve().parent.parent / "models" / name
+    if not path.is_file():
+        raise FileNotFoundError(f"MJCF file {name!r} not found (looked in {path.parent})")
+    return path
+
+
+def _vec(*values: float) -> list[float]:
+    return [float(v) for v in values]
+
+
+def build_xml(params: CartPoleParams = TABLE_I, *, scene: bool = True) -> str:
+    """The MJCF (one self-contained string) of the cart-pole with ``params``.
+
+    Args:
+        params: physical parameters; M, m, l, g and the bob inertia are written into the
+            inertials, geoms, site and gravity of the shipped MJCF.
+        scene: include the floor, lights and cameras of ``scene.xml`` (no effect on dynamics).
+    """
+    from dm_control import mjcf
+
+    root = mjcf.from_path(str(model_path("scene.xml" if scene else "cartpole.xml")))
+    root.option.gravity = _vec(0.0, 0.0, -params.g)
+    root.find("body", "cart").inertial.mass = params.M
+    pole = root.find("body", "pole")
+    pole.inertial.mass = params.m
+    pole.inertial.pos = _vec(0.0, 0.0, params.l)
+    pole.inertial.diaginertia = _vec(params.bob_inertia, params.bob_inertia, params.bob_inertia)
+    rod = root.find("geom", "rod")
+    rod.pos = _vec(0.0, 0.0, params.l / 2)
+    rod.size = _vec(ROD_RADIUS, params.l / 2)
+    root.find("geom", "bob").pos = _vec(0.0, 0.0, params.l)
+    root.find("site", "bob_site").pos = _vec(0.0, 0.0, params.l)
+    return root.to_xml_string()
+
+
+def compile_xml(xml: str) -> mujoco.MjModel:
+    """Compile MJCF text. MuJoCo cannot compile while a control callback is installed, so a
+    callback present now is set aside for the compile and put back afterwards."""
+    previous = mujoco.get_mjcb_control()
+    if previous is None:
+        return mujoco.MjModel.from_xml_string(xml)
+    mujoco.set_mjcb_control(None)
+    try:
+        return mujoco.MjModel.from_xml_string(xml)
+    finally:
+        mujoco.set_mjcb_control(previous)
+
+
+class CartPolePlant:
+    """The MJCF cart-pole compiled into an ``MjModel`` and ``MjData``.
+
+    Args:
+        params: physical parameters to compile with.
+        configuration: ``upright`` or ``hanging``: which equilibrium the controller's angle
+            is measured from, and the keyframe ``reset`` starts from.
+        integrator: ``RK4`` (default), ``Euler`` or ``implicitfast``.
+        timestep: physics step, s (default: the MJCF's 1 ms).
+
+    MuJoCo's automatic reset after an unstable step is disabled: a blow-up must end a run
+    with a status, never restart it silently (``ipmj.sim`` detects non-finite states).
+    """
+
+    def __init__(
+        self,
+        params: CartPoleParams = TABLE_I,
+        *,
+        configuration: str = "upright",
+        integrator: str = "RK4",
+        timestep: float | None = None,
+    ) -> None:
+        self.configuration = check_configuration(configuration)
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}; got {integrator!r}")
+        self.model = compile_xml(build_xml(params))
+        self.model.opt.integrator = INTEGRATORS[integrator]
+        if timestep is not None:
+            if not (isinstance(timestep, (int, float)) and math.isfinite(timestep) and timestep > 0):
+                raise ValueError(f"timestep must be positive and finite, got {timestep!r}")
+            self.model.opt.timestep = float(timestep)
+        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+        self.data = mujoco.MjData(self.model)
+        self.integrator = integrator
+        self._ids = {
+            "cart": self._id(mujoco.mjtObj.mjOBJ_BODY, "cart"),
+            "pole": self._id(mujoco.mjtObj.mjOBJ_BODY, "pole"),
+            "rod": self._id(mujoco.mjtObj.mjOBJ_GEOM, "rod"),
+            "bob": self._id(mujoco.mjtObj.mjOBJ_GEOM, "bob"),
+            "bob_site": self._id(mujoco.mjtObj.mjOBJ_SITE, "bob_site"),
+            "slide": self._id(mujoco.mjtObj.mjOBJ_JOINT, "cart_slide"),
+            "hinge": self._id(mujoco.mjtObj.mjOBJ_JOINT, "pole_hinge"),
+        }
+        self.qpos_x = int(self.model.jnt_qposadr[self._ids["slide"]])
+        self.qpos_theta = int(self.model.jnt_qposadr[self._ids["hinge"]])
+        self.dof_x = int(self.model.jnt_dofadr[self._ids["slide"]])
+        self.dof_theta = int(self.model.jnt_dofadr[self._ids["hinge"]])
+        self.offset = hinge_offset(configuration)
+        self.params = params
+        # Derive constants once through the same routine that set_params uses, so that an
+        # edit followed by a revert gives back this model bit for bit.
+        mujoco.mj_setConst(self.model, self.data)
+        self.reset()
+
+    def _id(self, kind: mujoco.mjtObj, name: str) -> int:
+        index = mujoco.mj_name2id(self.model, kind, name)
+        if index < 0:
+            raise ValueError(f"the MJCF has no {kind.name[6:].lower()} named {name!r}")
+        return index
+
+    @property
+    def timestep(self) -> float:
+        """Physics step, s."""
+        return float(self.model.opt.timestep)
+
+    def set_params(self, params: CartPoleParams) -> None:
+        """Edit the model in place to ``params`` and recompute its derived quantities.
+
+        Cart mass, bob mass and inertia, pendulum length (bob inertial, rod and bob geoms,
+        bob site, bounding volumes) and gravity; then ``mj_setConst`` and ``mj_forward``.
+        The state in ``data`` is kept.
+        """
+        if not isinstance(params, CartPoleParams):
+            raise TypeError(f"params must be a CartPoleParams, got {type(params).__name__}")
+        model, ids = self.model, self._ids
+        model.body_mass[ids["cart"]] = params.M
+        model.body_mass[ids["pole"]] = params.m
+        model.body_inertia[ids["pole"]] = params.bob_inertia
+        model.body_ipos[ids["pole"]] = (0.0, 0.0, params.l)
+        half = params.l / 2
+        model.geom_pos[ids["rod"]] = (0.0, 0.0, half)
+        model.geom_size[ids["rod"], 1] = half
+        model.geom_rbound[ids["rod"]] = ROD_RADIUS + half
+        model.geom_aabb[ids["rod"], 5] = ROD_RADIUS + half
+        model.geom_pos[ids["bob"]] = (0.0, 0.0, params.l)
+        model.site_pos[ids["bob_site"]] = (0.0, 0.0, params.l)
+        model.opt.gravity = (0.0, 0.0, -params.g)
+        mujoco.mj_setConst(model, self.data)
+        self.params = params
+        mujoco.mj_forward(model, self.data)
+
+    def xml(self) -> str:
+        """The MJCF of the model as it is now (after edits): recompiles to the same dynamics."""
+        return build_xml(self.params)
+
+    # --- state in the paper's order -------------------------------------------------------
+
+    def state(self) -> np.ndarray:
+        """``[theta, theta_dot, x, x_dot]`` (rad, rad/s, m, m/s), shape (4,)."""
+        d = self.data
+        return np.array(
+            [
+                controller_angle(d.qpos[self.qpos_theta], self.configuration),
+                d.qvel[self.dof_theta],
+                d.qpos[self.qpos_x],
+                d.qvel[self.dof_x],
+            ]
+        )
+
+    def set_state(self, state: np.ndarray, *, time: float | None = None) -> None:
+        """Set qpos/qvel from a paper-order ``state`` (shape (4,)), then ``mj_forward``."""
+        state = np.asarray(state, dtype=float)
+        if state.shape != (4,) or not np.all(np.isfinite(state)):
+            raise ValueError(f"state must be 4 finite numbers [theta, theta_dot, x, x_dot], got {state!r}")
+        d = self.data
+        d.qpos[self.qpos_theta] = state[0] + self.offset
+        d.qvel[self.dof_theta] = state[1]
+        d.qpos[self.qpos_x] = state[2]
+        d.qvel[self.dof_x] = state[3]
+        if time is not None:
+            d.time = time
+        mujoco.mj_forward(self.model, d)
+
+    def reset(self, state: np.ndarray | None = None) -> None:
+        """Reset ``data`` to the configuration's keyframe, then to ``state`` if given."""
+        key = self._id(mujoco.mjtObj.mjOBJ_KEY, self.configuration)
+        mujoco.mj_resetDataKeyframe(self.model, self.data, key)
+        if state is not None:
+            self.set_state(state)
+        else:
+            mujoco.mj_forward(self.model, self.data)
+
+    def warning_counts(self) -> dict[str, int]:
+        """MuJoCo warnings raised so far in ``data``: name -> count (only non-zero ones)."""
+        return {
+            mujoco.mjtWarning(i).name: int(self.data.warning[i].number)
+            for i in range(int(mujoco.mjtWarning.mjNWARNING))
+            if self.data.warning[i].number
+        }
