@@ -1,5 +1,170 @@
-"""Sub-commands for run logs and videos: ``ipmj log``, ``ipmj replay``, ``ipmj video``."""
+"""Sub-commands for run logs and videos: ``ipmj log``, ``ipmj video``.
+
+(``ipmj replay`` is registered elsewhere.) Heavy modules are imported inside the commands so
+that building the parser stays cheap.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+__all__ = ["register", "cmd_log", "cmd_video"]
+
+
+def _fmt_bytes(n: int) -> str:
+    return f"{n} B" if n < 1024 else f"{n / 1024:.1f} KiB" if n < 1024**2 else f"{n / 1024**2:.2f} MiB"
+
+
+def _short(text: str, width: int = 100) -> str:
+    text = text.replace("\n", " ")
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def cmd_log(args: argparse.Namespace) -> int:
+    """Print a summary of a run log; exit status 1 if the log is incomplete."""
+    from ipmj.cli import CliError
+    from ipmj.log import LogError, info
+
+    try:
+        i = info(args.file, check_crcs=not args.no_crc)
+    except (LogError, OSError) as exc:
+        raise CliError(str(exc)) from exc
+    state = "complete" if i.complete else f"INCOMPLETE: {i.detail}"
+    print(f"{i.path}: {_fmt_bytes(i.size_bytes)}, {i.chunks} chunks, {state}")
+    if i.status is not None:
+        at = f" at t = {i.end_time:.6g} s" if i.end_time is not None else ""
+        print(f"status:   {i.status}{at}" + (f": {i.reason}" if i.reason else ""))
+    else:
+        print("status:   unknown (the end of the run is not in the log)")
+    span = (f", t = {i.first_time:.6g} .. {i.last_time:.6g} s (duration {i.last_time - i.first_time:.6g} s)"
+            if i.first_time is not None else "")
+    print(f"samples:  {i.samples} ticks{span}")
+    print("channels:")
+    for c in i.channels:
+        print(f"  {c.topic:<24} {c.schema:<30} {c.encoding:<5} {c.messages:>8} messages")
+    print("metadata:")
+    for name, record in i.metadata.items():
+        print(f"  {name}:")
+        for key, value in record.items():
+            print(f"    {key} = {value if args.full else _short(value)}")
+    print("attachments:" + ("" if i.attachments else " none"))
+    for name, media, size in i.attachments:
+        print(f"  {name} ({media}, {_fmt_bytes(size)})")
+    return 0 if i.complete else 1
+
+
+def cmd_video(args: argparse.Namespace) -> int:
+    """Render a logged run to an mp4."""
+    from ipmj.cli import CliError
+    from ipmj.log import IncompleteLogError, LogError, check_writable, read
+    from ipmj.render import RenderError, render_video
+
+    try:
+        out = check_writable(args.output)
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    try:
+        run = read(args.file, allow_incomplete=args.allow_incomplete)
+    except IncompleteLogError as exc:
+        raise CliError(f"{exc} (pass --allow-incomplete to render them)") from exc
+    except (LogError, OSError) as exc:
+        raise CliError(str(exc)) from exc
+    if run.status == "incomplete":
+        print(f"ipmj video: warning: {run.reason}; rendering its {len(run)} complete ticks", file=sys.stderr)
+    try:
+        v = render_video(run, out, fps=args.fps, width=args.width, height=args.height,
+                         camera=args.camera, overlay=not args.no_overlay, antialias=not args.no_antialias)
+    except (RenderError, ValueError, OSError) as exc:
+        raise CliError(str(exc)) from exc
+    if args.json:
+        json.dump({"path": str(v.path), "frames": v.frames, "fps": v.fps, "width": v.width,
+                   "height": v.height, "duration_s": v.duration}, sys.stdout)
+        print()
+    else:
+        print(f"wrote {v.path}: {v.frames} frames, {v.width}x{v.height}, {v.fps:g} fps, {v.duration:.3f} s")
+    return 0
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be positive and finite, got {text}")
+    return v
+
+
+def _even_pixels(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v <= 0 or v % 2:
+        raise argparse.ArgumentTypeError(f"must be a positive even number of pixels (H.264), got {v}")
+    return v
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ipmj import log
+    from ipmj.cli import CliError
+    from ipmj.scenario import replay
+
+    try:
+        logged = log.read(args.file, check_crcs=True)
+        rerun = replay(logged)
+    except (OSError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+    same_length = len(rerun) == len(logged)
+    n = min(len(rerun), len(logged))
+    worst = {}
+    for name in ("state", "force_commanded", "force_applied", "disturbance", "reference"):
+        a, b = getattr(logged, name)[:n], getattr(rerun, name)[:n]
+        both_nan = np.isnan(a) & np.isnan(b)
+        diff = np.where(both_nan, 0.0, np.abs(a - b))
+        worst[name] = float(np.nanmax(diff, initial=0.0)) if diff.size else 0.0
+    largest = max(worst.values())
+    print(f"replayed {args.file}: {len(rerun)} samples (logged {len(logged)}), status {rerun.status} "
+          f"(logged {logged.status})")
+    for name, value in worst.items():
+        print(f"  largest difference in {name}: {value:.3g}")
+    print(f"largest difference from the logged trajectory: {largest:.3g}")
+    return 0 if (largest == 0.0 and same_length and rerun.status == logged.status) else 1
 
 
 def register(sub) -> None:
     """Add this module's sub-commands to the ``ipmj`` parser."""
+    p = sub.add_parser("log", help="summarise a run log (MCAP)",
+                       description="Channels with message counts, duration, status, metadata and "
+                                   "attachments of a run log. Exit status 1 if it is incomplete.")
+    p.add_argument("file", help="the .mcap run log")
+    p.add_argument("--full", action="store_true", help="print metadata values in full")
+    p.add_argument("--no-crc", action="store_true", help="do not verify CRCs")
+    p.set_defaults(func=cmd_log)
+
+    p = sub.add_parser("video", help="render a logged run to an mp4 (offscreen MuJoCo)",
+                       description="Replays the logged positions in the logged model and renders "
+                                   "them from the camera that follows the cart (MUJOCO_GL=egl by default).")
+    p.add_argument("file", help="the .mcap run log")
+    p.add_argument("-o", "--output", required=True, help="the .mp4 to write")
+    p.add_argument("--fps", type=_positive_float, default=30.0, help="frames per second (default 30)")
+    p.add_argument("--width", type=_even_pixels, default=640, help="pixels, even (default 640)")
+    p.add_argument("--height", type=_even_pixels, default=480, help="pixels, even (default 480)")
+    p.add_argument("--camera", default="follow", help="MJCF camera (default: follow, tracks the cart)")
+    p.add_argument("--no-overlay", action="store_true", help="no text overlay")
+    p.add_argument("--no-antialias", action="store_true", help="no multisampling (about 3x faster)")
+    p.add_argument("--allow-incomplete", action="store_true",
+                   help="render the complete ticks of a truncated log")
+    p.add_argument("--json", action="store_true", help="print what was written as JSON")
+    p.set_defaults(func=cmd_video)
+
+    p = sub.add_parser("replay", help="re-simulate a logged run and compare with the log",
+                       description="Rebuilds the plant from the log's model attachment and the "
+                                   "run from its metadata, runs it again, and reports the largest "
+                                   "difference from the logged trajectory (exit status 1 if any).")
+    p.add_argument("file", help="the .mcap run log (from ipmj run or ipmj reproduce)")
+    p.set_defaults(func=cmd_replay)

@@ -98,6 +98,8 @@ class CartPolePlant:
             is measured from, and the keyframe ``reset`` starts from.
         integrator: ``RK4`` (default), ``Euler`` or ``implicitfast``.
         timestep: physics step, s (default: the MJCF's 1 ms).
+        xml: compile this MJCF (e.g. a run log's attachment) instead of building one from
+            ``params``; the parameters are then read back from the compiled model.
 
     MuJoCo's automatic reset after an unstable step is disabled: a blow-up must end a run
     with a status, never restart it silently (``ipmj.sim`` detects non-finite states).
@@ -110,11 +112,12 @@ class CartPolePlant:
         configuration: str = "upright",
         integrator: str = "RK4",
         timestep: float | None = None,
+        xml: str | None = None,
     ) -> None:
         self.configuration = check_configuration(configuration)
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}; got {integrator!r}")
-        self.model = compile_xml(build_xml(params))
+        self.model = compile_xml(build_xml(params) if xml is None else xml)
         self.model.opt.integrator = INTEGRATORS[integrator]
         if timestep is not None:
             if not (isinstance(timestep, (int, float)) and math.isfinite(timestep) and timestep > 0):
@@ -137,7 +140,7 @@ class CartPolePlant:
         self.dof_x = int(self.model.jnt_dofadr[self._ids["slide"]])
         self.dof_theta = int(self.model.jnt_dofadr[self._ids["hinge"]])
         self.offset = hinge_offset(configuration)
-        self.params = params
+        self.params = params if xml is None else self.params_in_model()
         # Derive constants once through the same routine that set_params uses, so that an
         # edit followed by a revert gives back this model bit for bit.
         mujoco.mj_setConst(self.model, self.data)
@@ -179,6 +182,17 @@ class CartPolePlant:
         mujoco.mj_setConst(model, self.data)
         self.params = params
         mujoco.mj_forward(model, self.data)
+
+    def params_in_model(self) -> CartPoleParams:
+        """The physical parameters the model holds now (read back from its arrays)."""
+        m, ids = self.model, self._ids
+        return CartPoleParams(
+            M=float(m.body_mass[ids["cart"]]),
+            m=float(m.body_mass[ids["pole"]]),
+            l=float(m.body_ipos[ids["pole"], 2]),
+            g=float(-m.opt.gravity[2]),
+            bob_inertia=float(m.body_inertia[ids["pole"], 1]),
+        )
 
     def xml(self) -> str:
         """The MJCF of the model as it is now (after edits): recompiles to the same dynamics."""

@@ -51,8 +51,11 @@ __all__ = [
 #: Names and units of the state columns, in the paper's order.
 STATE_NAMES = ("theta", "theta_dot", "x", "x_dot")
 STATE_UNITS = ("rad", "rad/s", "m", "m/s")
+_PI = math.pi
 #: Possible run statuses.
 STATUSES = ("completed", "fell", "diverged", "error")
+#: Only for a run read back from a truncated log (``ipmj.log.read(..., allow_incomplete=True)``).
+INCOMPLETE = "incomplete"
 
 
 class RunError(RuntimeError):
@@ -81,7 +84,8 @@ class Run:
         end_time: simulated time at which it ended, s.
         final_state: (4,) state at ``end_time``.
         metadata: JSON-friendly description (plant, controller, task, condition, seed...).
-        model_xml: the MJCF actually simulated (after parametric edits), or None.
+        model_xml_source: the MJCF actually simulated (after parametric edits), or the
+            parameters to build it from on first access of ``model_xml``; None if none.
         error: the controller's exception, if one ended the run (not serialised).
     """
 
@@ -98,7 +102,7 @@ class Run:
     end_time: float
     final_state: np.ndarray
     metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
-    model_xml: str | None = None
+    model_xml_source: str | CartPoleParams | None = None
     error: BaseException | None = None
 
     ARRAY_FIELDS = (
@@ -108,6 +112,17 @@ class Run:
 
     def __len__(self) -> int:
         return len(self.time)
+
+    @property
+    def model_xml(self) -> str | None:
+        """The MJCF actually simulated, or None (analytic runs). Built on first use from the
+        plant's parameters (about 15 ms, so the run itself does not pay for it)."""
+        src = self.model_xml_source
+        if isinstance(src, CartPoleParams):
+            from ipmj.plant import build_xml
+
+            self.model_xml_source = src = build_xml(src)
+        return src
 
     @property
     def ok(self) -> bool:
@@ -174,20 +189,31 @@ def _dispatch(model: mujoco.MjModel, data: mujoco.MjData) -> None:
 
 
 @contextlib.contextmanager
-def control_callback(data: mujoco.MjData, handler: Callable[[mujoco.MjModel, mujoco.MjData], None]) -> Iterator[None]:
+def control_callback(
+    data: mujoco.MjData,
+    handler: Callable[[mujoco.MjModel, mujoco.MjData], None],
+    *,
+    handler_checks_data: bool = False,
+) -> Iterator[None]:
     """Route MuJoCo's control callback for ``data`` to ``handler`` inside the ``with`` block.
 
     The callback that was installed before is restored when the last handler leaves, on
     every exit path; calls for other ``MjData`` go to it meanwhile. Compiling a model while
     a callback is installed fails in MuJoCo, so build models before entering.
+
+    Args:
+        handler_checks_data: the handler itself ignores calls for any other ``MjData``. Then,
+            when it is the only handler and there was no callback before, it is installed
+            directly, without the dispatcher (saves about a microsecond per physics step).
     """
     key = id(data)
     if key in _handlers:
         raise RuntimeError("a control handler is already installed for this MjData")
     if not _handlers:
         _previous[:] = [mujoco.get_mjcb_control()]
-        mujoco.set_mjcb_control(_dispatch)
     _handlers[key] = (data, handler)
+    direct = handler_checks_data and len(_handlers) == 1 and _previous[0] is None
+    mujoco.set_mjcb_control(handler if direct else _dispatch)
     try:
         yield
     finally:
@@ -195,13 +221,19 @@ def control_callback(data: mujoco.MjData, handler: Callable[[mujoco.MjModel, muj
         if not _handlers:
             mujoco.set_mjcb_control(_previous[0] if _previous else None)
             _previous.clear()
+        else:
+            mujoco.set_mjcb_control(_dispatch)
 
 
 # --- the tick machinery shared by both plants --------------------------------------------
 
 
 class _Recorder:
-    """Evaluates the controller once per tick and records the run into preallocated arrays."""
+    """Evaluates the controller once per tick and records the run.
+
+    Samples go into Python lists (a list append costs less than a numpy row write at 1 kHz)
+    and become arrays once, in ``finish``.
+    """
 
     def __init__(
         self,
@@ -214,39 +246,38 @@ class _Recorder:
         track_limit: float,
         force_limit: float,
     ) -> None:
-        n = len(times)
         self.controller = controller
         self.times = times
         self.reference = reference
         self.dist = disturbance
-        self.state = np.full((n, 4), np.nan)
-        self.commanded = np.full(n, np.nan)
-        self.applied = np.full(n, np.nan)
+        self._t = times.tolist()
+        self._r = reference.tolist()
+        self._d = disturbance.tolist()
+        self.rows: list[tuple[float, float, float, float]] = []
+        self.commanded: list[float] = []
+        self.applied: list[float] = []
         self.names = tuple(controller.signal_names)
-        self.internals = np.full((n, len(self.names)), np.nan)
+        self.internals: list[tuple[float, ...]] = []
         self.buf = np.zeros(4)  # the measured state handed to the controller
         self.angle_limit = angle_limit
         self.track_limit = track_limit
         self.force_limit = force_limit
+        self._saturates = math.isfinite(force_limit)
         self.k = 0
-        self.count = 0  # samples recorded
         self.stop: tuple[str, str, float] | None = None
         self.error: BaseException | None = None
-        self.calls = 0  # controller evaluations (tests count them)
+
+    @property
+    def count(self) -> int:
+        return len(self.rows)
 
     def tick(self, theta: float, theta_dot: float, x: float, x_dot: float) -> float | None:
         """Record tick ``k`` and return the force to apply, or None if the run ends here."""
         k = self.k
-        t = self.times[k]
-        buf = self.buf
-        buf[0] = theta
-        buf[1] = theta_dot
-        buf[2] = x
-        buf[3] = x_dot
-        self.state[k] = buf
-        self.count = k + 1
+        t = self._t[k]
+        self.rows.append((theta, theta_dot, x, x_dot))
         if not math.isfinite(theta + theta_dot + x + x_dot):
-            self.stop = ("diverged", f"non-finite state {buf.tolist()}", t)
+            self.stop = ("diverged", f"non-finite state {[theta, theta_dot, x, x_dot]}", t)
             return None
         if abs(theta) > self.angle_limit:
             self.stop = ("fell", f"pendulum angle {theta:.4g} rad beyond the limit of +-{self.angle_limit:.4g} rad", t)
@@ -254,12 +285,16 @@ class _Recorder:
         if abs(x) > self.track_limit:
             self.stop = ("fell", f"cart at x = {x:.4g} m beyond the track limit of +-{self.track_limit:.4g} m", t)
             return None
+        buf = self.buf
+        buf[0] = theta
+        buf[1] = theta_dot
+        buf[2] = x
+        buf[3] = x_dot
+        controller = self.controller
         try:
-            self.calls += 1
-            u = self.controller(t, buf, self.reference[k])
-            u = float(u)
+            u = float(controller(t, buf, self._r[k]))
             if self.names:
-                self.internals[k] = self.controller.signals()
+                self.internals.append(tuple(controller.signals()))
         except Exception as exc:  # noqa: BLE001 - kept on the Run and re-raisable
             self.error = exc
             tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
@@ -268,34 +303,42 @@ class _Recorder:
         if not math.isfinite(u):
             self.stop = ("error", f"controller returned a non-finite force {u!r}", t)
             return None
-        self.commanded[k] = u
-        applied = u + self.dist[k]
-        if applied > self.force_limit:
-            applied = self.force_limit
-        elif applied < -self.force_limit:
-            applied = -self.force_limit
-        self.applied[k] = applied
+        self.commanded.append(u)
+        applied = u + self._d[k]
+        if self._saturates:
+            lim = self.force_limit
+            applied = lim if applied > lim else (-lim if applied < -lim else applied)
+        self.applied.append(applied)
         self.k = k + 1
         return applied
 
-    def finish(self, final_state: np.ndarray, end_time: float, metadata: dict, model_xml: str | None) -> Run:
+    def finish(self, final_state: np.ndarray, end_time: float, metadata: dict, model_xml) -> Run:
         n = self.count
         status, reason, t_end = self.stop if self.stop else ("completed", "", end_time)
+
+        def column(values: list, width: int | None = None) -> np.ndarray:
+            # The sample at which a run ended has no force: NaN, never a made-up number.
+            shape = (n,) if width is None else (n, width)
+            out = np.full(shape, np.nan)
+            if values:
+                out[: len(values)] = values
+            return out
+
         return Run(
             time=self.times[:n].copy(),
-            state=self.state[:n].copy(),
+            state=np.array(self.rows, dtype=float).reshape(n, 4),
             reference=self.reference[:n].copy(),
-            force_commanded=self.commanded[:n].copy(),
-            force_applied=self.applied[:n].copy(),
+            force_commanded=column(self.commanded),
+            force_applied=column(self.applied),
             disturbance=self.dist[:n].copy(),
-            internals=self.internals[:n].copy(),
+            internals=column(self.internals, len(self.names)),
             internal_names=self.names,
             status=status,
             reason=reason,
             end_time=float(t_end),
             final_state=np.asarray(final_state, dtype=float).copy(),
             metadata=metadata,
-            model_xml=model_xml,
+            model_xml_source=model_xml,
             error=self.error,
         )
 
@@ -374,26 +417,43 @@ def simulate(
     qpos, qvel, ctrl = data.qpos, data.qvel, data.ctrl
     iq, ix, dq, dx = plant.qpos_theta, plant.qpos_x, plant.dof_theta, plant.dof_x
     offset = plant.offset
-    pending = [False]
+    tick = rec.tick
+    pending = False
+    stopped = False
 
     def handler(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        if not pending[0]:
+        nonlocal pending, stopped
+        if not pending or d is not data:
             return
-        pending[0] = False
-        force = rec.tick(wrap_angle(qpos[iq] - offset), qvel[dq], qpos[ix], qvel[dx])
-        if force is not None:
+        pending = False
+        q = qpos.tolist()
+        v = qvel.tolist()
+        theta = q[iq] - offset
+        if theta > _PI or theta <= -_PI:
+            theta = wrap_angle(theta)
+        force = tick(theta, v[dq], q[ix], v[dx])
+        if force is None:
+            stopped = True
+        else:
             ctrl[0] = force
 
     warnings_before = plant.warning_counts()
     n = len(times)
     step = mujoco.mj_step
-    with control_callback(data, handler):
-        for _k in range(n):
-            pending[0] = True
-            for _ in range(steps):
+    with control_callback(data, handler, handler_checks_data=True):
+        if steps == 1:
+            for _k in range(n):
+                pending = True
                 step(model, data)
-            if rec.stop is not None:
-                break
+                if stopped:
+                    break
+        else:
+            for _k in range(n):
+                pending = True
+                for _ in range(steps):
+                    step(model, data)
+                if stopped:
+                    break
     if rec.stop is None:
         # The state after the last tick: check it like any other.
         state = plant.state()
@@ -406,7 +466,7 @@ def simulate(
     md = _metadata(controller, reference, disturbance, duration, control_period, seed, plant.params,
                    plant.configuration, {"plant": "mujoco", "integrator": plant.integrator,
                                          "timestep_s": plant.timestep, "mujoco_warnings": warnings, **(metadata or {})})
-    return rec.finish(plant.state(), n * control_period, md, plant.xml())
+    return rec.finish(plant.state(), n * control_period, md, plant.params)
 
 
 def simulate_analytic(

@@ -633,7 +633,7 @@ class FuzzyPIDController:
         ValueError: naming the parameter and the value, for a bad argument.
     """
 
-    signal_names: tuple[str, ...] = ("fuzzy_pi_input", "fuzzy_de_input", "fuzzy_u")
+    signal_names: tuple[str, ...] = ("fuzzy_pid_pi_input", "fuzzy_pid_de_input", "fuzzy_pid_u")
     """Logged signals: normalised (P+I) and Δe inputs before saturation (dimensionless),
     and the fuzzy force u (N)."""
 
@@ -654,6 +654,7 @@ class FuzzyPIDController:
         if not isinstance(name, str) or not name:
             raise ValueError(f"name must be a non-empty string, got {name!r}")
         self.name = name
+        self.signal_names = (f"{name}_pi_input", f"{name}_de_input", f"{name}_u")
         self.output_index = int(output_index)
         self.sign = float(sign)
         self.kp = _finite("kp", kp)
@@ -672,6 +673,23 @@ class FuzzyPIDController:
         self._prev_error: float | None = None
         self._signals = (0.0, 0.0, 0.0)
 
+    def update(self, e: float) -> float:
+        """Advance one sample with the error ``e`` (output units) and return the force (N)."""
+        T = self.sample_time
+        self.integral += e * T
+        prev = self._prev_error
+        de = 0.0 if prev is None else (e - prev) / T
+        self._prev_error = e
+        pi_in = (self.kp * e + self.ki * self.integral) * self.pi_scale
+        de_in = self.kd * de * self.de_scale
+        u = self.output_scale * self.inference(pi_in, de_in)
+        self._signals = (pi_in, de_in, u)
+        return u
+
+    def step(self, reference: float, measured: float) -> float:
+        """One sample as a loop of a multi-loop controller: error ``reference - measured``."""
+        return self.update(reference - measured)
+
     def __call__(self, t: float, state: np.ndarray, reference: float) -> float:
         """One sample of the controller.
 
@@ -682,17 +700,13 @@ class FuzzyPIDController:
         Returns:
             The force on the cart, N.
         """
-        T = self.sample_time
-        e = reference - self.sign * float(state[self.output_index])
-        self.integral += e * T
-        prev = self._prev_error
-        de = 0.0 if prev is None else (e - prev) / T
-        self._prev_error = e
-        pi_in = (self.kp * e + self.ki * self.integral) * self.pi_scale
-        de_in = self.kd * de * self.de_scale
-        u = self.output_scale * self.inference(pi_in, de_in)
-        self._signals = (pi_in, de_in, u)
-        return u
+        return self.update(reference - self.sign * float(state[self.output_index]))
+
+    def describe(self) -> dict:
+        """Gains and scaling factors (JSON-friendly)."""
+        return {"name": self.name, "output_index": self.output_index, "sign": self.sign,
+                "kp": self.kp, "ki": self.ki, "kd": self.kd, "pi_scale": self.pi_scale,
+                "de_scale": self.de_scale, "output_scale": self.output_scale}
 
     def signals(self) -> tuple[float, ...]:
         """Current values of ``signal_names``, same order."""

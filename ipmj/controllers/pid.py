@@ -103,6 +103,10 @@ class PID(ControllerBase):
             self.integral = integral
         return u
 
+    def step(self, reference: float, measured: float) -> float:
+        """One sample as a loop of a multi-loop controller: error ``reference - measured``."""
+        return self.update(reference - measured)
+
     def __call__(self, t: float, state: np.ndarray, reference: float) -> float:
         return self.update(reference - state[self.output_index])
 
@@ -116,12 +120,12 @@ class PID(ControllerBase):
 
 
 class LoopSum(ControllerBase):
-    """Joins single-output loops: ``u = sum_i sign_i * loop_i.update(ref_i - y_i)``.
+    """Joins single-output loops: ``u = sum_i sign_i * loop_i.step(ref_i, y_i)``.
 
     Args:
-        loops: sequence of ``(loop, sign, tracks_reference)``: each loop has ``update(error)``
-            and ``output_index``; a loop that tracks the reference gets ``reference - y``, the
-            others (the angle loop) get ``0 - y``.
+        loops: sequence of ``(loop, sign, tracks_reference)``: each loop has
+            ``step(reference, measured)`` and ``output_index``; a loop that tracks the
+            reference gets the task's reference, the others (the angle loop) get 0.
         name: identifier.
     """
 
@@ -140,8 +144,7 @@ class LoopSum(ControllerBase):
     def __call__(self, t: float, state: np.ndarray, reference: float) -> float:
         u = 0.0
         for loop, sign, tracks in self.loops:
-            y = state[loop.output_index]
-            u += sign * loop.update((reference - y) if tracks else -y)
+            u += sign * loop.step(reference if tracks else 0.0, state[loop.output_index])
         return u
 
     def signals(self) -> tuple[float, ...]:

@@ -1,0 +1,104 @@
+"""Cost of logging a run to MCAP, per control tick, against the closed loop itself.
+
+In one process: a 10 s LQR run (hanging, 0.3 m step, RK4 at 1 kHz) simulated without
+logging, then the same run followed by writing its log (``ipmj.log.write``, after the run:
+nothing is added to the loop). Repetitions are interleaved and medians reported, because the
+machine is shared. The budget: logging may add at most 5 us per tick.
+
+For reference it also times what one JSON message per tick would cost in float formatting
+alone (the reason the per-tick channels are CDR): ``repr`` of the 9 floats of a tick.
+
+    python benchmarks/bench_logging.py [--repeats 5] [--duration 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import ipmj  # noqa: F401  (MUJOCO_GL before mujoco)
+from ipmj import log, paper
+from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
+from ipmj.dynamics import linearise
+from ipmj.params import TABLE_I
+from ipmj.plant import CartPolePlant
+from ipmj.references import Step
+from ipmj.sim import Run, simulate
+
+BUDGET_US = 5.0
+
+
+def _setup():
+    lin = linearise(TABLE_I, "hanging")
+    d = lqr_design(lin, paper.LQR_Q_DIAG, paper.LQR_R)
+    return CartPolePlant(configuration="hanging"), LQRController(d.K, N=reference_gain(lin, d.K, 2))
+
+
+def _json_formatting(run: Run) -> float:
+    """Seconds to format every tick's 9 floats with repr (JSON's float text)."""
+    cols = [run.time.tolist()] + [run.state[:, i].tolist() for i in range(4)] + [
+        a.tolist() for a in (run.reference, run.force_commanded, run.force_applied, run.disturbance)]
+    t0 = time.perf_counter()
+    for c in cols:
+        list(map(repr, c))
+    return time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run")
+    args = ap.parse_args(argv)
+    plant, controller = _setup()
+
+    def run_once() -> Run:
+        return simulate(plant, controller, reference=Step(0.3), duration=args.duration, seed=1)
+
+    run_once()  # warm-up: imports, caches
+    loop, loop_and_log, write_only, mjcf = [], [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "run.mcap"
+        log.write(run_once(), path)  # warm-up of the writer
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            run = run_once()
+            loop.append(time.perf_counter() - t0)
+
+            t0 = time.perf_counter()
+            run = run_once()
+            t1 = time.perf_counter()
+            run.model_xml  # built on first use (ipmj.sim): the attachment's share of the cost
+            t_xml = time.perf_counter()
+            log.write(run, path)
+            t2 = time.perf_counter()
+            loop_and_log.append(t2 - t0)
+            write_only.append(t2 - t1)
+            mjcf.append(t_xml - t1)
+        size = path.stat().st_size
+        assert log.read(path).equals(run)
+    n = len(run)
+    us = 1e6 / n
+    base = statistics.median(loop) * us
+    logged = statistics.median(loop_and_log) * us
+    write = statistics.median(write_only) * us
+    xml = statistics.median(mjcf) * us
+    json_fmt = _json_formatting(run) * us
+    print(f"run: LQR, hanging, 0.3 m step, {args.duration:g} s = {n} ticks; {args.repeats} repeats, medians")
+    print(f"closed loop, no logging      {base:8.2f} us/tick")
+    print(f"closed loop + writing its log {logged:8.2f} us/tick")
+    print(f"logging overhead             {logged - base:8.2f} us/tick")
+    print(f"write timed alone            {write:8.2f} us/tick, of which building the MJCF "
+          f"for the attachment {xml:.2f}")
+    print(f"ratio (with log / without)   {logged / base:8.3f}")
+    print(f"log file                     {size / 1024:8.1f} KiB ({size / n:.1f} B/tick)")
+    print(f"[reference] JSON float text of one tick's 9 floats: {json_fmt:.2f} us/tick")
+    ok = write <= BUDGET_US
+    print(f"within the {BUDGET_US:g} us/tick budget: {'yes' if ok else 'NO'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,70 @@
+"""The paper's indices of a run: what each table measures, computed from a ``Run``.
+
+Step indices (settling time, overshoot, steady-state error...) follow MATLAB's and
+python-control's ``step_info`` conventions (2% band relative to the step around the final
+value), with one change for finite records: the final value is the mean over the last
+``FINAL_WINDOW`` (5%) of the record rather than the last sample, and a response counts as
+settled only if it stays in the band over that whole window. (With the last sample as the
+final value every record "settles" by its end, a growing oscillation included.) The pendulum
+angle, regulated to zero, uses the regulation indices of ``ipmj.metrics`` (band relative to
+the largest excursion), with the same rule. A run that did not complete has no indices: its
+status and reason stand in their place.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from ipmj import metrics
+from ipmj.references import Task
+from ipmj.sim import Run
+
+__all__ = ["evaluate", "MEASURES", "FINAL_WINDOW"]
+
+#: Fraction of the record at its end that defines the final value and must lie in the band.
+FINAL_WINDOW = 0.05
+
+#: What a table can measure: the signal of the run and whether it is a step or a regulation.
+MEASURES = {
+    "cart position": ("x", "step"),
+    "cart velocity": ("x_dot", "step"),
+    "pendulum angle": ("theta", "regulation"),
+}
+
+
+def _clean(d: dict[str, float]) -> dict[str, float | None]:
+    # JSON has no inf/NaN: a response that never settles is reported as None ("not settled").
+    return {k: (v if isinstance(v, (int, float)) and math.isfinite(v) else None) for k, v in d.items()}
+
+
+def evaluate(run: Run, task: Task, measure: str, *, band: float = 0.02) -> dict[str, Any]:
+    """Indices of ``measure`` (a key of ``MEASURES``) in ``run`` for ``task``.
+
+    Returns ``{"status", "reason", "indices": {...} | None}``; indices also include the peak
+    force and control effort. A step that never settles within the record has
+    ``settling_time`` None.
+    """
+    if measure not in MEASURES:
+        raise ValueError(f"measure must be one of {', '.join(MEASURES)}; got {measure!r}")
+    out: dict[str, Any] = {"status": run.status, "reason": run.reason, "end_time": run.end_time, "indices": None}
+    if run.status != "completed":
+        return out
+    signal, kind = MEASURES[measure]
+    y = run.signal(signal)
+    t = run.time
+    window_start = t[-1] - FINAL_WINDOW * (t[-1] - t[0])
+    final = float(y[t >= window_start].mean())
+    if kind == "step":
+        idx = metrics.step_info(t, y, reference=run.reference, band=band, final_value=final,
+                                reference_start=task.reference.start, window=FINAL_WINDOW).as_dict()
+        idx["final_value"] = final
+    else:
+        idx = metrics.regulation_info(t, y, band=band).as_dict()
+    settled_at = idx["settling_time"] + (task.reference.start if kind == "step" else t[0])
+    if math.isfinite(settled_at) and settled_at > window_start:
+        idx["settling_time"] = math.inf  # still moving in the final window: not settled
+    idx["peak_force"] = metrics.peak_force(run.force_applied)
+    idx["control_effort"] = metrics.control_effort(run.time, run.force_applied)
+    out["indices"] = _clean(idx)
+    return out
