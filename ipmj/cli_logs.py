@@ -87,16 +87,6 @@ def cmd_video(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (v > 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be positive and finite, got {text}")
-    return v
-
-
 def _even_pixels(text: str) -> int:
     try:
         v = int(text)
@@ -138,6 +128,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     """Add this module's sub-commands to the ``ipmj`` parser."""
+    from ipmj.cli import _positive_float
     p = sub.add_parser("log", help="summarise a run log (MCAP)",
                        description="Channels with message counts, duration, status, metadata and "
                                    "attachments of a run log. Exit status 1 if it is incomplete.")

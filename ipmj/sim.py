@@ -82,7 +82,7 @@ class Run:
         status: one of ``STATUSES``.
         reason: why the run ended (empty for ``completed``).
         end_time: simulated time at which it ended, s.
-        final_state: (4,) state at ``end_time``.
+        final_state: (4,) state at ``end_time`` (after the last tick for a completed run).
         metadata: JSON-friendly description (plant, controller, task, condition, seed...).
         model_xml_source: the MJCF actually simulated (after parametric edits), or the
             parameters to build it from on first access of ``model_xml``; None if none.
@@ -315,6 +315,10 @@ class _Recorder:
     def finish(self, final_state: np.ndarray, end_time: float, metadata: dict, model_xml) -> Run:
         n = self.count
         status, reason, t_end = self.stop if self.stop else ("completed", "", end_time)
+        if self.stop and self.k < n:
+            # Ended at a tick: the state there is the final one (the plant may have been
+            # stepped once more before the loop could stop).
+            final_state = self.rows[-1]
 
         def column(values: list, width: int | None = None) -> np.ndarray:
             # The sample at which a run ended has no force: NaN, never a made-up number.

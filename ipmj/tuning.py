@@ -5,9 +5,12 @@ logarithms of the family's free gains, starting from a documented initial guess,
 ``budget`` closed-loop runs on the nominal MuJoCo plant. Cost of a run (the same for all):
 
     J = ITAE(tracked output) + OVERSHOOT_WEIGHT * overshoot(%) + NOT_SETTLED_PENALTY (if it never settles)
+        + FORCE_PENALTY * max(0, peak |F| / FORCE_BUDGET - 1)
 
 and a run that falls, diverges or errs is infeasible: ``INFEASIBLE + (horizon - end time)``,
-so that lasting longer still ranks better. Gains that are negative or zero cannot be reached
+so that lasting longer still ranks better. The force term keeps the search honest: the
+simulated motor has no limit (the paper gives none), and without a budget every search ends
+in bang-bang gains of thousands of newtons that reach the reference in milliseconds. Gains that are negative or zero cannot be reached
 (log parameters), which keeps every loop's sign the one ``channels_for`` documents.
 
 Free gains per family (per channel): PID and adaptive PID kp, ki, kd; fuzzy and hybrid kp, ki,
@@ -51,6 +54,11 @@ __all__ = [
 OVERSHOOT_WEIGHT = 0.02
 #: Added when the tracked output has not settled in the 2% band by the end of the horizon.
 NOT_SETTLED_PENALTY = 10.0
+#: Peak force a tuned controller may use, N: about 1.5 (M+m) g for Table I, the edge of the
+#: fuzzy universes, and over twice what a well-damped 0.3 m step needs.
+FORCE_BUDGET = 20.0
+#: Cost per unit of relative excess of the peak force over the budget.
+FORCE_PENALTY = 10.0
 #: Base cost of a run that fell, diverged or raised.
 INFEASIBLE = 1000.0
 #: Horizon of every tuning run, s (shorter than the tables' horizons, for speed).
@@ -169,6 +177,7 @@ def cost_of(run, task_name: str) -> tuple[float, dict[str, Any]]:
     j = idx["itae"] + OVERSHOOT_WEIGHT * idx["overshoot_pct"]
     if idx["settling_time"] is None:
         j += NOT_SETTLED_PENALTY
+    j += FORCE_PENALTY * max(0.0, idx["peak_force"] / FORCE_BUDGET - 1.0)
     return float(j), {"status": run.status, **idx}
 
 
@@ -219,7 +228,23 @@ def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str
              tasks: Sequence[str] = tuple(TASKS), budget: int = DEFAULT_BUDGET, jobs: int = 1,
              progress: Callable[[str], None] | None = print) -> dict[str, Any]:
     """Tune every combination (in ``jobs`` processes) and return the data-file contents."""
-    combos = [(f, c, t, budget) for f in families for c in configurations for t in tasks]
+    # Tasks whose tuning problems are identical (upright position and balance: the same
+    # loops, reference and limits) are searched once and share the result.
+    def problem_key(f, c, t):
+        task = TASKS[t]
+        return (f, c, channels_for(t, c) if f != "lqr" else task.output, task.reference,
+                task.angle_limit, task.track_limit)
+
+    combos, aliases, seen = [], {}, {}
+    for f in families:
+        for c in configurations:
+            for t in tasks:
+                key = problem_key(f, c, t)
+                if key in seen:
+                    aliases[(f, c, t)] = seen[key]
+                else:
+                    seen[key] = (f, c, t)
+                    combos.append((f, c, t, budget))
     results: dict[tuple, dict] = {}
     if jobs > 1:
         import multiprocessing as mp
@@ -236,6 +261,8 @@ def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str
             results[key] = res
             if progress:
                 progress(f"[{i + 1}/{len(combos)}] {'/'.join(key)}: cost {res['initial_cost']:.4g} -> {res['cost']:.4g}")
+    for alias, source in aliases.items():
+        results[alias] = {**results[source], "same_problem_as": "/".join(source)}
     gains: dict[str, Any] = {}
     record: dict[str, Any] = {}
     for (f, c, t), res in sorted(results.items()):
@@ -246,7 +273,8 @@ def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str
                        "Same cost and budget for every controller; see the module docstring.",
         "command": f"ipmj tune --budget {budget}",
         "cost": {"itae": "tracked output", "overshoot_weight_per_pct": OVERSHOOT_WEIGHT,
-                 "not_settled_penalty": NOT_SETTLED_PENALTY, "infeasible": INFEASIBLE,
+                 "not_settled_penalty": NOT_SETTLED_PENALTY, "force_budget_N": FORCE_BUDGET,
+                 "force_penalty": FORCE_PENALTY, "infeasible": INFEASIBLE,
                  "horizon_s": TUNING_HORIZON, "condition": "nominal", "optimizer": "Nelder-Mead on log gains",
                  "budget_runs": budget},
         "gains": gains,

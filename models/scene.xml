@@ -10,6 +10,7 @@
   </visual>
 
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.75 0.85 0.95" rgb2="1 1 1" width="256" height="256"/>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.92 0.92 0.92" rgb2="0.80 0.80 0.80" width="256" height="256"/>
     <material name="floor_paint" texture="grid" texrepeat="8 8" reflectance="0"/>
   </asset>

@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ipmj.controllers.base import check_finite, check_positive
+
 __all__ = [
     "TERM_LABELS",
     "FuzzyTerm",
@@ -588,23 +590,6 @@ class CompiledFuzzyInference:
 # --------------------------------------------------------------------------- controller
 
 
-def _finite(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return v
-
-
-def _positive(name: str, value: Any) -> float:
-    v = _finite(name, value)
-    if v <= 0.0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    return v
-
-
 class FuzzyPIDController:
     """The paper's fuzzy PI+D (section V.B) on one measured output.
 
@@ -657,13 +642,13 @@ class FuzzyPIDController:
         self.signal_names = (f"{name}_pi_input", f"{name}_de_input", f"{name}_u")
         self.output_index = int(output_index)
         self.sign = float(sign)
-        self.kp = _finite("kp", kp)
-        self.ki = _finite("ki", ki)
-        self.kd = _finite("kd", kd)
-        self.sample_time = _positive("sample_time", sample_time)
-        self.pi_scale = _positive("pi_scale", pi_scale)
-        self.de_scale = _positive("de_scale", de_scale)
-        self.output_scale = _positive("output_scale", output_scale)
+        self.kp = check_finite("kp", kp)
+        self.ki = check_finite("ki", ki)
+        self.kd = check_finite("kd", kd)
+        self.sample_time = check_positive("sample_time", sample_time)
+        self.pi_scale = check_positive("pi_scale", pi_scale)
+        self.de_scale = check_positive("de_scale", de_scale)
+        self.output_scale = check_positive("output_scale", output_scale)
         self.inference = inference if inference is not None else CompiledFuzzyInference(rule_base)
         self.reset()
 

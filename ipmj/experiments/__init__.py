@@ -1,0 +1,7 @@
+"""The paper's protocol: its Tables IV-XV as data, the runs they need, the report.
+
+Modules: ``tables`` (definitions and the paper's values), ``runner`` (a process pool running
+scenarios once each), ``analysis`` (cells, seed statistics, claim verdicts), ``figures``,
+``report`` (REPORT.md, CSV, JSON), ``reproduce`` (the pipeline), ``cli`` (``ipmj reproduce``
+and the ``experiments/table_NN.py`` scripts).
+"""

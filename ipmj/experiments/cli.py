@@ -1,0 +1,128 @@
+"""``ipmj reproduce`` and the per-table scripts' command line (``experiments/table_NN.py``).
+
+A bad option exits with status 2 and a one-line message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+
+__all__ = ["register", "cmd_reproduce", "table_main", "add_common_options"]
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
+    """Options shared by ``ipmj reproduce`` and the table scripts."""
+    from ipmj.experiments.tables import DEFAULT_SEEDS, QUICK_HORIZON
+
+    p.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
+    p.add_argument("--quick", action="store_true",
+                   help=f"short horizons ({QUICK_HORIZON:g} s) and one noise seed: a smoke test, not the protocol")
+    p.add_argument("--jobs", type=_positive_int, default=None,
+                   help=f"worker processes (default: the CPU count, {os.cpu_count()})")
+    p.add_argument("--seeds", type=_positive_int, default=None,
+                   help=f"noise seeds K for the disturbance tables (default {DEFAULT_SEEDS}; 1 with --quick)")
+    p.add_argument("--no-logs", dest="logs", action="store_false", help="do not write the runs' MCAP logs")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
+
+
+def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv: Sequence[str]) -> tuple[int, dict | None]:
+    from ipmj.experiments.reproduce import command_line, reproduce
+
+    try:
+        os.makedirs(args.out, exist_ok=True)
+        if not os.access(args.out, os.W_OK):
+            raise OSError("not writable")
+    except OSError as exc:
+        print(f"{prog}: error: cannot write to {args.out}: {exc}", file=sys.stderr)
+        return 2, None
+    try:
+        doc = reproduce(args.out, tables=tables, quick=args.quick, jobs=args.jobs, seeds=args.seeds,
+                        videos=getattr(args, "videos", False), logs=args.logs, progress=args.progress,
+                        command=command_line([*prog.split(), *argv]))
+    except ValueError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2, None
+    return 0, doc
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Run every table (or ``--tables``), write REPORT.md, results.json, tables/, figures/."""
+    from ipmj.experiments.tables import table
+
+    tables = None
+    if args.tables:
+        try:
+            tables = [table(t).id for t in args.tables.split(",") if t.strip()]
+        except ValueError as exc:
+            print(f"ipmj reproduce: error: {exc}", file=sys.stderr)
+            return 2
+    rc, doc = _run(args, "ipmj reproduce", tables, _argv_of(args))
+    if doc is None:
+        return rc
+    for j in doc["claims"].get("tuned_primary", []):
+        print(f"  {j['id']:<24} tuned: {j['verdict']:<15} paper's gains: "
+              f"{next(p['verdict'] for p in doc['claims']['paper_primary'] if p['id'] == j['id'])}")
+    print(f"{doc['meta']['runs']} runs in {doc['meta']['wall_s']:.1f} s -> {os.path.join(args.out, 'REPORT.md')}")
+    return rc
+
+
+def register(sub) -> None:
+    """Add ``ipmj reproduce`` to the ``ipmj`` parser."""
+    p = sub.add_parser("reproduce", help="run every paper table and write the reproduction report",
+                       description="Run Tables IV-XV (hybrid, LQR, PID; paper and tuned gains; both "
+                                   "configurations) in parallel and write REPORT.md, results.json, "
+                                   "tables/ and figures/ into --out.")
+    add_common_options(p, "reproduction")
+    p.add_argument("--tables", default=None, help="comma-separated subset, e.g. IV,X (default: all twelve)")
+    p.add_argument("--videos", action="store_true",
+                   help="also render videos of the primary runs through ipmj.render (if installed)")
+    p.set_defaults(func=cmd_reproduce)
+
+
+def _argv_of(args: argparse.Namespace) -> list[str]:
+    """The options of ``args`` as a command line, for the report (argparse keeps no raw argv)."""
+    out = ["--out", args.out]
+    if args.quick:
+        out.append("--quick")
+    for name in ("jobs", "seeds", "tables"):
+        if getattr(args, name, None) is not None:
+            out += [f"--{name}", str(getattr(args, name))]
+    for flag, on in (("--no-logs", not args.logs), ("--no-progress", not args.progress),
+                     ("--videos", getattr(args, "videos", False))):
+        if on:
+            out.append(flag)
+    return out
+
+
+def table_main(table_id: str, argv: Sequence[str] | None = None) -> int:
+    """``experiments/table_NN.py``: run one table's scenarios and print paper beside ours."""
+    from ipmj.experiments.report import console_table
+    from ipmj.experiments.tables import table
+
+    tdef = table(table_id)
+    prog = f"table_{tdef.number:02d}.py"
+    p = argparse.ArgumentParser(prog=prog, description=f"Table {tdef.id} of the paper: {tdef.title} "
+                                f"({tdef.section}); runs hybrid, LQR and PID with both gain sets on both "
+                                "configurations and prints the paper's values beside ours.")
+    add_common_options(p, f"reproduction/table_{tdef.number:02d}")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = p.parse_args(argv)
+    rc, doc = _run(args, f"python experiments/{prog}", [tdef.id], _argv_of(args))
+    if doc is None:
+        return rc
+    print(console_table(tdef, doc["tables"][tdef.id]))
+    print(f"\n{doc['meta']['runs']} runs in {doc['meta']['wall_s']:.1f} s -> {args.out}")
+    return rc

@@ -1,0 +1,157 @@
+"""The reproduction's figures: response plots like the paper's Figs. 7-12 and 17-22, and
+grouped bar charts like its summary Figs. 13-16 and 23-26.
+
+Each figure is made from a small JSON-friendly *spec* (built in the parent from the runs'
+decimated trajectories and indices) by ``make_figure``, which runs in the worker processes:
+matplotlib's Agg backend, modest dpi, one file per spec.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+__all__ = ["make_figure", "response_spec", "summary_spec", "COLORS", "DPI"]
+
+DPI = 90
+#: One colour per controller, the same in every figure.
+COLORS = {"hybrid": "tab:blue", "lqr": "tab:orange", "pid": "tab:green"}
+LABELS = {"hybrid": "hybrid", "lqr": "LQR", "pid": "PID"}
+#: Measured signal -> (trajectory key, axis label).
+SIGNALS = {
+    "cart position": ("x", "cart position x (m)"),
+    "cart velocity": ("x_dot", "cart velocity dx/dt (m/s)"),
+    "pendulum angle": ("theta", "pendulum angle theta (rad)"),
+}
+GAIN_TITLES = {"paper": "paper's gains", "tuned": "tuned gains"}
+
+
+def response_spec(tdef: Any, configuration: str, panels: dict[str, dict[str, Any]], path: str,
+                  seed_note: str = "", horizon: float = 1.0) -> dict[str, Any]:
+    """Spec of a response figure of ``tdef``: one panel per gain set.
+
+    ``panels``: gains -> controller -> ``{"trajectory": {...} | None, "status_text": str,
+    "settling_time": float | None}``.
+    """
+    return {
+        "kind": "response", "path": path, "table": tdef.id, "title": tdef.title,
+        "measure": tdef.measure, "reference": tdef.reference, "configuration": configuration,
+        "paper_figure": tdef.paper_figure, "panels": panels, "seed_note": seed_note, "horizon": horizon,
+    }
+
+
+def summary_spec(name: str, title: str, paper_figures: str, groups: list[dict[str, Any]], path: str) -> dict[str, Any]:
+    """Spec of a summary bar chart. ``groups``: one per table (condition), each
+    ``{"label", "values": {source: {controller: {"settling_time", "overshoot_pct", "text"}}}}``
+    with sources ``paper`` (reported), ``tuned`` and ``paper_gains`` (ours)."""
+    return {"kind": "summary", "name": name, "path": path, "title": title,
+            "paper_figures": paper_figures, "groups": groups}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _response(spec: dict[str, Any]) -> None:
+    plt = _plt()
+    key, ylabel = SIGNALS[spec["measure"]]
+    panels = spec["panels"]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 3.8), squeeze=False)
+    # Fixed margins: a layout engine would draw the figure twice.
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.86, wspace=0.25)
+    for ax, (gains, runs) in zip(axes[0], panels.items()):
+        t_max = 0.0
+        for c, r in runs.items():
+            tr = r.get("trajectory")
+            label = f"{LABELS.get(c, c)}"
+            if r.get("settling_time") is not None:
+                label += f" (Ts {r['settling_time']:.2f} s)"
+            elif r["status_text"] != "completed":
+                label += f" ({r['status_text']})"
+            else:
+                label += " (not settled)"
+            if not tr:
+                ax.plot([], [], color=COLORS.get(c), label=label)
+                continue
+            ax.plot(tr["t"], tr[key], color=COLORS.get(c), lw=1.3, label=label)
+            t_max = max(t_max, tr["t"][-1])
+            if r["status_text"] not in ("completed",):
+                ax.plot(tr["t"][-1], tr[key][-1], "x", color=COLORS.get(c), ms=8)
+        ref = spec["reference"]
+        if ref["kind"] == "step":
+            horizon = max(t_max, spec.get("horizon", 1.0))
+            ax.step([0, ref.get("start_s", 0.0), horizon], [0, ref["value"], ref["value"]], where="post",
+                    color="k", ls="--", lw=1, label=f"reference ({ref['value']:g} {ref['unit']})")
+        else:
+            ax.axhline(0.0, color="k", ls="--", lw=1, label="reference (0 rad)")
+        if not any(r.get("trajectory") for r in runs.values()):
+            reasons = sorted({r["status_text"] for r in runs.values()})
+            ax.text(0.5, 0.3, "\n".join(reasons), transform=ax.transAxes, ha="center", va="center", color="0.3",
+                    bbox={"facecolor": "white", "edgecolor": "0.7"})
+        ax.set_xlim(0, max(t_max, spec.get("horizon", 1.0)))
+        ax.set_title(GAIN_TITLES.get(gains, gains))
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"Table {spec['table']} ({spec['paper_figure']} of the paper): {spec['title']}; "
+                 f"{spec['configuration']} configuration{spec['seed_note']}", fontsize=9)
+    fig.savefig(spec["path"], dpi=DPI)
+    plt.close(fig)
+
+
+_SOURCES = (("paper", "paper (reported)"), ("tuned", "ours, tuned gains"), ("paper_gains", "ours, paper's gains"))
+_INDICES = (("settling_time", "settling time (s)"), ("overshoot_pct", "overshoot (%)"))
+
+
+def _summary(spec: dict[str, Any]) -> None:
+    plt = _plt()
+    groups = spec["groups"]
+    controllers = list(COLORS)
+    fig, axes = plt.subplots(len(_INDICES), len(_SOURCES), figsize=(13, 6.2), squeeze=False)
+    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.1, top=0.9, wspace=0.22, hspace=0.35)
+    width = 0.8 / len(controllers)
+    for i, (index, ylabel) in enumerate(_INDICES):
+        for j, (source, title) in enumerate(_SOURCES):
+            ax = axes[i][j]
+            top = 0.0
+            for k, c in enumerate(controllers):
+                xs, hs = [], []
+                for g, grp in enumerate(groups):
+                    v = grp["values"].get(source, {}).get(c, {})
+                    val = v.get(index)
+                    x = g + (k - (len(controllers) - 1) / 2) * width
+                    if isinstance(val, (int, float)) and math.isfinite(val):
+                        xs.append(x)
+                        hs.append(val)
+                        top = max(top, val)
+                    else:
+                        ax.text(x, 0, v.get("text", "n/a"), rotation=90, ha="center", va="bottom",
+                                fontsize=6, color=COLORS[c])
+                ax.bar(xs, hs, width=width, color=COLORS[c], label=LABELS[c])
+            ax.set_xticks(range(len(groups)))
+            ax.set_xticklabels([g["label"] for g in groups], fontsize=7)
+            ax.set_ylabel(ylabel)
+            ax.set_xlim(-0.5, len(groups) - 0.5)
+            ax.set_ylim(0, top * 1.15 if top > 0 else 1.0)
+            if i == 0:
+                ax.set_title(title, fontsize=9)
+            ax.grid(True, axis="y", alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"{spec['title']}: settling time and overshoot per condition and controller "
+                 f"(cf. the paper's {spec['paper_figures']}); primary configuration, noise seed 0", fontsize=9)
+    fig.savefig(spec["path"], dpi=DPI)
+    plt.close(fig)
+
+
+def make_figure(spec: dict[str, Any]) -> str:
+    """Draw ``spec`` (from ``response_spec`` or ``summary_spec``) to its PNG; returns the path."""
+    Path(spec["path"]).parent.mkdir(parents=True, exist_ok=True)
+    {"response": _response, "summary": _summary}[spec["kind"]](spec)
+    return spec["path"]

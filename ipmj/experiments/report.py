@@ -1,0 +1,338 @@
+"""Write the reproduction: REPORT.md, results.json, per-table CSV/JSON, console tables.
+
+Everything here formats results that ``ipmj.experiments.analysis`` computed; nothing is
+simulated or judged here.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from ipmj.experiments.tables import (
+    GAINS, INDEX_KEYS, SECTION_CONFIGURATION, SUMMARIES, TABLES, TableDef, other_configuration,
+)
+
+__all__ = ["markdown_table", "console_table", "csv_rows", "write_json", "write_table_files", "write_report", "clean"]
+
+_SHORT = {"settling_time": "Ts (s)", "overshoot_pct": "OS (%)", "steady_state_error": "SSE"}
+
+
+def clean(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by None (strict JSON)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean(v) for v in obj]
+    return obj
+
+
+def write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(clean(data), indent=1, allow_nan=False) + "\n")
+
+
+def _num(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, str):
+        return v
+    return f"{v:.{digits}f}"
+
+
+def _ratio(v: float | None) -> str:
+    return "—" if v is None or not math.isfinite(v) else f"{v:.2f}".replace("-0.00", "0.00")
+
+
+def _f4(v: float) -> str:
+    text = f"{v:.4f}"
+    return "0.0000" if text == "-0.0000" else text
+
+
+def _stat(s: dict[str, Any] | None) -> str:
+    if s is None:
+        return "—"
+    if s["low"] is None:
+        return f"{_f4(s['mean'])} (n={s['n']})"
+    return f"{_f4(s['mean'])} [{_f4(s['low'])}, {_f4(s['high'])}] (n={s['n']})"
+
+
+def _indices(tdef: TableDef) -> list[str]:
+    return [INDEX_KEYS[k] for k in tdef.paper_indices]
+
+
+def markdown_table(tdef: TableDef, by_gains: dict[str, dict[str, Any]]) -> str:
+    """The table for one configuration: paper beside ours, one row per (gains, controller).
+
+    ``by_gains``: gains -> ``analysis.table_result``.
+    """
+    idx = _indices(tdef)
+    noisy = tdef.noisy
+    head = ["gains", "controller"]
+    for k in idx:
+        unit = tdef.unit if k == "steady_state_error" else ""
+        name = _SHORT[k] + (f" ({unit})" if unit else "")
+        head += [f"{name} paper", f"{name} ours", "ours/paper"]
+    k_seeds = None
+    if noisy:
+        any_entry = next(iter(next(iter(by_gains.values()))["controllers"].values()))
+        k_seeds = any_entry["seeds"]["k"]
+        plural = "s" if k_seeds != 1 else ""
+        head += [f"{_SHORT[k]}{' (' + tdef.unit + ')' if k == 'steady_state_error' else ''} over {k_seeds} "
+                 f"seed{plural}: mean [95% t-interval]" for k in idx] + [f"fell of {k_seeds}"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for gains in GAINS:
+        if gains not in by_gains:
+            continue
+        for c, e in by_gains[gains]["controllers"].items():
+            row = [gains, c]
+            for k in idx:
+                pk = {v: kk for kk, v in INDEX_KEYS.items()}[k]
+                # A run that did not complete says so once, in its settling-time cell.
+                ours = e["text"][k] if (e["status"] == "completed" or k == "settling_time") else "—"
+                row += [_num(e["paper"].get(pk)), ours, _ratio(e["ratio"][k])]
+            if noisy:
+                s = e["seeds"]
+                row += [_stat(s["indices"][k]) for k in idx]
+                extra = []
+                if s["not_settled"]:
+                    extra.append(f"{s['not_settled']} not settled")
+                if s["errors"]:
+                    extra.append(f"{s['errors']} errors")
+                row.append(f"{s['fell']}/{s['k']}" + (f" ({', '.join(extra)})" if extra else ""))
+            lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def console_table(tdef: TableDef, table_json: dict[str, Any]) -> str:
+    """What ``experiments/table_NN.py`` prints: the table on both configurations."""
+    out = [f"Table {tdef.id} ({tdef.section}): {tdef.title}",
+           f"  measured: {tdef.measure} ({tdef.unit}); reference: {tdef.reference['text']}; condition: {tdef.condition}"]
+    for conf in (tdef.primary_configuration, other_configuration(tdef.primary_configuration)):
+        tag = "primary" if conf == tdef.primary_configuration else "other"
+        out += ["", f"{conf} configuration ({tag})", markdown_table(tdef, table_json["results"][conf])]
+    if table_json.get("figure"):
+        out += ["", f"figure: {table_json['figure']}"]
+    return "\n".join(out)
+
+
+def csv_rows(tdef: TableDef, table_json: dict[str, Any]) -> list[dict[str, Any]]:
+    """Flat rows (one per configuration, gains, controller) for the table's CSV."""
+    rows = []
+    for conf, by_gains in table_json["results"].items():
+        for gains, tr in by_gains.items():
+            for c, e in tr["controllers"].items():
+                row: dict[str, Any] = {"table": tdef.id, "configuration": conf, "gains": gains, "controller": c,
+                                       "status": e["status_text"], "settled": e["settled"]}
+                for pk, k in INDEX_KEYS.items():
+                    if pk not in tdef.paper_indices:
+                        continue
+                    row[f"{k}_paper"] = e["paper"].get(pk)
+                    row[f"{k}_ours"] = e["ours"][k]
+                    row[f"{k}_ratio"] = e["ratio"][k]
+                if "seeds" in e:
+                    s = e["seeds"]
+                    row.update(seeds=s["k"], fell=s["fell"], not_settled=s["not_settled"], errors=s["errors"])
+                    for pk, k in INDEX_KEYS.items():
+                        if pk in tdef.paper_indices:
+                            st = s["indices"][k] or {}
+                            for f in ("mean", "low", "high", "n"):
+                                row[f"{k}_{f}"] = st.get(f)
+                row["log"] = e.get("log")
+                rows.append(row)
+    return rows
+
+
+def write_table_files(out: Path, tdef: TableDef, table_json: dict[str, Any]) -> dict[str, str]:
+    """``tables/table_NN.json`` and ``.csv``; returns their paths relative to ``out``."""
+    stem = out / "tables" / f"table_{tdef.number:02d}"
+    write_json(stem.with_suffix(".json"), table_json)
+    rows = csv_rows(tdef, table_json)
+    buf = io.StringIO()
+    fields = list(dict.fromkeys(k for r in rows for k in r))
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)) for k, v in r.items()})
+    stem.with_suffix(".csv").write_text(buf.getvalue())
+    return {"json": os.path.relpath(stem.with_suffix(".json"), out), "csv": os.path.relpath(stem.with_suffix(".csv"), out)}
+
+
+# --- REPORT.md --------------------------------------------------------------------------------
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None or not math.isfinite(x) else f"{100 * x:.1f}%"
+
+
+def _claim_numbers(j: dict[str, Any]) -> str:
+    if not j["comparisons"]:
+        return j["why"]
+    parts = []
+    for c in j["comparisons"]:
+        name = f"{c['table']} {'Ts' if c['index'] == 'settling_time' else 'OS'} {c['a']}/{c['b']}"
+        tables_pct = _pct(c.get("paper_ratio_tables"))
+        paper = (f"paper {c['paper_pct_text']:g}% (its tables: {tables_pct})" if c["paper_pct_text"] is not None
+                 else f"paper's tables {tables_pct}")
+        r = c["ratio"]
+        if r is not None and math.isfinite(r):
+            ours = _pct(r)
+        elif r is not None and math.isinf(r):
+            ours = f"∞ ({c['why'].split(': ', 1)[-1]})"
+        else:  # no ratio: say why (a run fell, did not settle, could not be made)
+            ours = f"— ({c['why'].split(': ', 1)[-1]})"
+        parts.append(f"{name}: {paper}, ours {ours}")
+    return "; ".join(parts)
+
+
+def _claims_section(claims: dict[str, list[dict[str, Any]]], primary: bool) -> list[str]:
+    key_t, key_p = ("tuned_primary", "paper_primary") if primary else ("tuned_other", "paper_other")
+    if not claims.get(key_t):
+        return ["(no claim of the paper rests on these tables alone)"]
+    lines = [
+        "| claim | table | paper says | verdict (tuned gains) | verdict (paper's gains) |",
+        "|---|---|---|---|---|",
+    ]
+    by_id_p = {j["id"]: j for j in claims[key_p]}
+    for j in claims[key_t]:
+        p = by_id_p[j["id"]]
+        lines.append(f"| {j['id']} | {', '.join(j['tables'])} ({j['configuration']}) | {j['text']} | "
+                     f"**{j['verdict']}** | **{p['verdict']}** |")
+    lines.append("")
+    for j in claims[key_t]:
+        p = by_id_p[j["id"]]
+        lines.append(f"- **{j['id']}** — {j['text']}")
+        for label, v in (("tuned gains", j), ("paper's gains", p)):
+            numbers = _claim_numbers(v)
+            # The numbers already say why a comparison is missing; name what refutes a claim.
+            why = f" Why: {v['why']}." if v["verdict"] == "does not hold" and v["why"] != numbers else ""
+            lines.append(f"  - {label}: **{v['verdict']}**. {numbers}.{why}")
+    return lines
+
+
+def _fmt_ev(ev: list[list[float]]) -> str:
+    return ", ".join(f"{re:.4g}{im:+.4g}j" if abs(im) > 0 else f"{re:.4g}" for re, im in ev)
+
+
+def _errata_section(e: dict[str, Any] | None) -> list[str]:
+    if e is None:
+        return ["(the errata could not be computed)"]
+    if "error" in e:
+        return [f"(the errata could not be computed: {e['error']})"]
+    lines = []
+    lag = e["lagrangian_equilibrium"]
+    lines.append(f"1. {lag['finding']} A[1,0] of (1) = {lag['A10']:.6g} 1/s² (hanging model: "
+                 f"{lag['A10_expected_hanging']:.6g}); eigenvalues {_fmt_ev(lag['eigenvalues'])}.")
+    pa = e["printed_A"]
+    lines.append(f"2. {pa['finding']} Printed {pa['A10_printed']:.6g}, derived {pa['A10_derived']:.6g} "
+                 f"(ratio {pa['ratio_derived_over_printed']:.6g}).")
+    e6 = e["equation_6"]
+    lines.append(f"3. {e6['finding']} max |(6) − (1)| = {e6['max_abs_eq6_minus_eq1']:.4g}; after removing the "
+                 f"extra terms {e6['max_abs_difference_minus_extra_terms']:.2g} ({'; '.join(e6['extra_terms'])}).")
+    k = e["reported_K"]
+    kr = ", ".join(f"{v:.4f}" for v in k["K_reported"])
+    kh = ", ".join(f"{v:.4f}" for v in k["K_lqr_hanging"])
+    ku = ", ".join(f"{v:.4f}" for v in k["K_lqr_upright"])
+    verdicts = "; ".join(f"{n}: {v}" for n, v in k["closed_loop_verdicts"].items())
+    lines.append(f"4. {k['finding']} Reported K = [{kr}]; LQR of the hanging model [{kh}]; of the upright "
+                 f"model [{ku}]. A − B K_reported: {verdicts}.")
+    ap = e["angle_pid_gain"]
+    lines.append(f"5. {ap['finding']} Kp = {ap['kp_angle']} N/rad < (M+m) g = {ap['required_minimum_(M+m)g']:.4g} N/rad.")
+    px = e["position_pid_alone"]
+    cl = "; ".join(f"{c}: Table II gains {v['verdict']}, stable in sweep {v['stable_in_random_sweep']}/2000"
+                   for c, v in px["closed_loop"].items())
+    lines.append(f"6. {px['finding']} {cl}.")
+    return lines
+
+
+def _rel(path: str | None, out: Path) -> str | None:
+    return None if path is None else os.path.relpath(path, out)
+
+
+def write_report(out: Path, doc: dict[str, Any]) -> Path:
+    """REPORT.md in ``out`` from the results document ``doc`` (what results.json holds)."""
+    meta = doc["meta"]
+    tables = doc["tables"]
+    lines: list[str] = [
+        '# Reproduction of "Hybrid Fuzzy Control of Nonlinear Inverted Pendulum System" on MuJoCo',
+        "",
+        f"Made by `{meta['command']}`{' (quick: short horizons, one seed — not the paper protocol)' if meta['quick'] else ''}: "
+        f"{meta['runs']} distinct runs on {meta['jobs']} processes in {meta['wall_s']:.1f} s. "
+        f"Horizons: {', '.join(f'{k} {v:g} s' for k, v in meta['horizons'].items())}; "
+        f"noise seeds 0..{meta['seeds'] - 1} (K = {meta['seeds']}) for the disturbance tables. "
+        f"All numbers: [results.json](results.json); per table: [tables/](tables/).",
+        "",
+        "## Protocol",
+        "",
+        "- **Configurations** (design.md). The same MJCF runs with the pendulum `upright` or `hanging`; each "
+        "section is judged where its protocol makes physical sense, and the other configuration is reported "
+        "in [a section of its own](#the-other-configuration).",
+    ]
+    for section, (conf, why) in SECTION_CONFIGURATION.items():
+        lines.append(f"  - Section {section} runs on **{conf}**: {why}")
+    lines += [
+        "- **Gain sets.** `paper`: the paper's numbers verbatim (Tables II-III, its K); `tuned`: the testbed's "
+        f"own tuning, the same cost and budget for every controller (`ipmj/tuned_gains.json`: {meta['tuned_gains']}). "
+        "Claims are judged with the tuned gains on the primary configuration (the fair comparison); the "
+        "verdict with the paper's gains is given beside it.",
+        "- **Indices** (`ipmj.evaluation`): settling time in a 2% band (steps: of the step, final value the "
+        "last sample; the pendulum angle, regulated to 0: of its largest excursion), percent overshoot, "
+        "steady-state error (reference − output, mean of the last 5% of the record). A run that fell shows "
+        "`fell at t s`, one that never entered its band `not settled`, one that could not be made `error: ...`.",
+        f"- **Noise.** The paper shows one realisation; the tables give seed 0 and, beside it, the mean and a "
+        f"95% Student-t interval over seeds 0..{meta['seeds'] - 1} of the runs that have the index "
+        "(runs that fell are counted in `fell of K`, never averaged). Claims use seed 0.",
+        "",
+        "## Claims",
+        "",
+    ]
+    lines += _claims_section(doc["claims"], primary=True)
+    lines += ["", "## Tables (primary configuration)", ""]
+    for tid, tj in tables.items():
+        tdef = TABLES[tid]
+        conf = tdef.primary_configuration
+        lines += [f"### Table {tid}: {tdef.title} ({tdef.section}, {conf})", "",
+                  f"Measured: {tdef.measure} ({tdef.unit}); reference: {tdef.reference['text']}; condition "
+                  f"`{tdef.condition}`; the paper's {tdef.paper_figure}; printed caption: "
+                  f"\"{tdef.caption_as_printed}\". Files: [{tj['files']['csv']}]({tj['files']['csv']}), "
+                  f"[{tj['files']['json']}]({tj['files']['json']}).", ""]
+        lines.append(markdown_table(tdef, tj["results"][conf]))
+        if tj.get("figure"):
+            lines += ["", f"![Table {tid}]({tj['figure']})"]
+        lines.append("")
+    if doc.get("summary_figures"):
+        lines += ["## Summary figures", "",
+                  "Settling time and overshoot per condition and controller (the paper's Figs. 13-16 and 23-26): "
+                  "the paper's reported values, ours with the tuned gains, ours with the paper's gains "
+                  "(bars missing where a run fell, did not settle or could not be made; the reason is written "
+                  "in their place).", ""]
+        for name, path in doc["summary_figures"].items():
+            lines += [f"### {SUMMARIES[name]['title']}", "", f"![{name}]({path})", ""]
+    lines += ["## Errata of the paper's equations (computed by `ipmj.assessment.errata`)", ""]
+    lines += _errata_section(doc.get("errata"))
+    lines += ["", "## The other configuration", "",
+              "Each table on the configuration it is not judged on (VI.A upright, VI.B hanging), with both gain sets.",
+              ""]
+    for tid, tj in tables.items():
+        tdef = TABLES[tid]
+        conf = other_configuration(tdef.primary_configuration)
+        lines += [f"### Table {tid} on {conf}", "", markdown_table(tdef, tj["results"][conf])]
+        if tj.get("figure_other"):
+            lines += ["", f"![Table {tid}, {conf}]({tj['figure_other']})"]
+        lines.append("")
+    lines += ["### Claims on the other configuration", ""]
+    lines += _claims_section(doc["claims"], primary=False)
+    if doc.get("videos"):
+        lines += ["", "## Videos", ""] + [f"- [{Path(v).name}]({v})" for v in doc["videos"]]
+    if doc.get("logs_dir"):
+        lines += ["", f"Every run's MCAP log is in [{doc['logs_dir']}/]({doc['logs_dir']}/) (`ipmj log`, Foxglove)."]
+    path = out / "REPORT.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path

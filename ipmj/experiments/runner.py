@@ -1,0 +1,322 @@
+"""Run many scenarios, once each, in a pool of processes; hand back small results.
+
+A job is one ``Scenario`` and the signals to measure on it. The worker simulates it, computes
+the indices (``ipmj.evaluation``), writes the run's MCAP log if asked (and if ``ipmj.log`` is
+there), and returns a JSON-friendly dict with the indices, the status and, where asked, a
+decimated trajectory for the figures: the parent never receives a whole ``Run``.
+
+A scenario that cannot be built (no tuned gains yet, a bad gain set) is a result with status
+``error`` and a reason, never an exception in the parent.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import multiprocessing
+import os
+import queue
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ipmj.scenario import Scenario
+
+__all__ = ["Job", "run_key", "key_text", "run_job", "Executor", "run_jobs", "DECIMATE", "short_reason"]
+
+#: A unit of work for the pool: a picklable module-level function and its one argument.
+Task = tuple[Callable[[Any], Any], Any]
+
+#: Keep every DECIMATE-th control tick (1 kHz -> 50 Hz) in the trajectories sent back.
+DECIMATE = 20
+#: Signals of the trajectories sent back (paper-order state names and the reference).
+TRAJECTORY_SIGNALS = ("theta", "x", "x_dot", "reference")
+
+
+def run_key(s: Scenario) -> tuple[str, str, str, str, str, int]:
+    """(task, condition, configuration, gains, controller, seed): one run serves every table
+    with that key (the duration is the same for the whole reproduction)."""
+    return (s.task, s.condition, s.configuration, s.gains, s.controller, s.seed)
+
+
+def key_text(key: tuple) -> str:
+    """``task/condition/configuration/gains/controller/seed``: the key as one string (JSON)."""
+    return "/".join(str(k) for k in key)
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """One scenario to run.
+
+    Attributes:
+        scenario: what to simulate.
+        measures: keys of ``ipmj.evaluation.MEASURES`` to compute.
+        trajectory: whether to send back a decimated trajectory (for figures).
+        log_dir: folder for the MCAP log; None: no log.
+        video_dir: folder for an mp4 of the run (``ipmj.render.render_video``); None: none.
+    """
+
+    scenario: Scenario
+    measures: tuple[str, ...]
+    trajectory: bool = False
+    log_dir: str | None = None
+    video_dir: str | None = None
+
+    @property
+    def cost(self) -> float:
+        """A rough relative cost, to start the long jobs first (hybrid loops cost most)."""
+        cost = self.scenario.horizon * (3.0 if self.scenario.controller == "hybrid" else 1.0)
+        return cost + (20.0 * self.scenario.horizon if self.video_dir else 0.0)
+
+
+def short_reason(reason: str) -> str:
+    """A table-sized form of an error reason (the full one stays in results.json)."""
+    if reason.startswith("no tuned gains"):
+        return "no tuned gains"
+    first = reason.strip().splitlines()[0] if reason.strip() else "error"
+    return first if len(first) <= 60 else first[:57] + "..."
+
+
+def _log_name(s: Scenario) -> str:
+    return f"{s.task}_{s.condition}_{s.configuration}_{s.gains}_{s.controller}_s{s.seed}.mcap"
+
+
+def _decimated(run: Any) -> dict[str, list[float]]:
+    n = len(run.time)
+    idx = np.arange(0, n, DECIMATE)
+    if n and idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)  # keep the last sample: where a fallen run ended
+    out = {"t": run.time[idx].tolist()}
+    for name in TRAJECTORY_SIGNALS:
+        out[name] = run.signal(name)[idx].tolist()
+    return out
+
+
+#: Per worker process: one plant per configuration, reused (``run_scenario`` edits its
+#: parameters in place and resets its data; a reused plant gives bit-identical runs,
+#: ``tests/test_experiments.py`` checks it), and the MJCF text per parameter set. Building
+#: either from XML costs ~50 ms, as much as a 6 s run of a PID.
+_PLANTS: dict[str, Any] = {}
+_XML: dict[Any, str] = {}
+
+
+def _plant(configuration: str) -> Any:
+    if configuration not in _PLANTS:
+        from ipmj.params import TABLE_I
+        from ipmj.plant import CartPolePlant
+
+        _PLANTS[configuration] = CartPolePlant(TABLE_I, configuration=configuration)
+    return _PLANTS[configuration]
+
+
+def _write_log(run: Any, log_dir: str, scenario: Scenario) -> str | None:
+    try:
+        from ipmj import log
+    except ImportError:  # the logging module is optional for the reproduction
+        return None
+    from ipmj.params import CartPoleParams
+
+    src = run.model_xml_source
+    if isinstance(src, CartPoleParams):  # the run builds its MJCF lazily: share it between runs
+        if src not in _XML:
+            _XML[src] = run.model_xml
+        run.model_xml_source = _XML[src]
+    path = Path(log_dir) / _log_name(scenario)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    log.write(run, path)
+    return str(path)
+
+
+def run_job(job: Job, *, reuse_plant: bool = True) -> dict[str, Any]:
+    """Simulate ``job`` and return its small result (runs in a worker process).
+
+    Returns ``{"key", "scenario", "status", "reason", "end_time", "horizon", "measures":
+    {measure: indices | None}, "trajectory": {...} | None, "log": path | None, "wall_s"}``.
+    """
+    from ipmj.evaluation import evaluate
+    from ipmj.references import task as get_task
+    from ipmj.scenario import run_scenario
+
+    s = job.scenario
+    t0 = time.perf_counter()
+    out: dict[str, Any] = {
+        "key": key_text(run_key(s)), "scenario": s.as_dict(), "horizon": s.horizon,
+        "measures": {m: None for m in job.measures}, "trajectory": None, "log": None,
+    }
+    try:
+        run = run_scenario(s, plant=_plant(s.configuration) if reuse_plant else None)
+    except Exception as exc:  # a scenario that cannot be built is a result, not a crash
+        out.update(status="error", reason=f"{exc}", end_time=0.0, wall_s=time.perf_counter() - t0)
+        return out
+    t = get_task(s.task)
+    try:
+        for m in job.measures:
+            out["measures"][m] = evaluate(run, t, m)["indices"]
+    except Exception as exc:  # an index that cannot be computed: the run is reported, not the crash
+        out.update(status="error", reason=f"indices failed: {type(exc).__name__}: {exc}",
+                   end_time=float(run.end_time), wall_s=time.perf_counter() - t0)
+        out["measures"] = {m: None for m in job.measures}
+        return out
+    out.update(status=run.status, reason=run.reason, end_time=float(run.end_time))
+    if job.trajectory:
+        out["trajectory"] = _decimated(run)
+    if job.log_dir is not None:
+        try:
+            out["log"] = _write_log(run, job.log_dir, s)
+        except (OSError, ValueError, TypeError) as exc:
+            out["log_error"] = str(exc)
+    if job.video_dir is not None:
+        _video(run, job.video_dir, s, out)
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def _video(run: Any, video_dir: str, scenario: Scenario, out: dict[str, Any]) -> None:
+    """Hand the run to ``ipmj.render`` (if it is there); failures are noted, not raised."""
+    try:
+        from ipmj import render
+    except ImportError:
+        out["video_error"] = "ipmj.render is not installed"
+        return
+    path = Path(video_dir) / (_log_name(scenario)[: -len(".mcap")] + ".mp4")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        render.render_video(run, path)
+        out["video"] = str(path)
+    except Exception as exc:  # no GL, no ffmpeg...: the reproduction goes on without the video
+        out["video_error"] = f"{type(exc).__name__}: {exc}"
+
+
+#: Set in the workers' environment (they read it at start-up): headless figures, and one BLAS
+#: thread each, since N workers already use the N cores.
+_WORKER_ENV = {"MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+class Executor:
+    """A spawn pool of ``jobs`` processes, or the calling process itself when ``jobs`` is 1.
+
+    ``spawn`` rather than ``fork``: MuJoCo's control callback is process-wide state, and a
+    forked child of a parent holding a plant would inherit it.
+    """
+
+    def __init__(self, jobs: int) -> None:
+        if jobs < 1:
+            raise ValueError(f"jobs must be at least 1, got {jobs}")
+        self.jobs = jobs
+        self._pool = None
+        if jobs > 1:
+            saved = {k: os.environ.get(k) for k in _WORKER_ENV}
+            os.environ.update({k: v for k, v in _WORKER_ENV.items() if saved[k] is None})
+            try:
+                self._pool = multiprocessing.get_context("spawn").Pool(jobs)
+            finally:  # the parent's own environment is left as it was
+                for k, v in saved.items():
+                    if v is None:
+                        os.environ.pop(k, None)
+
+    def imap(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
+        """Results of ``fn`` over ``items``, in completion order."""
+        if self._pool is None:
+            return map(fn, items)
+        return self._pool.imap_unordered(fn, items, chunksize=1)
+
+    def run_dynamic(
+        self,
+        tasks: Iterable[Task],
+        then: Callable[[Callable[[Any], Any], Any], Iterable[Task]],
+        *,
+        urgent: Iterable[Task] = (),
+    ) -> None:
+        """Run ``tasks`` (``(fn, arg)`` pairs); each result goes to ``then(fn, result)``, which
+        may return follow-up tasks: those (and ``urgent``) run before the remaining ``tasks``.
+
+        The pool is fed a few tasks at a time (not all at once as ``imap`` does), so that a
+        follow-up (a figure, once its runs are in) overlaps the runs still to come.
+        """
+        first: collections.deque[Task] = collections.deque(urgent)
+        rest: collections.deque[Task] = collections.deque(tasks)
+        if self._pool is None:
+            while first or rest:
+                fn, arg = (first or rest).popleft()
+                first.extend(then(fn, fn(arg)))
+            return
+        done: queue.SimpleQueue = queue.SimpleQueue()
+        inflight = 0
+        while first or rest or inflight:
+            while (first or rest) and inflight < self.jobs + 1:  # one queued: no worker idles
+                fn, arg = (first or rest).popleft()
+                self._pool.apply_async(fn, (arg,), callback=lambda r, fn=fn: done.put((fn, r, None)),
+                                       error_callback=lambda e, fn=fn: done.put((fn, None, e)))
+                inflight += 1
+            fn, r, err = done.get()
+            inflight -= 1
+            if err is not None:
+                raise err
+            first.extend(then(fn, r))
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self) -> "Executor":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if exc[0] is not None and self._pool is not None:
+            self._pool.terminate()
+        self.close()
+
+
+def run_jobs(
+    jobs: Iterable[Job],
+    executor: Executor,
+    *,
+    progress: bool = True,
+    description: str = "runs",
+    urgent: Iterable[Task] = (),
+    on_result: Callable[[Callable[[Any], Any], Any], Iterable[Task]] | None = None,
+) -> dict[tuple, dict[str, Any]]:
+    """Run each distinct job once; results keyed by ``run_key``.
+
+    Jobs with the same key are merged (measures united, trajectory if any asks for one).
+    ``urgent`` tasks run first; ``on_result(fn, result)`` sees every result (runs' and other
+    tasks') and may return follow-up tasks, run as soon as a worker is free.
+    """
+    merged: dict[tuple, Job] = {}
+    for j in jobs:
+        k = run_key(j.scenario)
+        if k in merged:
+            old = merged[k]
+            if old.scenario != j.scenario:
+                raise ValueError(f"two jobs with key {key_text(k)} differ: {old.scenario} / {j.scenario}")
+            measures = tuple(dict.fromkeys(old.measures + j.measures))
+            merged[k] = dataclasses.replace(old, measures=measures, trajectory=old.trajectory or j.trajectory,
+                                            video_dir=old.video_dir or j.video_dir)
+        else:
+            merged[k] = j
+    ordered = sorted(merged.values(), key=lambda j: -j.cost)
+    from tqdm import tqdm
+
+    results: dict[tuple, dict[str, Any]] = {}
+    urgent = list(urgent)
+    with tqdm(total=len(ordered) + len(urgent), desc=description, unit="task", file=sys.stderr,
+              disable=not progress, dynamic_ncols=True) as bar:
+
+        def then(fn: Callable[[Any], Any], r: Any) -> list[Task]:
+            if fn is run_job:
+                results[run_key(Scenario.from_dict(r["scenario"]))] = r
+            more = list(on_result(fn, r)) if on_result is not None else []
+            if more:
+                bar.total += len(more)
+                bar.refresh()
+            bar.update(1)
+            return more
+
+        executor.run_dynamic([(run_job, j) for j in ordered], then, urgent=urgent)
+    return results

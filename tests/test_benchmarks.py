@@ -1,0 +1,36 @@
+"""The benchmark scripts run and print their ratios (no timing is asserted: the machine is shared)."""
+
+import importlib.util
+import pathlib
+
+import pytest
+
+BENCH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_closed_loop_benchmark_prints_ratio(capsys):
+    result = load("bench_closed_loop").main(["--steps", "500", "--repeats", "1"])
+    out = capsys.readouterr().out
+    assert "ratio closed/bare:" in out
+    assert result["ratio"] > 0
+
+
+def test_logging_benchmark_prints_ratio(capsys):
+    assert load("bench_logging").main(["--repeats", "1", "--duration", "0.5"]) == 0
+    assert "ratio" in capsys.readouterr().out
+
+
+def test_fuzzy_benchmark_prints_speed_up(capsys, monkeypatch):
+    module = load("bench_fuzzy")
+    monkeypatch.setattr(module, "SKFUZZY_CALLS", 3)
+    monkeypatch.setattr(module, "COMPILED_CALLS", 500)
+    module.main()
+    out = capsys.readouterr().out.lower()
+    assert "speed-up" in out or "ratio" in out

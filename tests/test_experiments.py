@@ -1,0 +1,236 @@
+"""The paper's protocol: ``ipmj reproduce``, the per-table scripts, the report's contents.
+
+One quick reproduction (short horizons, one seed) is shared by the tests of this module.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ipmj.experiments import analysis
+from ipmj.experiments.runner import Executor, Job, key_text, run_job, run_jobs, run_key
+from ipmj.experiments.tables import CLAIMS, CONFIGURATIONS, CONTROLLERS, GAINS, TABLES, paper_data, table
+from ipmj.scenario import Scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_TABLES = Path(__file__).resolve().parents[2] / "shared" / "paper" / "tables.json"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+STATUS_TEXT = re.compile(r"^(not settled|(fell|diverged) at \d+\.\d+ s|error: .+)$")
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory) -> tuple[Path, dict]:
+    """``ipmj reproduce --quick`` once, in a temporary folder: (folder, results.json)."""
+    from ipmj.cli import main
+
+    out = tmp_path_factory.mktemp("reproduction")
+    assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0
+    return out, json.loads((out / "results.json").read_text())
+
+
+def test_every_table_has_three_controllers_with_numbers_or_a_status(quick):
+    out, doc = quick
+    assert list(doc["tables"]) == list(TABLES)
+    report = (out / "REPORT.md").read_text()
+    for tid, tj in doc["tables"].items():
+        assert f"### Table {tid}:" in report and f"### Table {tid} on " in report
+        assert (out / tj["files"]["csv"]).is_file() and (out / tj["files"]["json"]).is_file()
+        for conf in CONFIGURATIONS:
+            for gains in GAINS:
+                cells = tj["results"][conf][gains]["controllers"]
+                assert list(cells) == list(CONTROLLERS)
+                for c, e in cells.items():
+                    ts = e["ours"]["settling_time"]
+                    if ts is None:
+                        assert STATUS_TEXT.match(e["text"]["settling_time"]), (tid, conf, gains, c, e["text"])
+                    else:
+                        assert e["status"] == "completed" and ts > 0
+                        assert e["text"]["settling_time"] == f"{ts:.4f}"
+                    if e["status"] != "completed":  # a failed run carries no numbers at all
+                        assert all(v is None for v in e["ours"].values())
+                    if TABLES[tid].noisy:
+                        assert e["seeds"]["k"] == 1
+
+
+def test_every_claim_has_a_verdict(quick):
+    out, doc = quick
+    ids = [c.id for c in CLAIMS]
+    assert {c["id"] for c in paper_data()["claims"]} == set(ids)
+    for which in ("tuned_primary", "paper_primary", "tuned_other", "paper_other"):
+        got = doc["claims"][which]
+        assert [j["id"] for j in got] == ids
+        for j in got:
+            assert j["verdict"] in analysis.VERDICTS
+            assert j["why"]
+    report = (out / "REPORT.md").read_text()
+    for cid in ids:
+        assert f"**{cid}**" in report
+
+
+def test_figures_are_pngs_and_report_links_resolve(quick):
+    import matplotlib.image
+
+    out, doc = quick
+    figures = sorted((out / "figures").glob("*.png"))
+    assert len(figures) == 2 * len(TABLES) + 4  # both configurations per table, four summaries
+    for f in figures:
+        assert f.read_bytes()[:8] == PNG_SIGNATURE, f
+        img = matplotlib.image.imread(f)
+        assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100
+    report = (out / "REPORT.md").read_text()
+    links = re.findall(r"\]\(([^)#\s]+)\)", report)
+    assert any(link.startswith("figures/") for link in links)
+    for link in links:
+        assert (out / link).exists(), link
+    for tj in doc["tables"].values():
+        assert (out / tj["figure"]).is_file()
+
+
+def _check_paper_numbers(doc: dict, reference: dict) -> None:
+    for tid, tj in doc["tables"].items():
+        expected = {c: reference["tables"][tid][c] for c in CONTROLLERS}
+        assert tj["paper"] == expected, tid
+        for conf in CONFIGURATIONS:
+            for gains in GAINS:
+                for c, e in tj["results"][conf][gains]["controllers"].items():
+                    assert e["paper"] == expected[c], (tid, conf, gains, c)
+
+
+def test_paper_numbers_equal_the_package_copy(quick):
+    out, doc = quick
+    _check_paper_numbers(doc, paper_data())
+    per_table = json.loads((out / "tables" / "table_08.json").read_text())
+    assert per_table["paper"]["lqr"]["sse"] == "not stable"
+    assert per_table["paper"] == {c: paper_data()["tables"]["VIII"][c] for c in CONTROLLERS}
+
+
+@pytest.mark.skipif(not SHARED_TABLES.is_file(), reason=f"{SHARED_TABLES} (the shared transcription) does not exist")
+def test_paper_numbers_equal_the_shared_transcription(quick):
+    _out, doc = quick
+    shared = json.loads(SHARED_TABLES.read_text())
+    _check_paper_numbers(doc, shared)
+    assert shared == paper_data()
+
+
+def _small_jobs() -> list[Job]:
+    return [Job(Scenario(c, "position", "disturbance", "hanging", "paper", seed, duration=6.0), ("cart position",))
+            for c in ("hybrid", "pid") for seed in (0, 1)]
+
+
+def test_same_seeds_same_numbers(quick):
+    _out, doc = quick
+    with Executor(1) as ex:
+        first = run_jobs(_small_jobs(), ex, progress=False)
+        second = run_jobs(_small_jobs(), ex, progress=False)
+    strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}  # noqa: E731
+    assert {k: strip(v) for k, v in first.items()} == {k: strip(v) for k, v in second.items()}
+    # The same runs inside the pool of the reproduction (a reused plant per worker): identical.
+    pooled = {r["key"]: r for r in doc["runs"]}
+    k0 = key_text(run_key(_small_jobs()[0].scenario))
+    assert first[run_key(_small_jobs()[0].scenario)]["measures"] == pooled[k0]["measures"]
+    # A different noise seed is a different realisation.
+    a, b = (first[run_key(j.scenario)] for j in _small_jobs()[:2])
+    assert a["measures"] != b["measures"]
+
+
+def test_missing_tuned_gains_is_a_status_not_a_crash(monkeypatch):
+    import ipmj.scenario
+
+    monkeypatch.setattr(ipmj.scenario, "tuned_gains", lambda: {"gains": {}})
+    r = run_job(Job(Scenario("pid", "position", duration=0.5, configuration="hanging"), ("cart position",)),
+                reuse_plant=False)
+    assert r["status"] == "error" and analysis.status_text(r) == "error: no tuned gains"
+    e = analysis.cell(TABLES["IV"], "pid", r)
+    assert e["text"]["settling_time"] == "error: no tuned gains" and e["ours"]["settling_time"] is None
+
+
+def _cell(status: str, ts: float | None = None, os_: float | None = None, end: float = 1.0) -> dict:
+    r = {"status": status, "reason": "no tuned gains ..." if status == "error" else "", "end_time": end,
+         "measures": {"cart position": None if status != "completed" else
+                      {"settling_time": ts, "overshoot_pct": os_, "steady_state_error": 0.0}}}
+    return r
+
+
+def _judge(claim_id: str, tid: str, **runs: dict) -> dict:
+    claim = next(c for c in CLAIMS if c.id == claim_id)
+    cells = {c: analysis.cell(TABLES[tid], c, r) for c, r in runs.items()}
+    return analysis.judge_claim(claim, {tid: {"controllers": cells}})
+
+
+def test_claim_logic():
+    ok = dict(hybrid=_cell("completed", 5.0, 1.0), lqr=_cell("completed", 10.0, 3.0), pid=_cell("completed", 8.0, 9.0))
+    assert _judge("A-nominal-settling", "IV", **ok)["verdict"] == "holds"
+    slow = dict(ok, hybrid=_cell("completed", 9.0, 1.0))
+    assert _judge("A-nominal-settling", "IV", **slow)["verdict"] == "does not hold"
+    fell = dict(ok, hybrid=_cell("fell", end=0.53))
+    j = _judge("A-nominal-settling", "IV", **fell)
+    assert j["verdict"] == "does not hold" and "fell at 0.53 s" in j["why"]
+    others_fell = dict(ok, pid=_cell("fell"), lqr=_cell("completed", None, 3.0))
+    assert _judge("A-nominal-settling", "IV", **others_fell)["verdict"] == "not comparable"
+    assert _judge("A-nominal-overshoot", "IV", **others_fell)["verdict"] == "not comparable"
+    assert _judge("A-mass-variation", "VIII", **dict(ok, lqr=_cell("fell")))["verdict"] == "holds"
+    assert _judge("A-mass-variation", "VIII", **ok)["verdict"] == "does not hold"
+    assert _judge("A-mass-variation", "VIII", **dict(ok, hybrid=_cell("error")))["verdict"] == "not comparable"
+
+
+def test_t_interval():
+    mean, lo, hi = analysis.t_interval([1.0, 2.0, 3.0])
+    assert mean == 2.0 and lo == pytest.approx(2.0 - 4.302652729911275 / 3 ** 0.5) and hi == pytest.approx(4 - lo)
+    assert analysis.t_interval([]) is None
+
+
+def test_table_lookup_and_shared_runs():
+    assert table("4") is table("iv") is table("04") is TABLES["IV"]
+    with pytest.raises(ValueError, match="table must be one of"):
+        table("XVI")
+    groups = {t.run_group for t in TABLES.values() if t.section == "VI.B"}
+    assert len(groups) == 3  # X-XV: three simulations serve six tables
+    assert {t.primary_configuration for t in TABLES.values() if t.section == "VI.A"} == {"hanging"}
+    assert {t.primary_configuration for t in TABLES.values() if t.section == "VI.B"} == {"upright"}
+
+
+def _script(n: int) -> Path:
+    return ROOT / "experiments" / f"table_{n:02d}.py"
+
+
+def test_every_script_parses_help(capsys):
+    for t in TABLES.values():
+        spec = importlib.util.spec_from_file_location(f"table_{t.number:02d}", _script(t.number))
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        with pytest.raises(SystemExit) as exc:
+            mod.main(["--help"])
+        assert exc.value.code == 0
+        assert f"Table {t.id} of the paper" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("number", [4, 11])
+def test_script_runs_its_table_alone(number, tmp_path):
+    t = table(str(number))
+    proc = subprocess.run([sys.executable, str(_script(number)), "--quick", "--out", str(tmp_path), "--jobs", "1",
+                           "--no-progress", "--no-logs"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert f"Table {t.id} ({t.section})" in proc.stdout
+    assert f"{t.primary_configuration} configuration (primary)" in proc.stdout
+    for c in CONTROLLERS:
+        assert f"| tuned | {c} |" in proc.stdout and f"| paper | {c} |" in proc.stdout
+    assert f"{t.paper['hybrid']['settling_s']:.4f}" in proc.stdout  # the paper's value beside ours
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert list(doc["tables"]) == [t.id]
+    assert doc["meta"]["runs"] == len(CONTROLLERS) * len(GAINS) * len(CONFIGURATIONS)
+
+
+def test_bad_options_exit_with_one_line(tmp_path):
+    from ipmj.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "--jobs", "0"])
+    assert exc.value.code == 2
+    assert main(["reproduce", "--tables", "IV,XX", "--out", str(tmp_path)]) == 2

@@ -1,0 +1,95 @@
+"""The paper and tuned gain sets on MuJoCo runs (issue 4, done-when 1, 2 and 7)."""
+
+import json
+
+import pytest
+
+from ipmj.cli import main
+from ipmj.controllers.factory import FAMILIES
+from ipmj.evaluation import evaluate
+from ipmj.references import TASKS
+from ipmj.scenario import Scenario, run_scenario
+
+CONFIGS = ("upright", "hanging")
+
+
+def measure_of(task):
+    return "cart velocity" if TASKS[task].output == "velocity" else "cart position"
+
+
+@pytest.mark.parametrize("configuration", CONFIGS)
+@pytest.mark.parametrize("task", tuple(TASKS))
+@pytest.mark.parametrize("family", FAMILIES)
+def test_tuned_gains_do_the_task(family, task, configuration):
+    run = run_scenario(Scenario(controller=family, task=task, configuration=configuration, gains="tuned"))
+    assert run.status == "completed", run.reason
+    result = evaluate(run, TASKS[task], measure_of(task))["indices"]
+    assert result["settling_time"] is not None, "the tracked output did not settle in the 2% band"
+    assert result["settling_time"] < TASKS[task].duration
+    if configuration == "upright":
+        # The pendulum stays up the whole run and ends near upright.
+        assert abs(run.state[:, 0]).max() < 0.5
+        assert abs(run.state[-1, 0]) < 0.01
+    if task != "velocity":
+        assert abs(run.state[-1, 2] - 0.3) < 0.01  # the cart reaches 0.3 m
+
+
+#: What the paper's own gains do (asserted, so that a change of behaviour is noticed):
+#: upright, every loop set of the paper falls (its VI.A loops have no angle channel, Table
+#: III's angle gain is below (M+m) g, and the reported K does not hold the upright model);
+#: hanging, LQR's reported K settles, Table II's position PID (ki = 16 against kp = 0.6)
+#: oscillates without settling, Table III's loops let the cart run off the track.
+PAPER_OUTCOME = {
+    ("lqr", "hanging", "position"): "settles",
+    ("lqr", "hanging", "velocity"): "settles",
+    ("lqr", "hanging", "balance"): "settles",
+    ("pid", "hanging", "position"): "does not settle",
+    ("pid", "hanging", "balance"): "fell",
+}
+
+
+@pytest.mark.parametrize("configuration", CONFIGS)
+@pytest.mark.parametrize("task", tuple(TASKS))
+@pytest.mark.parametrize("family", ("hybrid", "lqr", "pid"))
+def test_paper_gains_run_verbatim(family, task, configuration):
+    run = run_scenario(Scenario(controller=family, task=task, configuration=configuration, gains="paper"))
+    assert run.metadata["gains"]["family"] == family
+    if configuration == "upright":
+        assert run.status == "fell" and "pendulum angle" in run.reason
+        assert run.end_time < 2.0
+        return
+    expected = PAPER_OUTCOME.get((family, configuration, task))
+    if expected is None:
+        assert run.status in ("completed", "fell")
+        return
+    if expected == "fell":
+        assert run.status == "fell" and run.reason
+        return
+    assert run.status == "completed"
+    settling = evaluate(run, TASKS[task], measure_of(task))["indices"]["settling_time"]
+    assert (settling is not None) == (expected == "settles")
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("gains", ("paper", "tuned"))
+def test_cli_run_accepts_every_controller_and_gain_set(family, gains, tmp_path, capsys):
+    code = main(["run", "--controller", family, "--gains", gains, "--task", "balance",
+                 "--configuration", "hanging", "--duration", "1", "--out", str(tmp_path)])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert f"{family} ({gains} gains), task balance" in out
+    (result_file,) = tmp_path.glob("*.json")
+    data = json.loads(result_file.read_text())
+    assert data["scenario"]["controller"] == family and data["scenario"]["gains"] == gains
+    assert data["status"] in ("completed", "fell")
+    assert (tmp_path / result_file.name.replace(".json", ".mcap")).is_file()
+
+
+def test_cli_run_bad_options_exit_with_one_line(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["run", "--controller", "mpc"])
+    assert info.value.code == 2
+    assert "invalid choice: 'mpc'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["run", "--duration", "-3"])
+    assert "must be a positive number, got '-3'" in capsys.readouterr().err
