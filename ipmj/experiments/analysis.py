@@ -4,8 +4,8 @@ Conventions:
 - A cell is one (table, configuration, gains, controller) at noise seed 0: our indices, the
   paper's, and their ratio. A run that did not complete has no numbers: its cell says
   ``fell at 0.53 s``, ``diverged at ...`` or ``error: ...``; a completed step response that
-  never entered its band says ``not settled`` for the settling time (its overshoot and
-  steady-state error are still measured, relative to the last sample and the reference).
+  never settled says ``not settled`` for the settling time (its overshoot and steady-state
+  error are still measured, relative to the final value and the reference).
 - Seed statistics (disturbance tables): over seeds 0..K-1, the mean and a 95% Student-t
   interval ``mean +- t(0.975, n-1) s / sqrt(n)`` of each index, over the runs that have it
   (settling time: the runs that settled); runs that fell are counted, never averaged.

@@ -282,10 +282,11 @@ def write_report(out: Path, doc: dict[str, Any]) -> Path:
         f"own tuning, the same cost and budget for every controller (`ipmj/tuned_gains.json`: {meta['tuned_gains']}). "
         "Claims are judged with the tuned gains on the primary configuration (the fair comparison); the "
         "verdict with the paper's gains is given beside it.",
-        "- **Indices** (`ipmj.evaluation`): settling time in a 2% band (steps: of the step, final value the "
-        "last sample; the pendulum angle, regulated to 0: of its largest excursion), percent overshoot, "
-        "steady-state error (reference − output, mean of the last 5% of the record). A run that fell shows "
-        "`fell at t s`, one that never entered its band `not settled`, one that could not be made `error: ...`.",
+        "- **Indices** (`ipmj.evaluation`): settling time in a 2% band (steps: of the step, around the final "
+        "value, the mean of the last 5% of the record; the pendulum angle, regulated to 0: of its largest "
+        "excursion), a response counting as settled only if it stays in its band over that last 5%; percent "
+        "overshoot; steady-state error (reference − output, mean of the last 5% of the record). A run that "
+        "fell shows `fell at t s`, one that never settled `not settled`, one that could not be made `error: ...`.",
         f"- **Noise.** The paper shows one realisation; the tables give seed 0 and, beside it, the mean and a "
         f"95% Student-t interval over seeds 0..{meta['seeds'] - 1} of the runs that have the index "
         "(runs that fell are counted in `fell of K`, never averaged). Claims use seed 0.",
