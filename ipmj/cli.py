@@ -167,15 +167,15 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from ipmj import tuning
 
     out = Path(args.out) if args.out else Path(__file__).with_name("tuned_gains.json")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with open(out, "a"):
-            pass
-    except OSError as exc:
-        raise CliError(f"cannot write {out}: {exc}") from None
     budget = tuning.DEFAULT_BUDGET if args.budget is None else args.budget
     if budget < 2:
         raise CliError(f"--budget must be at least 2 runs, got {budget}")
+    # Refuse an unwritable destination now, not after many minutes of tuning.
+    import os
+
+    if out.is_dir() or not out.parent.is_dir() or not os.access(out.parent, os.W_OK) or (
+            out.exists() and not os.access(out, os.W_OK)):
+        raise CliError(f"cannot write {out}: not a writable file in an existing, writable folder")
     data = tuning.tune_all(families=args.controllers, configurations=args.configurations, tasks=args.tasks,
                            budget=budget, jobs=max(1, args.jobs),
                            progress=lambda msg: print(msg, file=sys.stderr, flush=True))
