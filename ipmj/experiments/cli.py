@@ -10,17 +10,9 @@ import os
 import sys
 from collections.abc import Sequence
 
+from ipmj.cli import _positive_int
+
 __all__ = ["register", "cmd_reproduce", "table_main", "add_common_options"]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
 
 
 def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
