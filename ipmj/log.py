@@ -5,22 +5,25 @@ Layout of a log (all timestamps are SIMULATED time: ``log_time = publish_time = 
 ====================== ======================= ======== ===========================================
 topic                  schema                  encoding one message ...
 ====================== ======================= ======== ===========================================
-``/state``             ``ipmj/msg/State``      cdr      per tick: ``t`` (s), ``theta`` (rad),
+``/state``             ``ipmj.State``          protobuf per tick: ``t`` (s), ``theta`` (rad),
                                                         ``theta_dot`` (rad/s), ``x`` (m), ``x_dot`` (m/s)
-``/control``           ``ipmj/msg/Control``    cdr      per tick: ``reference`` (m or m/s),
+``/control``           ``ipmj.Control``        protobuf per tick: ``reference`` (m or m/s),
                                                         ``force_commanded``, ``force_applied``,
                                                         ``disturbance`` (N)
-``/controller/         ``ipmj/msg/Controller   cdr      per tick, one float64 per internal signal
+``/controller/         ``ipmj.Controller       protobuf per tick, one double per internal signal
 internals``            Internals``                      (only registered if the controller has any)
 ``/status``            ``ipmj.Status``         json     at the start (``running``) and at the end:
                                                         status, reason, time, samples, final_state
 ====================== ======================= ======== ===========================================
 
-The per-tick channels are ROS 2 messages (schema encoding ``ros2msg``, message encoding ``cdr``)
-made only of float64 fields: Foxglove decodes and plots them (``/state.theta``...), NaN and
-infinities travel as themselves, and a whole chunk of ticks is one vectorised numpy record
-array, so writing costs well under 1 us per tick, mostly zstd (JSON text of a tick's 9 floats
-costs ~4.5 us of float formatting alone: see ``benchmarks/bench_logging.py``). ``/status`` is JSON with a JSON
+The per-tick channels are protobuf messages (schema encoding ``protobuf``: a serialised
+``FileDescriptorSet``; message encoding ``protobuf``) made only of ``double`` fields numbered
+1, 2, ...: Foxglove decodes and plots them (``/state.theta``...), NaN and infinities travel as
+themselves, and since every field is written (tag, then 8 bytes), each message has a fixed
+layout: a whole chunk of ticks is one vectorised numpy record array, so writing costs well
+under 1 us per tick, mostly zstd (JSON text of a tick's 9 floats costs ~4.5 us of float
+formatting alone: see ``benchmarks/bench_logging.py``). The descriptors are encoded here by
+hand; ``tests/test_log.py`` decodes the messages with Google's protobuf runtime. ``/status`` is JSON with a JSON
 schema; its non-finite numbers are ``null`` (NaN) or the strings ``"Infinity"``/``"-Infinity"``.
 
 Metadata records: ``ipmj.run`` (the run's metadata; strings as they are, other values as JSON
@@ -122,7 +125,6 @@ DEFAULT_CHUNK_TICKS = 1000
 DEFAULT_COMPRESSION_LEVEL = 1
 
 MAGIC = b"\x89MCAP0\r\n"
-_CDR_LE = 0x00000100  # CDR encapsulation header 00 01 00 00 (little endian), as a <u4
 _MSG_HEADER = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
 _STATUS_START = "running"
 _INCOMPLETE = "incomplete"
@@ -201,9 +203,45 @@ def _field_names(names: Sequence[str]) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _ros2msg(title: str, fields: Sequence[str], comments: Sequence[str]) -> bytes:
-    lines = [f"# {title}"] + [f"float64 {f}  # {' '.join(c.split())}" for f, c in zip(fields, comments)]
-    return ("\n".join(lines) + "\n").encode()
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, n = n & 0x7F, n >> 7
+        out.append(byte | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+def _pb_field(number: int, value: bytes | int) -> bytes:
+    """One protobuf field: a varint (wire type 0) for an int, length-delimited (2) for bytes."""
+    if isinstance(value, int):
+        return _varint(number << 3) + _varint(value)
+    return _varint((number << 3) | 2) + _varint(len(value)) + value
+
+
+def _proto_schema(message: str, fields: Sequence[str]) -> bytes:
+    """A serialised ``FileDescriptorSet`` defining ``ipmj.<message>`` with ``double`` fields
+    numbered 1.. in the order of ``fields`` (proto3)."""
+    field_protos = b"".join(
+        _pb_field(2, _pb_field(1, name.encode()) + _pb_field(3, i + 1) + _pb_field(4, 1)  # LABEL_OPTIONAL
+                  + _pb_field(5, 1))  # TYPE_DOUBLE
+        for i, name in enumerate(fields))
+    descriptor = _pb_field(1, message.encode()) + field_protos
+    file = (_pb_field(1, f"ipmj/{message.lower()}.proto".encode()) + _pb_field(2, b"ipmj")
+            + _pb_field(4, descriptor) + _pb_field(12, b"proto3"))
+    return _pb_field(1, file)
+
+
+@functools.lru_cache(maxsize=None)
+def _payload_dtype(width: int) -> tuple[np.dtype, bytes]:
+    """The fixed layout of a message of ``width`` doubles (field i: its tag, then 8 bytes
+    little-endian), and the bytes of its tags in order (to write and to check)."""
+    fields, tags = [], []
+    for i in range(1, width + 1):
+        tag = _varint((i << 3) | 1)  # wire type 1: 64-bit
+        fields += [(f"g{i}", "u1", (len(tag),)), (f"v{i}", "<f8")]
+        tags.append(tag)
+    return np.dtype(fields), b"".join(tags)
 
 
 _STATUS_SCHEMA = json.dumps({
@@ -440,12 +478,12 @@ class _McapWriter:
 
 def _tick_dtype(widths: Sequence[int]) -> np.dtype:
     """One packed record per tick: for each per-tick channel, an MCAP message record
-    (opcode, length, channel, sequence, log time, publish time) followed by its CDR payload
-    (encapsulation header, float64 fields)."""
+    (opcode, length, channel, sequence, log time, publish time) followed by its protobuf
+    payload (``_payload_dtype``)."""
     fields: list[tuple] = []
     for c, k in enumerate(widths):
         fields += [(f"op{c}", "u1"), (f"len{c}", "<u8"), (f"ch{c}", "<u2"), (f"seq{c}", "<u4"),
-                   (f"lt{c}", "<u8"), (f"pt{c}", "<u8"), (f"cdr{c}", "<u4"), (f"v{c}", "<f8", (k,))]
+                   (f"lt{c}", "<u8"), (f"pt{c}", "<u8"), (f"p{c}", _payload_dtype(k)[0])]
     return np.dtype(fields)  # packed: numpy does not align unless asked
 
 
@@ -517,22 +555,18 @@ class RunLogger:
         w.start()
         fields = _field_names(self.internal_names)
         state_fields = ("t",) + STATE_NAMES
-        s = w.add_schema("ipmj/msg/State", "ros2msg", _ros2msg(
-            "Cart-pole state at one control tick, paper order",
-            state_fields, ("simulated time, s",) + STATE_UNITS))
-        c = w.add_schema("ipmj/msg/Control", "ros2msg", _ros2msg(
-            "Reference and forces held over one control tick", CONTROL_NAMES,
-            ("the task's reference, m or m/s", "controller's force, N",
-             "force on the cart (commanded + disturbance, saturated), N", "disturbance force, N")))
-        self._ch_state = w.add_channel(TOPIC_STATE, "cdr", s, {"fields": ",".join(state_fields),
-                                                               "units": ",".join(("s",) + STATE_UNITS)})
-        self._ch_control = w.add_channel(TOPIC_CONTROL, "cdr", c, {"fields": ",".join(CONTROL_NAMES),
-                                                                   "units": "m or m/s,N,N,N"})
+        # Units travel in the channels' metadata (a descriptor has no place for them).
+        s = w.add_schema("ipmj.State", "protobuf", _proto_schema("State", state_fields))
+        c = w.add_schema("ipmj.Control", "protobuf", _proto_schema("Control", CONTROL_NAMES))
+        self._ch_state = w.add_channel(TOPIC_STATE, "protobuf", s, {
+            "fields": ",".join(state_fields), "units": ",".join(("s",) + STATE_UNITS)})
+        self._ch_control = w.add_channel(TOPIC_CONTROL, "protobuf", c, {
+            "fields": ",".join(CONTROL_NAMES), "units": "m or m/s,N,N,N",
+            "force_applied": "commanded + disturbance, saturated"})
         self._channels = [self._ch_state, self._ch_control]
         if self.internal_names:
-            i = w.add_schema("ipmj/msg/ControllerInternals", "ros2msg", _ros2msg(
-                "The controller's internal signals", fields, self.internal_names))
-            self._channels.append(w.add_channel(TOPIC_INTERNALS, "cdr", i, {
+            i = w.add_schema("ipmj.ControllerInternals", "protobuf", _proto_schema("ControllerInternals", fields))
+            self._channels.append(w.add_channel(TOPIC_INTERNALS, "protobuf", i, {
                 "fields": ",".join(fields), "names": json.dumps(list(self.internal_names))}))
         st = w.add_schema("ipmj.Status", "jsonschema", _STATUS_SCHEMA)
         self._ch_status = w.add_channel(TOPIC_STATUS, "json", st, {})
@@ -641,17 +675,23 @@ class RunLogger:
             seq = (np.arange(self._written, self._written + n, dtype=np.int64) & 0xFFFFFFFF)
             offset_in_tick = 0
             for c, (channel_id, width, v) in enumerate(zip(self._channels, self._widths, values)):
+                payload_dtype, tags = _payload_dtype(width)
                 ticks[f"op{c}"] = Opcode.MESSAGE
-                ticks[f"len{c}"] = _MSG_HEADER + 4 + 8 * width
+                ticks[f"len{c}"] = _MSG_HEADER + payload_dtype.itemsize
                 ticks[f"ch{c}"] = channel_id
                 ticks[f"seq{c}"] = seq
                 ticks[f"lt{c}"] = ns
                 ticks[f"pt{c}"] = ns
-                ticks[f"cdr{c}"] = _CDR_LE
-                ticks[f"v{c}"] = v
+                payload = ticks[f"p{c}"]
+                template = np.zeros(1, dtype=payload_dtype)
+                for i in range(1, width + 1):
+                    template[f"g{i}"] = np.frombuffer(_varint((i << 3) | 1), dtype=np.uint8)
+                payload[...] = template[0]
+                for i in range(width):
+                    payload[f"v{i + 1}"] = v[:, i]
                 where = pos + offset_in_tick + np.arange(n, dtype=np.int64) * self._dtype.itemsize
                 index[channel_id] = (ns, where)
-                offset_in_tick += 9 + _MSG_HEADER + 4 + 8 * width
+                offset_in_tick += 9 + _MSG_HEADER + payload_dtype.itemsize
             body = ticks.tobytes()
             pos += len(body)
         for lt, r in self._extra_last:
@@ -911,13 +951,19 @@ def _decode_floats(scan: _Scan, topic: str, width: int) -> np.ndarray:
                                 np.arange(n, dtype=np.int64) & 0xFFFFFFFF):
         raise LogCorruptError(f"{topic}: messages are not ticks 0..{n - 1} in order")
     raw = b"".join(payloads)
-    size = 4 + 8 * width
-    if len(raw) != n * size:
-        raise LogCorruptError(f"{topic}: payloads are not {size}-byte CDR messages of {width} float64")
-    rec = np.frombuffer(raw, dtype=np.dtype([("cdr", "<u4"), ("v", "<f8", (width,))]))
-    if n and np.any(rec["cdr"] != _CDR_LE):
-        raise LogCorruptError(f"{topic}: a payload is not little-endian CDR")
-    return np.array(rec["v"], dtype=float).reshape(n, width)
+    payload_dtype, tags = _payload_dtype(width)
+    if len(raw) != n * payload_dtype.itemsize:
+        raise LogCorruptError(f"{topic}: payloads are not {payload_dtype.itemsize}-byte messages of "
+                              f"{width} doubles")
+    rec = np.frombuffer(raw, dtype=payload_dtype)
+    if n:
+        tag_view = np.concatenate([rec[f"g{i}"].reshape(n, -1) for i in range(1, width + 1)], axis=1)
+        if np.any(tag_view != np.frombuffer(tags, dtype=np.uint8)):
+            raise LogCorruptError(f"{topic}: a payload is not ipmj's fixed protobuf layout")
+    out = np.empty((n, width))
+    for i in range(width):
+        out[:, i] = rec[f"v{i + 1}"]
+    return out
 
 
 def _status_events(scan: _Scan) -> list[dict]:

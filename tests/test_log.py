@@ -153,20 +153,58 @@ def test_mcap_library_reads_the_log(edited, tmp_path):
         assert counts[topics["/state"].id] == counts[topics["/control"].id] == len(run)
         assert counts[topics["/status"].id] == 2
         assert summary.statistics.chunk_count == len(summary.chunk_indexes) == 7
-        assert summary.schemas[topics["/state"].schema_id].encoding == "ros2msg"
-        assert topics["/state"].message_encoding == "cdr"
+        assert summary.schemas[topics["/state"].schema_id].encoding == "protobuf"
+        assert topics["/state"].message_encoding == "protobuf"
+        state_schema = summary.schemas[topics["/state"].schema_id]
         state = [(m.log_time, m.data) for _, c, m in reader.iter_messages(topics=["/state"])]
         status = [json.loads(m.data) for _, c, m in reader.iter_messages(topics=["/status"])]
         assert [a.name for a in reader.iter_attachments()] == ["model.xml"]
         assert {m.name for m in reader.iter_metadata()} == {"ipmj.log", "ipmj.run", "versions"}
-    # simulated time in ns; a CDR header then t, theta, theta_dot, x, x_dot as float64
+    # simulated time in ns; protobuf fields 1-5 (tag, 8 bytes): t, theta, theta_dot, x, x_dot
     assert [t for t, _ in state] == [round(t * 1e9) for t in run.time]
     k = 777
-    assert state[k][1][:4] == b"\x00\x01\x00\x00"
-    assert struct.unpack("<5d", state[k][1][4:]) == (run.time[k], *run.state[k])
+    assert state[k][1][0::9] == bytes([0x09, 0x11, 0x19, 0x21, 0x29])
+    assert struct.unpack("<5d", b"".join(state[k][1][1 + 9 * i: 9 + 9 * i] for i in range(5))) == (
+        run.time[k], *run.state[k])
+    # Google's protobuf runtime, from the schema in the file alone, decodes the same numbers.
+    message = _message_class(state_schema.name, state_schema.data)()
+    message.ParseFromString(state[k][1])
+    assert (message.t, message.theta, message.theta_dot, message.x, message.x_dot) == (
+        run.time[k], *run.state[k])
     assert status[0]["event"] == "start" and status[1]["status"] == "completed" and status[1]["time"] == 2.0
     with open(path, "rb") as f:  # the streaming reader checks the data-section CRC too
         assert sum(1 for _ in StreamReader(f, validate_crcs=True).records) > 2 * len(run)
+
+
+def _message_class(full_name: str, file_descriptor_set: bytes):
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    fds = descriptor_pb2.FileDescriptorSet.FromString(file_descriptor_set)
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(full_name))
+
+
+def test_protobuf_runtime_decodes_controller_internals(tmp_path):
+    from ipmj.scenario import Scenario, run_scenario
+
+    run = run_scenario(Scenario(controller="hybrid", task="balance", configuration="upright", duration=0.3))
+    assert len(run.internal_names) > 15  # two-byte tags from field 16 on
+    path = log.write(run, tmp_path / "hybrid.mcap")
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        (channel,) = [c for c in summary.channels.values() if c.topic == "/controller/internals"]
+        schema = summary.schemas[channel.schema_id]
+        cls = _message_class(schema.name, schema.data)
+        fields = [f.name for f in cls.DESCRIPTOR.fields]
+        assert [f.number for f in cls.DESCRIPTOR.fields] == list(range(1, len(fields) + 1))
+        for k, (_, _, m) in enumerate(reader.iter_messages(topics=["/controller/internals"])):
+            msg = cls.FromString(m.data)
+            got = np.array([getattr(msg, name) for name in fields])
+            assert np.array_equal(got, run.internals[k], equal_nan=True)
+    assert k == len(run) - 1
 
 
 # --- truncation and corruption -------------------------------------------------------------
