@@ -10,6 +10,7 @@ resolved gains go into the run's metadata, so a log is enough to re-run it (``re
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from importlib import resources
 from typing import Any
@@ -27,10 +28,15 @@ __all__ = ["Scenario", "run_scenario", "resolve_gains", "tuned_gains", "TUNED_GA
 TUNED_GAINS_FILE = "tuned_gains.json"
 
 
+@functools.lru_cache(maxsize=1)
+def _tuned_gains_text() -> str:
+    # Read once per process: a reproduction resolves gains for every one of its runs.
+    return resources.files("ipmj").joinpath(TUNED_GAINS_FILE).read_text()
+
+
 def tuned_gains() -> dict[str, Any]:
-    """The contents of the tuned-gains data file shipped with ipmj."""
-    text = resources.files("ipmj").joinpath(TUNED_GAINS_FILE).read_text()
-    return json.loads(text)
+    """The contents of the tuned-gains data file shipped with ipmj (a fresh copy per call)."""
+    return json.loads(_tuned_gains_text())
 
 
 @dataclasses.dataclass(frozen=True)

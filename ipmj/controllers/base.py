@@ -12,7 +12,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Controller", "ControllerBase", "check_finite", "check_positive"]
+__all__ = ["Controller", "ControllerBase", "check_finite", "check_positive", "check_nonnegative", "check_output_index"]
 
 
 @runtime_checkable
@@ -77,3 +77,19 @@ def check_positive(name: str, value: float) -> float:
     if value <= 0:
         raise ValueError(f"{name} must be positive, got {value!r}")
     return value
+
+
+def check_nonnegative(name: str, value: float) -> float:
+    """``value`` as a float, or ``ValueError`` unless it is finite and >= 0."""
+    value = check_finite(name, value)
+    if value < 0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return value
+
+
+def check_output_index(value: int) -> int:
+    """An index into the paper-order state ``[theta, theta_dot, x, x_dot]``, or ``ValueError``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value <= 3:
+        raise ValueError(f"output_index must be 0, 1, 2 or 3, got {value!r} "
+                         "(an index into [theta, theta_dot, x, x_dot])")
+    return int(value)

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ipmj.controllers.base import check_finite, check_positive
+from ipmj.controllers.base import check_finite, check_output_index, check_positive
 
 __all__ = [
     "TERM_LABELS",
@@ -630,17 +630,13 @@ class FuzzyPIDController:
                  rule_base: RuleBase | None = None,
                  inference: CompiledFuzzyInference | None = None,
                  name: str = "fuzzy_pid") -> None:
-        if (isinstance(output_index, bool) or not isinstance(output_index, (int, np.integer))
-                or not 0 <= output_index <= 3):
-            raise ValueError(f"output_index must be an integer index 0..3 into "
-                             f"[theta, theta_dot, x, x_dot], got {output_index!r}")
         if sign not in (1, -1) or isinstance(sign, bool):
             raise ValueError(f"sign must be +1 or -1, got {sign!r}")
         if not isinstance(name, str) or not name:
             raise ValueError(f"name must be a non-empty string, got {name!r}")
         self.name = name
         self.signal_names = (f"{name}_pi_input", f"{name}_de_input", f"{name}_u")
-        self.output_index = int(output_index)
+        self.output_index = check_output_index(output_index)
         self.sign = float(sign)
         self.kp = check_finite("kp", kp)
         self.ki = check_finite("ki", ki)

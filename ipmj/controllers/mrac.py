@@ -81,7 +81,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import cont2discrete
 
-from ipmj.controllers.base import ControllerBase, check_finite, check_positive
+from ipmj.controllers.base import ControllerBase, check_finite, check_nonnegative, check_output_index, check_positive
 
 FEEDBACK_SENSITIVITIES = ("filtered", "output")
 
@@ -219,13 +219,6 @@ class DiscreteReferenceModel:
         return out
 
 
-def _nonnegative(name: str, value: float) -> float:
-    value = check_finite(name, value)
-    if value < 0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return value
-
-
 class AdaptivePID(ControllerBase):
     """MIT-rule model-reference adaptive PID on ``y = state[output_index]`` (see module docstring).
 
@@ -296,21 +289,18 @@ class AdaptivePID(ControllerBase):
         name: str = "mrac",
     ) -> None:
         self.kp, self.ki, self.kd = check_finite("kp", kp), check_finite("ki", ki), check_finite("kd", kd)
-        if (isinstance(output_index, bool) or not isinstance(output_index, (int, np.integer))
-                or not 0 <= output_index <= 3):
-            raise ValueError(f"output_index must be 0, 1, 2 or 3, got {output_index!r}")
-        self.output_index = int(output_index)
+        self.output_index = check_output_index(output_index)
         if reference_model is None:
             reference_model = ReferenceModel()
         if not isinstance(reference_model, ReferenceModel):
             raise ValueError(f"reference_model must be a ReferenceModel, got {reference_model!r}")
         self.reference_model = reference_model
-        self.gamma_p = _nonnegative("gamma_p", gamma_p)
-        self.gamma_i = _nonnegative("gamma_i", gamma_i)
-        self.gamma_d = _nonnegative("gamma_d", gamma_d)
-        self.gamma_feedback = _nonnegative("gamma_feedback", gamma_feedback)
+        self.gamma_p = check_nonnegative("gamma_p", gamma_p)
+        self.gamma_i = check_nonnegative("gamma_i", gamma_i)
+        self.gamma_d = check_nonnegative("gamma_d", gamma_d)
+        self.gamma_feedback = check_nonnegative("gamma_feedback", gamma_feedback)
         self.dt = check_positive("sample_time", sample_time)
-        self.tf = _nonnegative("derivative_filter_time", derivative_filter_time)
+        self.tf = check_nonnegative("derivative_filter_time", derivative_filter_time)
         self._alpha_d = self.dt / (self.tf + self.dt)
         limit = check_finite("parameter_limit", parameter_limit)
         if limit < 1.0:

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from ipmj.controllers.base import ControllerBase, check_finite, check_positive
+from ipmj.controllers.base import ControllerBase, check_finite, check_nonnegative, check_output_index, check_positive
 
 __all__ = ["PID", "LoopSum", "DERIVATIVE_FILTER_TIME", "loop_sign"]
 
@@ -61,14 +61,9 @@ class PID(ControllerBase):
         name: str = "pid",
     ) -> None:
         self.kp, self.ki, self.kd = check_finite("kp", kp), check_finite("ki", ki), check_finite("kd", kd)
-        if output_index not in (0, 1, 2, 3):
-            raise ValueError(f"output_index must be 0, 1, 2 or 3, got {output_index!r}")
-        self.output_index = output_index
+        self.output_index = check_output_index(output_index)
         self.dt = check_positive("sample_time", sample_time)
-        tf = check_finite("derivative_filter_time", derivative_filter_time)
-        if tf < 0:
-            raise ValueError(f"derivative_filter_time must be >= 0, got {tf!r}")
-        self.tf = tf
+        self.tf = tf = check_nonnegative("derivative_filter_time", derivative_filter_time)
         self._alpha = self.dt / (tf + self.dt)
         limit = float(output_limit)
         if not limit > 0:
