@@ -81,7 +81,7 @@ def _lqr(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def errata(params: CartPoleParams = TABLE_I) -> dict[str, Any]:
-    """The paper's errata, computed (design.md, "What the paper's equations really describe").
+    """The paper's errata, computed (docs/design.md, "What the paper's equations really describe").
 
     Returns a dict of findings, each with the numbers behind it and a one-line ``finding``.
     """

@@ -1,7 +1,7 @@
 """The analytic cart-pole model, derived from the Lagrangian, and its linearisation.
 
 State vectors are in the paper's order ``[theta, theta_dot, x, x_dot]`` (rad, rad/s, m, m/s),
-where ``theta`` is the controller's angle of the chosen configuration (design.md):
+where ``theta`` is the controller's angle of the chosen configuration (docs/design.md):
 
 - ``upright``: ``theta`` is the hinge angle ``q``; 0 is the pendulum up, positive towards +x.
 - ``hanging``: ``theta = q - pi``; 0 is the pendulum down, positive moves the bob towards -x

@@ -2,7 +2,7 @@
 
 Nothing here is used to simulate the testbed's plant: these are the printed equations
 (1)-(7), the reported LQR gain and the PID gains of Tables II and III, so that
-``ipmj.assessment`` can compute the errata listed in design.md rather than state them.
+``ipmj.assessment`` can compute the errata listed in docs/design.md rather than state them.
 State order ``[theta, theta_dot, x, x_dot]``; the paper's ``theta`` is measured from the
 pendulum hanging down, positive moving the bob towards -x (see ``paper_lagrangian``).
 """

@@ -27,7 +27,7 @@ __all__ = [
 #: the analytic model carries it too, so that both describe exactly the same body.
 BOB_INERTIA = 1e-9
 
-#: The two configurations of the same plant (design.md): the inverted pendulum of the
+#: The two configurations of the same plant (docs/design.md): the inverted pendulum of the
 #: paper's title, and the hanging pendulum that the paper's equations (1)-(7) describe.
 CONFIGURATIONS = ("upright", "hanging")
 

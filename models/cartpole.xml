@@ -2,7 +2,7 @@
   ipmj cart-pole: the plant of Table I of Isa, Hamza & Muhammad, "Hybrid Fuzzy Control of
   Nonlinear Inverted Pendulum System".
 
-  Units: SI throughout (m, kg, s, N, rad). Conventions (ipmj design notes):
+  Units: SI throughout (m, kg, s, N, rad). Conventions (docs/design.md):
     - slide joint "cart_slide" along +x: generalised coordinate x, m;
     - hinge "pole_hinge" about +y: generalised coordinate theta, rad; theta = 0 is the
       pendulum upright, positive theta tilts the bob towards +x, bob at (x + l sin theta, l cos theta);

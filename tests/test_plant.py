@@ -121,7 +121,7 @@ def test_state_read_out_and_keyframes(configuration):
     assert np.array_equal(plant.state(), np.zeros(4))
     plant.set_state(np.array([0.1, 0.2, 0.3, 0.4]))
     assert plant.state() == pytest.approx([0.1, 0.2, 0.3, 0.4], abs=1e-15)
-    # The bob's x position: upright + l sin(theta), hanging - l sin(theta) (design.md).
+    # The bob's x position: upright + l sin(theta), hanging - l sin(theta) (docs/design.md).
     sign = 1.0 if configuration == "upright" else -1.0
     bob_x = plant.data.site("bob_site").xpos[0]
     assert bob_x == pytest.approx(0.3 + sign * 0.36 * np.sin(0.1), abs=1e-12)
