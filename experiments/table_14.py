@@ -3,18 +3,15 @@
 Usage: python experiments/table_14.py [--quick] [--out DIR] [--seeds K] [--jobs N]
 """
 
-from __future__ import annotations
-
 import sys
-from collections.abc import Sequence
 
-from ipmj.experiments.cli import table_main
+from ipmj.cli.reproduce import table_main
 
 TABLE = "XIV"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Parse the options (argparse, in `table_main`), run Table XIV's scenarios, print it."""
+def main(argv: list[str] | None = None) -> int:
+    """Parse the options, run this table's scenarios, print the paper's values beside ours."""
     return table_main(TABLE, argv)
 
 

@@ -17,10 +17,10 @@ import math
 from typing import Any
 
 from ipmj import metrics
-from ipmj.references import Task
+from ipmj.references import Task, task as get_task
 from ipmj.sim import Run
 
-__all__ = ["evaluate", "MEASURES", "FINAL_WINDOW"]
+__all__ = ["evaluate", "measures_for", "MEASURES", "TASK_MEASURES", "FINAL_WINDOW"]
 
 #: Fraction of the record at its end that defines the final value and must lie in the band.
 FINAL_WINDOW = 0.05
@@ -31,6 +31,20 @@ MEASURES = {
     "cart velocity": ("x_dot", "step"),
     "pendulum angle": ("theta", "regulation"),
 }
+
+#: The signals each task is judged on (keys of ``MEASURES``); the first is its tracked output.
+TASK_MEASURES = {
+    "position": ("cart position",),
+    "velocity": ("cart velocity",),
+    "balance": ("cart position", "pendulum angle"),
+}
+
+
+def measures_for(task_name: str) -> tuple[str, ...]:
+    """The measures (keys of ``MEASURES``) a run of task ``task_name`` is judged on, the tracked
+    output's first; ``ValueError`` naming the tasks for an unknown one."""
+    get_task(task_name)
+    return TASK_MEASURES[task_name]
 
 
 def _clean(d: dict[str, float]) -> dict[str, float | None]:

@@ -22,7 +22,10 @@ from ipmj.plant import CartPolePlant
 from ipmj.references import task as get_task
 from ipmj.sim import Run, simulate
 
-__all__ = ["Scenario", "run_scenario", "resolve_gains", "tuned_gains", "TUNED_GAINS_FILE", "replay"]
+__all__ = ["Scenario", "run_scenario", "resolve_gains", "tuned_gains", "TUNED_GAINS_FILE", "replay", "ENGINES"]
+
+#: Simulation engines ``run_scenario`` accepts.
+ENGINES = ("native", "python")
 
 #: The tuned gain sets, written by ``ipmj tune`` (``ipmj/tuning.py``).
 TUNED_GAINS_FILE = "tuned_gains.json"
@@ -84,7 +87,31 @@ class Scenario:
 
     @property
     def horizon(self) -> float:
+        """Length of the run, s: ``duration``, or the task's default horizon."""
         return float(self.duration) if self.duration is not None else get_task(self.task).duration
+
+    @property
+    def key(self) -> tuple[str, str, str, str, str, int, float]:
+        """``(task, condition, configuration, gains, controller, seed, horizon)``: what makes two
+        runs the same run (a ``duration`` of None and the task's horizon are the same run)."""
+        return (self.task, self.condition, self.configuration, self.gains, self.controller, self.seed,
+                self.horizon)
+
+    @property
+    def key_text(self) -> str:
+        """``key`` as one string, ``task/condition/configuration/gains/controller/seed/horizon``."""
+        return "/".join(str(k) for k in self.key)
+
+    @property
+    def stem(self) -> str:
+        """File stem of the run's log and results:
+        ``{task}_{condition}_{configuration}_{gains}_{controller}_s{seed}``, with ``_d{horizon}``
+        (s) appended when the horizon is not the task's default. Distinct keys, distinct stems."""
+        stem = f"{self.task}_{self.condition}_{self.configuration}_{self.gains}_{self.controller}_s{self.seed}"
+        if self.horizon != get_task(self.task).duration:
+            text = repr(self.horizon)  # shortest text that reads back as the same float
+            stem += f"_d{text[:-2] if text.endswith('.0') else text}"
+        return stem
 
 
 def resolve_gains(scenario: Scenario) -> dict[str, Any]:
@@ -107,6 +134,7 @@ def run_scenario(
     gains: dict[str, Any] | None = None,
     plant: CartPolePlant | None = None,
     design_params: CartPoleParams = TABLE_I,
+    engine: str = "python",
 ) -> Run:
     """Simulate ``scenario`` on MuJoCo.
 
@@ -116,7 +144,11 @@ def run_scenario(
         plant: a plant to reuse (its configuration must match); its parameters are edited in
             place to the condition's.
         design_params: parameters the controller is designed with (nominal Table I).
+        engine: one of ``ENGINES``; accepted and checked here, the loop is the same for both
+            until the native engine lands.
     """
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
     cond = get_condition(scenario.condition)
     t = get_task(scenario.task)
     g = gains if gains is not None else resolve_gains(scenario)

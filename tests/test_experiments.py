@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from ipmj.experiments import analysis
-from ipmj.experiments.runner import Executor, Job, key_text, run_job, run_jobs, run_key
+from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tables import CLAIMS, CONFIGURATIONS, CONTROLLERS, GAINS, TABLES, paper_data, table
 from ipmj.scenario import Scenario
 
@@ -133,10 +133,10 @@ def test_same_seeds_same_numbers(quick):
     assert {k: strip(v) for k, v in first.items()} == {k: strip(v) for k, v in second.items()}
     # The same runs inside the pool of the reproduction (a reused plant per worker): identical.
     pooled = {r["key"]: r for r in doc["runs"]}
-    k0 = key_text(run_key(_small_jobs()[0].scenario))
-    assert first[run_key(_small_jobs()[0].scenario)]["measures"] == pooled[k0]["measures"]
+    s0 = _small_jobs()[0].scenario
+    assert first[s0.key]["measures"] == pooled[s0.key_text]["measures"]
     # A different noise seed is a different realisation.
-    a, b = (first[run_key(j.scenario)] for j in _small_jobs()[:2])
+    a, b = (first[j.scenario.key] for j in _small_jobs()[:2])
     assert a["measures"] != b["measures"]
 
 

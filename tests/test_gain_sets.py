@@ -6,7 +6,7 @@ import pytest
 
 from ipmj.cli import main
 from ipmj.controllers.factory import FAMILIES
-from ipmj.evaluation import evaluate
+from ipmj.evaluation import evaluate, measures_for
 from ipmj.references import TASKS
 from ipmj.scenario import Scenario, run_scenario
 
@@ -14,7 +14,8 @@ CONFIGS = ("upright", "hanging")
 
 
 def measure_of(task):
-    return "cart velocity" if TASKS[task].output == "velocity" else "cart position"
+    """The tracked output's measure: the first a task is judged on."""
+    return measures_for(task)[0]
 
 
 @pytest.mark.parametrize("configuration", CONFIGS)

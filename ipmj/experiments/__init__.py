@@ -2,6 +2,6 @@
 
 Modules: ``tables`` (definitions and the paper's values), ``runner`` (a process pool running
 scenarios once each), ``analysis`` (cells, seed statistics, claim verdicts), ``figures``,
-``report`` (REPORT.md, CSV, JSON), ``reproduce`` (the pipeline), ``cli`` (``ipmj reproduce``
-and the ``experiments/table_NN.py`` scripts).
+``report`` (REPORT.md, CSV, JSON), ``reproduce`` (the pipeline). Their command line
+(``ipmj reproduce``, the ``experiments/table_NN.py`` scripts) is ``ipmj.cli.reproduce``.
 """

@@ -147,15 +147,19 @@ def table_result(
     configuration: str,
     gains: str,
     seeds: int,
+    duration: float | None = None,
 ) -> dict[str, Any]:
     """All controllers of ``tdef`` on ``configuration`` with ``gains``: cells (seed 0) and,
-    for a disturbance table, seed statistics over ``seeds`` seeds."""
+    for a disturbance table, seed statistics over ``seeds`` seeds.
+
+    ``results``: by ``Scenario.key``; ``duration``: the runs' (s), None for the task's horizon.
+    """
     out: dict[str, Any] = {"configuration": configuration, "gains": gains, "controllers": {}}
     for c in tdef.controllers:
-        key = (tdef.task, tdef.condition, configuration, gains, c, 0)
-        entry = cell(tdef, c, results.get(key))
+        entry = cell(tdef, c, results.get(tdef.scenario(c, configuration, gains, 0, duration).key))
         if tdef.noisy:
-            entry["seeds"] = seed_stats(tdef, [results.get(key[:-1] + (s,)) for s in range(seeds)])
+            entry["seeds"] = seed_stats(tdef, [results.get(tdef.scenario(c, configuration, gains, s, duration).key)
+                                               for s in range(seeds)])
         out["controllers"][c] = entry
     return out
 

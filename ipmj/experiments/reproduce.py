@@ -41,8 +41,7 @@ def plan(tdefs: Sequence[TableDef], *, seeds: int, duration: float | None, log_d
             for gains in GAINS:
                 for c in t.controllers:
                     for seed in range(seeds if t.noisy else 1):
-                        s = Scenario(controller=c, task=t.task, condition=t.condition, configuration=conf,
-                                     gains=gains, seed=seed, duration=duration)
+                        s = t.scenario(c, conf, gains, seed, duration)
                         video = video_dir if (seed == 0 and conf == t.primary_configuration) else None
                         jobs.append(Job(s, (t.measure,), trajectory=seed == 0, log_dir=log_dir, video_dir=video))
     return jobs
@@ -69,12 +68,13 @@ def _tuned_description() -> str:
         return f"unreadable ({exc})"
 
 
-def _panels(tdef: TableDef, results: dict[tuple, dict[str, Any]], conf: str) -> dict[str, dict[str, Any]]:
+def _panels(tdef: TableDef, results: dict[tuple, dict[str, Any]], conf: str,
+            duration: float | None) -> dict[str, dict[str, Any]]:
     panels: dict[str, dict[str, Any]] = {}
     for gains in ("paper", "tuned"):
         runs = {}
         for c in tdef.controllers:
-            r = results.get((tdef.task, tdef.condition, conf, gains, c, 0))
+            r = results.get(tdef.scenario(c, conf, gains, 0, duration).key)
             e = analysis.cell(tdef, c, r)
             runs[c] = {"trajectory": None if r is None else r.get("trajectory"),
                        "status_text": e["status_text"], "settling_time": e["ours"]["settling_time"]}
@@ -163,7 +163,7 @@ def reproduce(
     if figures:
         for t in tdefs:
             for conf in CONFIGURATIONS:
-                waiting[(t.id, conf)] = {(t.task, t.condition, conf, g, c, 0) for g in GAINS for c in t.controllers}
+                waiting[(t.id, conf)] = {t.scenario(c, conf, g, 0, duration).key for g in GAINS for c in t.controllers}
                 figure_paths[(t.id, conf)] = f"figures/table_{t.number:02d}_{conf}.png"
     done: dict[tuple, dict[str, Any]] = {}
     extra: dict[str, Any] = {}
@@ -174,8 +174,7 @@ def reproduce(
             return []
         if fn is not run_job:
             return []
-        key = (r["scenario"]["task"], r["scenario"]["condition"], r["scenario"]["configuration"],
-               r["scenario"]["gains"], r["scenario"]["controller"], r["scenario"]["seed"])
+        key = Scenario.from_dict(r["scenario"]).key
         done[key] = r
         follow = []
         for (tid, conf), keys in waiting.items():
@@ -185,7 +184,7 @@ def reproduce(
                     t = TABLES[tid]
                     note = ", noise seed 0" if t.noisy else ""
                     horizon = QUICK_HORIZON if quick else TASKS[t.task].duration
-                    spec = response_spec(t, conf, _panels(t, done, conf), str(out / figure_paths[(tid, conf)]),
+                    spec = response_spec(t, conf, _panels(t, done, conf, duration), str(out / figure_paths[(tid, conf)]),
                                          note, horizon)
                     follow.append((make_figure, spec))
         return follow
@@ -200,7 +199,8 @@ def reproduce(
         for t in tdefs:
             table_json[t.id] = {
                 "table": t.describe(), "paper": t.paper,
-                "results": {conf: {g: analysis.table_result(t, results, configuration=conf, gains=g, seeds=seeds)
+                "results": {conf: {g: analysis.table_result(t, results, configuration=conf, gains=g,
+                                                            seeds=seeds, duration=duration)
                                    for g in GAINS} for conf in CONFIGURATIONS},
             }
             if figures:

@@ -26,7 +26,7 @@ import numpy as np
 
 from ipmj.scenario import Scenario
 
-__all__ = ["Job", "run_key", "key_text", "run_job", "Executor", "run_jobs", "DECIMATE", "short_reason"]
+__all__ = ["Job", "run_job", "Executor", "run_jobs", "DECIMATE", "short_reason"]
 
 #: A unit of work for the pool: a picklable module-level function and its one argument.
 Task = tuple[Callable[[Any], Any], Any]
@@ -35,17 +35,6 @@ Task = tuple[Callable[[Any], Any], Any]
 DECIMATE = 20
 #: Signals of the trajectories sent back (paper-order state names and the reference).
 TRAJECTORY_SIGNALS = ("theta", "x", "x_dot", "reference")
-
-
-def run_key(s: Scenario) -> tuple[str, str, str, str, str, int]:
-    """(task, condition, configuration, gains, controller, seed): one run serves every table
-    with that key (the duration is the same for the whole reproduction)."""
-    return (s.task, s.condition, s.configuration, s.gains, s.controller, s.seed)
-
-
-def key_text(key: tuple) -> str:
-    """``task/condition/configuration/gains/controller/seed``: the key as one string (JSON)."""
-    return "/".join(str(k) for k in key)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,10 +68,6 @@ def short_reason(reason: str) -> str:
         return "no tuned gains"
     first = reason.strip().splitlines()[0] if reason.strip() else "error"
     return first if len(first) <= 60 else first[:57] + "..."
-
-
-def _log_name(s: Scenario) -> str:
-    return f"{s.task}_{s.condition}_{s.configuration}_{s.gains}_{s.controller}_s{s.seed}.mcap"
 
 
 def _decimated(run: Any) -> dict[str, list[float]]:
@@ -125,7 +110,7 @@ def _write_log(run: Any, log_dir: str, scenario: Scenario) -> str | None:
         if src not in _XML:
             _XML[src] = run.model_xml
         run.model_xml_source = _XML[src]
-    path = Path(log_dir) / _log_name(scenario)
+    path = Path(log_dir) / f"{scenario.stem}.mcap"
     path.parent.mkdir(parents=True, exist_ok=True)
     log.write(run, path)
     return str(path)
@@ -144,7 +129,7 @@ def run_job(job: Job, *, reuse_plant: bool = True) -> dict[str, Any]:
     s = job.scenario
     t0 = time.perf_counter()
     out: dict[str, Any] = {
-        "key": key_text(run_key(s)), "scenario": s.as_dict(), "horizon": s.horizon,
+        "key": s.key_text, "scenario": s.as_dict(), "horizon": s.horizon,
         "measures": {m: None for m in job.measures}, "trajectory": None, "log": None,
     }
     try:
@@ -182,7 +167,7 @@ def _video(run: Any, video_dir: str, scenario: Scenario, out: dict[str, Any]) ->
     except ImportError:
         out["video_error"] = "ipmj.render is not installed"
         return
-    path = Path(video_dir) / (_log_name(scenario)[: -len(".mcap")] + ".mp4")
+    path = Path(video_dir) / f"{scenario.stem}.mp4"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         render.render_video(run, path)
@@ -282,7 +267,8 @@ def run_jobs(
     urgent: Iterable[Task] = (),
     on_result: Callable[[Callable[[Any], Any], Any], Iterable[Task]] | None = None,
 ) -> dict[tuple, dict[str, Any]]:
-    """Run each distinct job once; results keyed by ``run_key``.
+    """Run each distinct job once; results keyed by ``Scenario.key``: one run serves every table
+    with that key.
 
     Jobs with the same key are merged (measures united, trajectory if any asks for one).
     ``urgent`` tasks run first; ``on_result(fn, result)`` sees every result (runs' and other
@@ -290,11 +276,11 @@ def run_jobs(
     """
     merged: dict[tuple, Job] = {}
     for j in jobs:
-        k = run_key(j.scenario)
+        k = j.scenario.key
         if k in merged:
             old = merged[k]
             if old.scenario != j.scenario:
-                raise ValueError(f"two jobs with key {key_text(k)} differ: {old.scenario} / {j.scenario}")
+                raise ValueError(f"two jobs with key {j.scenario.key_text} differ: {old.scenario} / {j.scenario}")
             measures = tuple(dict.fromkeys(old.measures + j.measures))
             merged[k] = dataclasses.replace(old, measures=measures, trajectory=old.trajectory or j.trajectory,
                                             video_dir=old.video_dir or j.video_dir)
@@ -310,7 +296,7 @@ def run_jobs(
 
         def then(fn: Callable[[Any], Any], r: Any) -> list[Task]:
             if fn is run_job:
-                results[run_key(Scenario.from_dict(r["scenario"]))] = r
+                results[Scenario.from_dict(r["scenario"]).key] = r
             more = list(on_result(fn, r)) if on_result is not None else []
             if more:
                 bar.total += len(more)

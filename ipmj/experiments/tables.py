@@ -18,6 +18,7 @@ from importlib import resources
 from typing import Any
 
 from ipmj.references import task as get_task
+from ipmj.scenario import Scenario
 
 __all__ = [
     "DEFAULT_SEEDS", "QUICK_HORIZON", "CONTROLLERS", "CONFIGURATIONS", "GAINS", "INDEX_KEYS", "SECTION_CONFIGURATION",
@@ -140,6 +141,13 @@ class TableDef:
     def noisy(self) -> bool:
         """Whether the condition is random: reported over several seeds too."""
         return self.condition == "disturbance"
+
+    def scenario(self, controller: str, configuration: str, gains: str, seed: int = 0,
+                 duration: float | None = None) -> Scenario:
+        """The run behind one cell of this table (``duration``: s, None for the task's horizon);
+        its ``key`` is how the reproduction's results are looked up."""
+        return Scenario(controller=controller, task=self.task, condition=self.condition,
+                        configuration=configuration, gains=gains, seed=seed, duration=duration)
 
     def describe(self) -> dict[str, Any]:
         return {

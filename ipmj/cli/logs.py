@@ -1,7 +1,6 @@
-"""Sub-commands for run logs and videos: ``ipmj log``, ``ipmj video``.
+"""Sub-commands for run logs: ``ipmj log``, ``ipmj video``, ``ipmj replay``.
 
-(``ipmj replay`` is registered elsewhere.) Heavy modules are imported inside the commands so
-that building the parser stays cheap.
+Heavy modules are imported inside the commands so that building the parser stays cheap.
 """
 
 from __future__ import annotations
@@ -9,8 +8,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
-__all__ = ["register", "cmd_log", "cmd_video"]
+from ipmj.cli.options import CliError, even_pixels, positive_float
+
+__all__ = ["register", "cmd_log", "cmd_video", "cmd_replay"]
 
 
 def _fmt_bytes(n: int) -> str:
@@ -24,7 +26,6 @@ def _short(text: str, width: int = 100) -> str:
 
 def cmd_log(args: argparse.Namespace) -> int:
     """Print a summary of a run log; exit status 1 if the log is incomplete."""
-    from ipmj.cli import CliError
     from ipmj.log import LogError, info
 
     try:
@@ -57,7 +58,6 @@ def cmd_log(args: argparse.Namespace) -> int:
 
 def cmd_video(args: argparse.Namespace) -> int:
     """Render a logged run to an mp4."""
-    from ipmj.cli import CliError
     from ipmj.log import IncompleteLogError, LogError, check_writable, read
     from ipmj.render import RenderError, render_video
 
@@ -87,21 +87,11 @@ def cmd_video(args: argparse.Namespace) -> int:
     return 0
 
 
-def _even_pixels(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if v <= 0 or v % 2:
-        raise argparse.ArgumentTypeError(f"must be a positive even number of pixels (H.264), got {v}")
-    return v
-
-
 def cmd_replay(args: argparse.Namespace) -> int:
+    """Re-simulate a logged run; exit status 1 unless it matches the log exactly."""
     import numpy as np
 
     from ipmj import log
-    from ipmj.cli import CliError
     from ipmj.scenario import replay
 
     try:
@@ -126,9 +116,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0 if (largest == 0.0 and same_length and rerun.status == logged.status) else 1
 
 
-def register(sub) -> None:
-    """Add this module's sub-commands to the ``ipmj`` parser."""
-    from ipmj.cli import _positive_float
+def register(sub: Any) -> None:
+    """Add ``ipmj log``, ``video`` and ``replay`` to ``sub`` (what ``add_subparsers`` returned)."""
     p = sub.add_parser("log", help="summarise a run log (MCAP)",
                        description="Channels with message counts, duration, status, metadata and "
                                    "attachments of a run log. Exit status 1 if it is incomplete.")
@@ -142,9 +131,9 @@ def register(sub) -> None:
                                    "them from the camera that follows the cart (MUJOCO_GL=egl by default).")
     p.add_argument("file", help="the .mcap run log")
     p.add_argument("-o", "--output", required=True, help="the .mp4 to write")
-    p.add_argument("--fps", type=_positive_float, default=30.0, help="frames per second (default 30)")
-    p.add_argument("--width", type=_even_pixels, default=640, help="pixels, even (default 640)")
-    p.add_argument("--height", type=_even_pixels, default=480, help="pixels, even (default 480)")
+    p.add_argument("--fps", type=positive_float, default=30.0, help="frames per second (default 30)")
+    p.add_argument("--width", type=even_pixels, default=640, help="pixels, even (default 640)")
+    p.add_argument("--height", type=even_pixels, default=480, help="pixels, even (default 480)")
     p.add_argument("--camera", default="follow", help="MJCF camera (default: follow, tracks the cart)")
     p.add_argument("--no-overlay", action="store_true", help="no text overlay")
     p.add_argument("--no-antialias", action="store_true", help="no multisampling (about 3x faster)")

@@ -9,8 +9,9 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from typing import Any
 
-from ipmj.cli import _positive_int
+from ipmj.cli.options import CliError, output_folder, positive_int
 
 __all__ = ["register", "cmd_reproduce", "table_main", "add_common_options"]
 
@@ -22,9 +23,9 @@ def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
     p.add_argument("--quick", action="store_true",
                    help=f"short horizons ({QUICK_HORIZON:g} s) and one noise seed: a smoke test, not the protocol")
-    p.add_argument("--jobs", type=_positive_int, default=None,
+    p.add_argument("--jobs", type=positive_int, default=None,
                    help=f"worker processes (default: the CPU count, {os.cpu_count()})")
-    p.add_argument("--seeds", type=_positive_int, default=None,
+    p.add_argument("--seeds", type=positive_int, default=None,
                    help=f"noise seeds K for the disturbance tables (default {DEFAULT_SEEDS}; 1 with --quick)")
     p.add_argument("--no-logs", dest="logs", action="store_false", help="do not write the runs' MCAP logs")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
@@ -34,11 +35,9 @@ def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv
     from ipmj.experiments.reproduce import command_line, reproduce
 
     try:
-        os.makedirs(args.out, exist_ok=True)
-        if not os.access(args.out, os.W_OK):
-            raise OSError("not writable")
-    except OSError as exc:
-        print(f"{prog}: error: cannot write to {args.out}: {exc}", file=sys.stderr)
+        output_folder(args.out)
+    except CliError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2, None
     try:
         doc = reproduce(args.out, tables=tables, quick=args.quick, jobs=args.jobs, seeds=args.seeds,
@@ -71,8 +70,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return rc
 
 
-def register(sub) -> None:
-    """Add ``ipmj reproduce`` to the ``ipmj`` parser."""
+def register(sub: Any) -> None:
+    """Add ``ipmj reproduce`` to ``sub`` (what ``add_subparsers`` returned)."""
     p = sub.add_parser("reproduce", help="run every paper table and write the reproduction report",
                        description="Run Tables IV-XV (hybrid, LQR, PID; paper and tuned gains; both "
                                    "configurations) in parallel and write REPORT.md, results.json, "

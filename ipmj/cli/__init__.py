@@ -1,0 +1,10 @@
+"""The ``ipmj`` command line (console script ``ipmj = "ipmj.cli:main"``).
+
+``options``: option types and shared checks; ``assess``, ``runs`` (run, tune), ``logs`` (log,
+video, replay), ``reproduce`` (reproduce and the table scripts' ``table_main``): the
+sub-commands; ``command``: the parser and ``main``.
+"""
+
+from ipmj.cli.command import build_parser, main
+
+__all__ = ["main", "build_parser"]
