@@ -210,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_assess)
 
     from ipmj.conditions import CONDITIONS
-    from ipmj.controllers.factory import FAMILIES, GAIN_SETS
+    from ipmj.gainsets import FAMILIES, GAIN_SETS
     from ipmj.references import TASKS
 
     p = sub.add_parser("run", help="one closed-loop run: indices as JSON and an MCAP log")

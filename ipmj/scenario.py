@@ -10,39 +10,23 @@ resolved gains go into the run's metadata, so a log is enough to re-run it (``re
 from __future__ import annotations
 
 import dataclasses
-import functools
-import json
-from importlib import resources
 from typing import Any
 
+from ipmj.build import build_controller
 from ipmj.conditions import condition as get_condition
-from ipmj.controllers.factory import GAIN_SETS, build_controller, check_family, paper_gains
+from ipmj.gainsets import GAIN_SETS, check_family, resolve_gains
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 from ipmj.plant import CartPolePlant
 from ipmj.references import task as get_task
 from ipmj.sim import Run, simulate
 
-__all__ = ["Scenario", "run_scenario", "resolve_gains", "tuned_gains", "TUNED_GAINS_FILE", "replay"]
-
-#: The tuned gain sets, written by ``ipmj tune`` (``ipmj/tuning.py``).
-TUNED_GAINS_FILE = "tuned_gains.json"
-
-
-@functools.lru_cache(maxsize=1)
-def _tuned_gains_text() -> str:
-    # Read once per process: a reproduction resolves gains for every one of its runs.
-    return resources.files("ipmj").joinpath(TUNED_GAINS_FILE).read_text()
-
-
-def tuned_gains() -> dict[str, Any]:
-    """The contents of the tuned-gains data file shipped with ipmj (a fresh copy per call)."""
-    return json.loads(_tuned_gains_text())
+__all__ = ["Scenario", "run_scenario", "replay"]
 
 
 @dataclasses.dataclass(frozen=True)
 class Scenario:
     """Attributes:
-        controller: a family of ``ipmj.controllers.factory.FAMILIES``.
+        controller: a family of ``ipmj.gainsets.FAMILIES``.
         task: ``position``, ``velocity`` or ``balance``.
         condition: ``nominal``, ``disturbance``, ``mass_variation``, ``mass_length_variation``.
         configuration: ``upright`` or ``hanging``.
@@ -85,20 +69,6 @@ class Scenario:
     @property
     def horizon(self) -> float:
         return float(self.duration) if self.duration is not None else get_task(self.task).duration
-
-
-def resolve_gains(scenario: Scenario) -> dict[str, Any]:
-    """The gain set of ``scenario`` as data (``paper`` computed, ``tuned`` from the data file)."""
-    if scenario.gains == "paper":
-        return paper_gains(scenario.controller, scenario.task, scenario.configuration)
-    table = tuned_gains()["gains"]
-    try:
-        return table[scenario.controller][scenario.configuration][scenario.task]
-    except KeyError:
-        raise ValueError(
-            f"no tuned gains for {scenario.controller} / {scenario.configuration} / {scenario.task} "
-            f"in {TUNED_GAINS_FILE}; run `ipmj tune`"
-        ) from None
 
 
 def run_scenario(

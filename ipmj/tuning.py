@@ -37,11 +37,12 @@ from typing import Any
 import numpy as np
 
 from ipmj import paper
-from ipmj.controllers import defaults
-from ipmj.controllers.factory import FAMILIES, channels_for
 from ipmj.controllers.lqr import lqr_design
 from ipmj.dynamics import linearise
 from ipmj.evaluation import evaluate
+from ipmj.gainsets import (
+    FAMILIES, AdaptiveGains, FuzzyGains, GainSet, HybridGains, LQRGains, PIDGains, channels_for,
+)
 from ipmj.params import TABLE_I
 from ipmj.references import TASKS
 
@@ -76,12 +77,12 @@ def _lqr_k(configuration: str) -> np.ndarray:
     return np.abs(lqr_design(lin, paper.LQR_Q_DIAG, paper.LQR_R).K)
 
 
-def _initial_pid(role: str, k: np.ndarray) -> dict[str, float]:
+def _initial_pid(role: str, k: np.ndarray) -> PIDGains:
     if role == "angle":
-        return {"kp": float(k[0]), "ki": INITIAL_KI, "kd": float(k[1])}
+        return PIDGains(kp=float(k[0]), ki=INITIAL_KI, kd=float(k[1]))
     if role == "position":
-        return {"kp": float(k[2]), "ki": INITIAL_KI, "kd": float(k[3])}
-    return {"kp": float(k[3]), "ki": float(k[2]), "kd": 0.1}  # velocity: ki acts on position
+        return PIDGains(kp=float(k[2]), ki=INITIAL_KI, kd=float(k[3]))
+    return PIDGains(kp=float(k[3]), ki=float(k[2]), kd=0.1)  # velocity: ki acts on position
 
 
 @dataclasses.dataclass
@@ -90,7 +91,8 @@ class TuningProblem:
 
     Attributes:
         family, configuration, task: what is tuned.
-        template: gain data with the initial values.
+        template: gain data with the initial values (the JSON form of an
+            ``ipmj.gainsets.GainSet``, what the data file holds).
         paths: one path (tuple of keys) per free parameter; all positive, searched in log.
     """
 
@@ -130,7 +132,7 @@ def problem(family: str, configuration: str, task: str) -> TuningProblem:
     """The tuning problem of one family, configuration and task (see the module docstring)."""
     k = _lqr_k(configuration)
     if family == "lqr":
-        template = {"family": "lqr", "Q_diag": list(paper.LQR_Q_DIAG), "R": paper.LQR_R}
+        template = GainSet("lqr", lqr=LQRGains(Q_diag=paper.LQR_Q_DIAG, R=paper.LQR_R)).as_dict()
         return TuningProblem(family, configuration, task, template, [("Q_diag", i) for i in range(4)])
     roles = channels_for(task, configuration)
     channels: dict[str, Any] = {}
@@ -140,17 +142,16 @@ def problem(family: str, configuration: str, task: str) -> TuningProblem:
         if family == "pid":
             channels[role] = pid
         elif family == "mrac":
-            channels[role] = {**pid, **defaults.MRAC_ADAPTATION}
+            channels[role] = AdaptiveGains.from_pid(pid)
         elif family == "fuzzy":
-            channels[role] = {**pid, **defaults.FUZZY_SCALING}
+            channels[role] = FuzzyGains.from_pid(pid)
         else:
-            channels[role] = {"fuzzy": {**pid, **defaults.FUZZY_SCALING},
-                              "adaptive": {**pid, **defaults.MRAC_ADAPTATION}}
+            channels[role] = HybridGains(FuzzyGains.from_pid(pid), AdaptiveGains.from_pid(pid))
         prefix = ("channels", role, "fuzzy") if family == "hybrid" else ("channels", role)
         paths += [prefix + (name,) for name in ("kp", "ki", "kd")]
         if family in ("fuzzy", "hybrid"):
             paths.append(prefix + ("output_scale",))
-    template = {"family": family, "channels": channels}
+    template = GainSet(family, channels).as_dict()
     prob = TuningProblem(family, configuration, task, template, paths)
     if family == "hybrid":
         # The adaptive PID of eq. (20) shares the fuzzy part's kp, ki, kd (one set of gains).

@@ -1,4 +1,5 @@
-"""Controllers: LQR against python-control, PID, the factory, purity (issue 4)."""
+"""Controllers: LQR against the Riccati equation and closed forms, PID, building from gain sets, purity
+(issues 4 and 9)."""
 
 import ast
 import pathlib
@@ -8,10 +9,11 @@ import numpy as np
 import pytest
 
 from ipmj import paper
-from ipmj.controllers.factory import FAMILIES, build_controller, channels_for, paper_gains
+from ipmj.build import build_controller
+from ipmj.gainsets import FAMILIES, channels_for, paper_gains
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
 from ipmj.controllers.pid import PID, LoopSum, loop_sign
-from ipmj.dynamics import linearise
+from ipmj.dynamics import LinearModel, linearise
 from ipmj.params import TABLE_I
 
 CONTROLLERS_DIR = pathlib.Path(__file__).resolve().parents[1] / "ipmj" / "controllers"
@@ -29,25 +31,88 @@ def test_no_controller_module_imports_mujoco():
                 names = [node.module]
             if any(n == "mujoco" or n.startswith("mujoco.") or n.startswith("dm_control") for n in names):
                 offenders.append(path.name)
-    assert len(list(CONTROLLERS_DIR.glob("*.py"))) >= 8
+    assert {p.stem for p in CONTROLLERS_DIR.glob("*.py")} >= {"__init__", "base", "pid", "lqr", "mrac", "fuzzy",
+                                                              "hybrid"}
     assert offenders == []
 
 
+def test_controllers_hold_control_laws_only():
+    # Gain sets and the building of controllers from them live above (ipmj.gainsets,
+    # ipmj.build): a controller module imports only other controllers and, for LQR's
+    # design, the linear model.
+    allowed = ("ipmj.controllers", "ipmj.dynamics")
+    imports = {}
+    for path in sorted(CONTROLLERS_DIR.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            mods = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+            for mod in mods:
+                if mod.split(".")[0] == "ipmj" and not mod.startswith(allowed):
+                    imports.setdefault(path.name, []).append(mod)
+    assert imports == {}
+    assert not (CONTROLLERS_DIR / "factory.py").exists() and not (CONTROLLERS_DIR / "defaults.py").exists()
+
+
+def _check_riccati_solution(a, b, q, r, design):
+    """The design solves the continuous algebraic Riccati equation, independently of how."""
+    p, k = design.P, design.K
+    rinv_bt = np.linalg.solve(np.atleast_2d(r), b.T)
+    terms = (a.T @ p, p @ a, p @ b @ rinv_bt @ p, q)
+    residual = terms[0] + terms[1] - terms[2] + terms[3]
+    assert np.max(np.abs(residual)) <= 1e-9 * max(np.max(np.abs(t)) for t in terms)
+    assert np.max(np.abs(p - p.T)) <= 1e-12 * np.max(np.abs(p))
+    assert np.min(np.linalg.eigvalsh(0.5 * (p + p.T))) > 0  # positive definite
+    assert np.allclose(k, (rinv_bt @ p).ravel(), rtol=1e-12, atol=1e-14 * np.max(np.abs(k)))
+    eig = np.linalg.eigvals(a - b @ k.reshape(1, -1))
+    assert np.max(eig.real) < 0
+    assert np.allclose(np.sort_complex(eig), np.sort_complex(design.closed_loop_eigenvalues), rtol=1e-9)
+
+
+def _plant(a, b) -> LinearModel:
+    # A test plant of any size: lqr_design reads A and B only.
+    a, b = np.atleast_2d(np.asarray(a, dtype=float)), np.asarray(b, dtype=float).reshape(-1, 1)
+    n = a.shape[0]
+    return LinearModel(A=a, B=b, C=np.eye(n), D=np.zeros((n, 1)), configuration="upright", params=TABLE_I)
+
+
 @pytest.mark.parametrize("configuration", ["upright", "hanging"])
-def test_lqr_gain_equals_python_control_and_is_hurwitz(configuration):
+@pytest.mark.parametrize("q_diag,r", [(paper.LQR_Q_DIAG, paper.LQR_R),
+                                      ((0.58, 1.8, 6453.3, 0.0495), 1.5),  # a tuned set: weights over 5 decades
+                                      ((10.0, 1.0, 1.0, 1.0), 0.01)])
+def test_lqr_design_solves_the_riccati_equation_and_is_hurwitz(configuration, q_diag, r):
     lin = linearise(TABLE_I, configuration)
-    design = lqr_design(lin, paper.LQR_Q_DIAG, paper.LQR_R)
-    k_ref, p_ref, _ = control.lqr(control.ss(lin.A, lin.B, lin.C, lin.D), np.diag(paper.LQR_Q_DIAG), paper.LQR_R)
-    assert np.allclose(design.K, np.ravel(k_ref), rtol=1e-12, atol=0)
-    assert np.allclose(design.P, p_ref, rtol=1e-12, atol=0)
+    design = lqr_design(lin, q_diag, r)
+    _check_riccati_solution(lin.A, lin.B, np.diag(q_diag), r, design)
     acl = lin.A - lin.B @ design.K[None, :]
-    assert np.max(np.real(np.linalg.eigvals(acl))) < -0.1
-    # The Riccati equation (10) holds.
-    p, q, r = design.P, np.diag(paper.LQR_Q_DIAG), paper.LQR_R
-    residual = lin.A.T @ p + p @ lin.A - p @ lin.B @ lin.B.T @ p / r + q
-    assert np.max(np.abs(residual)) < 1e-8 * np.max(np.abs(p))
+    if (q_diag, r) == (paper.LQR_Q_DIAG, paper.LQR_R):
+        assert np.max(np.real(np.linalg.eigvals(acl))) < -0.1
     # K[2] is always sqrt(Q33/R) for this plant (x is a pure double integrator of the input).
-    assert abs(design.K[2]) == pytest.approx(np.sqrt(230 / 1.5), rel=1e-9)
+    assert abs(design.K[2]) == pytest.approx(np.sqrt(q_diag[2] / r), rel=1e-9)
+
+
+@pytest.mark.parametrize("a,b,q,r", [(-1.0, 1.0, 1.0, 1.0), (2.0, 0.5, 3.0, 0.1), (0.0, -2.0, 5.0, 4.0),
+                                     (10.0, 1.0, 1e-3, 1e3)])
+def test_lqr_design_of_a_scalar_plant_is_the_closed_form(a, b, q, r):
+    # x' = a x + b u, J = int q x^2 + r u^2: 2 a P - b^2 P^2 / r + q = 0, the positive root.
+    design = lqr_design(_plant([[a]], [b]), [q], r)
+    p = r * (a + np.sqrt(a * a + b * b * q / r)) / (b * b)
+    assert design.P[0, 0] == pytest.approx(p, rel=1e-9)
+    assert design.K[0] == pytest.approx(b * p / r, rel=1e-9)
+    assert design.closed_loop_eigenvalues[0].real == pytest.approx(-np.sqrt(a * a + b * b * q / r), rel=1e-9)
+    _check_riccati_solution(np.array([[a]]), np.array([[b]]), np.array([[q]]), r, design)
+
+
+@pytest.mark.parametrize("q1,q2,r", [(1.0, 1.0, 1.0), (230.0, 180.0, 1.5), (4.0, 0.0, 0.25), (1e4, 1.0, 1e-2)])
+def test_lqr_design_of_the_double_integrator_is_the_closed_form(q1, q2, r):
+    # x1' = x2, x2' = u, Q = diag(q1, q2), R = r (the cart of every configuration):
+    # K = [sqrt(q1/r), sqrt(q2/r + 2 sqrt(q1/r))], P12 = sqrt(q1 r), P22 = r K2, P11 = P12 K2.
+    design = lqr_design(_plant([[0.0, 1.0], [0.0, 0.0]], [0.0, 1.0]), [q1, q2], r)
+    k1, k2 = np.sqrt(q1 / r), np.sqrt(q2 / r + 2.0 * np.sqrt(q1 / r))
+    assert design.K == pytest.approx([k1, k2], rel=1e-10)
+    p12 = np.sqrt(q1 * r)
+    assert design.P == pytest.approx(np.array([[p12 * k2, p12], [p12, r * k2]]), rel=1e-10)
+    _check_riccati_solution(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]), np.diag([q1, q2]), r,
+                            design)
 
 
 @pytest.mark.parametrize("configuration", ["upright", "hanging"])

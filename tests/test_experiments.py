@@ -141,9 +141,9 @@ def test_same_seeds_same_numbers(quick):
 
 
 def test_missing_tuned_gains_is_a_status_not_a_crash(monkeypatch):
-    import ipmj.scenario
+    import ipmj.gainsets
 
-    monkeypatch.setattr(ipmj.scenario, "tuned_gains", lambda: {"gains": {}})
+    monkeypatch.setattr(ipmj.gainsets, "tuned_gain_sets", lambda: {})
     r = run_job(Job(Scenario("pid", "position", duration=0.5, configuration="hanging"), ("cart position",)),
                 reuse_plant=False)
     assert r["status"] == "error" and analysis.status_text(r) == "error: no tuned gains"

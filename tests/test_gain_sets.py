@@ -5,7 +5,7 @@ import json
 import pytest
 
 from ipmj.cli import main
-from ipmj.controllers.factory import FAMILIES
+from ipmj.gainsets import FAMILIES
 from ipmj.evaluation import evaluate
 from ipmj.references import TASKS
 from ipmj.scenario import Scenario, run_scenario

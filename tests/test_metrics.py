@@ -287,3 +287,71 @@ def test_validation_messages():
         m.settling_time(t, t, reference_start=2.0)
     with pytest.raises(ValueError, match=r"window must be in \(0, 1\]"):
         m.steady_state_error(t, y, 0.0, window=0.0)
+
+
+# MATLAB's documented stepinfo examples (Control System Toolbox), the published numbers:
+# - sys = tf([1 5 5],[1 1.65 5 6.5 2]): https://www.mathworks.com/help/control/ref/stepinfo.html
+#   (R2021a and earlier); the same numbers are python-control's fixture "siso_tf_step_matlab"
+#   (python-control/python-control, control/tests/timeresp_test.py).
+# - H = tf([8 18 32],[1 6 14 24]), and its 0.5 % settling time 4.8896 s:
+#   https://www.mathworks.com/help/control/ug/obtain-system-characteristics.html
+# For a model MATLAB uses yinit = 0 and yfinal = the DC gain, the band 2 % of the step (its
+# definition, 2 % of the peak error, is the same here: the largest error is |yfinal| at t = 0,
+# asserted below) and RiseTimeLimits [0.1 0.9]; ipmj.metrics matches with final_value = DC
+# gain (its default is the last sample), initial_value = 0, band 0.02 and limits (0.1, 0.9).
+MATLAB_STEPINFO = [
+    ("tf([1 5 5],[1 1.65 5 6.5 2])", [1.0, 5.0, 5.0], [1.0, 1.65, 5.0, 6.5, 2.0], 30.0,
+     {"RiseTime": 3.8456, "SettlingTime": 27.9762, "Overshoot": 7.4915, "Peak": 2.6873, "PeakTime": 8.0530,
+      "SteadyStateValue": 2.5}),
+    ("tf([8 18 32],[1 6 14 24])", [8.0, 18.0, 32.0], [1.0, 6.0, 14.0, 24.0], 6.0,
+     {"RiseTime": 0.2087, "SettlingTime": 3.4972, "SettlingTime0.5%": 4.8896, "Overshoot": 26.5302,
+      "Peak": 1.6871, "PeakTime": 0.5987, "SteadyStateValue": 32.0 / 24.0}),
+]
+HALF_DIGIT = 5e-5  # half a unit of the published fourth decimal
+
+
+def _exact_step(num, den, t):
+    """The step response in closed form: the partial fractions of H(s)/s (distinct poles)."""
+    from scipy.signal import residue
+
+    r, p, _ = residue(num, np.polymul(den, [1.0, 0.0]))
+    return np.sum([(ri * np.exp(pi * t)).real for ri, pi in zip(r, p)], axis=0)
+
+
+@pytest.mark.parametrize("label,num,den,t_end,published", MATLAB_STEPINFO, ids=[e[0] for e in MATLAB_STEPINFO])
+def test_step_indices_match_matlabs_documented_stepinfo_examples(label, num, den, t_end, published):
+    sys = control.tf(num, den)
+    yf = float(control.dcgain(sys))
+    assert yf == pytest.approx(published["SteadyStateValue"], abs=HALF_DIGIT)
+    ends = dict(final_value=yf, initial_value=0.0)
+
+    # 1. python-control's fixture test: on python-control's own time grid for the model,
+    #    times within one sample period, overshoot and peak within 0.5 % (its tolerances).
+    resp = control.step_response(sys)
+    t, y = np.asarray(resp.time), np.asarray(resp.outputs)
+    dt = t[1] - t[0]
+    assert np.max(np.abs(y - _exact_step(num, den, t))) < 1e-9 * yf  # the closed form is the response
+    assert abs(m.rise_time(t, y, **ends) - published["RiseTime"]) <= dt
+    assert abs(m.settling_time(t, y, **ends) - published["SettlingTime"]) <= dt
+    assert abs(m.peak_time(t, y) - published["PeakTime"]) <= dt
+    assert m.overshoot(t, y, **ends) == pytest.approx(published["Overshoot"], rel=5e-3)
+    assert m.peak(y) == pytest.approx(published["Peak"], rel=5e-3)
+
+    # 2. On the exact response sampled every 20 us (past the settling time: the final value is given). MATLAB's numbers come from its own
+    #    simulation grid: its Peak is the response at its PeakTime (a grid point), to the
+    #    published digits, and so at most the true peak; its interpolated rise and settling
+    #    times are within 0.1 % of the exact ones.
+    t = np.arange(0.0, t_end, 2e-5)
+    y = _exact_step(num, den, t)
+    assert np.max(np.abs(y - yf)) == pytest.approx(abs(yf), rel=1e-12)  # largest error at t = 0
+    assert abs(_exact_step(num, den, np.array([published["PeakTime"]]))[0] - published["Peak"]) <= HALF_DIGIT
+    assert m.rise_time(t, y, **ends) == pytest.approx(published["RiseTime"], rel=1e-3)
+    assert m.settling_time(t, y, **ends) == pytest.approx(published["SettlingTime"], rel=1e-3)
+    if "SettlingTime0.5%" in published:
+        assert m.settling_time(t, y, band=0.005, **ends) == pytest.approx(published["SettlingTime0.5%"], rel=1e-3)
+    peak = m.peak(y)
+    assert published["Peak"] - HALF_DIGIT <= peak <= published["Peak"] * (1 + 1e-3)
+    # Overshoot is the peak over the final value, in percent of the step, for both.
+    assert published["Overshoot"] == pytest.approx(100 * (published["Peak"] - yf) / yf, abs=100 * HALF_DIGIT / yf)
+    assert m.overshoot(t, y, **ends) == pytest.approx(100 * (peak - yf) / yf, rel=1e-12)
+    assert m.overshoot(t, y, **ends) >= published["Overshoot"] - 100 * HALF_DIGIT / yf

@@ -12,9 +12,11 @@ Control law (equation 15), per sample of period ``T``::
 
 ``theta_1, theta_2, theta_3`` are adaptive feed-forward parameters, ``theta_fb`` (the paper's
 ``theta'``) an adaptive feedback parameter. All start at 1, so that with zero adaptation gains
-the controller is exactly :class:`ipmj.controllers.pid.PID` on ``e = r - y``: same rectangle
-integral (the current sample included), same first-order derivative filter (backward Euler,
-coefficient ``T / (tf + T)``), same zero derivative on the first sample after a reset.
+the controller is exactly :class:`ipmj.controllers.pid.PID` on ``e = r - y``: its PID part
+*is* a ``PID`` (attribute ``pid``), stepped with the three lambdas (``PID.update_terms``), so
+the rectangle integral (the current sample included), the first-order derivative filter
+(backward Euler, coefficient ``T / (tf + T)``) and the zero derivative on the first sample
+after a reset are PID's own.
 
 Reference model (equation 13): ``y_m = G_m r`` with
 ``G_m(s) = omega_n^2 / (s^2 + 2 zeta omega_n s + omega_n^2)``, discretised exactly with a
@@ -82,6 +84,7 @@ import numpy as np
 from scipy.signal import cont2discrete
 
 from ipmj.controllers.base import ControllerBase, check_finite, check_nonnegative, check_output_index, check_positive
+from ipmj.controllers.pid import PID
 
 FEEDBACK_SENSITIVITIES = ("filtered", "output")
 
@@ -256,7 +259,8 @@ class AdaptivePID(ControllerBase):
 
     Attributes (state, public for tests and inspection): ``theta1, theta2, theta3,
     theta_fb`` (dimensionless), ``integral`` (of lambda_2, output unit s), ``derivative``
-    (filtered d lambda_3/dt, output unit/s), ``model_output``, ``model_error`` and
+    (filtered d lambda_3/dt, output unit/s), both held by ``pid`` (the :class:`PID` on the
+    lambdas, which also holds ``kp, ki, kd``), ``model_output``, ``model_error`` and
     ``feedback_signal`` (``phi``) of the last sample (output unit). ``signals()`` reports the
     parameters *after* this sample's update, with this sample's ``y_m``, ``e_m`` and ``phi``:
     the difference of two consecutive logged parameters is exactly ``T`` times the rate
@@ -288,7 +292,7 @@ class AdaptivePID(ControllerBase):
         feedback_sensitivity: str = "filtered",
         name: str = "mrac",
     ) -> None:
-        self.kp, self.ki, self.kd = check_finite("kp", kp), check_finite("ki", ki), check_finite("kd", kd)
+        kp, ki, kd = check_finite("kp", kp), check_finite("ki", ki), check_finite("kd", kd)
         self.output_index = check_output_index(output_index)
         if reference_model is None:
             reference_model = ReferenceModel()
@@ -301,7 +305,6 @@ class AdaptivePID(ControllerBase):
         self.gamma_feedback = check_nonnegative("gamma_feedback", gamma_feedback)
         self.dt = check_positive("sample_time", sample_time)
         self.tf = check_nonnegative("derivative_filter_time", derivative_filter_time)
-        self._alpha_d = self.dt / (self.tf + self.dt)
         limit = check_finite("parameter_limit", parameter_limit)
         if limit < 1.0:
             raise ValueError(f"parameter_limit must be >= 1 (the parameters start at 1), "
@@ -324,15 +327,28 @@ class AdaptivePID(ControllerBase):
                              f"{name}_feedback_signal")
         self.model = reference_model.discretise(self.dt)
         self.output_filter = reference_model.discretise(self.dt)
+        # The PID of equation 15, on the lambdas: integral, derivative filter and first-sample
+        # rule are PID's own (no output limit, so its anti-windup never acts).
+        self.pid = PID(kp=kp, ki=ki, kd=kd, output_index=self.output_index, sample_time=self.dt,
+                       derivative_filter_time=self.tf, name=f"{name}_pid")
         self.reset()
+
+    # The gains and the PID state live in ``pid``; these keep AdaptivePID's own names.
+    kp = property(lambda self: self.pid.kp, lambda self, v: setattr(self.pid, "kp", v),
+                  doc="Proportional gain, N per output unit (that of ``pid``).")
+    ki = property(lambda self: self.pid.ki, lambda self, v: setattr(self.pid, "ki", v),
+                  doc="Integral gain, N per output unit-second (that of ``pid``).")
+    kd = property(lambda self: self.pid.kd, lambda self, v: setattr(self.pid, "kd", v),
+                  doc="Derivative gain, N per output unit per second (that of ``pid``).")
+    integral = property(lambda self: self.pid.integral, lambda self, v: setattr(self.pid, "integral", v),
+                        doc="Integral of lambda_2, output unit s (that of ``pid``).")
+    derivative = property(lambda self: self.pid.derivative, lambda self, v: setattr(self.pid, "derivative", v),
+                          doc="Filtered d lambda_3 / dt, output unit/s (that of ``pid``).")
 
     def reset(self) -> None:
         """Parameters back to 1, integral and derivative to 0, reference model at rest at 0."""
         self.theta1 = self.theta2 = self.theta3 = self.theta_fb = 1.0
-        self.integral = 0.0
-        self.derivative = 0.0
-        self._lambda3 = 0.0
-        self._first = True
+        self.pid.reset()
         self.model.reset()
         self.output_filter.reset()
         self.model_output = 0.0
@@ -355,15 +371,7 @@ class AdaptivePID(ControllerBase):
         l1 = t1 * r - fb
         l2 = t2 * r - fb
         l3 = t3 * r - fb
-        # PID on the lambdas, the same operations as ipmj.controllers.pid.PID.update
-        if self._first:
-            self._first = False
-            self._lambda3 = l3
-        d_raw = (l3 - self._lambda3) / dt
-        self.derivative += self._alpha_d * (d_raw - self.derivative)
-        self._lambda3 = l3
-        self.integral = self.integral + l2 * dt
-        u = self.kp * l1 + self.ki * self.integral + self.kd * self.derivative
+        u = self.pid.update_terms(l1, l2, l3)
         # MIT rule, forward Euler, clamped
         phi = self.output_filter.x1 if self._filtered else y
         g_ff = em * ym

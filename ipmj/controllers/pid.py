@@ -79,31 +79,45 @@ class PID(ControllerBase):
         self.derivative = 0.0
         self._first = True
 
-    def update(self, error: float) -> float:
-        """Advance one sample with ``error`` and return the output (N)."""
+    def update_terms(self, proportional: float, integrand: float, differentiand: float) -> float:
+        """Advance one sample with each term on its own signal; return the output (N).
+
+        ``u = kp proportional + ki integral(integrand) + kd filtered d(differentiand)/dt``: the
+        rectangle integral (this sample included), the backward-Euler filtered derivative
+        (0 on the first sample after a reset) and the anti-windup clamp of the class
+        docstring. ``update(e)`` is ``update_terms(e, e, e)``; the adaptive PID
+        (``ipmj.controllers.mrac``) steps its three lambdas through here. ``e`` keeps the
+        last ``differentiand``.
+        """
         if self._first:
             self._first = False
-            self.e = error
-        d_raw = (error - self.e) / self.dt
+            self.e = differentiand
+        d_raw = (differentiand - self.e) / self.dt
         self.derivative += self._alpha * (d_raw - self.derivative)
-        self.e = error
-        integral = self.integral + error * self.dt
-        u = self.kp * error + self.ki * integral + self.kd * self.derivative
+        self.e = differentiand
+        integral = self.integral + integrand * self.dt
+        u = self.kp * proportional + self.ki * integral + self.kd * self.derivative
         lim = self.output_limit
         if u > lim or u < -lim:
             u = lim if u > lim else -lim
-            if error * self.ki * (1.0 if u > 0 else -1.0) <= 0:
+            if integrand * self.ki * (1.0 if u > 0 else -1.0) <= 0:
                 self.integral = integral  # integrating back out of saturation is allowed
         else:
             self.integral = integral
         return u
 
+    def update(self, error: float) -> float:
+        """Advance one sample with ``error`` and return the output (N)."""
+        return self.update_terms(error, error, error)
+
     def step(self, reference: float, measured: float) -> float:
         """One sample as a loop of a multi-loop controller: error ``reference - measured``."""
-        return self.update(reference - measured)
+        e = reference - measured
+        return self.update_terms(e, e, e)
 
     def __call__(self, t: float, state: np.ndarray, reference: float) -> float:
-        return self.update(reference - state[self.output_index])
+        e = reference - state[self.output_index]
+        return self.update_terms(e, e, e)
 
     def signals(self) -> tuple[float, ...]:
         return (self.e, self.integral, self.derivative)

@@ -59,7 +59,7 @@ def _errata_job(_: object) -> dict[str, Any]:
 
 def _tuned_description() -> str:
     try:
-        from ipmj.scenario import tuned_gains
+        from ipmj.gainsets import tuned_gains
 
         d = tuned_gains()
         if not d.get("gains"):
