@@ -58,7 +58,7 @@ def __getattr__(name: str) -> Any:
 
         return Step
     if name == "build_controller":
-        from ipmj.controllers.factory import build_controller
+        from ipmj.build import build_controller
 
         return build_controller
     if name in ("simulate", "simulate_analytic", "Run"):

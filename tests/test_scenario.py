@@ -8,7 +8,7 @@ import itertools
 import pytest
 
 from ipmj.conditions import CONDITIONS
-from ipmj.controllers.factory import FAMILIES, GAIN_SETS
+from ipmj.gainsets import FAMILIES, GAIN_SETS
 from ipmj.evaluation import MEASURES, measures_for
 from ipmj.experiments.tables import TABLES
 from ipmj.references import TASKS

@@ -91,7 +91,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 def register(sub: Any) -> None:
     """Add ``ipmj run`` and ``ipmj tune`` to ``sub`` (what ``add_subparsers`` returned)."""
     from ipmj.conditions import CONDITIONS
-    from ipmj.controllers.factory import FAMILIES, GAIN_SETS
+    from ipmj.gainsets import FAMILIES, GAIN_SETS
     from ipmj.references import TASKS
     from ipmj.scenario import ENGINES
 
