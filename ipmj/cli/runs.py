@@ -63,7 +63,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     """Regenerate the tuned gain sets into ``--out`` (default: the data file shipped with ipmj)."""
     import ipmj
     from ipmj import tuning
-    from ipmj.scenario import TUNED_GAINS_FILE
+    from ipmj.gainsets import TUNED_GAINS_FILE
 
     out = Path(args.out) if args.out else Path(ipmj.__file__).with_name(TUNED_GAINS_FILE)
     budget = tuning.DEFAULT_BUDGET if args.budget is None else args.budget
