@@ -5,8 +5,11 @@ logging, then the same run followed by writing its log (``ipmj.log.write``, afte
 nothing is added to the loop). Repetitions are interleaved and medians reported, because the
 machine is shared. The budget: logging may add at most 5 us per tick.
 
-For reference it also times what one JSON message per tick would cost in float formatting
-alone (the reason the per-tick channels are CDR): ``repr`` of the 9 floats of a tick.
+It also times reading the log back (``ipmj.log.read``, CRCs checked) against a pass of
+``mcap``'s own ``StreamReader`` over the same file (CRCs checked, records only: what a reader
+built on it would cost at least; why ``ipmj.log.scanner`` is hand-written), and, for
+reference, what one JSON message per tick would cost in float formatting alone (the reason
+the per-tick channels are protobuf): ``repr`` of the 9 floats of a tick.
 
     python benchmarks/bench_logging.py [--repeats 5] [--duration 10]
 """
@@ -14,10 +17,13 @@ alone (the reason the per-tick channels are CDR): ``repr`` of the 9 floats of a 
 from __future__ import annotations
 
 import argparse
+import io
 import statistics
 import tempfile
 import time
 from pathlib import Path
+
+from mcap.stream_reader import StreamReader
 
 import ipmj  # noqa: F401  (MUJOCO_GL before mujoco)
 from ipmj import log, paper
@@ -58,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         return simulate(plant, controller, reference=Step(0.3), duration=args.duration, seed=1)
 
     run_once()  # warm-up: imports, caches
-    loop, loop_and_log, write_only, mjcf = [], [], [], []
+    loop, loop_and_log, write_only, mjcf, read_back, mcap_pass = [], [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.mcap"
         log.write(run_once(), path)  # warm-up of the writer
@@ -77,6 +83,15 @@ def main(argv: list[str] | None = None) -> int:
             loop_and_log.append(t2 - t0)
             write_only.append(t2 - t1)
             mjcf.append(t_xml - t1)
+
+            t0 = time.perf_counter()
+            log.read(path)
+            read_back.append(time.perf_counter() - t0)
+            data = path.read_bytes()
+            t0 = time.perf_counter()
+            for _ in StreamReader(io.BytesIO(data), validate_crcs=True).records:
+                pass
+            mcap_pass.append(time.perf_counter() - t0)
         size = path.stat().st_size
         assert log.read(path).equals(run)
     n = len(run)
@@ -86,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     write = statistics.median(write_only) * us
     xml = statistics.median(mjcf) * us
     json_fmt = _json_formatting(run) * us
+    read_us = statistics.median(read_back) * us
+    mcap_us = statistics.median(mcap_pass) * us
     print(f"run: LQR, hanging, 0.3 m step, {args.duration:g} s = {n} ticks; {args.repeats} repeats, medians")
     print(f"closed loop, no logging      {base:8.2f} us/tick")
     print(f"closed loop + writing its log {logged:8.2f} us/tick")
@@ -94,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
           f"for the attachment {xml:.2f}")
     print(f"ratio (with log / without)   {logged / base:8.3f}")
     print(f"log file                     {size / 1024:8.1f} KiB ({size / n:.1f} B/tick)")
+    print(f"read back (ipmj.log.read)     {read_us:8.2f} us/tick")
+    print(f"[reference] mcap StreamReader records only {mcap_us:.2f} us/tick "
+          f"({mcap_us / read_us:.2f}x ipmj.log.read)")
     print(f"[reference] JSON float text of one tick's 9 floats: {json_fmt:.2f} us/tick")
     ok = write <= BUDGET_US
     print(f"within the {BUDGET_US:g} us/tick budget: {'yes' if ok else 'NO'}")

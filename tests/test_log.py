@@ -323,6 +323,56 @@ def test_flipped_byte_in_a_chunk_is_caught(chunked_log, tmp_path):
     assert len(log.read(path, check_crcs=False)) == 2000
 
 
+def test_any_flipped_bit_is_reported_as_damage(chunked_log, tmp_path):
+    """Single-bit flips at seeded positions, half of them in the schemas, channels and metadata
+    before the first chunk (records that no CRC covers until the data end). With CRCs every one
+    is refused as damage, never as truncation; without, the reader raises nothing but a
+    LogError (or returns a run)."""
+    data = chunked_log.read_bytes()
+    first_chunk = _chunk_spans(chunked_log)[0][0]
+    with open(chunked_log, "rb") as f:
+        (model,) = make_reader(f).get_summary().attachment_indexes
+    header = np.setdiff1d(np.arange(first_chunk), np.arange(model.offset, model.offset + model.length))
+    rng = np.random.default_rng(11)
+    positions = np.concatenate([rng.choice(header, 40, replace=False),
+                                rng.choice(np.arange(first_chunk, len(data)), 40, replace=False)])
+    path = tmp_path / "flipped.mcap"
+    for pos in positions:
+        bad = bytearray(data)
+        bad[pos] ^= 1 << int(rng.integers(8))
+        path.write_bytes(bytes(bad))
+        with pytest.raises((log.LogCorruptError, log.LogFormatError)):
+            log.read(path)
+        with pytest.raises((log.LogCorruptError, log.LogFormatError)):
+            log.info(path)
+        try:
+            log.read(path, check_crcs=False)
+            log.info(path, check_crcs=False)
+        except log.LogError:
+            pass
+
+
+def test_protobuf_schemas_are_file_descriptor_sets_named_by_their_message(velocity_run, tmp_path):
+    from google.protobuf import descriptor_pb2
+
+    path = log.write(velocity_run, tmp_path / "v.mcap")
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    protobuf = {c.topic: c for c in summary.channels.values() if c.message_encoding == "protobuf"}
+    assert set(protobuf) == {"/state", "/control", "/controller/internals"}
+    double = descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE
+    for channel in protobuf.values():
+        schema = summary.schemas[channel.schema_id]
+        (file,) = descriptor_pb2.FileDescriptorSet.FromString(schema.data).file
+        (message,) = file.message_type
+        assert schema.encoding == "protobuf" and file.syntax == "proto3"
+        assert schema.name == f"{file.package}.{message.name}"  # how Foxglove finds the message
+        assert [(f.name, f.number, f.type) for f in message.field] == [
+            (name, i + 1, double) for i, name in enumerate(channel.metadata["fields"].split(","))]
+    assert protobuf["/state"].metadata["fields"] == "t,theta,theta_dot,x,x_dot"
+    assert summary.schemas[protobuf["/state"].schema_id].name == "ipmj.State"
+
+
 def test_not_a_log(tmp_path):
     p = tmp_path / "x.mcap"
     p.write_bytes(b"hello world, not mcap")
