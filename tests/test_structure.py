@@ -135,3 +135,15 @@ def test_every_table_script_follows_the_pattern(tid):
     t = TABLES[tid]
     path = SCRIPTS / f"table_{t.number:02d}.py"
     assert path.read_text() == SCRIPT_TEMPLATE.format(id=t.id, number=t.number)
+
+
+def test_every_package_is_listed_in_pyproject():
+    # An editable install finds every folder, a wheel only the listed packages: a package
+    # missing from the list works in a checkout and breaks after `pip install .`.
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "ipmj").rglob("__init__.py")}
+    assert found <= listed, f"packages missing from pyproject.toml: {sorted(found - listed)}"
+    assert "ipmj.models" in listed and (root / "models" / "cartpole.xml").is_file()
