@@ -89,6 +89,45 @@ def compile_xml(xml: str) -> mujoco.MjModel:
         mujoco.set_mjcb_control(previous)
 
 
+def _update_statistics(model: mujoco.MjModel, scratch: mujoco.MjData) -> None:
+    """Recompute ``model.stat``'s meanmass, meaninertia and meansize after an in-place edit.
+
+    The compiler derives them (MuJoCo's heuristics, reproduced here) but ``mj_setConst``
+    does not redo them in MuJoCo 4.0.1. They carry no dynamics here (no constraints to scale,
+    no perturbations) but scale rendering, so an edited model must hold a recompile's values.
+    ``extent`` only gets the compiler's lower bound ``2 * meansize``: its bounding-box part is
+    set by the 4 m rail, which no parameter moves. ``scratch`` is an ``MjData`` of ``model``
+    whose state is overwritten (kinematics at qpos0).
+    """
+    scratch.qpos[:] = model.qpos0
+    mujoco.mj_fwdPosition(model, scratch)
+    nbody = model.nbody
+    if nbody <= 1:
+        return
+    # Body size: the largest com-joint distance (own and child joints), then geom reach.
+    size = [0.0] * nbody
+    for j in range(model.njnt):
+        child = int(model.jnt_bodyid[j])
+        for b in (child, int(model.body_parentid[child])):
+            size[b] = max(size[b], float(np.linalg.norm(scratch.xipos[b] - scratch.xanchor[j])))
+    size[0] = 0.0
+    for g in range(model.ngeom):
+        b = int(model.geom_bodyid[g])
+        if b > 0 and model.geom_rbound[g] > 0:
+            reach = float(model.geom_rbound[g] + np.linalg.norm(scratch.xipos[b] - scratch.geom_xpos[g]))
+            size[b] = max(size[b], reach)
+    meansize = 0.0
+    for b in range(1, nbody):
+        meansize += max(size[b], 1e-5) / (nbody - 1)
+    model.stat.meansize = meansize
+    model.stat.extent = max(model.stat.extent, 2 * meansize)
+    model.stat.meanmass = float(sum(model.body_mass[1:])) / (nbody - 1)
+    if model.nv:
+        full = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, scratch, full)
+        model.stat.meaninertia = float(np.sum(np.diag(full))) / model.nv
+
+
 class CartPolePlant:
     """The MJCF cart-pole compiled into an ``MjModel`` and ``MjData``.
 
@@ -125,6 +164,7 @@ class CartPolePlant:
             self.model.opt.timestep = float(timestep)
         self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         self.data = mujoco.MjData(self.model)
+        self._scratch = mujoco.MjData(self.model)  # for quantities at qpos0 (set_params)
         self.integrator = integrator
         self._ids = {
             "cart": self._id(mujoco.mjtObj.mjOBJ_BODY, "cart"),
@@ -161,7 +201,8 @@ class CartPolePlant:
         """Edit the model in place to ``params`` and recompute its derived quantities.
 
         Cart mass, bob mass and inertia, pendulum length (bob inertial, rod and bob geoms,
-        bob site, bounding volumes) and gravity; then ``mj_setConst`` and ``mj_forward``.
+        bob site, bounding volumes) and gravity; then ``mj_setConst``, the model statistics
+        (``_update_statistics``) and ``mj_forward``.
         The state in ``data`` is kept.
         """
         if not isinstance(params, CartPoleParams):
@@ -180,6 +221,7 @@ class CartPolePlant:
         model.site_pos[ids["bob_site"]] = (0.0, 0.0, params.l)
         model.opt.gravity = (0.0, 0.0, -params.g)
         mujoco.mj_setConst(model, self.data)
+        _update_statistics(model, self._scratch)
         self.params = params
         mujoco.mj_forward(model, self.data)
 
