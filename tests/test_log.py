@@ -262,6 +262,8 @@ def make():
 
 
 def test_killed_writer_reads_as_incomplete_prefix(tmp_path):
+    """A SIGKILLed writer leaves its log only under its temporary name, which reads back as the
+    complete prefix; the final name never appears, and the dead writer's temporary is swept."""
     path = tmp_path / "killed.mcap"
     env = dict(os.environ, PYTHONPATH=str(Path(ipmj.__file__).resolve().parent.parent))
     proc = subprocess.Popen([sys.executable, "-c", _WRITER.format(make=_MAKE), str(path)],
@@ -280,8 +282,10 @@ def test_killed_writer_reads_as_incomplete_prefix(tmp_path):
         proc.stdout.close()
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
+    assert not path.exists()
+    (partial,) = tmp_path.glob(".killed.mcap.*.partial")
     with pytest.raises(log.IncompleteLogError) as err:
-        log.read(path)
+        log.read(partial)
     part = err.value.partial_run
     ns: dict = {"np": np}
     exec(_MAKE, ns)
@@ -293,6 +297,8 @@ def test_killed_writer_reads_as_incomplete_prefix(tmp_path):
     assert part.disturbance.tobytes() == control[:n, 3].tobytes()
     assert part.internals.tobytes() == internals[:n].tobytes() and part.internal_names == ("a", "b")
     assert part.status == "incomplete" and part.metadata == {"seed": 7} and part.model_xml == "<mujoco/>"
+    assert not log.info(partial).complete
+    assert ipmj.files.remove_partials(tmp_path) == [partial] and list(tmp_path.iterdir()) == []
 
 
 def _chunk_spans(path: Path) -> list[tuple[int, int]]:
@@ -402,20 +408,85 @@ def test_bad_output_paths_fail_clearly_before_anything_is_written(velocity_run, 
     assert not (tmp_path / "ok.mcap").exists()
 
 
-def test_logger_is_finished_when_the_caller_raises(velocity_run, tmp_path):
-    path = tmp_path / "raised.mcap"
-    run = velocity_run
-    with pytest.raises(RuntimeError, match="boom"):
-        with log.RunLogger(path, internal_names=run.internal_names, metadata=run.metadata,
-                           model_xml=run.model_xml, chunk_ticks=100) as logger:
-            logger.append(run.time[:250], run.state[:250], run.reference[:250], run.force_commanded[:250],
-                          run.force_applied[:250], run.disturbance[:250], run.internals[:250])
-            raise RuntimeError("boom")
+def _logger(path: Path, run: Run) -> log.RunLogger:
+    logger = log.RunLogger(path, internal_names=run.internal_names, metadata=run.metadata,
+                           model_xml=run.model_xml, chunk_ticks=100)
+    logger.append(run.time[:250], run.state[:250], run.reference[:250], run.force_commanded[:250],
+                  run.force_applied[:250], run.disturbance[:250], run.internals[:250])
+    return logger
+
+
+def test_logger_closed_before_the_end_reads_as_incomplete(velocity_run, tmp_path):
+    path = tmp_path / "closed.mcap"
+    _logger(path, velocity_run).close()
     assert path.read_bytes().endswith(b"\x89MCAP0\r\n")  # summary and footer written
     with pytest.raises(log.IncompleteLogError, match="closed before the run ended") as err:
         log.read(path)
-    _assert_prefix(err.value.partial_run, run)
+    _assert_prefix(err.value.partial_run, velocity_run)
     assert len(err.value.partial_run) == 250
+
+
+def test_logger_abandoned_by_a_raising_caller_replaces_nothing(velocity_run, tmp_path):
+    path = tmp_path / "raised.mcap"
+    path.write_bytes(b"old content")
+    with pytest.raises(RuntimeError, match="boom"):
+        with _logger(path, velocity_run) as logger:
+            logger.flush()
+            assert logger.partial_path.parent == tmp_path and logger.partial_path.stat().st_size > 1000
+            assert path.read_bytes() == b"old content"  # while it writes, path keeps the old file
+            raise RuntimeError("boom")
+    assert path.read_bytes() == b"old content"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["raised.mcap"]  # no temporary left
+
+
+def test_log_appears_whole_only_when_finished(velocity_run, tmp_path):
+    path = tmp_path / "new.mcap"
+    logger = _logger(path, velocity_run)
+    logger.flush()
+    assert not path.exists() and logger.partial_path.name.startswith(".new.mcap.")
+    run = velocity_run
+    logger.append(run.time[250:], run.state[250:], run.reference[250:], run.force_commanded[250:],
+                  run.force_applied[250:], run.disturbance[250:], run.internals[250:])
+    logger.end(status=run.status, reason=run.reason, end_time=run.end_time, final_state=run.final_state)
+    assert not path.exists()
+    logger.close()
+    assert log.read(path).equals(run) and not logger.partial_path.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["new.mcap"]
+    logger.close()  # idempotent
+    with pytest.raises(ValueError, match="is closed"):
+        logger.flush()
+
+
+@pytest.mark.parametrize("where", ["chunk", "summary", "rename"])
+def test_write_failing_part_way_leaves_the_old_log(velocity_run, tmp_path, monkeypatch, where):
+    """A full disk while writing a chunk or the summary, or a failed rename: the error
+    propagates, the old log at path is untouched and no temporary is left."""
+    import errno
+
+    from ipmj.log import mcap_writer
+
+    path = log.write(velocity_run, tmp_path / "run.mcap")
+    old = path.read_bytes()
+    calls = []
+
+    def full_disk(*args, **kwargs):
+        calls.append(1)
+        if where != "chunk" or len(calls) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(*args, **kwargs)
+
+    if where == "rename":
+        real = os.replace
+        monkeypatch.setattr(os, "replace", full_disk)
+    else:
+        real = getattr(mcap_writer.McapWriter, "add_chunk" if where == "chunk" else "finish")
+        monkeypatch.setattr(mcap_writer.McapWriter, real.__name__,
+                            lambda self, *a, **k: full_disk(self, *a, **k))
+    with pytest.raises(OSError, match="No space left"):
+        log.write(dataclasses.replace(velocity_run, reason="second"), path, chunk_ticks=100)
+    monkeypatch.undo()
+    assert calls and path.read_bytes() == old and log.read(path).equals(velocity_run)
+    assert [p.name for p in tmp_path.iterdir()] == ["run.mcap"]
 
 
 # --- CLI ---------------------------------------------------------------------------------------

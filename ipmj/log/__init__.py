@@ -32,21 +32,32 @@ numpy, mcap, Python, platform). Attachment ``model.xml`` (``application/xml``): 
 was simulated. Messages are in zstd-compressed chunks with CRCs, a data-section CRC, and the
 usual summary (chunk, message, metadata and attachment indexes, statistics).
 
-A truncated log (a killed writer) gives back every complete chunk; it is then reported, never
-returned silently: ``read`` raises ``IncompleteLogError`` (carrying the partial run) unless
-``allow_incomplete=True``, and the partial run's status is ``"incomplete"``. A damaged file
-(CRC mismatch, undecodable chunk) raises ``LogCorruptError``.
+Written whole: a log goes to a temporary ``.NAME.PID-TAG.partial`` in the same folder and is
+renamed onto its name once finished (``ipmj.files``); a writer that fails removes it.
+
+A truncated log (such as a killed writer's temporary) gives back every complete chunk; it is
+then reported, never returned silently: ``read`` raises ``IncompleteLogError`` (carrying the
+partial run) unless ``allow_incomplete=True``, and the partial run's status is
+``"incomplete"``. A damaged file (CRC mismatch, undecodable chunk) raises ``LogCorruptError``.
+
+A log is untrusted input: every length and size in it is checked against the bytes that hold
+it before anything is allocated (``scanner``), and its ``model.xml``, which ``replay`` and
+``video`` compile, is refused (``UnsafeModelError``) if it reaches outside itself: includes,
+files, asset folders, plugins, paths, DOCTYPEs (``model_guard.check_model_xml``). Reading
+raises nothing but ``LogError`` subclasses on any damaged file (``tests/test_log_fuzz.py``).
 
 Modules: ``schemas`` (topics, fields, descriptors, payload layout), ``mcap_writer`` (the MCAP
 framing and the vectorised chunk writer), ``writer`` (``write``, ``RunLogger``), ``scanner``
-(one checked pass over a file's records), ``reader`` (``read``), ``describe`` (``info``).
+(one checked pass over a file's records), ``reader`` (``read``), ``describe`` (``info``),
+``model_guard`` (``check_model_xml``).
 """
 
 from __future__ import annotations
 
 from ipmj.log.describe import ChannelInfo, LogInfo, info
-from ipmj.log.errors import IncompleteLogError, LogCorruptError, LogError, LogFormatError
+from ipmj.log.errors import IncompleteLogError, LogCorruptError, LogError, LogFormatError, UnsafeModelError
 from ipmj.log.mcap_writer import MAGIC
+from ipmj.log.model_guard import check_model_xml
 from ipmj.log.reader import read
 from ipmj.log.schemas import (
     CONTROL_NAMES,
@@ -79,6 +90,8 @@ __all__ = [
     "LogFormatError",
     "LogCorruptError",
     "IncompleteLogError",
+    "UnsafeModelError",
+    "check_model_xml",
     "TOPIC_STATE",
     "TOPIC_CONTROL",
     "TOPIC_INTERNALS",

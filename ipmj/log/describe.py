@@ -6,6 +6,7 @@ import dataclasses
 import os
 from pathlib import Path
 
+from ipmj.log.errors import LogCorruptError
 from ipmj.log.reader import channel_by_topic, end_event, incomplete_detail, read_log_bytes
 from ipmj.log.scanner import scan
 from ipmj.log.schemas import TOPIC_STATE
@@ -72,12 +73,16 @@ def info(path: str | os.PathLike, *, check_crcs: bool = True) -> LogInfo:
     sid = channel_by_topic(found, TOPIC_STATE)
     samples = len(found.messages.get(sid, ([], [], []))[0]) if sid is not None else 0
     detail = incomplete_detail(found, end)
+    try:
+        status, reason, end_time = (str(end["status"]), str(end.get("reason", "")), float(end["time"])) \
+            if end else (None, "", None)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise LogCorruptError(f"{path}: malformed end status ({exc!r})") from None
     return LogInfo(
         path=Path(path), size_bytes=found.size, complete=not detail, detail=detail, chunks=found.chunks,
         channels=tuple(channels),
         first_time=min(times) / 1e9 if times else None, last_time=max(times) / 1e9 if times else None,
         metadata=found.metadata,
         attachments=tuple((a.name, a.media_type, len(a.data)) for a in found.attachments),
-        status=str(end["status"]) if end else None, reason=str(end.get("reason", "")) if end else "",
-        end_time=float(end["time"]) if end else None, samples=samples,
+        status=status, reason=reason, end_time=end_time, samples=samples,
     )

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:  # only for the annotation: ipmj.sim is imported by every reader anyway
     from ipmj.sim import Run
 
-__all__ = ["LogError", "LogFormatError", "LogCorruptError", "IncompleteLogError"]
+__all__ = ["LogError", "LogFormatError", "LogCorruptError", "IncompleteLogError", "UnsafeModelError"]
 
 
 class LogError(ValueError):
@@ -16,6 +16,11 @@ class LogError(ValueError):
 
 class LogFormatError(LogError):
     """Not an MCAP file, or not an ipmj run log."""
+
+
+class UnsafeModelError(LogFormatError):
+    """The log's ``model.xml`` reaches outside itself (an include, a file, a plugin, a path,
+    a DOCTYPE) or is not well-formed XML: it is never compiled."""
 
 
 class LogCorruptError(LogError):

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ipmj.log.errors import IncompleteLogError, LogCorruptError, LogFormatError
+from ipmj.log.model_guard import check_model_xml
 from ipmj.log.scanner import Scan, scan
 from ipmj.log.schemas import (
     CONTROL_NAMES,
@@ -38,6 +39,8 @@ def read_log_bytes(path: str | os.PathLike) -> bytes:
     p = Path(path)
     if p.is_dir():
         raise LogFormatError(f"{p} is a directory, not a log")
+    if p.exists() and not p.is_file():  # a device or a pipe may never end
+        raise LogFormatError(f"{p} is not a regular file, not a log")
     try:
         return p.read_bytes()
     except FileNotFoundError:
@@ -59,6 +62,8 @@ def _decode_floats(found: Scan, topic: str, width: int) -> np.ndarray:
         return np.empty((0, width))
     seqs, _, payloads = found.messages.get(cid, ([], [], []))
     n = len(payloads)
+    if n and width * 9 > len(payloads[0]):  # each field takes >= 9 bytes: check before building its layout
+        raise LogCorruptError(f"{topic}: {width} signals claimed, a message of {len(payloads[0])} bytes")
     if n and not np.array_equal(np.asarray(seqs, dtype=np.int64),
                                 np.arange(n, dtype=np.int64) & 0xFFFFFFFF):
         raise LogCorruptError(f"{topic}: messages are not ticks 0..{n - 1} in order")
@@ -83,9 +88,12 @@ def _status_events(found: Scan) -> list[dict]:
     if cid is None:
         return []
     try:
-        return [json.loads(bytes(p)) for p in found.messages.get(cid, ([], [], []))[2]]
-    except ValueError as exc:
+        events = [json.loads(bytes(p)) for p in found.messages.get(cid, ([], [], []))[2]]
+    except (ValueError, RecursionError) as exc:
         raise LogCorruptError(f"{TOPIC_STATUS}: a message is not JSON ({exc})") from None
+    if not all(isinstance(e, dict) for e in events):
+        raise LogCorruptError(f"{TOPIC_STATUS}: a message is not a JSON object")
+    return events
 
 
 def end_event(found: Scan) -> dict | None:
@@ -123,8 +131,10 @@ def _build_run(found: Scan, where: str) -> tuple[Run | None, str]:
     try:
         names = tuple(json.loads(log_md["internal_names"]))
         json_keys = set(json.loads(log_md["run_json_keys"]))
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, RecursionError) as exc:
         raise LogCorruptError(f"{where}: malformed 'ipmj.log' metadata ({exc!r})") from None
+    if not all(isinstance(n, str) for n in names):
+        raise LogCorruptError(f"{where}: malformed 'ipmj.log' metadata (internal names are not strings)")
     run_md = found.metadata.get("ipmj.run")
     if run_md is None:
         if detail:
@@ -132,7 +142,7 @@ def _build_run(found: Scan, where: str) -> tuple[Run | None, str]:
         raise LogCorruptError(f"{where}: no 'ipmj.run' metadata record")
     try:
         metadata = {k: (json.loads(v) if k in json_keys else v) for k, v in run_md.items()}
-    except ValueError as exc:
+    except (ValueError, RecursionError) as exc:
         raise LogCorruptError(f"{where}: malformed 'ipmj.run' metadata ({exc!r})") from None
     state = _decode_floats(found, TOPIC_STATE, 1 + len(STATE_NAMES))
     control = _decode_floats(found, TOPIC_CONTROL, len(CONTROL_NAMES))
@@ -142,7 +152,7 @@ def _build_run(found: Scan, where: str) -> tuple[Run | None, str]:
     if not detail:
         try:
             expected = {int(end["samples"])} | ({int(log_md["samples"])} if log_md.get("samples") else set())
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise LogCorruptError(f"{where}: malformed sample count ({exc!r})") from None
         if len(set(counts) | expected) != 1:
             raise LogCorruptError(f"{where}: sample counts disagree (channels {counts}, expected {sorted(expected)})")
@@ -153,6 +163,8 @@ def _build_run(found: Scan, where: str) -> tuple[Run | None, str]:
         model_xml = bytes(model.data).decode() if model is not None else None
     except UnicodeDecodeError as exc:
         raise LogCorruptError(f"{where}: the model.xml attachment is not UTF-8 ({exc})") from None
+    if model_xml is not None:  # what replay and video compile: untrusted input
+        check_model_xml(model_xml, source=f"{where}: model.xml")
     run = Run(
         time=state[:n, 0].copy(),
         state=state[:n, 1:].copy(),
@@ -175,7 +187,7 @@ def _build_run(found: Scan, where: str) -> tuple[Run | None, str]:
             run.reason = str(end.get("reason", ""))
             run.end_time = float(end["time"])
             run.final_state = np.array([from_json_number(end["final_state"][k]) for k in STATE_NAMES])
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise LogCorruptError(f"{where}: malformed end status ({exc!r})") from None
     return run, detail
 
@@ -195,6 +207,8 @@ def read(path: str | os.PathLike, *, check_crcs: bool = True, allow_incomplete: 
             or with ``allow_incomplete`` when it holds no complete tick at all.
         LogCorruptError: damaged content (CRC mismatch, undecodable chunk, bad layout).
         LogFormatError: missing file, not an MCAP file, not an ipmj log.
+        UnsafeModelError: (a LogFormatError) the ``model.xml`` attachment reaches outside
+            itself (``ipmj.log.model_guard.check_model_xml``): it is never handed on.
     """
     found = scan(read_log_bytes(path), check_crcs)
     run, detail = _build_run(found, str(path))

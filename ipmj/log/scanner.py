@@ -57,6 +57,38 @@ class Scan:
 
 
 _NAMES = {int(op): op.name for op in Opcode}
+#: The fewest bytes of the records read here by offset rather than parsed.
+_MIN_LENGTH = {Opcode.MESSAGE: MESSAGE_HEADER_SIZE, Opcode.ATTACHMENT: 4, Opcode.DATA_END: 4}
+
+
+#: A record claiming more is damage, not a record cut short: ipmj writes chunks of about
+#: 100 KB (``DEFAULT_CHUNK_TICKS``) and a model of a few KB, and no log nears 1 TiB.
+MAX_RECORD_BYTES = 1 << 40
+#: Largest uncompressed/compressed size ratio of a zstd chunk that is believed before its
+#: output is allocated (zstandard allocates the claimed size up front). ipmj's chunks measure
+#: 10x to 29x (0 to 30 constant signals, zstd levels 1 to 22); 256x leaves room for wide
+#: controllers while a crafted claim can make a read allocate at most 256 bytes per byte of file.
+MAX_ZSTD_RATIO = 256
+
+
+class _Overrun(Exception):
+    def __init__(self, claimed: int, remaining: int) -> None:
+        super().__init__(claimed, remaining)
+        self.claimed, self.remaining = claimed, remaining
+
+
+class _RecordBody(io.BytesIO):
+    """A record's content for ``mcap``'s parsers, whose reads accept a short result: here a
+    length that claims more than the record still holds is refused before anything is read."""
+
+    def __init__(self, data: bytes) -> None:
+        super().__init__(data)
+        self._size = len(data)
+
+    def read(self, n: int | None = -1) -> bytes:
+        if n is not None and n >= 0 and n > self._size - self.tell():
+            raise _Overrun(n, self._size - self.tell())
+        return super().read(n)
 
 
 def _parse(cls, body: memoryview, where: str):
@@ -64,9 +96,29 @@ def _parse(cls, body: memoryview, where: str):
     place, for the error). Before the data end no CRC covers a record outside the chunks, so
     damage can show first here."""
     try:
-        return cls.read(ReadDataStream(io.BytesIO(bytes(body))))
+        return cls.read(ReadDataStream(_RecordBody(bytes(body))))
+    except _Overrun as exc:
+        raise LogCorruptError(f"{where}: a {cls.__name__} record claims a {exc.claimed}-byte field where it "
+                              f"holds {exc.remaining} more bytes: the file is damaged") from None
     except (McapError, struct.error, ValueError, OverflowError) as exc:  # UnicodeDecodeError is a ValueError
         raise LogCorruptError(f"{where}: cannot parse a {cls.__name__} record ({exc!r}): the file is damaged") from None
+
+
+def _decompress(chunk: Chunk, where: int) -> bytes:
+    """A zstd chunk's content; its size claims are checked before zstandard allocates them."""
+    claimed, packed = chunk.uncompressed_size, len(chunk.data)
+    if claimed > MAX_ZSTD_RATIO * max(packed, 64):
+        raise LogCorruptError(f"chunk at byte {where}: claims {claimed} bytes uncompressed from {packed} "
+                              f"compressed (over {MAX_ZSTD_RATIO}x): the file is damaged")
+    try:
+        # zstandard allocates the size in the frame header, whatever max_output_size says
+        in_frame = zstandard.frame_content_size(chunk.data)
+        if in_frame not in (-1, claimed):
+            raise LogCorruptError(f"chunk at byte {where}: its zstd frame claims {in_frame} bytes, the chunk "
+                                  f"{claimed}: the file is damaged")
+        return zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=claimed)
+    except zstandard.ZstdError as exc:
+        raise LogCorruptError(f"chunk at byte {where}: cannot decompress it ({exc})") from None
 
 
 def _add_message(found: Scan, data: memoryview, start: int, end: int) -> None:
@@ -80,10 +132,7 @@ def _add_message(found: Scan, data: memoryview, start: int, end: int) -> None:
 def _scan_chunk(found: Scan, body: memoryview, where: int, check_crcs: bool) -> None:
     chunk = _parse(Chunk, body, f"chunk at byte {where}")
     if chunk.compression == "zstd":
-        try:
-            data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
-        except zstandard.ZstdError as exc:
-            raise LogCorruptError(f"chunk at byte {where}: cannot decompress it ({exc})") from None
+        data = _decompress(chunk, where)
     elif chunk.compression == "":
         data = chunk.data
     else:
@@ -137,8 +186,13 @@ def scan(buf: bytes, check_crcs: bool) -> Scan:
             break
         op, length = struct.unpack_from("<BQ", view, pos)
         start, end = pos + 9, pos + 9 + length
+        name = _NAMES.get(op, f"opcode {op:#04x}")
+        if length > MAX_RECORD_BYTES:
+            raise LogCorruptError(f"a {name} record at byte {pos} claims {length} bytes (over 2**40): "
+                                  "the file is damaged")
+        if length < _MIN_LENGTH.get(op, 0):
+            raise LogCorruptError(f"a {name} record at byte {pos} is {length} bytes, too short: the file is damaged")
         if end > size:
-            name = _NAMES.get(op, f"opcode {op:#04x}")
             found.detail = f"the file ends inside a {name} record (bytes {pos}..{end}) after {size} bytes"
             break
         body = view[start:end]

@@ -2,12 +2,18 @@
 
 Layout (``ipmj.log``): header; the schemas and channels; metadata ``ipmj.log``, ``ipmj.run``,
 ``versions``; attachment ``model.xml``; then chunks of ticks (``DEFAULT_CHUNK_TICKS`` each,
-with the start status in the first and the end status in the last); then the summary. A
-killed writer loses at most the chunk in progress.
+with the start status in the first and the end status in the last); then the summary.
+
+Written whole (``ipmj.files``): the log is written to a temporary ``.NAME.PID-TAG.partial``
+beside ``path`` and renamed onto ``path`` only once it is finished, so ``path`` holds either
+its old content or a finished log. A writer that fails (an exception, a full disk) removes its
+temporary; a killed one leaves it, and reading that temporary gives every complete chunk
+(``IncompleteLogError``); ``ipmj.files.remove_partials`` sweeps it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
@@ -22,6 +28,7 @@ import numpy as np
 from mcap.records import Message
 
 import ipmj
+from ipmj.files import atomic_path
 from ipmj.log.mcap_writer import McapWriter, record_bytes, tick_records
 from ipmj.log.schemas import (
     CONTROL_NAMES,
@@ -127,14 +134,16 @@ def _json_message(channel_id: int, sequence: int, log_time: int, payload: dict) 
 class RunLogger:
     """Writes a run log incrementally: ``append`` batches of ticks, ``end``, ``close``.
 
-    The file is opened (after ``check_writable``) and its header, schemas, channels,
-    metadata and model attachment are written at once; ticks are buffered and written as a
-    chunk every ``chunk_ticks`` ticks. ``close`` (also on leaving a ``with`` block, exceptions
-    included) writes the ticks still buffered, the summary and the footer. A log closed before
-    ``end`` was called reads back as incomplete.
+    A temporary file beside ``path`` (``partial_path``) is opened (after ``check_writable``)
+    and its header, schemas, channels, metadata and model attachment are written at once; ticks
+    are buffered and written as a chunk every ``chunk_ticks`` ticks. ``close`` (also on leaving
+    a ``with`` block normally) writes the ticks still buffered, the summary and the footer,
+    syncs the file and renames it onto ``path``. A log closed before ``end`` was called reads
+    back as incomplete. If writing fails (``OSError``...), or the ``with`` block raises, the
+    temporary is removed and ``path`` keeps what it held (``abort``).
 
     Args:
-        path: output file (overwritten).
+        path: output file (replaced by the finished log).
         internal_names: the controller's signal names (``Run.internal_names``), K of them.
         metadata: ``Run.metadata`` (JSON-friendly; keys are strings).
         model_xml: the MJCF simulated (``Run.model_xml``), attached as ``model.xml``; or None.
@@ -170,12 +179,25 @@ class RunLogger:
         self._status_seq = 0
         self._ended = False
         self._closed = False
-        self._file = open(self.path, "wb")
+        self._target = atomic_path(self.path)  # renamed into place when it exits normally
+        self.partial_path: Path = self._target.__enter__()
         try:
+            self._file = open(self.partial_path, "wb")
+        except BaseException as exc:
+            self._closed = True
+            self._target.__exit__(type(exc), exc, exc.__traceback__)
+            raise
+        with self._failing():
             self._mcap = McapWriter(self._file, compression_level=compression_level)
             self._start(run_md, json_keys, model_xml, expected_samples)
-        except BaseException:
-            self._file.close()
+
+    @contextlib.contextmanager
+    def _failing(self):
+        """Any exception inside: the log is abandoned (temporary removed), then re-raised."""
+        try:
+            yield
+        except BaseException as exc:
+            self._discard(exc)
             raise
 
     def _start(self, run_md: dict[str, str], json_keys: list[str], model_xml: str | None,
@@ -275,8 +297,9 @@ class RunLogger:
         values = [np.column_stack([t, st]), np.column_stack(cols)] + ([inter] if k else [])
         self._pending.append(tuple(values))
         self._n_pending += m
-        while self._n_pending > self.chunk_ticks:  # keep the last full chunk for the end status
-            self._write_chunk(self.chunk_ticks)
+        with self._failing():
+            while self._n_pending > self.chunk_ticks:  # keep the last full chunk for the end status
+                self._write_chunk(self.chunk_ticks)
 
     def _take(self, n: int) -> list[np.ndarray]:
         """The first n buffered ticks, one (n, width) array per channel."""
@@ -321,9 +344,10 @@ class RunLogger:
     def flush(self) -> None:
         """Write the buffered ticks as a chunk now and flush the file (to the OS, no fsync)."""
         self._check_open()
-        if self._n_pending:
-            self._write_chunk(self._n_pending)
-        self._mcap.flush()
+        with self._failing():
+            if self._n_pending:
+                self._write_chunk(self._n_pending)
+            self._mcap.flush()
 
     def end(self, *, status: str, reason: str, end_time: float, final_state: np.ndarray) -> None:
         """Record how the run ended (``Run.status``, ``reason``, ``end_time`` s, ``final_state`` (4,))."""
@@ -341,16 +365,33 @@ class RunLogger:
         self._ended = True
 
     def close(self) -> None:
-        """Write what is buffered, the summary and the footer, and close the file. Idempotent."""
+        """Write what is buffered, the summary and the footer, sync the file and rename it onto
+        ``path``. Idempotent. If that fails, the temporary is removed and ``path`` untouched."""
         if self._closed:
             return
-        self._closed = True
-        try:
+        with self._failing():
             if self._n_pending or self._extra_first or self._extra_last:
                 self._write_chunk(self._n_pending)
             self._mcap.finish()
-        finally:
+            os.fsync(self._file.fileno())
             self._file.close()
+            self._closed = True
+            self._target.__exit__(None, None, None)
+
+    def abort(self) -> None:
+        """Abandon the log: close and remove the temporary; ``path`` keeps what it held. Idempotent."""
+        self._discard(None)
+
+    def _discard(self, exc: BaseException | None) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        with contextlib.suppress(OSError):
+            self._file.close()
+        # atomic_path removes the temporary when told of an exception; it re-raises none here.
+        error = exc if exc is not None else RuntimeError("log abandoned")
+        with contextlib.suppress(Exception):
+            self._target.__exit__(type(error), error, error.__traceback__)
 
     def _check_open(self) -> None:
         if self._closed:
@@ -359,8 +400,11 @@ class RunLogger:
     def __enter__(self) -> "RunLogger":
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:  # the run did not finish: nothing replaces path
+            self.abort()
 
 
 def write(
@@ -373,8 +417,9 @@ def write(
     """Write ``run`` to the MCAP file ``path`` (overwritten); returns the path.
 
     Raises ``ValueError`` before creating anything if ``path`` cannot be written or the
-    metadata is not JSON-serialisable (``TypeError``). The file is finished (summary, footer)
-    on every exit path; if writing fails part-way it reads back as incomplete.
+    metadata is not JSON-serialisable (``TypeError``). Written whole: if writing fails part-way
+    (``OSError``: a full disk...), the exception propagates, no temporary is left and ``path``
+    keeps what it held.
     """
     with RunLogger(path, internal_names=run.internal_names, metadata=run.metadata,
                    model_xml=run.model_xml, expected_samples=len(run), chunk_ticks=chunk_ticks,
