@@ -19,7 +19,8 @@ configurations, adds the angle loop (Fig. 4), since no loop on the cart alone ca
 pendulum up (``ipmj assess``, erratum 6).
 
 Gain sets (``GAIN_SETS``): ``paper`` is every number the paper gives, verbatim (Tables II and
-III, the reported K), completed by the defaults below; ``tuned`` is read from the data file,
+III, the reported K), completed by the defaults below; ``tuned`` is read from the data file
+(or the file the environment variable ``IPMJ_TUNED_GAINS`` names: ``ipmj run --tuned-gains``),
 parsed once per process into frozen records (a reproduction resolves gains for each of its
 hundreds of runs). ``ipmj.build.build_controller`` turns a gain set into a controller.
 
@@ -42,8 +43,10 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import os
 from collections.abc import Mapping
 from importlib import resources
+from pathlib import Path
 from types import MappingProxyType
 from typing import Any, ClassVar, Protocol
 
@@ -54,10 +57,10 @@ from ipmj.params import check_configuration
 from ipmj.references import OUTPUT_INDEX, task as get_task
 
 __all__ = [
-    "FAMILIES", "GAIN_SETS", "TUNED_GAINS_FILE", "FUZZY_SCALING", "MRAC_ADAPTATION",
+    "FAMILIES", "GAIN_SETS", "TUNED_GAINS_FILE", "TUNED_GAINS_ENV", "FUZZY_SCALING", "MRAC_ADAPTATION",
     "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains", "CHANNEL_RECORDS",
     "check_family", "check_gain_set", "channels_for", "paper_gain_set", "paper_gains",
-    "tuned_gains", "tuned_gain_sets", "resolve", "resolve_gains",
+    "tuned_gains", "tuned_gains_path", "parse_tuned_gains", "tuned_gain_sets", "resolve", "resolve_gains",
 ]
 
 #: Controller families, in the order reports list them.
@@ -66,6 +69,8 @@ FAMILIES = ("hybrid", "lqr", "pid", "mrac", "fuzzy")
 GAIN_SETS = ("paper", "tuned")
 #: The tuned gain sets, written by ``ipmj tune`` (``ipmj/tuning.py``), shipped in ``ipmj/``.
 TUNED_GAINS_FILE = "tuned_gains.json"
+#: Environment variable naming a tuned-gains file to use instead (``ipmj run --tuned-gains``).
+TUNED_GAINS_ENV = "IPMJ_TUNED_GAINS"
 
 #: Input and output scaling factors of every fuzzy loop in the ``paper`` gain set (see
 #: FuzzyDefaults for why: the universe edge is a 20 N action, about 1.5 (M+m) g).
@@ -390,31 +395,51 @@ def paper_gains(family: str, task_name: str, configuration: str) -> dict[str, An
     return paper_gain_set(family, task_name, configuration).as_dict()
 
 
-@functools.lru_cache(maxsize=1)
-def _tuned_text() -> str:
-    # Read once per process: a reproduction resolves gains for every one of its runs.
-    return resources.files("ipmj").joinpath(TUNED_GAINS_FILE).read_text()
+def tuned_gains_path() -> str | None:
+    """The tuned-gains file named by the environment variable ``IPMJ_TUNED_GAINS``, or None:
+    the file shipped with ipmj."""
+    return os.environ.get(TUNED_GAINS_ENV) or None
+
+
+@functools.lru_cache(maxsize=8)
+def _tuned_text(path: str | None) -> str:
+    # Read once per process and file: a reproduction resolves gains for every one of its runs.
+    if path is None:
+        return resources.files("ipmj").joinpath(TUNED_GAINS_FILE).read_text()
+    return Path(path).read_text()
 
 
 def tuned_gains() -> dict[str, Any]:
-    """The contents of the tuned-gains data file shipped with ipmj (a fresh copy per call)."""
-    return json.loads(_tuned_text())
+    """The contents of the tuned-gains data file (``tuned_gains_path``; a fresh copy per call)."""
+    return json.loads(_tuned_text(tuned_gains_path()))
 
 
-@functools.lru_cache(maxsize=1)
+def parse_tuned_gains(data: Any, source: str = TUNED_GAINS_FILE) -> Mapping[tuple[str, str, str], GainSet]:
+    """The gain sets of tuned-gains data (``{"gains": {family: {configuration: {task: gain set}}}}``),
+    ``(family, configuration, task) -> GainSet``; ``ValueError`` naming the entry that is wrong."""
+    if not isinstance(data, Mapping) or not isinstance(data.get("gains", {}), Mapping):
+        raise ValueError(f"{source}: not tuned-gains data (an object with a \"gains\" object)")
+    out = {}
+    for family, by_conf in data.get("gains", {}).items():
+        if not (isinstance(by_conf, Mapping) and all(isinstance(v, Mapping) for v in by_conf.values())):
+            raise ValueError(f"{source}, gains.{family}: expected configuration -> task -> gain set")
+        for configuration, by_task in by_conf.items():
+            for task_name, entry in by_task.items():
+                try:
+                    out[(family, configuration, task_name)] = GainSet.from_dict(entry, family=family)
+                except (ValueError, TypeError, AttributeError) as exc:
+                    raise ValueError(f"{source}, gains.{family}.{configuration}.{task_name}: {exc}") from None
+    return MappingProxyType(out)
+
+
+@functools.lru_cache(maxsize=8)
+def _parsed(path: str | None) -> Mapping[tuple[str, str, str], GainSet]:
+    return parse_tuned_gains(json.loads(_tuned_text(path)), path or TUNED_GAINS_FILE)
+
+
 def tuned_gain_sets() -> Mapping[tuple[str, str, str], GainSet]:
     """The data file's gain sets, ``(family, configuration, task) -> GainSet``, parsed once."""
-    table = tuned_gains().get("gains", {})
-    out = {}
-    for family, by_conf in table.items():
-        for configuration, by_task in by_conf.items():
-            for task_name, data in by_task.items():
-                try:
-                    out[(family, configuration, task_name)] = GainSet.from_dict(data, family=family)
-                except ValueError as exc:
-                    raise ValueError(f"{TUNED_GAINS_FILE}, gains.{family}.{configuration}.{task_name}: "
-                                     f"{exc}") from None
-    return MappingProxyType(out)
+    return _parsed(tuned_gains_path())
 
 
 def resolve(family: str, gain_set: str, task_name: str, configuration: str) -> GainSet:
@@ -427,7 +452,7 @@ def resolve(family: str, gain_set: str, task_name: str, configuration: str) -> G
     except KeyError:
         raise ValueError(
             f"no tuned gains for {family} / {configuration} / {task_name} "
-            f"in {TUNED_GAINS_FILE}; run `ipmj tune`"
+            f"in {tuned_gains_path() or TUNED_GAINS_FILE}; run `ipmj tune`"
         ) from None
 
 

@@ -9,7 +9,8 @@ frames are encoded to H.264 (libx264, yuv420p) by the ffmpeg that imageio-ffmpeg
 
 ``MUJOCO_GL`` defaults to ``egl`` (set by ``ipmj`` before mujoco is imported); Mesa's
 software EGL renders 640x480 in ~5 ms per frame with shadows off. Where no OpenGL backend
-can be created, ``RenderError`` says so.
+can be created, ``RenderError`` says so (``ipmj video`` also names the settings that work
+here: ``ipmj.cli.gl``). Videos are written whole (``ipmj.files``).
 """
 
 from __future__ import annotations
@@ -70,6 +71,12 @@ def _backend() -> str:
 
 
 def _renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    if not hasattr(mujoco, "GLContext"):
+        # mujoco picks its backend once, when first imported; under MUJOCO_GL=disable (what
+        # the non-rendering ipmj commands set) it has none for the rest of the process.
+        raise RenderError(
+            "mujoco was imported with OpenGL disabled (MUJOCO_GL=disable when it was first imported); "
+            "render in a process whose MUJOCO_GL names a backend (egl, osmesa, glfw) at that import")
     try:
         return mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # noqa: BLE001 - any failure to get a context means no backend
@@ -261,32 +268,36 @@ def render_video(
 ) -> VideoInfo:
     """Render ``run`` to the mp4 file ``path`` (H.264, yuv420p); returns what was written.
 
-    The output path is checked before rendering; a file left by a failed render is removed.
+    The output path is checked before rendering, and the video is written whole (a temporary
+    file beside ``path``, renamed onto it at the end, ``ipmj.files``): a failed or interrupted
+    render leaves ``path`` as it was.
     """
-    import imageio.v2 as imageio
+    import imageio_ffmpeg
 
+    from ipmj.files import atomic_path
     from ipmj.log import check_writable
 
     out = check_writable(path)
     frames = render_frames(run, fps=fps, width=width, height=height, camera=camera, overlay=overlay,
                            antialias=antialias)
-    first = next(frames)  # fails (no GL, no model...) before any file is created
-    count = 0
-    writer = imageio.get_writer(str(out), format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                pixelformat="yuv420p", macro_block_size=2, ffmpeg_log_level="error")
     try:
-        writer.append_data(first)
+        first = next(frames)  # fails (no GL, no model...) before any file is created
         count = 1
-        for frame in frames:
-            writer.append_data(frame)
-            count += 1
-    except BaseException:
-        writer.close()
-        out.unlink(missing_ok=True)
-        raise
+        with atomic_path(out) as tmp:
+            # The temporary name does not end in .mp4: name the container for ffmpeg.
+            writer = imageio_ffmpeg.write_frames(str(tmp), (width, height), fps=fps, codec="libx264",
+                                                 pix_fmt_out="yuv420p", macro_block_size=2,
+                                                 ffmpeg_log_level="error", output_params=["-f", "mp4"])
+            writer.send(None)  # starts ffmpeg
+            try:
+                writer.send(np.ascontiguousarray(first))
+                for frame in frames:
+                    writer.send(np.ascontiguousarray(frame))
+                    count += 1
+            finally:
+                writer.close()
     finally:
         frames.close()
-    writer.close()
     return VideoInfo(path=out, frames=count, fps=float(fps), width=width, height=height)
 
 

@@ -19,8 +19,10 @@ map's unit slope); LQR the four diagonal weights of Q (R stays 1.5). Initial gue
 the LQR gain of the configuration's linearisation (angle kp, kd from K[0], K[1]; position kp,
 kd from K[2], K[3]; velocity kp, ki from K[3], K[2]) with a small integral gain.
 
-``ipmj tune`` writes ``ipmj/tuned_gains.json``; the file records the budget, the cost and the
-result of every search, so a reader can see how far each got.
+``ipmj tune`` writes ``tuned_gains.json`` in the working folder (the shipped
+``ipmj/tuned_gains.json`` is only ever read; ``ipmj run --tuned-gains FILE`` uses another); the
+file records the budget, the cost and the result of every search, so a reader can see how far
+each got. ``merge`` puts a partial tune into an existing file, keeping every other entry.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ import copy
 import dataclasses
 import json
 import math
+import os
+import signal
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -37,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from ipmj import paper
+from ipmj.files import write_text
 from ipmj.controllers.lqr import lqr_design
 from ipmj.dynamics import linearise
 from ipmj.evaluation import evaluate
@@ -47,7 +52,7 @@ from ipmj.params import TABLE_I
 from ipmj.references import TASKS
 
 __all__ = [
-    "TuningProblem", "problem", "cost_of", "tune_one", "tune_all", "OVERSHOOT_WEIGHT",
+    "TuningProblem", "problem", "cost_of", "tune_one", "tune_all", "merge", "write", "OVERSHOOT_WEIGHT",
     "NOT_SETTLED_PENALTY", "INFEASIBLE", "TUNING_HORIZON", "DEFAULT_BUDGET",
 ]
 
@@ -250,7 +255,10 @@ def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str
     if jobs > 1:
         import multiprocessing as mp
 
-        with mp.get_context("spawn").Pool(jobs) as pool:
+        # The workers ignore SIGINT: a Ctrl-C reaches the whole process group, and only the
+        # parent should act on it (it ends the pool; a worker would print a traceback).
+        with mp.get_context("spawn").Pool(jobs, initializer=signal.signal,
+                                          initargs=(signal.SIGINT, signal.SIG_IGN)) as pool:
             for key, res in pool.imap_unordered(_tune_job, combos):
                 results[key] = res
                 if progress:
@@ -268,7 +276,8 @@ def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str
     record: dict[str, Any] = {}
     for (f, c, t), res in sorted(results.items()):
         gains.setdefault(f, {}).setdefault(c, {})[t] = res["gains"]
-        record.setdefault(f, {}).setdefault(c, {})[t] = {k: v for k, v in res.items() if k != "gains"}
+        record.setdefault(f, {}).setdefault(c, {})[t] = {**{k: v for k, v in res.items() if k != "gains"},
+                                                         "budget_runs": budget}
     return {
         "description": "Tuned gain sets of ipmj, written by `ipmj tune` (ipmj/tuning.py). "
                        "Same cost and budget for every controller; see the module docstring.",
@@ -283,5 +292,29 @@ def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str
     }
 
 
-def write(data: dict[str, Any], path: Path) -> None:
-    path.write_text(json.dumps(data, indent=1, sort_keys=False) + "\n")
+def merge(old: dict[str, Any], new: dict[str, Any], *, command: str) -> dict[str, Any]:
+    """``old`` (a tuned-gains file's contents) with the combinations ``new`` tuned replaced.
+
+    Every other entry of ``old`` is kept as it was, its top-level records (description, cost,
+    command) included; each new search record carries its own ``budget_runs``, and the merge is
+    listed under ``merges`` (``command`` and the combinations). Returns a new dict."""
+    out = copy.deepcopy(old)
+    tuned = []
+    for f, per_conf in new.get("gains", {}).items():
+        for c, per_task in per_conf.items():
+            for t, gains in per_task.items():
+                out.setdefault("gains", {}).setdefault(f, {}).setdefault(c, {})[t] = copy.deepcopy(gains)
+                record = new.get("search", {}).get(f, {}).get(c, {}).get(t)
+                if record is not None:
+                    out.setdefault("search", {}).setdefault(f, {}).setdefault(c, {})[t] = copy.deepcopy(record)
+                tuned.append(f"{f}/{c}/{t}")
+    for key in ("description", "cost", "command"):
+        out.setdefault(key, copy.deepcopy(new.get(key)))
+    out.setdefault("merges", []).append({"command": command, "combinations": tuned})
+    return out
+
+
+def write(data: dict[str, Any], path: str | os.PathLike) -> Path:
+    """Write tuned-gains ``data`` to ``path`` whole (``ipmj.files``: a temporary file renamed into
+    place, so an interrupted write leaves the old file); returns the path."""
+    return write_text(path, json.dumps(data, indent=1, sort_keys=False) + "\n")

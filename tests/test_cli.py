@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 
 import pytest
 
 from ipmj.cli import main
-from ipmj.cli.options import CliError, even_pixels, nonnegative_int, output_folder, positive_float, positive_int
+from ipmj.cli.options import DURATION, JOBS, PIXELS, SEED, CliError, output_folder
 from ipmj.scenario import Scenario
 
 
@@ -58,15 +59,14 @@ def test_unwritable_out_is_a_one_line_error(tmp_path, capsys):
 
 
 def test_option_types():
-    assert nonnegative_int("0") == 0 and positive_int("3") == 3 and positive_float("2.5") == 2.5
-    assert even_pixels("640") == 640
-    for parse, bad, message in ((nonnegative_int, "-1", "must be a non-negative integer, got '-1'"),
-                                (positive_int, "0", "must be a positive integer, got '0'"),
-                                (positive_int, "x", "must be a positive integer, got 'x'"),
-                                (positive_float, "inf", "must be a positive number, got 'inf'"),
-                                (positive_float, "nan", "must be a positive number, got 'nan'"),
-                                (even_pixels, "641", "must be a positive even number of pixels (H.264), got 641")):
-        with pytest.raises(argparse.ArgumentTypeError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    assert SEED("0") == 0 and JOBS("1") == 1 and DURATION("2.5") == 2.5 and PIXELS("640") == 640
+    for parse, bad, message in ((SEED, "-1", "must be an integer from 0 to 9223372036854775807"),
+                                (JOBS, "0", f"must be an integer from 1 to {JOBS.maximum}"),
+                                (JOBS, "x", f"must be an integer from 1 to {JOBS.maximum}"),
+                                (DURATION, "inf", "must be a number from 0.001 s (one control tick) to 600 s"),
+                                (DURATION, "nan", "must be a number from 0.001 s"),
+                                (PIXELS, "641", "must be an even number of pixels from 16 to 4096")):
+        with pytest.raises(argparse.ArgumentTypeError, match=re.escape(message) + ".*" + re.escape(repr(bad))):
             parse(bad)
 
 

@@ -233,4 +233,6 @@ def test_bad_options_exit_with_one_line(tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["reproduce", "--jobs", "0"])
     assert exc.value.code == 2
-    assert main(["reproduce", "--tables", "IV,XX", "--out", str(tmp_path)]) == 2
+    with pytest.raises(SystemExit) as exc:  # --tables is checked by its option type (issue 11)
+        main(["reproduce", "--tables", "IV,XX", "--out", str(tmp_path)])
+    assert exc.value.code == 2

@@ -93,4 +93,4 @@ def test_cli_run_bad_options_exit_with_one_line(capsys):
     assert "invalid choice: 'mpc'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["run", "--duration", "-3"])
-    assert "must be a positive number, got '-3'" in capsys.readouterr().err
+    assert "must be a number from 0.001 s (one control tick) to 600 s" in capsys.readouterr().err  # issue 11

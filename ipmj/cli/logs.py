@@ -10,7 +10,7 @@ import json
 import sys
 from typing import Any
 
-from ipmj.cli.options import CliError, even_pixels, positive_float
+from ipmj.cli.options import FPS, MP4_PATH, PIXELS, CliError
 
 __all__ = ["register", "cmd_log", "cmd_video", "cmd_replay"]
 
@@ -57,7 +57,8 @@ def cmd_log(args: argparse.Namespace) -> int:
 
 
 def cmd_video(args: argparse.Namespace) -> int:
-    """Render a logged run to an mp4."""
+    """Render a logged run to an mp4 (written whole: nothing is left if it fails); ``main``
+    has checked that the ``MUJOCO_GL`` in force renders here."""
     from ipmj.log import IncompleteLogError, LogError, check_writable, read
     from ipmj.render import RenderError, render_video
 
@@ -128,12 +129,16 @@ def register(sub: Any) -> None:
 
     p = sub.add_parser("video", help="render a logged run to an mp4 (offscreen MuJoCo)",
                        description="Replays the logged positions in the logged model and renders "
-                                   "them from the camera that follows the cart (MUJOCO_GL=egl by default).")
+                                   "them from the camera that follows the cart (MUJOCO_GL=egl by default; "
+                                   "if that cannot render here, the error names the settings that can).")
     p.add_argument("file", help="the .mcap run log")
-    p.add_argument("-o", "--output", required=True, help="the .mp4 to write")
-    p.add_argument("--fps", type=positive_float, default=30.0, help="frames per second (default 30)")
-    p.add_argument("--width", type=even_pixels, default=640, help="pixels, even (default 640)")
-    p.add_argument("--height", type=even_pixels, default=480, help="pixels, even (default 480)")
+    p.add_argument("-o", "--output", type=MP4_PATH, required=True, help="the .mp4 to write")
+    p.add_argument("--fps", type=FPS, default=30.0,
+                   help=f"frames per second, {FPS.minimum:g} to {FPS.maximum:g} (default 30)")
+    p.add_argument("--width", type=PIXELS, default=640,
+                   help=f"pixels, even, {PIXELS.minimum} to {PIXELS.maximum} (default 640)")
+    p.add_argument("--height", type=PIXELS, default=480,
+                   help=f"pixels, even, {PIXELS.minimum} to {PIXELS.maximum} (default 480)")
     p.add_argument("--camera", default="follow", help="MJCF camera (default: follow, tracks the cart)")
     p.add_argument("--no-overlay", action="store_true", help="no text overlay")
     p.add_argument("--no-antialias", action="store_true", help="no multisampling (about 3x faster)")

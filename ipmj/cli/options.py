@@ -1,69 +1,218 @@
 """Option types and checks shared by the sub-commands of ``ipmj`` (and the table scripts).
 
 An option type is an argparse ``type=``: it returns the value or raises
-``argparse.ArgumentTypeError`` with a one-line message, which argparse prints before exiting
-with status 2. A user error found after parsing is a ``CliError``: ``main`` prints it as one
-line and exits with status 2.
+``argparse.ArgumentTypeError`` with a one-line message that states the allowed range, which
+the parser prints as one line before exiting with status 2. The same option has the same type
+in every sub-command: ``DURATION``, ``JOBS``, ``BUDGET``, ``SEED``, ``SEED_COUNT``, ``FPS``,
+``PIXELS``, ``TABLES``, ``MP4_PATH``, ``JSON_PATH``, ``TUNED_GAINS``. A user error found after
+parsing is a ``CliError``: ``main`` prints it as one line and exits with status 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import json
+import math
 import os
-from collections.abc import Callable
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
-__all__ = ["CliError", "int_at_least", "nonnegative_int", "positive_int", "positive_float", "even_pixels",
-           "output_folder", "write_json"]
+__all__ = [
+    "CliError", "OneLineParser", "IntRange", "FloatRange", "TableList", "PathWithSuffix", "TunedGainsFile", "one_line",
+    "CONTROL_TICK", "MAX_DURATION", "RUN_BYTES_PER_SECOND", "MAX_JOBS", "MAX_BUDGET", "MAX_SEED",
+    "MAX_SEED_COUNT", "MAX_FPS", "MAX_PIXELS", "MIN_PIXELS",
+    "DURATION", "JOBS", "BUDGET", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
+    "TUNED_GAINS", "output_folder", "writable_file", "use_tuned_gains",
+]
 
 
 class CliError(Exception):
     """A user error: printed as one line, exit status 2."""
 
 
-def int_at_least(minimum: int, what: str) -> Callable[[str], int]:
-    """An option type: an integer >= ``minimum`` (``what`` names the kind in the message)."""
+def one_line(text: str) -> str:
+    """``text`` with every non-printable character escaped, so that it prints as one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
-    def parse(text: str) -> int:
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line, ``PROG: error: MESSAGE`` (status 2):
+    no usage block (``--help`` shows it), control characters of the input escaped."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
+
+
+def _shown(text: Any, width: int = 40) -> str:
+    r = repr(text)
+    return r if len(r) <= width else r[: width - 4] + "...'"
+
+
+def _num(v: float) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _range(low: str, high: str, unit: str, low_why: str, high_why: str) -> str:
+    # "from 0.001 s (one tick) to 600 s (...)"; the unit once, at the end, when the minimum has no note.
+    u = f" {unit}" if unit else ""
+    first = f"{low}{u} ({low_why})" if low_why else low
+    return f"from {first} to {high}{u}" + (f" ({high_why})" if high_why else "")
+
+
+#: Control period of every run, s (``ipmj.sim.simulate``'s default, which ``run_scenario`` uses).
+CONTROL_TICK = 0.001
+#: Memory a run keeps per simulated second, bytes: 19 float64 per tick at 1 kHz (time, the
+#: state's 4, reference, commanded and applied force, disturbance, and up to 10 controller
+#: internals: the hybrid's), as ``ipmj.sim.Run`` holds them; its log takes about as much on disk.
+RUN_BYTES_PER_SECOND = 19 * 8 * round(1 / CONTROL_TICK)
+#: Longest ``--duration``, s: about 91 MB of run in memory (and as much of log on disk).
+MAX_DURATION = 600.0
+#: Most worker processes: 4 per CPU core here (the runs are CPU-bound; more only cost memory,
+#: ~150 MB each).
+MAX_JOBS = 4 * (os.cpu_count() or 1)
+#: Largest tuning budget, closed-loop runs per search (Nelder-Mead on at most 12 parameters
+#: settles within a few hundred; 10000 runs are hours per search).
+MAX_BUDGET = 10_000
+#: Largest ``--seed``: a signed 64-bit integer (what other tools reading the logs hold).
+MAX_SEED = 2**63 - 1
+#: Most noise seeds per disturbance table (the runs grow in proportion; the default is 5).
+MAX_SEED_COUNT = 100
+#: Most frames per second of a video: one frame per control tick.
+MAX_FPS = 1000.0
+#: Frame sizes, pixels (even, for H.264's yuv420p): 16 up to 4096 (4K, H.264 level 5.1).
+MIN_PIXELS, MAX_PIXELS = 16, 4096
+
+
+@dataclasses.dataclass(frozen=True)
+class IntRange:
+    """An option type: an integer from ``minimum`` to ``maximum`` (``even``: even only).
+
+    ``low`` and ``high`` say why the bounds are what they are, ``kind`` what the value is
+    (all shown in the message)."""
+
+    minimum: int
+    maximum: int
+    unit: str = ""
+    low: str = ""
+    high: str = ""
+    even: bool = False
+    kind: str = "an integer"
+
+    def __call__(self, text: str) -> int:
         try:
-            value = int(text)
+            value = int(str(text).strip())
         except ValueError:
-            value = minimum - 1
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be a {what} integer, got {text!r}")
+            value = None
+        if value is None or not self.minimum <= value <= self.maximum or (self.even and value % 2):
+            raise argparse.ArgumentTypeError(self.describe() + f", got {_shown(text)}")
         return value
 
-    return parse
+    def describe(self) -> str:
+        """``must be an integer from ... to ...``, with the reasons."""
+        return f"must be {self.kind} " + _range(str(self.minimum), str(self.maximum), self.unit, self.low, self.high)
 
 
-#: An option type: an integer >= 0.
-nonnegative_int = int_at_least(0, "non-negative")
-#: An option type: an integer >= 1.
-positive_int = int_at_least(1, "positive")
+@dataclasses.dataclass(frozen=True)
+class FloatRange:
+    """An option type: a number from ``minimum`` to ``maximum`` (both included)."""
+
+    minimum: float
+    maximum: float
+    unit: str = ""
+    low: str = ""
+    high: str = ""
+
+    def __call__(self, text: str) -> float:
+        try:
+            value = float(str(text).strip())
+        except ValueError:
+            value = math.nan
+        if not self.minimum <= value <= self.maximum:  # NaN fails too
+            raise argparse.ArgumentTypeError(self.describe() + f", got {_shown(text)}")
+        return value
+
+    def describe(self) -> str:
+        return "must be a number " + _range(_num(self.minimum), _num(self.maximum), self.unit, self.low, self.high)
 
 
-def positive_float(text: str) -> float:
-    """An option type: a finite number > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return value
+@dataclasses.dataclass(frozen=True)
+class TableList:
+    """An option type: comma-separated paper tables (``IV,X`` or ``4,10``), at least one;
+    returns their roman ids in the order given, each once."""
+
+    def __call__(self, text: str) -> tuple[str, ...]:
+        from ipmj.experiments.tables import TABLES, table
+
+        names = [t.strip() for t in str(text).split(",") if t.strip()]
+        allowed = f"one or more of {','.join(TABLES)} (or 4..15), comma-separated"
+        if not names:
+            raise argparse.ArgumentTypeError(f"must name {allowed}, got {_shown(text)}")
+        ids = []
+        for name in names:
+            try:
+                ids.append(table(name).id)
+            except ValueError:
+                raise argparse.ArgumentTypeError(
+                    f"must name {allowed}; {_shown(name)} is not a table") from None
+        return tuple(dict.fromkeys(ids))
 
 
-def even_pixels(text: str) -> int:
-    """An option type: a positive even number of pixels (H.264 needs even frame sizes)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if v <= 0 or v % 2:
-        raise argparse.ArgumentTypeError(f"must be a positive even number of pixels (H.264), got {v}")
-    return v
+@dataclasses.dataclass(frozen=True)
+class PathWithSuffix:
+    """An option type: a file path ending in ``suffix`` (case-insensitive), as a ``Path``."""
+
+    suffix: str
+    what: str
+
+    def __call__(self, text: str) -> Path:
+        text = str(text)
+        if "\x00" in text or not text.lower().endswith(self.suffix) or Path(text).name.lower() == self.suffix:
+            raise argparse.ArgumentTypeError(
+                f"must be a file name ending in {self.suffix} ({self.what}), got {_shown(text)}")
+        return Path(text)
+
+
+@dataclasses.dataclass(frozen=True)
+class TunedGainsFile:
+    """An option type: a readable tuned-gains file (what ``ipmj tune`` writes) whose every
+    gain set is valid; returns its absolute path."""
+
+    def __call__(self, text: str) -> Path:
+        from ipmj.gainsets import parse_tuned_gains
+
+        text = str(text)
+        try:
+            if "\x00" in text or not text:
+                raise ValueError("not a file name")
+            path = Path(text).absolute()
+            parse_tuned_gains(json.loads(path.read_text()), str(path))
+        except (OSError, ValueError) as exc:
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            raise argparse.ArgumentTypeError(
+                f"must be a tuned-gains JSON file (as ipmj tune writes), got {_shown(text)}: "
+                f"{one_line(why)[:200]}") from None
+        return path
+
+
+DURATION = FloatRange(
+    CONTROL_TICK, MAX_DURATION, "s", "one control tick",
+    f"a run keeps {RUN_BYTES_PER_SECOND // 1000} kB per simulated second in memory, "
+    f"{RUN_BYTES_PER_SECOND * MAX_DURATION / 1e6:.0f} MB at the maximum")
+JOBS = IntRange(1, MAX_JOBS, "", "", "4 worker processes per CPU core here: more only cost memory")
+BUDGET = IntRange(2, MAX_BUDGET, "runs", "a simplex needs two",
+                  "hours per search at the maximum")
+SEED = IntRange(0, MAX_SEED, "", "", "a signed 64-bit integer")
+SEED_COUNT = IntRange(1, MAX_SEED_COUNT, "", "", "the runs grow in proportion")
+FPS = FloatRange(1.0, MAX_FPS, "frames per second", "", "one frame per control tick")
+PIXELS = IntRange(MIN_PIXELS, MAX_PIXELS, "", "", "4K; even for H.264", even=True, kind="an even number of pixels")
+TABLES = TableList()
+MP4_PATH = PathWithSuffix(".mp4", "an H.264 video")
+JSON_PATH = PathWithSuffix(".json", "a JSON data file")
+TUNED_GAINS = TunedGainsFile()
 
 
 def output_folder(path: str | os.PathLike) -> Path:
@@ -71,15 +220,49 @@ def output_folder(path: str | os.PathLike) -> Path:
     folder = Path(path)
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        if not os.access(folder, os.W_OK):
-            raise OSError("not writable")
+        _probe(folder)
     except OSError as exc:
-        raise CliError(f"cannot write to {folder}: {exc}") from None
+        raise CliError(f"cannot write to {one_line(str(folder))}: {exc.strerror or exc}") from None
     return folder
 
 
-def write_json(path: str | os.PathLike, data: Any) -> None:
-    """Write ``data`` as indented JSON, making the folder if missing."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=2) + "\n")
+def _probe(folder: Path) -> None:
+    # Creating a file proves we may write (os.access says yes to root on a read-only mount).
+    fd, probe = tempfile.mkstemp(dir=folder, prefix=".ipmj-probe-", suffix=".partial")
+    os.close(fd)
+    os.unlink(probe)
+
+
+def writable_file(path: Path) -> Path:
+    """Check that a file can be written at ``path`` (its folder exists and takes files);
+    creates nothing. ``CliError`` saying why not."""
+    shown = one_line(str(path))
+    if path.is_dir():
+        raise CliError(f"cannot write {shown}: it is a folder")
+    if not path.parent.is_dir():
+        raise CliError(f"cannot write {shown}: folder {one_line(str(path.parent))} does not exist")
+    try:
+        _probe(path.parent)
+    except OSError as exc:
+        raise CliError(f"cannot write {shown}: {exc.strerror or exc}") from None
+    return path
+
+
+@contextlib.contextmanager
+def use_tuned_gains(path: Path | None) -> Iterator[None]:
+    """Within the block (and in the worker processes started in it) the ``tuned`` gain sets
+    come from ``path`` (``ipmj.gainsets.TUNED_GAINS_ENV``); None: no change."""
+    from ipmj.gainsets import TUNED_GAINS_ENV
+
+    if path is None:
+        yield
+        return
+    saved = os.environ.get(TUNED_GAINS_ENV)
+    os.environ[TUNED_GAINS_ENV] = str(path)
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop(TUNED_GAINS_ENV, None)
+        else:
+            os.environ[TUNED_GAINS_ENV] = saved

@@ -1,6 +1,7 @@
 """``ipmj reproduce`` and the per-table scripts' command line (``experiments/table_NN.py``).
 
-A bad option exits with status 2 and a one-line message.
+A bad option exits with status 2 and a one-line message; interruptions and system errors end
+as ``ipmj.cli.faults`` says (with the ``.partial`` files of killed workers swept from ``--out``).
 """
 
 from __future__ import annotations
@@ -11,7 +12,10 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from ipmj.cli.options import CliError, output_folder, positive_int
+from ipmj.cli import faults, gl
+from ipmj.cli.options import (
+    JOBS, SEED_COUNT, TABLES, TUNED_GAINS, CliError, OneLineParser, output_folder, use_tuned_gains,
+)
 
 __all__ = ["register", "cmd_reproduce", "table_main", "add_common_options"]
 
@@ -23,51 +27,38 @@ def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
     p.add_argument("--quick", action="store_true",
                    help=f"short horizons ({QUICK_HORIZON:g} s) and one noise seed: a smoke test, not the protocol")
-    p.add_argument("--jobs", type=positive_int, default=None,
-                   help=f"worker processes (default: the CPU count, {os.cpu_count()})")
-    p.add_argument("--seeds", type=positive_int, default=None,
-                   help=f"noise seeds K for the disturbance tables (default {DEFAULT_SEEDS}; 1 with --quick)")
+    p.add_argument("--jobs", type=JOBS, default=None,
+                   help=f"worker processes, 1 to {JOBS.maximum} (default: the CPU count, {os.cpu_count()})")
+    p.add_argument("--seeds", type=SEED_COUNT, default=None,
+                   help=f"noise seeds K for the disturbance tables, 1 to {SEED_COUNT.maximum} "
+                        f"(default {DEFAULT_SEEDS}; 1 with --quick)")
+    p.add_argument("--tuned-gains", type=TUNED_GAINS, default=None, metavar="FILE",
+                   help="the tuned gain sets from FILE (as ipmj tune writes) instead of ipmj's own")
     p.add_argument("--no-logs", dest="logs", action="store_false", help="do not write the runs' MCAP logs")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
 
 
-def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv: Sequence[str]) -> tuple[int, dict | None]:
+def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv: Sequence[str]) -> dict:
     from ipmj.experiments.reproduce import command_line, reproduce
 
-    try:
-        output_folder(args.out)
-    except CliError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2, None
-    try:
-        doc = reproduce(args.out, tables=tables, quick=args.quick, jobs=args.jobs, seeds=args.seeds,
-                        videos=getattr(args, "videos", False), logs=args.logs, progress=args.progress,
-                        command=command_line([*prog.split(), *argv]))
-    except ValueError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2, None
-    return 0, doc
+    output_folder(args.out)
+    with use_tuned_gains(args.tuned_gains):
+        try:
+            return reproduce(args.out, tables=tables, quick=args.quick, jobs=args.jobs, seeds=args.seeds,
+                             videos=getattr(args, "videos", False), logs=args.logs, progress=args.progress,
+                             command=command_line([*prog.split(), *argv]))
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Run every table (or ``--tables``), write REPORT.md, results.json, tables/, figures/."""
-    from ipmj.experiments.tables import table
-
-    tables = None
-    if args.tables:
-        try:
-            tables = [table(t).id for t in args.tables.split(",") if t.strip()]
-        except ValueError as exc:
-            print(f"ipmj reproduce: error: {exc}", file=sys.stderr)
-            return 2
-    rc, doc = _run(args, "ipmj reproduce", tables, _argv_of(args))
-    if doc is None:
-        return rc
+    doc = _run(args, "ipmj reproduce", list(args.tables) if args.tables else None, _argv_of(args))
     for j in doc["claims"].get("tuned_primary", []):
         print(f"  {j['id']:<24} tuned: {j['verdict']:<15} paper's gains: "
               f"{next(p['verdict'] for p in doc['claims']['paper_primary'] if p['id'] == j['id'])}")
     print(f"{doc['meta']['runs']} runs in {doc['meta']['wall_s']:.1f} s -> {os.path.join(args.out, 'REPORT.md')}")
-    return rc
+    return 0
 
 
 def register(sub: Any) -> None:
@@ -77,7 +68,8 @@ def register(sub: Any) -> None:
                                    "configurations) in parallel and write REPORT.md, results.json, "
                                    "tables/ and figures/ into --out.")
     add_common_options(p, "reproduction")
-    p.add_argument("--tables", default=None, help="comma-separated subset, e.g. IV,X (default: all twelve)")
+    p.add_argument("--tables", type=TABLES, default=None,
+                   help="comma-separated subset, e.g. IV,X or 4,10 (default: all twelve)")
     p.add_argument("--videos", action="store_true",
                    help="also render videos of the primary runs through ipmj.render (if installed)")
     p.set_defaults(func=cmd_reproduce)
@@ -88,9 +80,13 @@ def _argv_of(args: argparse.Namespace) -> list[str]:
     out = ["--out", args.out]
     if args.quick:
         out.append("--quick")
-    for name in ("jobs", "seeds", "tables"):
+    for name in ("jobs", "seeds"):
         if getattr(args, name, None) is not None:
             out += [f"--{name}", str(getattr(args, name))]
+    if getattr(args, "tables", None):
+        out += ["--tables", ",".join(args.tables)]
+    if args.tuned_gains is not None:
+        out += ["--tuned-gains", str(args.tuned_gains)]
     for flag, on in (("--no-logs", not args.logs), ("--no-progress", not args.progress),
                      ("--videos", getattr(args, "videos", False))):
         if on:
@@ -100,20 +96,25 @@ def _argv_of(args: argparse.Namespace) -> list[str]:
 
 def table_main(table_id: str, argv: Sequence[str] | None = None) -> int:
     """``experiments/table_NN.py``: run one table's scenarios and print paper beside ours."""
-    from ipmj.experiments.report import console_table
-    from ipmj.experiments.tables import table
-
-    tdef = table(table_id)
-    prog = f"table_{tdef.number:02d}.py"
-    p = argparse.ArgumentParser(prog=prog, description=f"Table {tdef.id} of the paper: {tdef.title} "
-                                f"({tdef.section}); runs hybrid, LQR and PID with both gain sets on both "
-                                "configurations and prints the paper's values beside ours.")
-    add_common_options(p, f"reproduction/table_{tdef.number:02d}")
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = p.parse_args(argv)
-    rc, doc = _run(args, f"python experiments/{prog}", [tdef.id], _argv_of(args))
-    if doc is None:
-        return rc
-    print(console_table(tdef, doc["tables"][tdef.id]))
-    print(f"\n{doc['meta']['runs']} runs in {doc['meta']['wall_s']:.1f} s -> {args.out}")
-    return rc
+    state: dict[str, argparse.Namespace] = {}
+    with gl.gl_off():
+        from ipmj.experiments.tables import table
+
+        tdef = table(table_id)
+        prog = f"table_{tdef.number:02d}.py"
+
+        def run() -> int:
+            from ipmj.experiments.report import console_table
+
+            p = OneLineParser(prog=prog, description=f"Table {tdef.id} of the paper: {tdef.title} "
+                              f"({tdef.section}); runs hybrid, LQR and PID with both gain sets on both "
+                              "configurations and prints the paper's values beside ours.")
+            add_common_options(p, f"reproduction/table_{tdef.number:02d}")
+            args = state["args"] = p.parse_args(argv)
+            doc = _run(args, f"python experiments/{prog}", [tdef.id], _argv_of(args))
+            print(console_table(tdef, doc["tables"][tdef.id]))
+            print(f"\n{doc['meta']['runs']} runs in {doc['meta']['wall_s']:.1f} s -> {args.out}")
+            return 0
+
+        return faults.run_command(prog, run, sweep=lambda: [state["args"].out] if "args" in state else [])

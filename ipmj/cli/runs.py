@@ -4,21 +4,36 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
+import shlex
 import sys
 from pathlib import Path
 from typing import Any
 
-from ipmj.cli.options import CliError, nonnegative_int, output_folder, positive_float, write_json
+from ipmj.cli.options import (
+    BUDGET, DURATION, JOBS, JSON_PATH, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
+    writable_file,
+)
+from ipmj.files import atomic_path, write_text
 
-__all__ = ["register", "cmd_run", "cmd_tune"]
+__all__ = ["register", "cmd_run", "cmd_tune", "DEFAULT_TUNE_OUT"]
+
+#: Where ``ipmj tune`` writes by default: a file of the working folder (never the installed package).
+DEFAULT_TUNE_OUT = "tuned_gains.json"
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run one scenario; write ``<out>/<stem>.json`` (indices) and ``<out>/<stem>.mcap`` (log).
 
-    Exit status 0 if the run completed or fell (a result either way), 1 otherwise.
+    Both files are written whole (a temporary name, renamed into place at the end): an
+    interrupted or failed run leaves neither, and concurrent runs never share a file unless
+    they are the same run. Exit status 0 if the run completed or fell (a result either way),
+    1 otherwise.
     """
+    with use_tuned_gains(args.tuned_gains):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     from ipmj import log
     from ipmj.evaluation import evaluate, measures_for
     from ipmj.references import task
@@ -35,17 +50,27 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         log.check_writable(log_path)
     except ValueError as exc:
-        raise CliError(f"cannot write to {out}: {exc}") from None
+        raise CliError(f"cannot write to {one_line(str(out))}: {exc}") from None
     try:
         run = run_scenario(scenario, engine=args.engine)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    log.write(run, log_path)
     result = {"scenario": scenario.as_dict(), "status": run.status, "reason": run.reason,
               "end_time": run.end_time, "log": str(log_path), "measures": {}}
     for measure in measures_for(scenario.task):
         result["measures"][measure] = evaluate(run, task(scenario.task), measure)["indices"]
-    write_json(json_path, result)
+    # Both renamed into place only once both are whole (the JSON first, the log last).
+    try:
+        with atomic_path(log_path) as log_tmp, atomic_path(json_path) as json_tmp:
+            log.write(run, log_tmp)
+            write_text(json_tmp, json.dumps(result, indent=2) + "\n")
+    except (OSError, ValueError) as exc:
+        # The folder stopped taking files mid-run (full, read-only...): ipmj.log says so with a
+        # ValueError caused by the OSError. Named by the folder (a write() names no file).
+        cause = exc if isinstance(exc, OSError) else exc.__cause__
+        if not isinstance(cause, OSError):
+            raise
+        raise OSError(cause.errno, cause.strerror, str(out)) from None
     print(f"{scenario.controller} ({scenario.gains} gains), task {scenario.task}, {scenario.condition}, "
           f"{scenario.configuration}: {run.status}" + (f" at t = {run.end_time:.3f} s: {run.reason}" if run.reason else ""))
     for measure, idx in result["measures"].items():
@@ -59,30 +84,40 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if run.status in ("completed", "fell") else 1
 
 
-def cmd_tune(args: argparse.Namespace) -> int:
-    """Regenerate the tuned gain sets into ``--out`` (default: the data file shipped with ipmj)."""
-    import ipmj
-    from ipmj import tuning
-    from ipmj.gainsets import TUNED_GAINS_FILE
+def _read_tuned_file(path: Path) -> dict[str, Any]:
+    from ipmj.gainsets import parse_tuned_gains
 
-    out = Path(args.out) if args.out else Path(ipmj.__file__).with_name(TUNED_GAINS_FILE)
+    try:
+        data = json.loads(path.read_text())
+        parse_tuned_gains(data, str(path))
+    except (OSError, ValueError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise CliError(f"cannot merge into {one_line(str(path))}: {one_line(why)[:200]}") from None
+    return data
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Tune the chosen combinations and write the gain sets to ``--out`` (default
+    ``./tuned_gains.json``): a new file, or with ``--force`` a replaced one, or with
+    ``--merge`` the existing file with only the tuned combinations replaced."""
+    from ipmj import tuning
+
+    out = Path(args.out)
     budget = tuning.DEFAULT_BUDGET if args.budget is None else args.budget
-    if budget < 2:
-        raise CliError(f"--budget must be at least 2 runs, got {budget}")
-    # Refuse an unwritable destination now, not after many minutes of tuning.
-    if out.is_dir() or not out.parent.is_dir() or not os.access(out.parent, os.W_OK) or (
-            out.exists() and not os.access(out, os.W_OK)):
-        raise CliError(f"cannot write {out}: not a writable file in an existing, writable folder")
+    # Refuse now, not after many minutes of tuning: an unwritable destination, an existing
+    # file not asked to be replaced, a file to merge into that is not tuned-gains data.
+    writable_file(out)
+    if out.exists() and not (args.force or args.merge):
+        raise CliError(f"{one_line(str(out))} exists; pass --force to replace it or --merge to update "
+                       "only the tuned combinations in it")
+    if args.merge and out.exists():
+        _read_tuned_file(out)
     data = tuning.tune_all(families=args.controllers, configurations=args.configurations, tasks=args.tasks,
-                           budget=budget, jobs=max(1, args.jobs),
+                           budget=budget, jobs=args.jobs,
                            progress=lambda msg: print(msg, file=sys.stderr, flush=True))
-    if args.merge and out.exists() and out.stat().st_size:
-        old = json.loads(out.read_text())
-        for f, per_conf in data["gains"].items():
-            for c, per_task in per_conf.items():
-                old.setdefault("gains", {}).setdefault(f, {}).setdefault(c, {}).update(per_task)
-                old.setdefault("search", {}).setdefault(f, {}).setdefault(c, {}).update(data["search"][f][c])
-        data = {**old, **{k: v for k, v in data.items() if k not in ("gains", "search")}}
+    if args.merge and out.exists():  # read again: the file as it is now, not as it was
+        command = shlex.join(["ipmj", *getattr(args, "argv", ["tune"])])
+        data = tuning.merge(_read_tuned_file(out), data, command=command)
     tuning.write(data, out)
     print(f"tuned gains written to {out}")
     return 0
@@ -101,19 +136,27 @@ def register(sub: Any) -> None:
     p.add_argument("--condition", choices=tuple(CONDITIONS), default="nominal")
     p.add_argument("--configuration", choices=("upright", "hanging"), default="hanging")
     p.add_argument("--gains", choices=GAIN_SETS, default="tuned")
-    p.add_argument("--seed", type=nonnegative_int, default=0)
-    p.add_argument("--duration", type=positive_float, default=None, help="s (default: the task's)")
+    p.add_argument("--seed", type=SEED, default=0, help=f"0 to {SEED.maximum}")
+    p.add_argument("--duration", type=DURATION, default=None,
+                   help=f"s, {DURATION.minimum:g} to {DURATION.maximum:g} (default: the task's)")
     p.add_argument("--engine", choices=ENGINES, default="native",
                    help="simulation loop (default native)")
     p.add_argument("--out", default="out/runs", help="folder for the JSON and the MCAP log")
+    p.add_argument("--tuned-gains", type=TUNED_GAINS, default=None, metavar="FILE",
+                   help="the tuned gain sets from FILE (as ipmj tune writes) instead of ipmj's own")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("tune", help="regenerate the tuned gain sets (same cost and budget for all)")
     p.add_argument("--controllers", nargs="+", choices=FAMILIES, default=list(FAMILIES))
     p.add_argument("--configurations", nargs="+", choices=("upright", "hanging"), default=["upright", "hanging"])
     p.add_argument("--tasks", nargs="+", choices=tuple(TASKS), default=list(TASKS))
-    p.add_argument("--budget", type=nonnegative_int, default=None, help="closed-loop runs per search")
-    p.add_argument("--jobs", type=nonnegative_int, default=2)
-    p.add_argument("--out", default=None, help="data file (default: ipmj/tuned_gains.json)")
-    p.add_argument("--merge", action="store_true", help="update only the tuned combinations in --out")
+    p.add_argument("--budget", type=BUDGET, default=None,
+                   help=f"closed-loop runs per search, {BUDGET.minimum} to {BUDGET.maximum} (default 120)")
+    p.add_argument("--jobs", type=JOBS, default=min(2, JOBS.maximum), help=f"worker processes, 1 to {JOBS.maximum}")
+    p.add_argument("--out", type=JSON_PATH, default=Path(DEFAULT_TUNE_OUT),
+                   help=f"data file to write (default ./{DEFAULT_TUNE_OUT}; ipmj's own is never written)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--force", action="store_true", help="replace --out if it exists")
+    g.add_argument("--merge", action="store_true",
+                   help="update only the tuned combinations in --out, keeping every other entry")
     p.set_defaults(func=cmd_tune)

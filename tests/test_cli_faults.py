@@ -1,0 +1,195 @@
+"""How ``ipmj`` commands end under faults (issue 11): SIGINT and SIGTERM (one line, 130/143, no
+worker left, nothing partial), a full disk and a folder made read-only mid-run (one line,
+status 1, nothing partial), a closed pipe (quiet, 141), concurrent runs into one folder."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import ipmj
+from ipmj import log
+from ipmj.cli import main
+from ipmj.cli.faults import describe_os_error
+from ipmj.scenario import Scenario
+
+ROOT = Path(ipmj.__file__).resolve().parent.parent
+
+
+def _env(**extra: str) -> dict[str, str]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), **extra}
+    env.pop("IPMJ_TUNED_GAINS", None)
+    return env
+
+
+def _ipmj(*args: str, **popen) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "ipmj.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **popen)
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
+    return [int(p) for p in out.split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _wait_for_workers(p: subprocess.Popen, n: int, timeout: float = 60.0) -> list[int]:
+    """The pool's worker processes (``spawn_main``), once ``n`` of them are up."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        assert p.poll() is None, p.communicate()
+        workers = [c for c in _children(p.pid)
+                   if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()] if _children(p.pid) else []
+        if len(workers) >= n:
+            return workers
+        time.sleep(0.1)
+    raise AssertionError(f"no {n} workers within {timeout} s")
+
+
+def _all_gone(pids: list[int], timeout: float = 15.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if not any(_alive(p) for p in pids):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def _partials(folder: Path) -> list[Path]:
+    return list(folder.rglob("*.partial"))
+
+
+def test_sigint_on_reproduce_ends_workers_and_leaves_nothing_partial(tmp_path):
+    # Under an unusable MUJOCO_GL too: neither the command nor its workers may load GL.
+    out = tmp_path / "repro"
+    # Every table: far more work than the test waits for, whatever the machine's speed.
+    p = _ipmj("reproduce", "--quick", "--jobs", "2", "--out", str(out), "--no-progress", env=_env(MUJOCO_GL="bogus"))
+    workers = _wait_for_workers(p, 2)
+    time.sleep(1.5)  # the workers at work on their runs
+    p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=60)
+    assert (p.returncode, stderr) == (130, "ipmj reproduce: interrupted\n"), stderr
+    assert _all_gone(workers), "worker processes outlived the command"
+    assert not _partials(out) and not (out / "results.json").exists()
+
+
+def test_sigterm_on_run_is_143_and_writes_nothing(tmp_path):
+    # --engine python: the loop returns to Python every tick, so the signal is acted on at once.
+    p = _ipmj("run", "--controller", "lqr", "--gains", "paper", "--duration", "600", "--engine", "python",
+              "--out", str(tmp_path), env=_env())
+    time.sleep(4.0)
+    p.send_signal(signal.SIGTERM)
+    stdout, stderr = p.communicate(timeout=60)
+    assert (p.returncode, stderr, stdout) == (143, "ipmj run: terminated\n", "")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ctrl_c_on_tune_reaches_the_whole_group_and_only_the_parent_acts(tmp_path):
+    out = tmp_path / "gains.json"
+    p = _ipmj("tune", "--controllers", "pid", "--configurations", "hanging", "upright", "--tasks", "position",
+              "--budget", "200", "--jobs", "2", "--out", str(out), env=_env(), start_new_session=True)
+    workers = _wait_for_workers(p, 2)
+    time.sleep(2.0)
+    os.killpg(p.pid, signal.SIGINT)  # as a terminal's Ctrl-C: every process of the group
+    stdout, stderr = p.communicate(timeout=60)
+    assert (p.returncode, stderr) == (130, "ipmj tune: interrupted\n"), stderr
+    assert _all_gone(workers)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args", [["assess"], ["assess", "--json"]])
+def test_a_closed_pipe_ends_quietly_with_141(args):
+    p = _ipmj(*args, env=_env())
+    p.stdout.close()  # the reader is gone before anything is written, as `ipmj assess | true`
+    stderr = p.stderr.read()
+    assert p.wait(timeout=60) == 141 and stderr == ""
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path):
+    """A 64 KiB tmpfs (a full disk after one short log); skipped where mounting is refused."""
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True,
+                          text=True)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here (needs root or CAP_SYS_ADMIN): {done.stderr.strip()}")
+    yield mnt
+    subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_a_full_disk_is_one_line_and_leaves_nothing(small_tmpfs):
+    p = _ipmj("run", "--controller", "pid", "--gains", "paper", "--duration", "2", "--out", str(small_tmpfs),
+              env=_env())
+    stdout, stderr = p.communicate(timeout=120)
+    assert p.returncode == 1 and stderr == f"ipmj run: error: No space left on device: {small_tmpfs}\n"
+    assert list(small_tmpfs.iterdir()) == []
+
+
+def test_a_folder_made_read_only_mid_run_is_one_line_and_leaves_nothing(small_tmpfs, monkeypatch, capsys):
+    import ipmj.scenario
+
+    real = ipmj.scenario.run_scenario
+
+    def run_then_remount(*args, **kwargs):
+        run = real(*args, **kwargs)
+        subprocess.run(["mount", "-o", "remount,ro", str(small_tmpfs)], check=True)
+        return run
+
+    monkeypatch.setattr(ipmj.scenario, "run_scenario", run_then_remount)
+    assert main(["run", "--controller", "pid", "--gains", "paper", "--duration", "0.1", "--out", str(small_tmpfs)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("ipmj run: error: Read-only file system: ") and err.count("\n") == 1
+    assert ".partial" not in err and str(small_tmpfs) in err
+    assert list(small_tmpfs.iterdir()) == []
+
+
+def test_a_failed_write_is_one_line_and_leaves_nothing_partial(tmp_path, monkeypatch, capsys):
+    # Wherever a tmpfs cannot be mounted: the log writer fails part-way as on a full disk.
+    def full_disk(run, path, **kwargs):
+        Path(path).write_bytes(b"\x89MCAP0\r\n" + bytes(1000))
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(log, "write", full_disk)
+    assert main(["run", "--controller", "pid", "--gains", "paper", "--duration", "0.1", "--out", str(tmp_path)]) == 1
+    assert capsys.readouterr().err == f"ipmj run: error: No space left on device: {tmp_path}\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_os_errors_name_the_file_not_its_temporary():
+    exc = PermissionError(errno.EACCES, "Permission denied", "/data/out/.run.mcap.1234-0badcafe.partial")
+    assert describe_os_error(exc) == "Permission denied: /data/out/run.mcap"
+    assert describe_os_error(OSError(errno.EROFS, "Read-only file system", "a\nb")) == "Read-only file system: a\\nb"
+
+
+def test_concurrent_runs_into_one_folder_keep_each_others_files_whole(tmp_path):
+    cases = [("0", "0.5"), ("1", "0.25"), ("0", "0.5")]  # the last one races the first for its files
+    procs = [_ipmj("run", "--controller", "pid", "--gains", "paper", "--seed", seed, "--duration", d,
+                   "--condition", "disturbance", "--out", str(tmp_path), env=_env()) for seed, d in cases]
+    for p in procs:
+        stdout, stderr = p.communicate(timeout=180)
+        assert p.returncode == 0, stderr
+    stems = {Scenario("pid", "position", "disturbance", "hanging", "paper", int(s), duration=float(d)).stem: (s, d)
+             for s, d in cases}
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(f"{s}{ext}" for s in stems for ext in (".json", ".mcap"))
+    for stem, (seed, d) in stems.items():
+        result = json.loads((tmp_path / f"{stem}.json").read_text())
+        assert result["scenario"]["seed"] == int(seed) and result["scenario"]["duration"] == float(d)
+        run = log.read(tmp_path / f"{stem}.mcap", check_crcs=True)
+        assert run.status == "completed" and len(run) == round(float(d) / 0.001)
+        assert run.metadata["seed"] == int(seed)
