@@ -11,12 +11,24 @@ Lagrangian in the hinge angle ``q`` (bob at ``(x + l sin q, l cos q)``, bob iner
 
     L = 1/2 (M+m) x_dot^2 + m l x_dot q_dot cos q + 1/2 (m l^2 + J) q_dot^2 - m g l cos q
 
-which gives ``H(q) [x_ddot, q_ddot] + b(q, q_dot) = [F, 0]`` with
+which, with the viscous friction of the plant options (cart ``b = cart_damping``, N s/m;
+hinge ``c = pivot_damping``, N m s/rad) as generalised forces, gives
+``H(q) [x_ddot, q_ddot] + b(q, q_dot) = [F, 0] + p(q_dot, x_dot)`` with
 
-    H = [[M+m, m l cos q], [m l cos q, m l^2 + J]],   b = [-m l q_dot^2 sin q, -m g l sin q].
+    H = [[M+m, m l cos q], [m l cos q, m l^2 + J]],   b = [-m l q_dot^2 sin q, -m g l sin q],
+    p = [-b x_dot, -c q_dot].
 
-``H`` and ``b`` are in MuJoCo's generalised-coordinate order ``[x, q]`` (``mj_fullM`` and
-``qfrc_bias``). Everything here is vectorised: leading dimensions broadcast.
+``H``, ``b`` and ``p`` are in MuJoCo's generalised-coordinate order ``[x, q]`` (``mj_fullM``,
+``qfrc_bias`` and ``qfrc_passive``: MuJoCo's joint ``damping``). ``theta_dot = q_dot`` in
+both configurations, so the damping torque is ``-c theta_dot`` in the controller's terms too.
+``F`` is the force the actuator applies: the command clipped to ``[-force_limit,
+force_limit]``, as MuJoCo's ``ctrlrange`` clips it (``applied_force``).
+
+Dry friction (``cart_coulomb``) is left out: MuJoCo solves it as a friction-loss constraint
+(a soft, regularised force bounded by ``cart_coulomb``), which has no closed form here and
+no linearisation at rest. Everything in this module is exact for ``cart_coulomb = 0`` and
+ignores ``cart_coulomb`` otherwise. Everything here is vectorised: leading dimensions
+broadcast.
 """
 
 from __future__ import annotations
@@ -36,6 +48,8 @@ __all__ = [
     "wrap_angle",
     "mass_matrix",
     "bias_force",
+    "passive_force",
+    "applied_force",
     "accelerations",
     "state_derivative",
     "rk4_step",
@@ -108,6 +122,28 @@ def bias_force(
     return out
 
 
+def passive_force(
+    q_dot: np.ndarray | float, x_dot: np.ndarray | float, params: CartPoleParams = TABLE_I
+) -> np.ndarray:
+    """Viscous friction ``p = [-cart_damping x_dot, -pivot_damping q_dot]``, shape ``(..., 2)``;
+    N and N m, order ``[x, q]``: MuJoCo's ``qfrc_passive`` of the joints' ``damping``."""
+    q_dot, x_dot = np.broadcast_arrays(np.asarray(q_dot, dtype=float), np.asarray(x_dot, dtype=float))
+    out = np.empty(q_dot.shape + (2,))
+    out[..., 0] = -params.cart_damping * x_dot
+    out[..., 1] = -params.pivot_damping * q_dot
+    return out
+
+
+def applied_force(force: np.ndarray | float, params: CartPoleParams = TABLE_I) -> np.ndarray | float:
+    """The force (N) the actuator applies for the command ``force`` (N): clipped to
+    ``[-force_limit, force_limit]`` (MuJoCo's ``ctrlrange``); returned as it is, bit for bit,
+    without a limit."""
+    limit = params.force_limit
+    if math.isinf(limit):
+        return force
+    return np.clip(force, -limit, limit)
+
+
 def accelerations(
     state: np.ndarray,
     force: np.ndarray | float,
@@ -116,20 +152,27 @@ def accelerations(
 ) -> np.ndarray:
     """``[theta_ddot, x_ddot]`` (rad/s^2, m/s^2), shape ``(..., 2)``, for states ``(..., 4)``.
 
-    ``force`` (N) on the cart broadcasts against the leading dimensions of ``state``.
-    Solves ``H [x_ddot, q_ddot] = [F, 0] - b`` in closed form (Cramer's rule).
+    ``force`` (N), the command to the cart's actuator, broadcasts against the leading
+    dimensions of ``state``; it is clipped to ``params.force_limit`` (``applied_force``).
+    Solves ``H [x_ddot, q_ddot] = [F, 0] - b + p`` in closed form (Cramer's rule), with the
+    viscous damping ``p`` (``passive_force``); ``cart_coulomb`` is not modelled.
     """
     state = np.asarray(state, dtype=float)
     q = hinge_angle(state[..., 0], configuration)
     q_dot = state[..., 1]
-    force = np.asarray(force, dtype=float)
+    force = np.asarray(applied_force(force, params), dtype=float)
     s, c = np.sin(q), np.cos(q)
     ml = params.m * params.l
     h00 = params.M + params.m
     h01 = ml * c
     h11 = params.pendulum_inertia
-    r0 = force + ml * q_dot**2 * s  # [F, 0] - b
+    r0 = force + ml * q_dot**2 * s  # [F, 0] - b + p
     r1 = params.m * params.g * params.l * s
+    # Zero damping adds nothing, not even a signed zero: Table I's accelerations keep their bits.
+    if params.cart_damping:
+        r0 = r0 - params.cart_damping * state[..., 3]
+    if params.pivot_damping:
+        r1 = r1 - params.pivot_damping * q_dot
     det = h00 * h11 - h01 * h01
     out = np.empty(np.broadcast_shapes(q.shape, force.shape) + (2,))
     out[..., 0] = (h00 * r1 - h01 * r0) / det
@@ -163,8 +206,9 @@ def rk4_step(
 ) -> np.ndarray:
     """One classical Runge-Kutta step of ``dt`` seconds with the force held constant.
 
-    The same scheme as MuJoCo's RK4 integrator, so the analytic plant and the MuJoCo plant
-    differ only by rounding.
+    The same scheme as MuJoCo's RK4 integrator (which, like this, treats the damping
+    explicitly), so the analytic plant and the MuJoCo plant differ only by rounding; the
+    command is clipped to ``params.force_limit`` like MuJoCo's ``ctrlrange`` clips it.
     """
     state = np.asarray(state, dtype=float)
     k1 = state_derivative(state, force, params, configuration)
@@ -177,7 +221,8 @@ def rk4_step(
 def energy(
     state: np.ndarray, params: CartPoleParams = TABLE_I, configuration: str = "upright"
 ) -> np.ndarray:
-    """Total mechanical energy (J), shape ``(...)``; potential zero at the hinge height."""
+    """Total mechanical energy (J), shape ``(...)``; potential zero at the hinge height.
+    Conserved without force and damping; damping dissipates ``b x_dot^2 + c theta_dot^2`` W."""
     state = np.asarray(state, dtype=float)
     q = hinge_angle(state[..., 0], configuration)
     q_dot, x_dot = state[..., 1], state[..., 3]
@@ -210,17 +255,20 @@ class LinearModel:
 def linearise(params: CartPoleParams = TABLE_I, configuration: str = "upright") -> LinearModel:
     """Linearisation at the equilibrium ``theta = 0`` of ``configuration``, in closed form.
 
-    With ``s = +1`` upright and ``-1`` hanging (``cos q`` at the equilibrium), ``I = m l^2 + J``
-    and ``det = (M+m) I - (m l)^2``::
+    With ``s = +1`` upright and ``-1`` hanging (``cos q`` at the equilibrium), ``I = m l^2 + J``,
+    ``det = (M+m) I - (m l)^2``, cart damping ``b`` and pivot damping ``c``::
 
-        theta_ddot = s m l ((M+m) g theta - F) / det
-        x_ddot     = (I F - (m l)^2 g theta) / det
+        theta_ddot = ((M+m) (s m g l theta - c theta_dot) - s m l (F - b x_dot)) / det
+        x_ddot     = (I (F - b x_dot) - s m l (s m g l theta - c theta_dot)) / det
 
-    (with ``J = 0``: upright ``theta_ddot = ((M+m) g theta - F)/(M l)``, hanging
+    (with ``J = b = c = 0``: upright ``theta_ddot = ((M+m) g theta - F)/(M l)``, hanging
     ``theta_ddot = (F - (M+m) g theta)/(M l)``, both ``x_ddot = (F - m g theta)/M``).
+    ``F`` is the applied force: valid for ``|F| < force_limit``. Dry friction
+    (``cart_coulomb``) has no linearisation at rest and is left out.
     """
     s = 1.0 if check_configuration(configuration) == "upright" else -1.0
     M, m, l, g = params.M, params.m, params.l, params.g
+    b, c = params.cart_damping, params.pivot_damping
     inertia = params.pendulum_inertia
     det = (M + m) * inertia - (m * l) ** 2
     A = np.zeros((4, 4))
@@ -229,6 +277,14 @@ def linearise(params: CartPoleParams = TABLE_I, configuration: str = "upright") 
     # Hinge: theta = q - offset, sin q ~ s theta, cos q ~ s.
     A[1, 0] = s * (M + m) * m * g * l / det
     A[3, 0] = -((m * l) ** 2) * g / det
+    # Damping, -c theta_dot on the hinge and -b x_dot on the cart, through H^-1 (entries
+    # left at +0.0 without it, so that Table I's matrices keep their bits).
+    if c:
+        A[1, 1] = -(M + m) * c / det
+        A[3, 1] = s * m * l * c / det
+    if b:
+        A[1, 3] = s * m * l * b / det
+        A[3, 3] = -inertia * b / det
     B = np.zeros((4, 1))
     B[1, 0] = -s * m * l / det
     B[3, 0] = inertia / det

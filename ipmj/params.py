@@ -1,8 +1,12 @@
 """Physical parameters of the cart-pole: Table I of the paper, and variations of it.
 
 Plain data, no mujoco import. Every value is validated before anything is built from it:
-a zero, negative, NaN or infinite value, or an unknown field, raises ``ValueError`` naming
-the field and the value.
+a value out of its field's range (zero, negative, NaN or infinite masses, lengths, gravity;
+negative or non-finite damping and friction; a force limit that is not positive), or an
+unknown field, raises ``ValueError`` naming the field and the value.
+
+The plant options (damping, dry friction, force limit) default to 0 / no limit, so that the
+default parameters are Table I's frictionless plant exactly.
 """
 
 from __future__ import annotations
@@ -50,6 +54,33 @@ def _check_positive_finite(name: str, value: Any) -> float:
     return value
 
 
+def _check_nonnegative_finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value) or value < 0.0:
+        raise ValueError(f"{name} must be non-negative and finite, got {value!r}")
+    return value + 0.0  # -0.0 becomes 0.0: the MJCF and the edited model then hold the same bits
+
+
+def _check_force_limit(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if math.isnan(value) or value <= 0.0:
+        raise ValueError(f"{name} must be positive (math.inf for no limit), got {value!r}")
+    return value
+
+
+#: Validator of each field that is not positive-and-finite.
+_CHECKS = {
+    "cart_damping": _check_nonnegative_finite,
+    "pivot_damping": _check_nonnegative_finite,
+    "cart_coulomb": _check_nonnegative_finite,
+    "force_limit": _check_force_limit,
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class CartPoleParams:
     """Cart-pole parameters in SI units.
@@ -60,6 +91,16 @@ class CartPoleParams:
         l: distance from the hinge to the bob, m (the rod is massless).
         g: gravitational acceleration, m/s^2.
         bob_inertia: the bob's moment of inertia about its own centre (hinge axis), kg m^2.
+        cart_damping: viscous friction of the cart on its rail, N s/m (force ``-cart_damping
+            * x_dot``); >= 0, default 0.
+        pivot_damping: viscous friction of the hinge, N m s/rad (torque ``-pivot_damping *
+            theta_dot`` on the pendulum); >= 0, default 0.
+        cart_coulomb: dry (Coulomb) friction of the cart on its rail, N: the largest force
+            the rail's friction can exert; >= 0, default 0. MuJoCo carries it (a friction-loss
+            constraint); the analytic model ``ipmj.dynamics`` does not.
+        force_limit: the largest force the actuator can apply to the cart, N; the plant clips
+            the command to ``[-force_limit, force_limit]``. > 0, default ``math.inf`` (no
+            limit); ``as_dict`` writes an infinite limit as ``None`` (JSON has no infinity).
     """
 
     M: float = 1.2
@@ -67,31 +108,40 @@ class CartPoleParams:
     l: float = 0.36
     g: float = 9.8
     bob_inertia: float = BOB_INERTIA
+    cart_damping: float = 0.0
+    pivot_damping: float = 0.0
+    cart_coulomb: float = 0.0
+    force_limit: float = math.inf
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
-            object.__setattr__(
-                self, field.name, _check_positive_finite(field.name, getattr(self, field.name))
-            )
+            check = _CHECKS.get(field.name, _check_positive_finite)
+            object.__setattr__(self, field.name, check(field.name, getattr(self, field.name)))
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> "CartPoleParams":
-        """Build from a mapping, refusing unknown fields by name."""
+        """Build from a mapping (``as_dict``'s output, e.g. a run log's), refusing unknown
+        fields by name. Missing fields take their defaults (logs written before a field
+        existed); ``force_limit: None`` means no limit."""
         known = {f.name for f in dataclasses.fields(cls)}
         for key, value in values.items():
             if key not in known:
                 raise ValueError(
                     f"unknown parameter {key!r} (value {value!r}); allowed: {', '.join(sorted(known))}"
                 )
-        return cls(**dict(values))
+        values = dict(values)
+        if "force_limit" in values and values["force_limit"] is None:
+            values["force_limit"] = math.inf
+        return cls(**values)
 
     def replace(self, **changes: float) -> "CartPoleParams":
         """A copy with ``changes`` applied, validated (unknown names are refused)."""
-        return CartPoleParams.from_mapping({**self.as_dict(), **changes})
+        return CartPoleParams.from_mapping({**dataclasses.asdict(self), **changes})
 
     def scaled(self, **factors: float) -> "CartPoleParams":
-        """A copy with fields multiplied by ``factors`` (``M=1.2`` means cart mass x1.2)."""
-        known = self.as_dict()
+        """A copy with fields multiplied by ``factors`` (``M=1.2`` means cart mass x1.2; a
+        zero damping stays zero, an infinite force limit stays infinite)."""
+        known = dataclasses.asdict(self)
         for key, factor in factors.items():
             if key not in known:
                 raise ValueError(
@@ -100,8 +150,13 @@ class CartPoleParams:
             _check_positive_finite(f"factor for {key}", factor)
         return self.replace(**{k: known[k] * float(f) for k, f in factors.items()})
 
-    def as_dict(self) -> dict[str, float]:
-        return dataclasses.asdict(self)
+    def as_dict(self) -> dict[str, float | None]:
+        """Every field by name, JSON-safe: an infinite ``force_limit`` is ``None``.
+        ``from_mapping`` reads it back exactly."""
+        out: dict[str, float | None] = dataclasses.asdict(self)
+        if math.isinf(self.force_limit):
+            out["force_limit"] = None
+        return out
 
     @property
     def pendulum_inertia(self) -> float:

@@ -56,7 +56,11 @@ def build_xml(params: CartPoleParams = TABLE_I, *, scene: bool = True) -> str:
 
     Args:
         params: physical parameters; M, m, l, g and the bob inertia are written into the
-            inertials, geoms, site and gravity of the shipped MJCF.
+            inertials, geoms, site and gravity of the shipped MJCF; the plant options into
+            the joints (``damping`` of ``cart_slide`` and ``pole_hinge``, ``frictionloss``
+            of ``cart_slide``) and the motor (``ctrllimited``/``ctrlrange`` ``-F F``). An
+            option at its default (0, no limit) is left unwritten, so that Table I's MJCF
+            is the shipped file's.
         scene: include the floor, lights and cameras of ``scene.xml`` (no effect on dynamics).
     """
     from dm_control import mjcf
@@ -73,6 +77,14 @@ def build_xml(params: CartPoleParams = TABLE_I, *, scene: bool = True) -> str:
     rod.size = _vec(ROD_RADIUS, params.l / 2)
     root.find("geom", "bob").pos = _vec(0.0, 0.0, params.l)
     root.find("site", "bob_site").pos = _vec(0.0, 0.0, params.l)
+    slide, hinge = root.find("joint", "cart_slide"), root.find("joint", "pole_hinge")
+    slide.damping = params.cart_damping or None  # None: no attribute, the default class's 0
+    hinge.damping = params.pivot_damping or None
+    slide.frictionloss = params.cart_coulomb or None
+    motor = root.find("actuator", "cart_force")
+    limited = math.isfinite(params.force_limit)
+    motor.ctrllimited = "true" if limited else None
+    motor.ctrlrange = _vec(-params.force_limit, params.force_limit) if limited else None
     return root.to_xml_string()
 
 
@@ -174,6 +186,7 @@ class CartPolePlant:
             "bob_site": self._id(mujoco.mjtObj.mjOBJ_SITE, "bob_site"),
             "slide": self._id(mujoco.mjtObj.mjOBJ_JOINT, "cart_slide"),
             "hinge": self._id(mujoco.mjtObj.mjOBJ_JOINT, "pole_hinge"),
+            "motor": self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, "cart_force"),
         }
         self.qpos_x = int(self.model.jnt_qposadr[self._ids["slide"]])
         self.qpos_theta = int(self.model.jnt_qposadr[self._ids["hinge"]])
@@ -201,7 +214,9 @@ class CartPolePlant:
         """Edit the model in place to ``params`` and recompute its derived quantities.
 
         Cart mass, bob mass and inertia, pendulum length (bob inertial, rod and bob geoms,
-        bob site, bounding volumes) and gravity; then ``mj_setConst``, the model statistics
+        bob site, bounding volumes), gravity, the joints' damping and dry friction and the
+        motor's force limit (``actuator_ctrllimited``/``ctrlrange``; no limit is a range of
+        ``[0, 0]``, the compiler's default); then ``mj_setConst``, the model statistics
         (``_update_statistics``) and ``mj_forward``.
         The state in ``data`` is kept.
         """
@@ -220,20 +235,40 @@ class CartPolePlant:
         model.geom_pos[ids["bob"]] = (0.0, 0.0, params.l)
         model.site_pos[ids["bob_site"]] = (0.0, 0.0, params.l)
         model.opt.gravity = (0.0, 0.0, -params.g)
+        model.dof_damping[self.dof_x] = params.cart_damping
+        model.dof_damping[self.dof_theta] = params.pivot_damping
+        model.dof_frictionloss[self.dof_x] = params.cart_coulomb
+        act = ids["motor"]
+        limited = math.isfinite(params.force_limit)
+        model.actuator_ctrllimited[act] = limited
+        model.actuator_ctrlrange[act] = (-params.force_limit, params.force_limit) if limited else (0.0, 0.0)
         mujoco.mj_setConst(model, self.data)
         _update_statistics(model, self._scratch)
         self.params = params
         mujoco.mj_forward(model, self.data)
 
     def params_in_model(self) -> CartPoleParams:
-        """The physical parameters the model holds now (read back from its arrays)."""
+        """The physical parameters the model holds now (read back from its arrays).
+
+        Raises ``ValueError`` if the motor's control range is limited but not ``[-F, F]``."""
         m, ids = self.model, self._ids
+        act = ids["motor"]
+        force_limit = math.inf
+        if m.actuator_ctrllimited[act]:
+            low, high = (float(v) for v in m.actuator_ctrlrange[act])
+            if low != -high:
+                raise ValueError(f"the motor's ctrlrange must be symmetric [-F, F], got [{low!r}, {high!r}]")
+            force_limit = high
         return CartPoleParams(
             M=float(m.body_mass[ids["cart"]]),
             m=float(m.body_mass[ids["pole"]]),
             l=float(m.body_ipos[ids["pole"], 2]),
             g=float(-m.opt.gravity[2]),
             bob_inertia=float(m.body_inertia[ids["pole"], 1]),
+            cart_damping=float(m.dof_damping[self.dof_x]),
+            pivot_damping=float(m.dof_damping[self.dof_theta]),
+            cart_coulomb=float(m.dof_frictionloss[self.dof_x]),
+            force_limit=force_limit,
         )
 
     def xml(self) -> str:

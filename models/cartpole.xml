@@ -7,8 +7,9 @@
     - hinge "pole_hinge" about +y: generalised coordinate theta, rad; theta = 0 is the
       pendulum upright, positive theta tilts the bob towards +x, bob at (x + l sin theta, l cos theta);
     - motor "cart_force" on the slide, gear 1: the control is the force on the cart, N.
-  No friction, damping, armature or contacts (the paper has none): every geom is visual.
-  ipmj.plant edits masses, length and gravity in place; this file holds Table I's values.
+  No friction, damping, armature, force limit or contacts (the paper has none): every geom is
+  visual. ipmj.plant edits masses, length, gravity and the plant options (joint damping, the
+  cart's frictionloss, the motor's ctrlrange) in place; this file holds Table I's values.
 -->
 <mujoco model="ipmj_cartpole">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
@@ -64,7 +65,8 @@
   </worldbody>
 
   <actuator>
-    <!-- Force on the cart, N; unbounded (the paper gives no limit; ipmj.sim can saturate). -->
+    <!-- Force on the cart, N; unbounded (the paper gives no limit). CartPoleParams.force_limit
+         F adds ctrllimited="true" ctrlrange="-F F": MuJoCo then clips the control itself. -->
     <motor name="cart_force" joint="cart_slide" gear="1"/>
   </actuator>
 

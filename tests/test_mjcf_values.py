@@ -61,9 +61,12 @@ def test_joints_actuator_and_keyframes_in_the_file(root):
     for j in root.iter("joint"):  # the default class and both joints: nothing passive
         for attr in ("damping", "armature", "frictionloss", "stiffness"):
             assert float(j.get(attr, "0")) == 0.0, (j.get("name"), attr)
+    # ... which is what Table I's plant options say (ipmj.params: default 0, no force limit).
+    assert (TABLE_I.cart_damping, TABLE_I.pivot_damping, TABLE_I.cart_coulomb) == (0.0, 0.0, 0.0)
     motors = list(root.find("actuator"))
     assert [(a.tag, a.get("name"), a.get("joint")) for a in motors] == [("motor", "cart_force", "cart_slide")]
     assert float(motors[0].get("gear")) == 1.0 and motors[0].get("ctrlrange") is None
+    assert motors[0].get("ctrllimited") in (None, "false") and TABLE_I.force_limit == math.inf
     keys = {k.get("name"): (floats(k.get("qpos")), floats(k.get("qvel"))) for k in root.iter("key")}
     assert keys == {"upright": ([0.0, 0.0], [0.0, 0.0]), "hanging": ([0.0, math.pi], [0.0, 0.0])}
 

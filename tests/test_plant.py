@@ -62,6 +62,34 @@ def test_in_place_edit_equals_recompiled_model(configuration, rng):
             assert np.allclose(plant.model.geom_rbound, fresh.model.geom_rbound, rtol=0, atol=1e-15)
 
 
+@pytest.mark.parametrize("configuration", ["upright", "hanging"])
+def test_plant_option_edits_equal_recompiled(configuration, rng):
+    # Damping, dry friction (a constraint: qfrc_constraint) and a force limit that the forces
+    # exceed, edited in place from Table I and from another set of options.
+    states = rng.uniform([-np.pi, -5, -1, -2], [np.pi, 5, 1, 2], size=(200, 4))
+    forces = rng.uniform(-20, 20, size=200)
+    plant = CartPolePlant(TABLE_I.replace(cart_damping=5.0, force_limit=1.0), configuration=configuration)
+    for params in (TABLE_I.replace(cart_damping=0.45, pivot_damping=0.05, cart_coulomb=0.8, force_limit=10.0),
+                   TABLE_I.scaled(M=1.2).replace(pivot_damping=0.01), TABLE_I):
+        plant.set_params(params)
+        edited = options_dynamics_at(plant, states, forces)
+        recompiled = options_dynamics_at(CartPolePlant(params, configuration=configuration), states, forces)
+        assert np.max(np.abs(edited - recompiled) / np.maximum(1.0, np.abs(recompiled))) < 1e-12
+        assert plant.params_in_model() == params
+
+
+def options_dynamics_at(plant, states, forces):
+    """Accelerations and the forces the options add: passive, constraint, actuator."""
+    d = plant.data
+    out = []
+    for s, f in zip(states, forces):
+        plant.set_state(s)
+        d.ctrl[0] = f
+        mujoco.mj_forward(plant.model, d)
+        out.append(np.concatenate([d.qacc, d.qfrc_passive, d.qfrc_constraint, d.actuator_force]))
+    return np.array(out)
+
+
 def test_bob_mass_and_gravity_edits_equal_recompiled(rng):
     plant = CartPolePlant()
     states = rng.uniform([-np.pi, -5, -1, -2], [np.pi, 5, 1, 2], size=(100, 4))
@@ -76,7 +104,8 @@ def test_bob_mass_and_gravity_edits_equal_recompiled(rng):
 def test_reverting_an_edit_restores_the_model_exactly():
     plant = CartPolePlant()
     before = model_arrays(plant.model)
-    plant.set_params(TABLE_I.scaled(M=1.7, m=0.6, l=1.2, g=1.3))
+    plant.set_params(TABLE_I.scaled(M=1.7, m=0.6, l=1.2, g=1.3).replace(
+        cart_damping=0.4, pivot_damping=0.02, cart_coulomb=0.6, force_limit=8.0))
     changed = model_arrays(plant.model)
     assert any(not np.array_equal(before[k], changed[k]) for k in before)
     plant.set_params(TABLE_I)

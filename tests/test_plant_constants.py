@@ -29,7 +29,17 @@ VARIATIONS = [
     TABLE_I.scaled(l=2.0, m=0.3),
     TABLE_I.scaled(bob_inertia=1e4),            # a bob with a real inertia (1e-5 kg m^2)
     TABLE_I.scaled(M=1.7, m=0.6, l=1.2, g=1.3, bob_inertia=50.0),
+    # The plant options (issue 12): damping, dry friction, a force limit, alone and together.
+    TABLE_I.replace(cart_damping=0.45, pivot_damping=0.05),
+    TABLE_I.replace(cart_coulomb=0.7),
+    TABLE_I.replace(force_limit=10.0),
+    TABLE_I.scaled(M=1.15, l=1.05).replace(cart_damping=2.0 / 3, pivot_damping=1e-3, cart_coulomb=0.2,
+                                           force_limit=12.5),
 ]
+
+
+def _id(params):
+    return ",".join(f"{k}={v:.6g}" for k, v in params.as_dict().items() if v is not None)
 
 
 def numeric_fields(model: mujoco.MjModel) -> dict[str, np.ndarray]:
@@ -84,7 +94,7 @@ def test_the_comparison_sees_many_fields_and_the_exceptions_are_real():
     assert differences(plant.model, fresh) == []
 
 
-@pytest.mark.parametrize("params", VARIATIONS, ids=lambda p: ",".join(f"{k}={v:.6g}" for k, v in p.as_dict().items()))
+@pytest.mark.parametrize("params", VARIATIONS, ids=_id)
 def test_every_derived_constant_of_an_edit_equals_a_recompile(params):
     plant = CartPolePlant()
     plant.set_params(params)
@@ -97,7 +107,7 @@ def test_every_derived_constant_of_an_edit_equals_a_recompile(params):
 def test_chained_edits_from_another_model_equal_a_recompile():
     # Start from an edited plant, edit again several times: each state equals its recompile.
     plant = CartPolePlant(VARIATIONS[-1], configuration="hanging")
-    for params in (VARIATIONS[0], VARIATIONS[4], TABLE_I, VARIATIONS[5]):
+    for params in (VARIATIONS[0], VARIATIONS[-1], VARIATIONS[4], TABLE_I, VARIATIONS[-2], VARIATIONS[5]):
         plant.set_params(params)
         assert differences(plant.model, compile_xml(build_xml(params))) == [], params
 
@@ -114,3 +124,17 @@ def test_changed_fields_are_the_expected_ones():
                  "site_pos", "actuator_acc0", "opt.gravity", "stat.meaninertia", "stat.meanmass",
                  "stat.meansize"):
         assert name in changed, name
+
+
+def test_changed_fields_of_an_options_edit_are_the_expected_ones():
+    # The plant options move four arrays and nothing derived from them (mj_setConst's
+    # constants depend on masses and geometry only).
+    before = numeric_fields(CartPolePlant().model)
+    plant = CartPolePlant()
+    plant.set_params(TABLE_I.replace(cart_damping=0.3, pivot_damping=0.01, cart_coulomb=0.5, force_limit=10.0))
+    after = numeric_fields(plant.model)
+    changed = {k for k in before if not np.array_equal(before[k], after[k])}
+    assert changed == {"dof_damping", "dof_frictionloss", "actuator_ctrllimited", "actuator_ctrlrange"}
+    assert np.array_equal(after["actuator_ctrlrange"], [[-10.0, 10.0]])
+    plant.set_params(TABLE_I)  # and back to no limit: the compiler's [0, 0]
+    assert differences(plant.model, compile_xml(build_xml(TABLE_I))) == []
