@@ -65,7 +65,7 @@ __all__ = [
 
 #: Controller families, in the order reports list them.
 FAMILIES = ("hybrid", "lqr", "pid", "mrac", "fuzzy")
-#: Gain sets (design.md).
+#: Gain sets (docs/design.md).
 GAIN_SETS = ("paper", "tuned")
 #: The tuned gain sets, written by ``ipmj tune`` (``ipmj/tuning.py``), shipped in ``ipmj/``.
 TUNED_GAINS_FILE = "tuned_gains.json"

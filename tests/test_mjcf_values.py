@@ -104,7 +104,7 @@ def test_compiled_file_holds_table_i(model):
 
 def test_compiled_file_has_the_lagrangian_dynamics(model):
     # Mass matrix and bias of the compiled file at a few states equal H(q) and b(q, q_dot) of
-    # design.md with Table I (independent of ipmj.dynamics: written out here).
+    # docs/design.md with Table I (independent of ipmj.dynamics: written out here).
     M, m_, l, g, J = TABLE_I.M, TABLE_I.m, TABLE_I.l, TABLE_I.g, BOB_INERTIA
     data = mujoco.MjData(model)
     full = np.zeros((2, 2))
