@@ -6,6 +6,10 @@ writer or an interrupted run sees either the old file, or the new one whole, nev
 The temporary name starts with ``.`` and ends in ``.partial``, so an interrupted writer that
 could not clean up (SIGKILL, power loss) leaves a file that no ipmj command mistakes for
 output, and ``remove_partials`` sweeps such files.
+
+A set of files that belong together (a reproduction's report and the files it links) is written
+whole the same way: into a staging folder ``.staging.PID-TAG.partial`` inside the target
+folder, swapped in entry by entry once all of it is finished (``staged_folder``).
 """
 
 from __future__ import annotations
@@ -14,12 +18,15 @@ import contextlib
 import json
 import os
 import secrets
-from collections.abc import Iterator
+import shutil
+import signal
+import threading
+from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import IO, Any
 
 __all__ = ["atomic_path", "atomic_open", "write_text", "write_bytes", "write_json", "remove_partials",
-           "PARTIAL_SUFFIX"]
+           "staged_folder", "PARTIAL_SUFFIX"]
 
 #: Suffix of the temporary files (``.<name>.<random>.partial``).
 PARTIAL_SUFFIX = ".partial"
@@ -28,6 +35,14 @@ PARTIAL_SUFFIX = ".partial"
 def _temporary_name(path: Path) -> Path:
     # Unique per writer: two processes writing the same file never share a temporary.
     return path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}{PARTIAL_SUFFIX}")
+
+
+def _writer_pid(path: Path) -> int | None:
+    """The writer's pid in a temporary name ``.<name>.<pid>-<tag>.partial``; None if not one."""
+    if not (path.name.startswith(".") and path.name.endswith(PARTIAL_SUFFIX)):
+        return None
+    pid_text = path.name[: -len(PARTIAL_SUFFIX)].rsplit(".", 1)[-1].split("-", 1)[0]
+    return int(pid_text) if pid_text.isdigit() else None
 
 
 @contextlib.contextmanager
@@ -105,11 +120,99 @@ def remove_partials(folder: str | os.PathLike) -> list[Path]:
     if not root.is_dir():
         return removed
     for p in root.rglob(f".*{PARTIAL_SUFFIX}"):
-        tag = p.name[: -len(PARTIAL_SUFFIX)].rsplit(".", 1)[-1]
-        pid_text = tag.split("-", 1)[0]
-        if not (p.is_file() and pid_text.isdigit()) or _writer_alive(int(pid_text)):
+        pid = _writer_pid(p)
+        if not p.is_file() or pid is None or _writer_alive(pid):
             continue
         with contextlib.suppress(OSError):
             p.unlink()
             removed.append(p)
     return removed
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM wait (noted, not lost) until the block ends: a swap of many entries is
+    not cut in half by a Ctrl-C; the signal acts, through its own handler, once it is done."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # Python runs signal handlers in the main thread only: nothing interrupts this one
+        return
+    pending: list[int] = []
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    # A handler, not a signal mask: the kernel would hand a masked signal to another thread.
+    held = [s for s, h in saved.items() if h not in (None, signal.SIG_IGN)]
+    for s in held:
+        signal.signal(s, lambda signum, frame: pending.append(signum))
+    try:
+        yield
+    finally:
+        for s in held:
+            signal.signal(s, saved[s])
+        if pending:
+            signal.raise_signal(pending[0])
+
+
+def _sweep_stagings(root: Path) -> None:
+    # What a killed ``staged_folder`` left: its staging folder, or the old entries it was removing.
+    for p in root.glob(f".*{PARTIAL_SUFFIX}"):
+        pid = _writer_pid(p)
+        if p.is_dir() and not p.is_symlink() and pid is not None and not _writer_alive(pid):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def staged_folder(folder: str | os.PathLike, entries: Collection[str], *, last: str | None = None) -> Iterator[Path]:
+    """An empty staging folder inside ``folder`` (made if missing) to write a set of outputs
+    into; when the block ends normally, the staging's entries replace ``folder``'s.
+
+    Only the names in ``entries`` (files or folders directly in ``folder``) are touched:
+    each is replaced by the staging's entry of that name, or removed if the staging has none;
+    anything else in ``folder`` stays. A file is replaced by one ``os.replace`` (never absent);
+    a folder is first moved aside. ``last`` (one of ``entries``, e.g. the report that links the
+    others) is removed before every other entry is swapped and put in place after them, so that
+    a ``last`` present always matches the entries beside it. SIGINT and SIGTERM wait for the
+    swap to finish.
+
+    On an exception (KeyboardInterrupt included) the staging folder is removed and ``folder``
+    is left as it was. A killed writer leaves ``.staging.PID-TAG.partial`` (or
+    ``.replaced.PID-TAG.partial``), which the next ``staged_folder`` on ``folder`` removes once
+    that process is gone.
+
+    Raises:
+        ValueError: the block wrote an entry that is not in ``entries`` (nothing is swapped).
+        OSError: ``folder`` cannot be made or written.
+    """
+    root = Path(folder)
+    entries = list(dict.fromkeys(entries))
+    if last is not None and last not in entries:
+        raise ValueError(f"last must be one of entries {entries}, got {last!r}")
+    root.mkdir(parents=True, exist_ok=True)
+    _sweep_stagings(root)
+    tag = f"{os.getpid()}-{secrets.token_hex(4)}{PARTIAL_SUFFIX}"
+    stage = root / f".staging.{tag}"
+    stage.mkdir()
+    try:
+        yield stage
+        unknown = sorted(set(os.listdir(stage)) - set(entries))
+        if unknown:
+            raise ValueError(f"staged entries {unknown} are not among the entries to replace {entries}")
+        with _signals_held():
+            _swap(stage, root, root / f".replaced.{tag}", entries, last)
+    except BaseException:
+        with _signals_held():
+            shutil.rmtree(stage, ignore_errors=True)
+        raise
+
+
+def _swap(stage: Path, root: Path, trash: Path, entries: list[str], last: str | None) -> None:
+    trash.mkdir()
+    if last is not None and os.path.lexists(root / last):
+        os.replace(root / last, trash / last)
+    for name in [e for e in entries if e != last] + ([last] if last is not None else []):
+        new, old = stage / name, root / name
+        new_is_file = os.path.lexists(new) and not new.is_dir()
+        if os.path.lexists(old) and not (new_is_file and not old.is_dir()):
+            os.replace(old, trash / name)  # a folder (or a file giving way to one): aside first
+        if os.path.lexists(new):
+            os.replace(new, old)
+    shutil.rmtree(trash, ignore_errors=True)
+    stage.rmdir()

@@ -88,6 +88,60 @@ def test_sigint_on_reproduce_ends_workers_and_leaves_nothing_partial(tmp_path):
     assert not _partials(out) and not (out / "results.json").exists()
 
 
+@pytest.fixture(scope="module")
+def small_reproduction(tmp_path_factory) -> Path:
+    """A finished reproduction of Table IV (quick), logs of every run: what a rerun must keep."""
+    out = tmp_path_factory.mktemp("small") / "repro"
+    assert main(["reproduce", "--quick", "--tables", "IV", "--jobs", "1", "--logs", "all", "--no-progress",
+                 "--out", str(out)]) == 0
+    return out
+
+
+def _tree(folder: Path) -> dict[str, bytes | None]:
+    """Every path below ``folder``: file -> its bytes, folder -> None."""
+    return {str(p.relative_to(folder)): (p.read_bytes() if p.is_file() else None) for p in sorted(folder.rglob("*"))}
+
+
+def test_ctrl_c_on_reproduce_reaches_the_whole_group_and_leaves_the_old_report(small_reproduction, tmp_path):
+    import shutil
+
+    out = tmp_path / "repro"
+    shutil.copytree(small_reproduction, out)
+    before = _tree(out)
+    assert {"REPORT.md", "results.json", "logs", "figures", "tables"} <= set(before)
+    p = _ipmj("reproduce", "--quick", "--jobs", "2", "--out", str(out), "--no-progress", env=_env(),
+              start_new_session=True)
+    workers = _wait_for_workers(p, 2)
+    end = time.monotonic() + 60
+    while not list(out.glob(".staging.*/logs/*.mcap")) and time.monotonic() < end:  # runs done, logs staged
+        time.sleep(0.1)
+    os.killpg(p.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the workers get it too, and ignore it
+    stdout, stderr = p.communicate(timeout=60)
+    assert (p.returncode, stderr) == (130, "ipmj reproduce: interrupted\n"), stderr
+    assert _all_gone(workers)
+    assert _tree(out) == before  # the old report, its figures and logs byte for byte; nothing staged left
+
+
+def test_a_killed_reproduction_leaves_its_staging_to_the_next(small_reproduction, tmp_path):
+    import shutil
+
+    out = tmp_path / "repro"
+    shutil.copytree(small_reproduction, out)
+    before = _tree(out)
+    p = _ipmj("reproduce", "--quick", "--jobs", "2", "--out", str(out), "--no-progress", env=_env(),
+              start_new_session=True)
+    _wait_for_workers(p, 2)
+    end = time.monotonic() + 60
+    while not list(out.glob(".staging.*/logs/*.mcap")) and time.monotonic() < end:
+        time.sleep(0.1)
+    os.killpg(p.pid, signal.SIGKILL)  # no clean-up at all
+    p.communicate(timeout=60)
+    staging = list(out.glob(".staging.*.partial"))
+    assert len(staging) == 1 and {k: v for k, v in _tree(out).items() if not k.startswith(".staging.")} == before
+    assert main(["reproduce", "--quick", "--tables", "IV", "--jobs", "1", "--no-progress", "--out", str(out)]) == 0
+    assert not staging[0].exists() and not _partials(out)
+
+
 def test_sigterm_on_run_is_143_and_writes_nothing(tmp_path):
     # --engine python: the loop returns to Python every tick, so the signal is acted on at once.
     p = _ipmj("run", "--controller", "lqr", "--gains", "paper", "--duration", "600", "--engine", "python",

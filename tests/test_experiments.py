@@ -236,3 +236,128 @@ def test_bad_options_exit_with_one_line(tmp_path):
     with pytest.raises(SystemExit) as exc:  # --tables is checked by its option type (issue 11)
         main(["reproduce", "--tables", "IV,XX", "--out", str(tmp_path)])
     assert exc.value.code == 2
+
+
+# --- Written whole (issue 11): a rerun replaces the reproduction only once it is finished ---
+
+
+def _tree(folder: Path) -> dict[str, bytes | None]:
+    """Every path below ``folder``: file -> its bytes, folder -> None."""
+    return {str(p.relative_to(folder)): (p.read_bytes() if p.is_file() else None) for p in sorted(folder.rglob("*"))}
+
+
+def test_an_interrupted_rerun_leaves_the_old_reproduction_as_it_was(quick, tmp_path, monkeypatch):
+    import shutil
+
+    from ipmj.experiments import report, reproduce
+
+    old, _doc = quick
+    out = tmp_path / "repro"
+    shutil.copytree(old, out)
+    before = _tree(out)
+    assert {"REPORT.md", "results.json", "tables", "figures", "logs"} <= set(before)
+    staged = {}
+    real = report.write_report
+
+    def interrupted(stage, doc):  # the last step, once every other file is written
+        real(stage, doc)
+        staged.update(_tree(stage))
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "write_report", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        reproduce.reproduce(out, tables=["IV"], quick=True, jobs=1, progress=False)
+    assert {"REPORT.md", "results.json", "logs", "figures/table_04_hanging.png"} <= set(staged)
+    assert _tree(out) == before  # byte for byte, and no staging folder or temporary left
+
+
+def test_a_completed_rerun_replaces_everything_consistently(quick, tmp_path):
+    import shutil
+
+    from ipmj.cli import main
+
+    old, _doc = quick
+    out = tmp_path / "repro"
+    shutil.copytree(old, out)
+    (out / "notes.txt").write_text("the user's own")
+    assert main(["reproduce", "--quick", "--tables", "IV", "--jobs", "1", "--logs", "none", "--out", str(out),
+                 "--no-progress"]) == 0
+    # Only what this job made: Table IV's files, no logs; the user's file untouched.
+    assert sorted(p.name for p in out.iterdir()) == ["REPORT.md", "figures", "notes.txt", "results.json", "tables"]
+    assert sorted(p.name for p in (out / "tables").iterdir()) == ["table_04.csv", "table_04.json"]
+    assert sorted(p.name for p in (out / "figures").iterdir()) == [
+        "summary_A_position.png", "table_04_hanging.png", "table_04_upright.png"]
+    doc = json.loads((out / "results.json").read_text())
+    assert list(doc["tables"]) == ["IV"] and doc["logs"]["dir"] is None and all(not r["log"] for r in doc["runs"])
+    assert " --logs none" in doc["meta"]["command"]  # the options as given, for the report
+    assert doc["logs"]["all_command"] == doc["meta"]["command"].replace(" --logs none", "") + " --logs all"
+    report = (out / "REPORT.md").read_text()
+    assert "### Table IV:" in report and "### Table V:" not in report and "No run logs were written" in report
+    for link in re.findall(r"\]\(([^)#\s]+)\)", report):
+        assert (out / link).exists(), link
+    assert (out / "notes.txt").read_text() == "the user's own"
+
+
+def test_someone_elses_files_are_never_replaced(tmp_path, capsys):
+    from ipmj.cli import main
+
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "mine.txt").write_text("not a reproduction's")
+    assert main(["reproduce", "--quick", "--tables", "IV", "--jobs", "1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds logs but no reproduction's results.json" in err
+    assert _tree(tmp_path) == {"logs": None, "logs/mine.txt": b"not a reproduction's"}
+
+
+# --- Logs sized for use (issue 11) ------------------------------------------------------------
+
+
+def test_default_logs_keep_seed_0_and_every_run_that_did_not_complete(tmp_path):
+    from ipmj.experiments.reproduce import reproduce
+
+    doc = reproduce(tmp_path, tables=["VI"], quick=True, seeds=2, jobs=1, progress=False)
+    logged = {r["key"] for r in doc["runs"] if r["log"]}
+    expected = {r["key"] for r in doc["runs"] if r["scenario"]["seed"] == 0 or r["status"] != "completed"}
+    assert logged == expected
+    seed_1 = [r for r in doc["runs"] if r["scenario"]["seed"] == 1]
+    # Both sides of the rule occur: seed-1 runs that completed (no log) and that fell (a log).
+    assert {r["status"] == "completed" for r in seed_1} == {True, False}
+    files_ = sorted(p.relative_to(tmp_path).as_posix() for p in (tmp_path / "logs").iterdir())
+    assert files_ == sorted(r["log"] for r in doc["runs"] if r["log"])
+    from ipmj import log
+
+    for r in doc["runs"]:
+        if r["log"] and r["status"] != "completed":  # a fallen run's log, full rate to its end
+            run = log.read(tmp_path / r["log"])
+            assert run.status == r["status"] and len(run) == round(r["end_time"] / 0.001) + 1
+            break
+    assert doc["logs"] == {"dir": "logs", "policy": "default", "rule": doc["logs"]["rule"], "logged": len(logged),
+                           "of": len(doc["runs"]), "bytes": sum((tmp_path / f).stat().st_size for f in files_),
+                           "errors": [], "all_command": "ipmj reproduce --logs all"}
+    report = (tmp_path / "REPORT.md").read_text()
+    assert "## Run logs" in report and "[logs/](logs/)" in report and "`ipmj reproduce --logs all`" in report
+    assert f"{len(logged)} of the {len(doc['runs'])} runs" in report
+
+
+@pytest.mark.parametrize("logs", ["all", "none"])
+def test_logs_all_and_none(tmp_path, logs):
+    from ipmj.experiments.reproduce import reproduce
+
+    doc = reproduce(tmp_path, tables=["IV"], quick=True, jobs=1, logs=logs, figures=False, progress=False)
+    made = sorted(p.name for p in (tmp_path / "logs").iterdir()) if (tmp_path / "logs").exists() else []
+    assert len(made) == (len(doc["runs"]) if logs == "all" else 0)
+    assert doc["logs"]["logged"] == len(made) and doc["logs"]["policy"] == logs
+
+
+def test_the_log_options_of_the_command_line():
+    from ipmj.cli.command import build_parser
+    from ipmj.experiments.reproduce import with_all_logs
+
+    parse = build_parser().parse_args
+    assert parse(["reproduce"]).logs == "default" and parse(["reproduce", "--logs", "all"]).logs == "all"
+    assert parse(["reproduce", "--no-logs"]).logs == "none" == parse(["reproduce", "--logs", "none"]).logs
+    with pytest.raises(SystemExit) as exc:
+        parse(["reproduce", "--logs", "some"])
+    assert exc.value.code == 2
+    assert with_all_logs("ipmj reproduce --out 'a b' --logs none --quick") == "ipmj reproduce --out 'a b' --quick --logs all"
+    assert with_all_logs("python experiments/table_04.py --no-logs") == "python experiments/table_04.py --logs all"

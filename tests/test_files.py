@@ -78,3 +78,110 @@ def test_remove_partials_spares_live_writers(tmp_path):
         p.write_text("x")
     assert files.remove_partials(tmp_path) == [dead]
     assert alive.exists() and other.exists() and not dead.exists()
+
+
+# --- staged_folder: a set of files replaced whole -------------------------------------------
+
+ENTRIES = ("REPORT.md", "results.json", "figures", "logs")
+
+
+def _tree(folder: Path) -> dict[str, bytes | None]:
+    """Every path below ``folder``: file -> its bytes, folder -> None."""
+    return {str(p.relative_to(folder)): (p.read_bytes() if p.is_file() else None) for p in sorted(folder.rglob("*"))}
+
+
+@pytest.fixture
+def old_folder(tmp_path) -> Path:
+    out = tmp_path / "out"
+    (out / "figures").mkdir(parents=True)
+    (out / "logs").mkdir()
+    (out / "REPORT.md").write_text("old report: a.png b.png run.mcap")
+    (out / "results.json").write_text('{"old": true}')
+    (out / "figures" / "a.png").write_text("old a")
+    (out / "figures" / "b.png").write_text("old b")
+    (out / "logs" / "run.mcap").write_text("old log")
+    (out / "notes.txt").write_text("the user's own file")
+    return out
+
+
+def test_staged_folder_replaces_the_entries_whole_and_keeps_the_rest(old_folder):
+    with files.staged_folder(old_folder, ENTRIES, last="REPORT.md") as stage:
+        assert stage.parent == old_folder and stage.name.startswith(".staging.") and list(stage.iterdir()) == []
+        (stage / "figures").mkdir()
+        (stage / "figures" / "a.png").write_text("new a")
+        (stage / "results.json").write_text('{"new": true}')
+        (stage / "REPORT.md").write_text("new report: a.png")
+        assert (old_folder / "REPORT.md").read_text().startswith("old")  # nothing visible before the end
+    # b.png and logs/ belong to the old set only: gone; notes.txt is not an entry: kept.
+    assert _tree(old_folder) == {"REPORT.md": b"new report: a.png", "figures": None, "figures/a.png": b"new a",
+                                 "notes.txt": b"the user's own file", "results.json": b'{"new": true}'}
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt()])
+def test_staged_folder_interrupted_leaves_the_folder_as_it_was(old_folder, exc):
+    before = _tree(old_folder)
+    with pytest.raises(type(exc)):
+        with files.staged_folder(old_folder, ENTRIES, last="REPORT.md") as stage:
+            (stage / "REPORT.md").write_text("new report")
+            (stage / "logs").mkdir()
+            raise exc
+    assert _tree(old_folder) == before
+
+
+def test_staged_folder_refuses_an_entry_it_was_not_told_of(old_folder):
+    before = _tree(old_folder)
+    with pytest.raises(ValueError, match=r"staged entries \['notes.txt'\] are not among"):
+        with files.staged_folder(old_folder, ENTRIES) as stage:
+            (stage / "notes.txt").write_text("would replace the user's file")
+    assert _tree(old_folder) == before
+
+
+def test_staged_folder_puts_the_last_entry_away_first_and_back_last(old_folder, monkeypatch):
+    moves: list[tuple[str, str]] = []
+    real = os.replace
+
+    def recording(src, dst):
+        moves.append((Path(src).relative_to(old_folder).parts[-1], Path(dst).relative_to(old_folder).parts[0]))
+        real(src, dst)
+
+    monkeypatch.setattr(os, "replace", recording)
+    with files.staged_folder(old_folder, ENTRIES, last="REPORT.md") as stage:
+        (stage / "REPORT.md").write_text("new")
+        (stage / "results.json").write_text("{}")
+    assert moves[0][0] == "REPORT.md" and moves[0][1].startswith(".replaced.")  # the old report goes first
+    assert moves[-1] == ("REPORT.md", "REPORT.md")  # the new one comes last
+    assert len(moves) == 5  # old report aside; results.json over the old; figures/, logs/ aside; new report
+
+
+def test_a_signal_during_the_swap_waits_until_it_is_done(old_folder, monkeypatch):
+    import signal
+
+    real = os.replace
+    sent = []
+
+    def interrupted_replace(src, dst):
+        if not sent:
+            sent.append(os.kill(os.getpid(), signal.SIGINT))  # a Ctrl-C as the swap begins
+        real(src, dst)
+
+    monkeypatch.setattr(os, "replace", interrupted_replace)
+    with pytest.raises(KeyboardInterrupt):
+        with files.staged_folder(old_folder, ENTRIES, last="REPORT.md") as stage:
+            (stage / "REPORT.md").write_text("new")
+            (stage / "results.json").write_text("{}")
+    assert sent  # the signal came mid-swap, and acted only after it:
+    assert _tree(old_folder) == {"REPORT.md": b"new", "notes.txt": b"the user's own file", "results.json": b"{}"}
+
+
+def test_staged_folder_sweeps_what_killed_writers_left(old_folder):
+    dead_pid = 2**22 + 12345  # no such pid
+    dead = [old_folder / f".staging.{dead_pid}-abcd{files.PARTIAL_SUFFIX}",
+            old_folder / f".replaced.{dead_pid}-abcd{files.PARTIAL_SUFFIX}"]
+    alive = old_folder / f".staging.{os.getppid()}-abcd{files.PARTIAL_SUFFIX}"  # another writer at work
+    for d in (*dead, alive):
+        (d / "logs").mkdir(parents=True)
+        (d / "logs" / "x.mcap").write_text("x")
+    with files.staged_folder(old_folder, ENTRIES) as stage:
+        assert not any(d.exists() for d in dead) and alive.is_dir()
+        (stage / "REPORT.md").write_text("new")
+    assert not stage.exists() and alive.is_dir()

@@ -1,7 +1,8 @@
 """``ipmj reproduce`` and the per-table scripts' command line (``experiments/table_NN.py``).
 
 A bad option exits with status 2 and a one-line message; interruptions and system errors end
-as ``ipmj.cli.faults`` says (with the ``.partial`` files of killed workers swept from ``--out``).
+as ``ipmj.cli.faults`` says. A reproduction replaces ``--out``'s report and its files only once
+it is finished: an interrupted one leaves them as they were (``ipmj.experiments.reproduce``).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ __all__ = ["register", "cmd_reproduce", "table_main", "add_common_options"]
 
 def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
     """Options shared by ``ipmj reproduce`` and the table scripts."""
-    from ipmj.experiments.tables import DEFAULT_SEEDS, QUICK_HORIZON
+    from ipmj.experiments.tables import DEFAULT_SEEDS, LOG_CHOICES, LOG_RULES, QUICK_HORIZON
 
     p.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
     p.add_argument("--quick", action="store_true",
@@ -34,7 +35,10 @@ def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
                         f"(default {DEFAULT_SEEDS}; 1 with --quick)")
     p.add_argument("--tuned-gains", type=TUNED_GAINS, default=None, metavar="FILE",
                    help="the tuned gain sets from FILE (as ipmj tune writes) instead of ipmj's own")
-    p.add_argument("--no-logs", dest="logs", action="store_false", help="do not write the runs' MCAP logs")
+    p.add_argument("--logs", choices=LOG_CHOICES, default="default",
+                   help="which runs keep their full-rate MCAP log in OUT/logs: "
+                        + "; ".join(f"{k}: {v}" for k, v in LOG_RULES.items()) + " (default: default)")
+    p.add_argument("--no-logs", dest="logs", action="store_const", const="none", help="the same as --logs none")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
 
 
@@ -66,12 +70,13 @@ def register(sub: Any) -> None:
     p = sub.add_parser("reproduce", help="run every paper table and write the reproduction report",
                        description="Run Tables IV-XV (hybrid, LQR, PID; paper and tuned gains; both "
                                    "configurations) in parallel and write REPORT.md, results.json, "
-                                   "tables/ and figures/ into --out.")
+                                   "tables/, figures/ and logs/ into --out, replacing those of an "
+                                   "earlier reproduction there once all is done.")
     add_common_options(p, "reproduction")
     p.add_argument("--tables", type=TABLES, default=None,
                    help="comma-separated subset, e.g. IV,X or 4,10 (default: all twelve)")
     p.add_argument("--videos", action="store_true",
-                   help="also render videos of the primary runs through ipmj.render (if installed)")
+                   help="also render videos of the primary runs (ipmj.render; needs OpenGL)")
     p.set_defaults(func=cmd_reproduce)
 
 
@@ -87,7 +92,9 @@ def _argv_of(args: argparse.Namespace) -> list[str]:
         out += ["--tables", ",".join(args.tables)]
     if args.tuned_gains is not None:
         out += ["--tuned-gains", str(args.tuned_gains)]
-    for flag, on in (("--no-logs", not args.logs), ("--no-progress", not args.progress),
+    if args.logs != "default":
+        out += ["--logs", args.logs]
+    for flag, on in (("--no-progress", not args.progress),
                      ("--videos", getattr(args, "videos", False))):
         if on:
             out.append(flag)

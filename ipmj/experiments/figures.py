@@ -3,7 +3,7 @@ grouped bar charts like its summary Figs. 13-16 and 23-26.
 
 Each figure is made from a small JSON-friendly *spec* (built in the parent from the runs'
 decimated trajectories and indices) by ``make_figure``, which runs in the worker processes:
-matplotlib's Agg backend, modest dpi, one file per spec.
+matplotlib's Agg backend, modest dpi, one file per spec, written whole (``ipmj.files``).
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 from typing import Any
+
+from ipmj.files import atomic_path
 
 __all__ = ["make_figure", "response_spec", "summary_spec", "COLORS", "DPI"]
 
@@ -58,7 +60,7 @@ def _plt():
     return plt
 
 
-def _response(spec: dict[str, Any]) -> None:
+def _response(spec: dict[str, Any], path: Path) -> None:
     plt = _plt()
     key, ylabel = SIGNALS[spec["measure"]]
     panels = spec["panels"]
@@ -102,7 +104,7 @@ def _response(spec: dict[str, Any]) -> None:
         ax.legend(fontsize=7, loc="best")
     fig.suptitle(f"Table {spec['table']} ({spec['paper_figure']} of the paper): {spec['title']}; "
                  f"{spec['configuration']} configuration{spec['seed_note']}", fontsize=9)
-    fig.savefig(spec["path"], dpi=DPI)
+    fig.savefig(path, dpi=DPI, format="png")  # the temporary name says nothing of the format
     plt.close(fig)
 
 
@@ -110,7 +112,7 @@ _SOURCES = (("paper", "paper (reported)"), ("tuned", "ours, tuned gains"), ("pap
 _INDICES = (("settling_time", "settling time (s)"), ("overshoot_pct", "overshoot (%)"))
 
 
-def _summary(spec: dict[str, Any]) -> None:
+def _summary(spec: dict[str, Any], path: Path) -> None:
     plt = _plt()
     groups = spec["groups"]
     controllers = list(COLORS)
@@ -146,12 +148,13 @@ def _summary(spec: dict[str, Any]) -> None:
     axes[0][0].legend(fontsize=7)
     fig.suptitle(f"{spec['title']}: settling time and overshoot per condition and controller "
                  f"(cf. the paper's {spec['paper_figures']}); primary configuration, noise seed 0", fontsize=9)
-    fig.savefig(spec["path"], dpi=DPI)
+    fig.savefig(path, dpi=DPI, format="png")  # the temporary name says nothing of the format
     plt.close(fig)
 
 
 def make_figure(spec: dict[str, Any]) -> str:
     """Draw ``spec`` (from ``response_spec`` or ``summary_spec``) to its PNG; returns the path."""
     Path(spec["path"]).parent.mkdir(parents=True, exist_ok=True)
-    {"response": _response, "summary": _summary}[spec["kind"]](spec)
+    with atomic_path(spec["path"]) as tmp:
+        {"response": _response, "summary": _summary}[spec["kind"]](spec, tmp)
     return spec["path"]

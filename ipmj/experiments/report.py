@@ -1,19 +1,19 @@
 """Write the reproduction: REPORT.md, results.json, per-table CSV/JSON, console tables.
 
 Everything here formats results that ``ipmj.experiments.analysis`` computed; nothing is
-simulated or judged here.
+simulated or judged here. Every file is written whole (``ipmj.files``).
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 from pathlib import Path
 from typing import Any
 
+from ipmj import files
 from ipmj.experiments.tables import (
     GAINS, INDEX_KEYS, SECTION_CONFIGURATION, SUMMARIES, TABLES, TableDef, other_configuration,
 )
@@ -35,8 +35,9 @@ def clean(obj: Any) -> Any:
 
 
 def write_json(path: Path, data: Any) -> None:
+    """``data`` (non-finite floats as null) as JSON at ``path``, written whole; folders made."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(clean(data), indent=1, allow_nan=False) + "\n")
+    files.write_json(path, clean(data), indent=1)
 
 
 def _num(v: Any, digits: int = 4) -> str:
@@ -161,7 +162,7 @@ def write_table_files(out: Path, tdef: TableDef, table_json: dict[str, Any]) -> 
     w.writeheader()
     for r in rows:
         w.writerow({k: ("" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)) for k, v in r.items()})
-    stem.with_suffix(".csv").write_text(buf.getvalue())
+    files.write_text(stem.with_suffix(".csv"), buf.getvalue())
     return {"json": os.path.relpath(stem.with_suffix(".json"), out), "csv": os.path.relpath(stem.with_suffix(".csv"), out)}
 
 
@@ -332,8 +333,26 @@ def write_report(out: Path, doc: dict[str, Any]) -> Path:
     lines += _claims_section(doc["claims"], primary=False)
     if doc.get("videos"):
         lines += ["", "## Videos", ""] + [f"- [{Path(v).name}]({v})" for v in doc["videos"]]
-    if doc.get("logs_dir"):
-        lines += ["", f"Every run's MCAP log is in [{doc['logs_dir']}/]({doc['logs_dir']}/) (`ipmj log`, Foxglove)."]
+    if doc.get("logs"):
+        lines += ["", "## Run logs", ""] + _logs_section(doc["logs"])
     path = out / "REPORT.md"
-    path.write_text("\n".join(lines) + "\n")
+    files.write_text(path, "\n".join(lines) + "\n")
     return path
+
+
+def _logs_section(logs: dict[str, Any]) -> list[str]:
+    get_all = f"`{logs['all_command']}`"
+    if logs["dir"] is None:
+        return [f"No run logs were written (`--logs none`); {get_all} logs every run."]
+    d = logs["dir"]
+    text = (f"Full-rate MCAP logs of {logs['logged']} of the {logs['of']} runs "
+            f"({logs['bytes'] / 1e6:.1f} MB) are in [{d}/]({d}/), one `SCENARIO.mcap` per run "
+            f"(`ipmj log FILE`, `ipmj replay FILE`, Foxglove; results.json's `runs` name each run's `log`): "
+            f"{logs['rule']}.")
+    if logs["policy"] != "all":
+        text += f" Every run's log: {get_all}."
+    lines = [text]
+    if logs["errors"]:
+        lines += ["", f"{len(logs['errors'])} kind(s) of log could not be written: "
+                  + "; ".join(f"`{e}`" for e in logs["errors"]) + "."]
+    return lines

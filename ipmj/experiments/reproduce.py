@@ -7,6 +7,7 @@ asks for hybrid, LQR and PID, with both gain sets, on both configurations, at se
 
 from __future__ import annotations
 
+import json
 import os
 import shlex
 import sys
@@ -15,25 +16,32 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ipmj import files
 from ipmj.experiments import analysis, report
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tables import (
-    CONFIGURATIONS, DEFAULT_SEEDS, GAINS, INDEX_KEYS, QUICK_HORIZON, SUMMARIES, TABLES, TableDef,
-    other_configuration, table,
+    CONFIGURATIONS, DEFAULT_SEEDS, GAINS, INDEX_KEYS, LOG_CHOICES, LOG_RULES, QUICK_HORIZON, SUMMARIES, TABLES,
+    TableDef, other_configuration, table,
 )
+from ipmj.log import versions
 from ipmj.references import TASKS
 from ipmj.scenario import Scenario
 
-__all__ = ["reproduce", "plan", "DEFAULT_SEEDS", "QUICK_HORIZON"]
+__all__ = ["reproduce", "plan", "command_line", "with_all_logs", "DEFAULT_SEEDS", "QUICK_HORIZON", "OUTPUTS",
+           "LOG_CHOICES", "LOG_RULES"]
 
+#: What a reproduction writes into its folder, and replaces there whole (REPORT.md last).
+OUTPUTS = ("REPORT.md", "results.json", "tables", "figures", "logs", "videos")
 
 
 def plan(tdefs: Sequence[TableDef], *, seeds: int, duration: float | None, log_dir: str | None,
-         video_dir: str | None = None) -> list[Job]:
+         video_dir: str | None = None, all_logs: bool = False) -> list[Job]:
     """Every job the tables need (duplicates are merged by ``run_jobs``).
 
-    ``video_dir``: also render the runs the figures show (primary configuration, seed 0).
+    ``log_dir``: log noise seed 0 of every cell and every run that does not complete (every
+    run if ``all_logs``). ``video_dir``: also render the runs the figures show (primary
+    configuration, seed 0).
     """
     jobs = []
     for t in tdefs:
@@ -43,7 +51,8 @@ def plan(tdefs: Sequence[TableDef], *, seeds: int, duration: float | None, log_d
                     for seed in range(seeds if t.noisy else 1):
                         s = t.scenario(c, conf, gains, seed, duration)
                         video = video_dir if (seed == 0 and conf == t.primary_configuration) else None
-                        jobs.append(Job(s, (t.measure,), trajectory=seed == 0, log_dir=log_dir, video_dir=video))
+                        jobs.append(Job(s, (t.measure,), trajectory=seed == 0, log_dir=log_dir, video_dir=video,
+                                        log_always=all_logs or seed == 0))
     return jobs
 
 
@@ -113,19 +122,29 @@ def reproduce(
     jobs: int | None = None,
     seeds: int | None = None,
     videos: bool = False,
-    logs: bool = True,
+    logs: str = "default",
     figures: bool = True,
     progress: bool = True,
     command: str | None = None,
 ) -> dict[str, Any]:
     """Run ``tables`` (roman ids; default all twelve) and write the reproduction into ``out``.
 
+    Written whole: everything goes into a staging folder inside ``out`` and replaces ``out``'s
+    ``OUTPUTS`` only once the whole job is done (``ipmj.files.staged_folder``), REPORT.md last;
+    an interrupted or failed job leaves ``out`` as it was.
+
     Args:
         quick: every horizon ``QUICK_HORIZON`` s, one seed (unless ``seeds`` is given).
         jobs: worker processes (default ``os.cpu_count()``; 1 runs in this process).
         seeds: K noise seeds for the disturbance tables (default ``DEFAULT_SEEDS``, 1 if quick).
-        logs: write every run's MCAP log into ``out/logs`` (if ``ipmj.log`` exists).
+        logs: which runs' full-rate MCAP logs go into ``out/logs`` (``LOG_CHOICES``):
+            ``"default"`` noise seed 0 of every table cell and every run that did not complete;
+            ``"all"`` every run; ``"none"`` none.
     Returns the results document (what ``results.json`` holds).
+
+    Raises:
+        ValueError: a bad argument, or ``out`` holds files of those names that are not a
+            reproduction's (no results.json of one beside them): they are never replaced.
     """
     t_start = time.perf_counter()
     tdefs = [table(t) for t in (tables or tuple(TABLES))]
@@ -134,27 +153,40 @@ def reproduce(
     seeds = seeds if seeds is not None else (1 if quick else DEFAULT_SEEDS)
     if seeds < 1:
         raise ValueError(f"seeds must be at least 1, got {seeds}")
+    if logs not in LOG_CHOICES:
+        raise ValueError(f"logs must be one of {', '.join(LOG_CHOICES)}, got {logs!r}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    _check_replaceable(out)
+    settings = {"quick": quick, "jobs": jobs, "seeds": seeds, "videos": videos, "logs": logs,
+                "figures": figures, "progress": progress, "command": command or "ipmj reproduce"}
+    with files.staged_folder(out, OUTPUTS, last="REPORT.md") as stage:
+        return _reproduce_into(stage, tdefs, t_start, **settings)
+
+
+def _check_replaceable(out: Path) -> None:
+    """``ValueError`` if ``out`` holds any of ``OUTPUTS`` without a reproduction's results.json:
+    someone else's files, which a reproduction must not replace."""
+    present = [name for name in OUTPUTS if os.path.lexists(out / name)]
+    if not present:
+        return
+    try:
+        doc = json.loads((out / "results.json").read_text())
+        if isinstance(doc, dict) and {"meta", "tables", "runs"} <= doc.keys():
+            return
+    except (OSError, ValueError):
+        pass
+    raise ValueError(f"out: {out} holds {', '.join(present)} but no reproduction's results.json, and a reproduction "
+                     f"replaces {', '.join(OUTPUTS)} whole: choose an empty folder or a reproduction's")
+
+
+def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick: bool, jobs: int, seeds: int,
+                    videos: bool, logs: str, figures: bool, progress: bool, command: str) -> dict[str, Any]:
+    """The reproduction written into ``stage`` (an empty folder); returns results.json's document."""
     duration = QUICK_HORIZON if quick else None
-    log_dir = None
-    if logs:
-        try:
-            import ipmj.log  # noqa: F401
-
-            log_dir = str(out / "logs")
-        except ImportError:
-            pass
-    video_dir = None
-    if videos:
-        try:
-            import ipmj.render  # noqa: F401
-
-            video_dir = str(out / "videos")
-        except ImportError:
-            print("ipmj reproduce: warning: --videos needs ipmj.render, which is not installed; no videos",
-                  file=sys.stderr)
-    job_list = plan(tdefs, seeds=seeds, duration=duration, log_dir=log_dir, video_dir=video_dir)
+    log_dir = None if logs == "none" else str(stage / "logs")
+    video_dir = str(stage / "videos") if videos else None
+    job_list = plan(tdefs, seeds=seeds, duration=duration, log_dir=log_dir, video_dir=video_dir,
+                    all_logs=logs == "all")
 
     # Response figures: each is drawn as soon as the runs it shows are in, overlapping the
     # runs still to come; the summaries (which need every table) and the errata go last/first.
@@ -174,6 +206,9 @@ def reproduce(
             return []
         if fn is not run_job:
             return []
+        for f in ("log", "video"):  # relative to the reproduction's folder: valid once swapped in
+            if r.get(f):
+                r[f] = os.path.relpath(r[f], stage)
         key = Scenario.from_dict(r["scenario"]).key
         done[key] = r
         follow = []
@@ -184,8 +219,8 @@ def reproduce(
                     t = TABLES[tid]
                     note = ", noise seed 0" if t.noisy else ""
                     horizon = QUICK_HORIZON if quick else TASKS[t.task].duration
-                    spec = response_spec(t, conf, _panels(t, done, conf, duration), str(out / figure_paths[(tid, conf)]),
-                                         note, horizon)
+                    spec = response_spec(t, conf, _panels(t, done, conf, duration),
+                                         str(stage / figure_paths[(tid, conf)]), note, horizon)
                     follow.append((make_figure, spec))
         return follow
 
@@ -213,35 +248,29 @@ def reproduce(
                 groups = _summary_groups(name, table_json)
                 if groups:
                     rel = f"figures/summary_{name}.png"
-                    specs.append(summary_spec(name, sm["title"], sm["paper_figures"], groups, str(out / rel)))
+                    specs.append(summary_spec(name, sm["title"], sm["paper_figures"], groups, str(stage / rel)))
                     summary_figures[name] = rel
         list(ex.imap(make_figure, specs))
         phases["summary_figures"] = time.perf_counter() - t_start - phases["runs_and_figures"]
 
     claims = {f"{g}_{which}": analysis.judge_claims(table_json, which=which, gains=g)
               for which in ("primary", "other") for g in GAINS}
-    made_videos = sorted(os.path.relpath(r["video"], out) for r in results.values() if r.get("video"))
+    made_videos = sorted(r["video"] for r in results.values() if r.get("video"))
     video_errors = sorted({r["video_error"] for r in results.values() if r.get("video_error")})
     for e in video_errors:
         print(f"ipmj reproduce: warning: a video could not be made: {e}", file=sys.stderr)
     for t in tdefs:
-        table_json[t.id]["files"] = report.write_table_files(out, t, table_json[t.id])
-    runs = []
-    for key, r in sorted(results.items()):
-        r = {k: v for k, v in r.items() if k != "trajectory"}
-        for f in ("log", "video"):
-            if r.get(f):
-                r[f] = os.path.relpath(r[f], out)
-        runs.append(r)
+        table_json[t.id]["files"] = report.write_table_files(stage, t, table_json[t.id])
+    runs = [{k: v for k, v in r.items() if k != "trajectory"} for _key, r in sorted(results.items())]
     horizons = {name: (QUICK_HORIZON if quick else tk.duration) for name, tk in TASKS.items()}
     doc = {
         "meta": {
-            "command": command or "ipmj reproduce", "quick": quick, "jobs": jobs, "seeds": seeds,
+            "command": command, "quick": quick, "jobs": jobs, "seeds": seeds,
             "horizons": horizons, "runs": len(results), "wall_s": time.perf_counter() - t_start,
             "phases_s": phases,
             "tables": [t.id for t in tdefs], "tuned_gains": _tuned_description(),
             "interval": "95% Student-t interval of the mean over the seeds that have the index",
-            "versions": _versions(),
+            "versions": dict(versions()),
         },
         "tables": table_json,
         "claims": claims,
@@ -250,25 +279,39 @@ def reproduce(
         "videos": made_videos,
         "video_errors": video_errors,
         "logs_dir": "logs" if log_dir else None,
+        "logs": _logs_summary(logs, runs, stage, command),
         "runs": runs,
     }
-    report.write_json(out / "results.json", doc)
-    report.write_report(out, doc)
+    report.write_json(stage / "results.json", doc)
+    report.write_report(stage, doc)
     return doc
 
 
-def _versions() -> dict[str, str]:
-    try:
-        from ipmj import log
+def _logs_summary(policy: str, runs: list[dict[str, Any]], stage: Path, command: str) -> dict[str, Any]:
+    """What the report says of the logs: which rule, how many, their size, how to get them all."""
+    logged = [r["log"] for r in runs if r.get("log")]
+    return {
+        "dir": "logs" if policy != "none" else None, "policy": policy, "rule": LOG_RULES[policy],
+        "logged": len(logged), "of": len(runs), "bytes": sum((stage / p).stat().st_size for p in logged),
+        "errors": sorted({r["log_error"] for r in runs if r.get("log_error")}),
+        "all_command": with_all_logs(command),
+    }
 
-        return dict(log.versions())
-    except Exception:
-        import platform
 
-        import mujoco
-        import numpy
-
-        return {"mujoco": mujoco.__version__, "numpy": numpy.__version__, "python": platform.python_version()}
+def with_all_logs(command: str) -> str:
+    """``command`` (a shell command line) with its log option replaced by ``--logs all``: what
+    the report gives to get every run's log."""
+    words = shlex.split(command)
+    kept: list[str] = []
+    skip = False
+    for w in words:
+        if skip:
+            skip = False
+        elif w == "--logs":
+            skip = True
+        elif w != "--no-logs" and not w.startswith("--logs="):
+            kept.append(w)
+    return " ".join(shlex.quote(w) for w in [*kept, "--logs", "all"])
 
 
 def command_line(argv: Sequence[str]) -> str:

@@ -1,9 +1,9 @@
 """Run many scenarios, once each, in a pool of processes; hand back small results.
 
 A job is one ``Scenario`` and the signals to measure on it. The worker simulates it, computes
-the indices (``ipmj.evaluation``), writes the run's MCAP log if asked (and if ``ipmj.log`` is
-there), and returns a JSON-friendly dict with the indices, the status and, where asked, a
-decimated trajectory for the figures: the parent never receives a whole ``Run``.
+the indices (``ipmj.evaluation``), writes the run's MCAP log if asked, and returns a
+JSON-friendly dict with the indices, the status and, where asked, a decimated trajectory for
+the figures: the parent never receives a whole ``Run``.
 
 A scenario that cannot be built (no tuned gains yet, a bad gain set) is a result with status
 ``error`` and a reason, never an exception in the parent.
@@ -16,6 +16,7 @@ import dataclasses
 import multiprocessing
 import os
 import queue
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -47,6 +48,8 @@ class Job:
         trajectory: whether to send back a decimated trajectory (for figures).
         log_dir: folder for the MCAP log; None: no log.
         video_dir: folder for an mp4 of the run (``ipmj.render.render_video``); None: none.
+        log_always: with a ``log_dir``, log the run whatever its end; False: only a run that
+            did not complete (fell, diverged, erred).
     """
 
     scenario: Scenario
@@ -54,6 +57,7 @@ class Job:
     trajectory: bool = False
     log_dir: str | None = None
     video_dir: str | None = None
+    log_always: bool = True
 
     @property
     def cost(self) -> float:
@@ -98,11 +102,8 @@ def _plant(configuration: str) -> Any:
     return _PLANTS[configuration]
 
 
-def _write_log(run: Any, log_dir: str, scenario: Scenario) -> str | None:
-    try:
-        from ipmj import log
-    except ImportError:  # the logging module is optional for the reproduction
-        return None
+def _write_log(run: Any, log_dir: str, scenario: Scenario) -> str:
+    from ipmj import log
     from ipmj.params import CartPoleParams
 
     src = run.model_xml_source
@@ -143,30 +144,36 @@ def run_job(job: Job, *, reuse_plant: bool = True) -> dict[str, Any]:
             out["measures"][m] = evaluate(run, t, m)["indices"]
     except Exception as exc:  # an index that cannot be computed: the run is reported, not the crash
         out.update(status="error", reason=f"indices failed: {type(exc).__name__}: {exc}",
-                   end_time=float(run.end_time), wall_s=time.perf_counter() - t0)
+                   end_time=float(run.end_time))
         out["measures"] = {m: None for m in job.measures}
+        _log(job, run, out)
+        out["wall_s"] = time.perf_counter() - t0
         return out
     out.update(status=run.status, reason=run.reason, end_time=float(run.end_time))
     if job.trajectory:
         out["trajectory"] = _decimated(run)
-    if job.log_dir is not None:
-        try:
-            out["log"] = _write_log(run, job.log_dir, s)
-        except (OSError, ValueError, TypeError) as exc:
-            out["log_error"] = str(exc)
+    _log(job, run, out)
     if job.video_dir is not None:
         _video(run, job.video_dir, s, out)
     out["wall_s"] = time.perf_counter() - t0
     return out
 
 
-def _video(run: Any, video_dir: str, scenario: Scenario, out: dict[str, Any]) -> None:
-    """Hand the run to ``ipmj.render`` (if it is there); failures are noted, not raised."""
-    try:
-        from ipmj import render
-    except ImportError:
-        out["video_error"] = "ipmj.render is not installed"
+def _log(job: Job, run: Any, out: dict[str, Any]) -> None:
+    """Write the run's log if ``job`` asks for it (``log_always``, or a run that did not
+    complete); a log that cannot be written is noted in ``out["log_error"]``, not raised."""
+    if job.log_dir is None or (not job.log_always and out["status"] == "completed"):
         return
+    try:
+        out["log"] = _write_log(run, job.log_dir, job.scenario)
+    except (OSError, ValueError, TypeError) as exc:
+        out["log_error"] = str(exc)
+
+
+def _video(run: Any, video_dir: str, scenario: Scenario, out: dict[str, Any]) -> None:
+    """Hand the run to ``ipmj.render``; failures are noted, not raised."""
+    from ipmj import render  # lazily: only runs that are rendered need it
+
     path = Path(video_dir) / f"{scenario.stem}.mp4"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -185,7 +192,9 @@ class Executor:
     """A spawn pool of ``jobs`` processes, or the calling process itself when ``jobs`` is 1.
 
     ``spawn`` rather than ``fork``: MuJoCo's control callback is process-wide state, and a
-    forked child of a parent holding a plant would inherit it.
+    forked child of a parent holding a plant would inherit it. The workers ignore SIGINT: a
+    Ctrl-C reaches the terminal's whole process group, and only the parent acts on it (it
+    terminates the pool on the way out).
     """
 
     def __init__(self, jobs: int) -> None:
@@ -197,7 +206,8 @@ class Executor:
             saved = {k: os.environ.get(k) for k in _WORKER_ENV}
             os.environ.update({k: v for k, v in _WORKER_ENV.items() if saved[k] is None})
             try:
-                self._pool = multiprocessing.get_context("spawn").Pool(jobs)
+                self._pool = multiprocessing.get_context("spawn").Pool(
+                    jobs, initializer=signal.signal, initargs=(signal.SIGINT, signal.SIG_IGN))
             finally:  # the parent's own environment is left as it was
                 for k, v in saved.items():
                     if v is None:
@@ -283,7 +293,8 @@ def run_jobs(
                 raise ValueError(f"two jobs with key {j.scenario.key_text} differ: {old.scenario} / {j.scenario}")
             measures = tuple(dict.fromkeys(old.measures + j.measures))
             merged[k] = dataclasses.replace(old, measures=measures, trajectory=old.trajectory or j.trajectory,
-                                            video_dir=old.video_dir or j.video_dir)
+                                            video_dir=old.video_dir or j.video_dir,
+                                            log_always=old.log_always or j.log_always)
         else:
             merged[k] = j
     ordered = sorted(merged.values(), key=lambda j: -j.cost)

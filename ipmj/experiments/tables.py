@@ -21,7 +21,7 @@ from ipmj.references import task as get_task
 from ipmj.scenario import Scenario
 
 __all__ = [
-    "DEFAULT_SEEDS", "QUICK_HORIZON", "CONTROLLERS", "CONFIGURATIONS", "GAINS", "INDEX_KEYS", "SECTION_CONFIGURATION",
+    "DEFAULT_SEEDS", "QUICK_HORIZON", "LOG_RULES", "LOG_CHOICES", "CONTROLLERS", "CONFIGURATIONS", "GAINS", "INDEX_KEYS", "SECTION_CONFIGURATION",
     "TableDef", "ClaimDef", "Comparison", "TABLES", "CLAIMS", "SUMMARIES", "paper_data", "table",
     "table_ids", "other_configuration",
 ]
@@ -30,6 +30,14 @@ __all__ = [
 DEFAULT_SEEDS = 5
 #: Horizon of every run under ``--quick``, s (a smoke test, not the paper's protocol).
 QUICK_HORIZON = 6.0
+#: ``--logs``: which runs of a reproduction keep their full-rate MCAP log (107 to 208 kB per
+#: simulated second). The other noise seeds repeat seed 0's cell with another realisation.
+LOG_RULES = {
+    "default": "noise seed 0 of every table cell, and every run that did not complete",
+    "all": "every run",
+    "none": "no run",
+}
+LOG_CHOICES = tuple(LOG_RULES)
 
 #: Controllers every table compares, in the paper's column order.
 CONTROLLERS = ("hybrid", "lqr", "pid")
