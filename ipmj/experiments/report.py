@@ -272,7 +272,7 @@ def write_report(out: Path, doc: dict[str, Any]) -> Path:
         "",
         "## Protocol",
         "",
-        "- **Configurations** (design.md). The same MJCF runs with the pendulum `upright` or `hanging`; each "
+        "- **Configurations** (docs/design.md). The same MJCF runs with the pendulum `upright` or `hanging`; each "
         "section is judged where its protocol makes physical sense, and the other configuration is reported "
         "in [a section of its own](#the-other-configuration).",
     ]

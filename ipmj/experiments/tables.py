@@ -1,7 +1,7 @@
 """The paper's Tables IV-XV and its claims, as data.
 
 Each ``TableDef`` says what one table of section VI measures (task, signal, condition), on
-which configuration the reproduction judges it (design.md, "What the paper's equations really
+which configuration the reproduction judges it (docs/design.md, "What the paper's equations really
 describe"), and what the paper printed (``paper_tables.json``, a copy of the transcription
 shipped inside the package so that nothing outside it is read at run time). Tables that the
 paper fills from one simulation (VI.B: X/XI, XII/XIII, XIV/XV) share the run: ``run_group``.
@@ -41,14 +41,14 @@ LOG_CHOICES = tuple(LOG_RULES)
 
 #: Controllers every table compares, in the paper's column order.
 CONTROLLERS = ("hybrid", "lqr", "pid")
-#: Both configurations of the MJCF (design.md).
+#: Both configurations of the MJCF (docs/design.md).
 CONFIGURATIONS = ("hanging", "upright")
 #: Gain sets, the fair comparison (tuned) first.
 GAINS = ("tuned", "paper")
 #: The paper's index names (paper_tables.json) -> ours (``ipmj.evaluation``).
 INDEX_KEYS = {"settling_s": "settling_time", "overshoot_pct": "overshoot_pct", "sse": "steady_state_error"}
 
-#: Where each section runs and why (design.md, "What the paper's equations really describe").
+#: Where each section runs and why (docs/design.md, "What the paper's equations really describe").
 SECTION_CONFIGURATION: dict[str, tuple[str, str]] = {
     "VI.A": (
         "hanging",
