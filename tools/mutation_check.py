@@ -53,6 +53,7 @@ SIM, PLANT, DYN, MET, EVA = "ipmj/sim.py", "ipmj/plant.py", "ipmj/dynamics.py", 
 XML = "models/cartpole.xml"
 PID, LQR, MRAC, FUZ = ("ipmj/controllers/pid.py", "ipmj/controllers/lqr.py", "ipmj/controllers/mrac.py",
                        "ipmj/controllers/fuzzy.py")
+FUZI = "ipmj/controllers/fuzzy_inference.py"
 
 MUTANTS: list[Mutant] = [
     # --- ipmj/sim.py: the loop (written against the text before the sim.py split) ---------
@@ -195,9 +196,9 @@ MUTANTS: list[Mutant] = [
     # --- ipmj/controllers/fuzzy.py -----------------------------------------------------------
     M(FUZ, "        de = 0.0 if prev is None else (e - prev) / T", "        de = 0.0 if prev is None else (prev - e) / T",
       "sign of the change of error"),
-    M(FUZ, "                w = mi if mi < mj else mj", "                w = mi if mi > mj else mj",
+    M(FUZI, "                w = mi if mi < mj else mj", "                w = mi if mi > mj else mj",
       "rule strength is max, not min"),
-    M(FUZ, "        if x < hi:\n            w = p.ov_w[j]", "        if x <= hi:\n            w = p.ov_w[j]",
+    M(FUZI, "        if x < hi:\n            w = p.ov_w[j]", "        if x <= hi:\n            w = p.ov_w[j]",
       "fuzzification boundary",
       equivalent="at x == hi the mutant adds the left term with degree exactly 0, which fires no rule "
                  "(min with 0 is 0, never above a cut) and changes no sum"),
@@ -218,6 +219,7 @@ TESTS = {
     LQR: ["tests/test_controllers.py", "tests/test_controller_edges.py"],
     MRAC: ["tests/test_mrac.py", "tests/test_controller_edges.py"],
     FUZ: ["tests/test_fuzzy.py", "tests/test_controller_edges.py"],
+    FUZI: ["tests/test_fuzzy.py", "tests/test_controller_edges.py"],
 }
 
 
