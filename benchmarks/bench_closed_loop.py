@@ -1,66 +1,127 @@
-"""Cost per step of a bare mj_step loop against a closed-loop LQR run through the callback.
+"""Closed-loop cost of every controller family against bare ``mj_step``, both engines.
 
-Same model, same integrator (RK4), same number of steps, in one process; medians of several
-repeats. Prints both costs in microseconds per step and their ratio (goal: <= 2).
+One process, one plant (Table I, upright, RK4), the balance task under the paper's noise
+with the tuned gains (every family holds it). For each family the whole ``simulate`` call is
+timed, on the native engine (compiled law in MuJoCo's native callback, stepped in C) and on
+the Python engine, against the bare C loop ``mj_step(model, data, nstep=N)`` over the same
+number of steps, measured just before and just after it: each ratio is that of one run to
+the mean of its two neighbouring bare loops, and the median of the repeats is printed.
+Times are the process's CPU time (``time.process_time``): on a shared machine, wall time
+also counts the other processes. Then the per-run set-up of ``run_scenario``: the time of a
+one-tick scenario minus one bare step, per family, median over the repeats and the four
+conditions. The callback is compiled (or loaded from its cache) before anything is timed.
 
-    python benchmarks/bench_closed_loop.py [--steps 20000] [--repeats 7]
+    python benchmarks/bench_closed_loop.py [--duration 5] [--repeats 9]
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import statistics
 import time
 
 import ipmj  # noqa: F401  (MUJOCO_GL before mujoco)
 import mujoco
 
-from ipmj import paper
-from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
-from ipmj.dynamics import linearise
+from ipmj.conditions import CONDITIONS, condition
+from ipmj.controllers.factory import FAMILIES, build_controller
 from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
-from ipmj.references import Step
+from ipmj.references import task
+from ipmj.scenario import Scenario, resolve_gains, run_scenario
 from ipmj.sim import simulate
 
+GOAL_RATIO = 1.15
+GOAL_SETUP_MS = 1.0
 
-def bare_loop(plant: CartPolePlant, steps: int) -> float:
+
+clock = time.process_time
+
+
+def bare(plant: CartPolePlant, steps: int) -> float:
+    """Seconds per step of the bare C loop."""
     plant.reset()
-    m, d = plant.model, plant.data
-    step = mujoco.mj_step
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        step(m, d)
-    return (time.perf_counter() - t0) / steps
+    t0 = clock()
+    mujoco.mj_step(plant.model, plant.data, nstep=steps)
+    return (clock() - t0) / steps
 
 
-def closed_loop(plant: CartPolePlant, steps: int) -> float:
-    lin = linearise(TABLE_I, plant.configuration)
-    design = lqr_design(lin, paper.LQR_Q_DIAG, paper.LQR_R)
-    controller = LQRController(design.K, N=reference_gain(lin, design.K, 2))
-    t0 = time.perf_counter()
-    run = simulate(plant, controller, reference=Step(0.3), duration=steps * plant.timestep)
-    elapsed = time.perf_counter() - t0
-    assert run.status == "completed", run.reason
-    return elapsed / steps
+def closed(plant: CartPolePlant, family: str, duration: float, engine: str) -> float:
+    """Seconds per step of a whole closed-loop run of ``family`` on ``engine``."""
+    s = Scenario(controller=family, task="balance", condition="disturbance", configuration="upright", gains="tuned")
+    t, cond = task(s.task), condition(s.condition)
+    controller = build_controller(family, resolve_gains(s), task_name=s.task, configuration=s.configuration)
+    gc.collect()
+    gc.disable()  # as timeit does: a collection of the previous runs' garbage is not this run's cost
+    try:
+        t0 = clock()
+        run = simulate(plant, controller, reference=t.reference, duration=duration, disturbance=cond.disturbance,
+                       seed=0, angle_limit=t.angle_limit, track_limit=t.track_limit, engine=engine)
+        elapsed = clock() - t0
+    finally:
+        gc.enable()
+    assert run.status == "completed", (family, engine, run.reason)
+    return elapsed / (len(run) * round(0.001 / plant.timestep))
+
+
+def setup_cost(family: str, plant: CartPolePlant) -> float:
+    """Seconds of ``run_scenario`` beyond its physics, for a one-tick run (median over conditions)."""
+    costs = []
+    for name in CONDITIONS:
+        s = Scenario(controller=family, task="balance", condition=name, configuration="upright", gains="tuned",
+                     duration=0.001)
+        t0 = clock()
+        run_scenario(s)
+        costs.append(clock() - t0)
+    return statistics.median(costs) - bare(plant, 1)
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=20000)
-    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
+    parser.add_argument("--repeats", type=int, default=9)
     args = parser.parse_args(argv)
-    plant = CartPolePlant(configuration="upright")
-    bare, loop = [], []
-    for _ in range(args.repeats):  # interleaved, so that machine noise hits both alike
-        bare.append(bare_loop(plant, args.steps))
-        loop.append(closed_loop(plant, args.steps))
-    b, c = statistics.median(bare) * 1e6, statistics.median(loop) * 1e6
-    print(f"integrator RK4, {args.steps} steps x {args.repeats} repeats (medians)")
-    print(f"bare mj_step loop:            {b:7.2f} us/step")
-    print(f"closed-loop LQR via callback: {c:7.2f} us/step")
-    print(f"ratio closed/bare:            {c / b:7.2f}  (goal <= 2)")
-    return {"bare_us": b, "closed_us": c, "ratio": c / b}
+    plant = CartPolePlant(TABLE_I, configuration="upright")
+    steps = round(args.duration / plant.timestep)
+    t0 = time.perf_counter()
+    for family in FAMILIES:  # compile or load the callback, warm every path
+        closed(plant, family, 0.01, "native")
+        run_scenario(Scenario(controller=family, task="balance", configuration="upright", duration=0.001))
+    warm = time.perf_counter() - t0
+    times: dict[tuple[str, str], list[float]] = {}
+    ratios: dict[tuple[str, str], list[float]] = {}
+    setups: dict[str, list[float]] = {f: [] for f in FAMILIES}
+    bares = []
+    for _ in range(args.repeats):
+        for family in FAMILIES:
+            for engine in ("native", "python"):
+                before = bare(plant, steps)
+                c = closed(plant, family, args.duration, engine)
+                after = bare(plant, steps)
+                bares += [before, after]
+                times.setdefault((family, engine), []).append(c)
+                ratios.setdefault((family, engine), []).append(2.0 * c / (before + after))
+            setups[family].append(setup_cost(family, plant))
+    b = statistics.median(bares)
+    print(f"RK4, {steps} steps per run ({args.duration:g} s balance under noise, tuned gains), "
+          f"{args.repeats} interleaved repeats, CPU time, medians; warm-up {warm:.2f} s")
+    print(f"bare mj_step(nstep={steps}): {b * 1e6:.2f} us/step")
+    result = {"bare_us": b * 1e6, "ratios": {}, "python_ratios": {}, "setup_ms": {}}
+    for family in FAMILIES:
+        n, p = statistics.median(times[(family, "native")]), statistics.median(times[(family, "python")])
+        rn, rp = statistics.median(ratios[(family, "native")]), statistics.median(ratios[(family, "python")])
+        result["ratios"][family] = rn
+        result["python_ratios"][family] = rp
+        print(f"ratio {family}: {rn:.3f}   (native {n * 1e6:.2f} us/step; python engine: ratio {rp:.2f}, "
+              f"{p * 1e6:.2f} us/step)")
+    worst = max(result["ratios"].values())
+    print(f"worst native ratio {worst:.3f} (goal <= {GOAL_RATIO})")
+    for family in FAMILIES:
+        result["setup_ms"][family] = statistics.median(setups[family]) * 1e3
+    print("run_scenario set-up per run: " + ", ".join(f"{f} {v:.3f} ms" for f, v in result["setup_ms"].items())
+          + f" (goal <= {GOAL_SETUP_MS} ms)")
+    return result
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
-"""Cost per call of skfuzzy's compute() against the compiled fuzzy evaluator, same process.
+"""Cost per call of skfuzzy's compute() against the compiled fuzzy evaluators, same process.
 
-Run: ``python benchmarks/bench_fuzzy.py``. Prints medians in microseconds and the speed-up.
+Run: ``python benchmarks/bench_fuzzy.py``. Prints medians in microseconds and the speed-ups
+of the Python evaluator (``CompiledFuzzyInference``) and of its numba twin
+(``ipmj.native.fuzzy``, what the native engine runs; goal 30,000x or more).
 """
 
 from __future__ import annotations
@@ -13,13 +15,17 @@ import warnings
 import numpy as np
 
 from ipmj.controllers.fuzzy import CompiledFuzzyInference, FuzzyPIDController, SkfuzzyReference
+from ipmj.native.fuzzy import evaluate_grid
+from ipmj.native.lower import fuzzy_block
 
 SKFUZZY_CALLS = 50
 COMPILED_CALLS = 20_000
 BATCH = 100  # compiled calls per timed batch: a few us each is close to the timer's resolution
+NATIVE_REPEATS = 7
+GOAL = 30_000
 
 
-def main() -> None:
+def main() -> dict:
     # numpy 2 deprecates skfuzzy's np.maximum(a, b, out) call; harmless here.
     warnings.filterwarnings("ignore", category=DeprecationWarning, module="skfuzzy")
     rng = np.random.default_rng(0)
@@ -65,12 +71,29 @@ def main() -> None:
         ctl.append((time.perf_counter() - t0) / BATCH)
     ctl_us = statistics.median(ctl) * 1e6
 
+    # The numba twin, called in a compiled loop over the same kind of inputs (median of repeats).
+    block = np.array(fuzzy_block(compiled), dtype=np.float64)
+    n_out = len(compiled.rule_base.output.terms)
+    a, b = rng.uniform(-1.5, 1.5, (2, COMPILED_CALLS))
+    out, cuts = np.empty(COMPILED_CALLS), np.zeros(n_out)
+    evaluate_grid(block, 0, a[:10], b[:10], out, cuts)  # loaded from the cache (or compiled) before timing
+    nat = []
+    for _ in range(NATIVE_REPEATS):
+        t0 = time.perf_counter()
+        evaluate_grid(block, 0, a, b, out, cuts)
+        nat.append((time.perf_counter() - t0) / COMPILED_CALLS)
+    nat_us = statistics.median(nat) * 1e6
+
     print(f"skfuzzy ControlSystemSimulation.compute(): {sk_us:10.1f} us per call "
           f"(median of {SKFUZZY_CALLS} calls)")
     print(f"CompiledFuzzyInference.__call__():         {comp_us:10.2f} us per call "
           f"(median over {COMPILED_CALLS} calls, batches of {BATCH})")
     print(f"FuzzyPIDController.__call__():             {ctl_us:10.2f} us per call")
-    print(f"speed-up: {sk_us / comp_us:,.0f}x")
+    print(f"ipmj.native.fuzzy.infer (numba):           {nat_us:10.3f} us per call "
+          f"(median of {NATIVE_REPEATS} loops of {COMPILED_CALLS} calls)")
+    print(f"speed-up of the Python evaluator: {sk_us / comp_us:,.0f}x")
+    print(f"speed-up of the native evaluator: {sk_us / nat_us:,.0f}x (goal >= {GOAL:,}x)")
+    return {"skfuzzy_us": sk_us, "python_us": comp_us, "native_us": nat_us, "speed_up": sk_us / nat_us}
 
 
 if __name__ == "__main__":

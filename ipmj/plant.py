@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib.resources
 import math
+import threading
 from pathlib import Path
 
 import ipmj  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
@@ -21,7 +22,7 @@ import numpy as np
 from ipmj.dynamics import controller_angle, hinge_offset
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 
-__all__ = ["model_path", "build_xml", "compile_xml", "CartPolePlant", "ROD_RADIUS", "INTEGRATORS"]
+__all__ = ["model_path", "build_xml", "compile_xml", "CartPolePlant", "shared_plant", "ROD_RADIUS", "INTEGRATORS"]
 
 #: Radius of the rod's visual capsule, m (it has no mass).
 ROD_RADIUS = 0.008
@@ -242,3 +243,22 @@ class CartPolePlant:
             for i in range(int(mujoco.mjtWarning.mjNWARNING))
             if self.data.warning[i].number
         }
+
+
+_shared = threading.local()
+
+
+def shared_plant(configuration: str) -> CartPolePlant:
+    """This thread's Table I plant of ``configuration`` (default integrator and timestep),
+    compiled on first use (~30-60 ms with the MJCF rewrite) and reused by every later call.
+
+    Whoever uses it sets its parameters (``set_params``, proven equal to a recompile) and
+    resets its data first, as ``ipmj.scenario.run_scenario`` and ``ipmj.sim.simulate`` do.
+    """
+    plants = getattr(_shared, "plants", None)
+    if plants is None:
+        plants = _shared.plants = {}
+    plant = plants.get(configuration)
+    if plant is None:
+        plant = plants[check_configuration(configuration)] = CartPolePlant(TABLE_I, configuration=configuration)
+    return plant

@@ -1,24 +1,28 @@
 """A scenario: which controller, gain set, task, condition and configuration a run has.
 
-``run_scenario`` turns one into a ``Run`` on the MuJoCo plant: it compiles Table I's model
-for the configuration, applies the condition's parameter variation as an in-place edit, builds
-the controller (designed on the nominal model, as the paper's are), and simulates with the
-task's reference and limits and the condition's disturbance, seeded. The scenario and the
-resolved gains go into the run's metadata, so a log is enough to re-run it (``replay``).
+``run_scenario`` turns one into a ``Run`` on the MuJoCo plant: it takes the process's Table I
+plant of the configuration (``ipmj.plant.shared_plant``, compiled once), applies the
+condition's parameter variation as an in-place edit, builds the controller (designed on the
+nominal model, as the paper's are; built once per process and scenario, reset by every run),
+and simulates with the task's reference and limits and the condition's disturbance, seeded,
+on the native engine by default. The scenario and the resolved gains go into the run's
+metadata, so a log is enough to re-run it (``replay``).
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import json
+import threading
 from importlib import resources
 from typing import Any
 
 from ipmj.conditions import condition as get_condition
 from ipmj.controllers.factory import GAIN_SETS, build_controller, check_family, paper_gains
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
-from ipmj.plant import CartPolePlant
+from ipmj.plant import CartPolePlant, shared_plant
 from ipmj.references import task as get_task
 from ipmj.sim import Run, simulate
 
@@ -101,36 +105,60 @@ def resolve_gains(scenario: Scenario) -> dict[str, Any]:
         ) from None
 
 
+_built = threading.local()
+
+
+def _gains_and_controller(scenario: Scenario, design_params: CartPoleParams):
+    """The scenario's gain set (a fresh copy) and its controller, built once per thread: they
+    depend on the family, task, configuration, gain set and design parameters only (and on
+    the source of the tuned gains, so that replacing it is seen)."""
+    cache = getattr(_built, "cache", None)
+    if cache is None:
+        cache = _built.cache = {}
+    key = (scenario.controller, scenario.task, scenario.configuration, scenario.gains, design_params, tuned_gains)
+    entry = cache.get(key)
+    if entry is None:
+        g = resolve_gains(scenario)
+        entry = cache[key] = (g, build_controller(scenario.controller, g, task_name=scenario.task,
+                                                  configuration=scenario.configuration, params=design_params))
+    return copy.deepcopy(entry[0]), entry[1]
+
+
 def run_scenario(
     scenario: Scenario,
     *,
     gains: dict[str, Any] | None = None,
     plant: CartPolePlant | None = None,
     design_params: CartPoleParams = TABLE_I,
+    engine: str = "native",
 ) -> Run:
     """Simulate ``scenario`` on MuJoCo.
 
     Args:
         scenario: what to run.
         gains: explicit gain data (overrides ``scenario.gains``; the tuner uses this).
-        plant: a plant to reuse (its configuration must match); its parameters are edited in
-            place to the condition's.
+        plant: a plant to use (its configuration must match); default: the process's
+            (``ipmj.plant.shared_plant``). Its parameters are edited in place to the condition's.
         design_params: parameters the controller is designed with (nominal Table I).
+        engine: ``native`` or ``python`` (``ipmj.sim.simulate``); the same ``Run`` either way.
     """
     cond = get_condition(scenario.condition)
     t = get_task(scenario.task)
-    g = gains if gains is not None else resolve_gains(scenario)
     if plant is None:
-        plant = CartPolePlant(TABLE_I, configuration=scenario.configuration)
+        plant = shared_plant(scenario.configuration)
     elif plant.configuration != scenario.configuration:
         raise ValueError(f"plant is {plant.configuration}, scenario is {scenario.configuration}")
+    if gains is None:
+        g, controller = _gains_and_controller(scenario, design_params)
+    else:
+        g = gains
+        controller = build_controller(scenario.controller, g, task_name=scenario.task,
+                                      configuration=scenario.configuration, params=design_params)
     plant.set_params(cond.params(TABLE_I))
-    controller = build_controller(scenario.controller, g, task_name=scenario.task,
-                                  configuration=scenario.configuration, params=design_params)
     return simulate(
         plant, controller, reference=t.reference, duration=scenario.horizon,
         disturbance=cond.disturbance, seed=scenario.seed, angle_limit=t.angle_limit,
-        track_limit=t.track_limit,
+        track_limit=t.track_limit, engine=engine,
         metadata={"scenario": scenario.as_dict(), "gains": g, "condition": cond.describe(),
                   "task": t.describe(), "design_params": design_params.as_dict()},
     )

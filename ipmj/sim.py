@@ -2,18 +2,30 @@
 
 ``simulate`` runs the MuJoCo plant with the controller evaluated from inside MuJoCo's control
 callback; ``simulate_analytic`` runs the same protocol on the analytic model (a plain RK4
-loop). Both return a ``Run``.
+loop). Both return a ``Run`` (``ipmj.run``).
 
-How the callback behaves (design.md):
+Two engines run ``simulate``, with the same rules and the same results:
+
+- ``native`` (the default): the controller's compiled twin (``ipmj.native``) is MuJoCo's
+  native control callback and the run is stepped in C, ``mj_step(model, data, nstep)`` in
+  large batches: every run costs about what the bare physics costs. Every controller class
+  of ``ipmj.controllers`` has a twin (``ipmj.native.lower.supports``); its arithmetic is the
+  Python class's, operation for operation, and the runs are equal bit for bit.
+- ``python``: the controller object itself, called from a Python callback. It is the
+  reference the native engine is tested against, and the engine of any other controller:
+  ``engine="native"`` falls back to it with a ``PythonEngineFallback`` warning, once per
+  controller class (and, silently, for a reference that is not finite everywhere).
+
+How the callback behaves (design.md), in both engines:
 
 - MuJoCo calls ``mjcb_control`` at every ``mj_forward`` and at each of RK4's four stages. The
-  loop marks the first physics step of each control tick as pending; the first callback of
-  that step evaluates the controller on the state at the tick and writes the force into
-  ``ctrl``; every other call leaves ``ctrl`` as it is (zero-order hold). So the controller
-  runs exactly once per tick however often MuJoCo calls back.
-- ``mujoco.set_mjcb_control`` is process-wide. ``control_callback`` installs one dispatcher
-  that routes each call to the handler of that ``MjData`` (others go to the callback that was
-  there before), and restores the previous callback on every exit path.
+  first callback of the first physics step of each control tick evaluates the controller on
+  the state at the tick and writes the force into ``ctrl``; every other call leaves ``ctrl``
+  as it is (zero-order hold). So the controller runs exactly once per tick however often
+  MuJoCo calls back.
+- ``mujoco.set_mjcb_control`` is process-wide: ``ipmj.callbacks.control_callback`` routes
+  each call to the handler of that ``MjData`` (others go to the callback that was there
+  before) and restores the previous callback on every exit path.
 - MuJoCo's automatic reset is disabled by ``CartPolePlant``; a non-finite state ends the run
   as ``diverged``, a non-finite force or a controller exception as ``error``, a pendulum past
   the angle limit or a cart past the track limit as ``fell``. Every sample up to the end is
@@ -22,144 +34,45 @@ How the callback behaves (design.md):
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
 import math
 import traceback
-from collections.abc import Callable, Iterator
-from typing import Any
+import warnings
 
 import mujoco
 import numpy as np
 
+from ipmj.callbacks import control_callback
 from ipmj.controllers.base import Controller
 from ipmj.disturbances import NoDisturbance
 from ipmj.dynamics import rk4_step, wrap_angle
 from ipmj.params import CartPoleParams, check_configuration
 from ipmj.plant import CartPolePlant
+from ipmj.run import STATE_NAMES, STATE_UNITS, STATUSES, Run, RunError
 
 __all__ = [
     "Run",
+    "RunError",
     "STATUSES",
     "STATE_NAMES",
+    "STATE_UNITS",
+    "ENGINES",
+    "PythonEngineFallback",
     "simulate",
     "simulate_analytic",
     "control_callback",
     "ticks_per_step",
 ]
 
-#: Names and units of the state columns, in the paper's order.
-STATE_NAMES = ("theta", "theta_dot", "x", "x_dot")
-STATE_UNITS = ("rad", "rad/s", "m", "m/s")
 _PI = math.pi
-#: Possible run statuses.
-STATUSES = ("completed", "fell", "diverged", "error")
-#: Only for a run read back from a truncated log (``ipmj.log.read(..., allow_incomplete=True)``).
-INCOMPLETE = "incomplete"
+#: Engines of ``simulate`` (module docstring).
+ENGINES = ("native", "python")
 
 
-class RunError(RuntimeError):
-    """Raised by ``Run.raise_for_status`` for a run that ended in ``error`` or ``diverged``."""
+class PythonEngineFallback(UserWarning):
+    """A controller without a compiled twin ran on the Python engine (issued once per class)."""
 
 
-@dataclasses.dataclass(eq=False)
-class Run:
-    """One closed-loop run, sampled at the control ticks.
-
-    Sample ``k`` holds the tick at ``time[k]``: the measured state, the reference, and the
-    forces held over ``[time[k], time[k] + control_period)``. A run that ended at a tick
-    before the controller was evaluated has NaN forces in its last sample.
-
-    Attributes:
-        time: (N,) s.
-        state: (N, 4) ``[theta, theta_dot, x, x_dot]`` (rad, rad/s, m, m/s).
-        reference: (N,) the task's reference (m or m/s).
-        force_commanded: (N,) the controller's force, N.
-        force_applied: (N,) the force on the cart (commanded + disturbance, saturated), N.
-        disturbance: (N,) N.
-        internals: (N, K) the controller's internal signals, named by ``internal_names``.
-        internal_names: K names.
-        status: one of ``STATUSES``.
-        reason: why the run ended (empty for ``completed``).
-        end_time: simulated time at which it ended, s.
-        final_state: (4,) state at ``end_time`` (after the last tick for a completed run).
-        metadata: JSON-friendly description (plant, controller, task, condition, seed...).
-        model_xml_source: the MJCF actually simulated (after parametric edits), or the
-            parameters to build it from on first access of ``model_xml``; None if none.
-        error: the controller's exception, if one ended the run (not serialised).
-    """
-
-    time: np.ndarray
-    state: np.ndarray
-    reference: np.ndarray
-    force_commanded: np.ndarray
-    force_applied: np.ndarray
-    disturbance: np.ndarray
-    internals: np.ndarray
-    internal_names: tuple[str, ...]
-    status: str
-    reason: str
-    end_time: float
-    final_state: np.ndarray
-    metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
-    model_xml_source: str | CartPoleParams | None = None
-    error: BaseException | None = None
-
-    ARRAY_FIELDS = (
-        "time", "state", "reference", "force_commanded", "force_applied", "disturbance",
-        "internals", "final_state",
-    )
-
-    def __len__(self) -> int:
-        return len(self.time)
-
-    @property
-    def model_xml(self) -> str | None:
-        """The MJCF actually simulated, or None (analytic runs). Built on first use from the
-        plant's parameters (about 15 ms, so the run itself does not pay for it)."""
-        src = self.model_xml_source
-        if isinstance(src, CartPoleParams):
-            from ipmj.plant import build_xml
-
-            self.model_xml_source = src = build_xml(src)
-        return src
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "completed"
-
-    def signal(self, name: str) -> np.ndarray:
-        """A column by name: a state name, ``reference``, a force, or an internal signal."""
-        if name in STATE_NAMES:
-            return self.state[:, STATE_NAMES.index(name)]
-        if name in self.internal_names:
-            return self.internals[:, self.internal_names.index(name)]
-        if name in ("reference", "force_commanded", "force_applied", "disturbance", "time"):
-            return getattr(self, name)
-        raise KeyError(f"no signal {name!r}; have {', '.join(STATE_NAMES + self.internal_names)}")
-
-    def raise_for_status(self) -> "Run":
-        """Raise ``RunError`` (chained to the controller's exception) for error/diverged."""
-        if self.status in ("error", "diverged"):
-            raise RunError(f"run {self.status} at t = {self.end_time:.3f} s: {self.reason}") from self.error
-        return self
-
-    def equals(self, other: "Run") -> bool:
-        """Bit-for-bit equality of every array, the status, reason, names and metadata."""
-        if not isinstance(other, Run):
-            return False
-        for f in self.ARRAY_FIELDS:
-            a, b = getattr(self, f), getattr(other, f)
-            if a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
-                return False
-        return (
-            self.internal_names == other.internal_names
-            and self.status == other.status
-            and self.reason == other.reason
-            and self.end_time == other.end_time
-            and self.metadata == other.metadata
-            and self.model_xml == other.model_xml
-        )
+_fallen_back: set[type] = set()
 
 
 def ticks_per_step(control_period: float, timestep: float) -> int:
@@ -174,58 +87,26 @@ def ticks_per_step(control_period: float, timestep: float) -> int:
     return n
 
 
-# --- the process-wide callback ------------------------------------------------------------
-
-_handlers: dict[int, tuple[mujoco.MjData, Callable]] = {}
-_previous: list[Callable | None] = []
+# --- why a run ends at a tick (the same words for both engines) ---------------------------
 
 
-def _dispatch(model: mujoco.MjModel, data: mujoco.MjData) -> None:
-    entry = _handlers.get(id(data))
-    if entry is not None and entry[0] is data:
-        entry[1](model, data)
-    elif _previous and _previous[0] is not None:
-        _previous[0](model, data)
+def _nonfinite_state(state: list[float]) -> str:
+    return f"non-finite state {state}"
 
 
-@contextlib.contextmanager
-def control_callback(
-    data: mujoco.MjData,
-    handler: Callable[[mujoco.MjModel, mujoco.MjData], None],
-    *,
-    handler_checks_data: bool = False,
-) -> Iterator[None]:
-    """Route MuJoCo's control callback for ``data`` to ``handler`` inside the ``with`` block.
-
-    The callback that was installed before is restored when the last handler leaves, on
-    every exit path; calls for other ``MjData`` go to it meanwhile. Compiling a model while
-    a callback is installed fails in MuJoCo, so build models before entering.
-
-    Args:
-        handler_checks_data: the handler itself ignores calls for any other ``MjData``. Then,
-            when it is the only handler and there was no callback before, it is installed
-            directly, without the dispatcher (saves about a microsecond per physics step).
-    """
-    key = id(data)
-    if key in _handlers:
-        raise RuntimeError("a control handler is already installed for this MjData")
-    if not _handlers:
-        _previous[:] = [mujoco.get_mjcb_control()]
-    _handlers[key] = (data, handler)
-    direct = handler_checks_data and len(_handlers) == 1 and _previous[0] is None
-    mujoco.set_mjcb_control(handler if direct else _dispatch)
-    try:
-        yield
-    finally:
-        del _handlers[key]
-        if not _handlers:
-            mujoco.set_mjcb_control(_previous[0] if _previous else None)
-            _previous.clear()
-        else:
-            mujoco.set_mjcb_control(_dispatch)
+def _angle_beyond(theta: float, limit: float) -> str:
+    return f"pendulum angle {theta:.4g} rad beyond the limit of +-{limit:.4g} rad"
 
 
-# --- the tick machinery shared by both plants --------------------------------------------
+def _cart_beyond(x: float, limit: float) -> str:
+    return f"cart at x = {x:.4g} m beyond the track limit of +-{limit:.4g} m"
+
+
+def _nonfinite_force(u: float) -> str:
+    return f"controller returned a non-finite force {u!r}"
+
+
+# --- the tick machinery of the Python engine (and the analytic plant) ---------------------
 
 
 class _Recorder:
@@ -277,13 +158,13 @@ class _Recorder:
         t = self._t[k]
         self.rows.append((theta, theta_dot, x, x_dot))
         if not math.isfinite(theta + theta_dot + x + x_dot):
-            self.stop = ("diverged", f"non-finite state {[theta, theta_dot, x, x_dot]}", t)
+            self.stop = ("diverged", _nonfinite_state([theta, theta_dot, x, x_dot]), t)
             return None
         if abs(theta) > self.angle_limit:
-            self.stop = ("fell", f"pendulum angle {theta:.4g} rad beyond the limit of +-{self.angle_limit:.4g} rad", t)
+            self.stop = ("fell", _angle_beyond(theta, self.angle_limit), t)
             return None
         if abs(x) > self.track_limit:
-            self.stop = ("fell", f"cart at x = {x:.4g} m beyond the track limit of +-{self.track_limit:.4g} m", t)
+            self.stop = ("fell", _cart_beyond(x, self.track_limit), t)
             return None
         buf = self.buf
         buf[0] = theta
@@ -301,7 +182,7 @@ class _Recorder:
             self.stop = ("error", f"controller raised {tb}", t)
             return None
         if not math.isfinite(u):
-            self.stop = ("error", f"controller returned a non-finite force {u!r}", t)
+            self.stop = ("error", _nonfinite_force(u), t)
             return None
         self.commanded.append(u)
         applied = u + self._d[k]
@@ -312,43 +193,58 @@ class _Recorder:
         self.k = k + 1
         return applied
 
-    def finish(self, final_state: np.ndarray, end_time: float, metadata: dict, model_xml) -> Run:
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(state, commanded, applied, internals)`` over the recorded ticks; the sample at
+        which a run ended has no force: NaN, never a made-up number."""
         n = self.count
-        status, reason, t_end = self.stop if self.stop else ("completed", "", end_time)
-        if self.stop and self.k < n:
-            # Ended at a tick: the state there is the final one (the plant may have been
-            # stepped once more before the loop could stop).
-            final_state = self.rows[-1]
 
         def column(values: list, width: int | None = None) -> np.ndarray:
-            # The sample at which a run ended has no force: NaN, never a made-up number.
             shape = (n,) if width is None else (n, width)
             out = np.full(shape, np.nan)
             if values:
                 out[: len(values)] = values
             return out
 
-        return Run(
-            time=self.times[:n].copy(),
-            state=np.array(self.rows, dtype=float).reshape(n, 4),
-            reference=self.reference[:n].copy(),
-            force_commanded=column(self.commanded),
-            force_applied=column(self.applied),
-            disturbance=self.dist[:n].copy(),
-            internals=column(self.internals, len(self.names)),
-            internal_names=self.names,
-            status=status,
-            reason=reason,
-            end_time=float(t_end),
-            final_state=np.asarray(final_state, dtype=float).copy(),
-            metadata=metadata,
-            model_xml_source=model_xml,
-            error=self.error,
-        )
+        state = np.array(self.rows, dtype=float).reshape(n, 4)
+        return state, column(self.commanded), column(self.applied), column(self.internals, len(self.names))
+
+    def finish(self, final_state: np.ndarray, end_time: float, metadata: dict, model_xml) -> Run:
+        state, commanded, applied, internals = self.arrays()
+        # Ended at a tick: the state there is the final one (the plant may have been
+        # stepped once more before the loop could stop).
+        at_tick = self.stop is not None and self.k < self.count
+        return _assemble(self.times, self.reference, self.dist, state, commanded, applied, internals, self.names,
+                         self.stop, end_time, state[-1] if at_tick else final_state, metadata, model_xml,
+                         self.error)
 
 
-def _prepare(controller, reference, disturbance, duration, control_period, seed, rng):
-    if not isinstance(controller, Controller):
+def _assemble(times, reference, disturbance, state, commanded, applied, internals, names, stop, end_time,
+              final_state, metadata, model_xml, error) -> Run:
+    n = len(state)
+    status, reason, t_end = stop if stop else ("completed", "", end_time)
+    return Run(
+        time=times[:n].copy(),
+        state=state,
+        reference=reference[:n].copy(),
+        force_commanded=commanded,
+        force_applied=applied,
+        disturbance=disturbance[:n].copy(),
+        internals=internals,
+        internal_names=names,
+        status=status,
+        reason=reason,
+        end_time=float(t_end),
+        final_state=np.asarray(final_state, dtype=float).copy(),
+        metadata=metadata,
+        model_xml_source=model_xml,
+        error=error,
+    )
+
+
+def _prepare(controller, reference, disturbance, duration, control_period, seed, rng, *, known: bool = False):
+    # A controller with a compiled twin is one of ipmj's own: no need for the (slow) check
+    # of the runtime protocol.
+    if not known and not isinstance(controller, Controller):
         raise TypeError(f"controller must implement the Controller protocol, got {type(controller).__name__}")
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be positive and finite, got {duration!r}")
@@ -379,45 +275,22 @@ def _metadata(controller, reference, disturbance, duration, control_period, seed
     return md
 
 
-def simulate(
-    plant: CartPolePlant,
-    controller: Controller,
-    *,
-    reference,
-    duration: float,
-    disturbance=None,
-    seed: int | None = None,
-    rng: np.random.Generator | None = None,
-    control_period: float = 0.001,
-    initial_state: np.ndarray | None = None,
-    angle_limit: float = math.pi / 2,
-    track_limit: float = math.inf,
-    force_limit: float = math.inf,
-    metadata: dict | None = None,
-) -> Run:
-    """Run ``controller`` on the MuJoCo ``plant`` for ``duration`` seconds.
+def _has_twin(controller: object) -> bool:
+    """Whether ``controller`` runs natively; warns (once per class) where it does not."""
+    from ipmj.native.lower import supports
 
-    Args:
-        plant: a plant whose parameters and configuration are already set (conditions are
-            in-place edits: ``plant.set_params``). Its data is reset to ``initial_state``
-            (default: the configuration's equilibrium).
-        controller: a ``Controller``; ``reset()`` is called first.
-        reference: an object with ``sample(times)`` (``ipmj.references.Step``) or a callable.
-        duration: s; the run has ``round(duration / control_period)`` ticks.
-        disturbance: an ``ipmj.disturbances`` object, added to the commanded force.
-        seed, rng: the run's randomness: one ``numpy.random.Generator`` (or a seed for one).
-        control_period: s, an integer multiple of the plant's timestep (default 1 ms).
-        angle_limit, track_limit: |theta| (rad) and |x| (m) beyond which the run ``fell``.
-        force_limit: saturation of the applied force, N (default: none).
-        metadata: extra entries for ``Run.metadata``.
-    """
-    steps = ticks_per_step(control_period, plant.timestep)
-    times, ref, dist = _prepare(controller, reference, disturbance, duration, control_period, seed, rng)
-    controller.reset()
-    plant.reset(initial_state)
+    if supports(controller):
+        return True
+    cls = type(controller)
+    if cls not in _fallen_back and isinstance(controller, Controller):
+        _fallen_back.add(cls)
+        warnings.warn(f"{cls.__module__}.{cls.__qualname__} has no compiled twin in ipmj.native: "
+                      "it runs on the Python engine", PythonEngineFallback, stacklevel=3)
+    return False
+
+
+def _run_python(plant, rec: _Recorder, steps: int) -> None:
     model, data = plant.model, plant.data
-    rec = _Recorder(controller, times, ref, dist, angle_limit=angle_limit, track_limit=track_limit,
-                    force_limit=force_limit)
     qpos, qvel, ctrl = data.qpos, data.qvel, data.ctrl
     iq, ix, dq, dx = plant.qpos_theta, plant.qpos_x, plant.dof_theta, plant.dof_x
     offset = plant.offset
@@ -441,8 +314,7 @@ def simulate(
         else:
             ctrl[0] = force
 
-    warnings_before = plant.warning_counts()
-    n = len(times)
+    n = len(rec.times)
     step = mujoco.mj_step
     with control_callback(data, handler, handler_checks_data=True):
         if steps == 1:
@@ -458,19 +330,108 @@ def simulate(
                     step(model, data)
                 if stopped:
                     break
-    if rec.stop is None:
+
+
+def _run_native(plant, controller, times, ref, dist, steps, *, angle_limit, track_limit, force_limit):
+    """The native engine: ``(stop or None, (state, commanded, applied, internals))``."""
+    from ipmj.native import layout
+    from ipmj.native.engine import NativeLoop, compile_note
+    from ipmj.native.lower import lower
+
+    compile_note()
+    loop = NativeLoop(plant, lower(controller), ref, dist, steps_per_tick=steps, angle_limit=angle_limit,
+                      track_limit=track_limit, force_limit=force_limit)
+    with loop:
+        res = loop.run()
+    stop = None
+    if res.stop != layout.STOP_NONE:
+        k = res.count - 1
+        theta, theta_dot, x, x_dot = res.state[k].tolist()
+        t = float(times[k])
+        if res.stop == layout.STOP_NONFINITE_STATE:
+            stop = ("diverged", _nonfinite_state([theta, theta_dot, x, x_dot]), t)
+        elif res.stop == layout.STOP_ANGLE:
+            stop = ("fell", _angle_beyond(theta, angle_limit), t)
+        elif res.stop == layout.STOP_TRACK:
+            stop = ("fell", _cart_beyond(x, track_limit), t)
+        else:
+            stop = ("error", _nonfinite_force(res.stop_force), t)
+    return stop, (res.state, res.commanded, res.applied, res.internals)
+
+
+def simulate(
+    plant: CartPolePlant,
+    controller: Controller,
+    *,
+    reference,
+    duration: float,
+    disturbance=None,
+    seed: int | None = None,
+    rng: np.random.Generator | None = None,
+    control_period: float = 0.001,
+    initial_state: np.ndarray | None = None,
+    angle_limit: float = math.pi / 2,
+    track_limit: float = math.inf,
+    force_limit: float = math.inf,
+    metadata: dict | None = None,
+    engine: str = "native",
+) -> Run:
+    """Run ``controller`` on the MuJoCo ``plant`` for ``duration`` seconds.
+
+    Args:
+        plant: a plant whose parameters and configuration are already set (conditions are
+            in-place edits: ``plant.set_params``). Its data is reset to ``initial_state``
+            (default: the configuration's equilibrium).
+        controller: a ``Controller``; ``reset()`` is called first.
+        reference: an object with ``sample(times)`` (``ipmj.references.Step``) or a callable.
+        duration: s; the run has ``round(duration / control_period)`` ticks.
+        disturbance: an ``ipmj.disturbances`` object, added to the commanded force.
+        seed, rng: the run's randomness: one ``numpy.random.Generator`` (or a seed for one).
+        control_period: s, an integer multiple of the plant's timestep (default 1 ms).
+        angle_limit, track_limit: |theta| (rad) and |x| (m) beyond which the run ``fell``.
+        force_limit: saturation of the applied force, N (default: none).
+        metadata: extra entries for ``Run.metadata``.
+        engine: ``native`` (default; falls back to ``python`` for a controller without a
+            compiled twin) or ``python`` (module docstring). Both give the same ``Run``.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
+    steps = ticks_per_step(control_period, plant.timestep)
+    native = engine == "native" and _has_twin(controller)
+    times, ref, dist = _prepare(controller, reference, disturbance, duration, control_period, seed, rng,
+                                known=native)
+    native = native and bool(np.all(np.isfinite(ref)))  # the adaptive PID's check stays in Python
+    controller.reset()
+    plant.reset(initial_state)
+    names = tuple(controller.signal_names)
+    warnings_before = plant.warning_counts()
+    error = None
+    if native:
+        stop, arrays = _run_native(plant, controller, times, ref, dist, steps, angle_limit=angle_limit,
+                                   track_limit=track_limit, force_limit=force_limit)
+        at_tick = stop is not None
+    else:
+        rec = _Recorder(controller, times, ref, dist, angle_limit=angle_limit, track_limit=track_limit,
+                        force_limit=force_limit)
+        _run_python(plant, rec, steps)
+        stop, arrays, error = rec.stop, rec.arrays(), rec.error
+        at_tick = stop is not None and rec.k < rec.count
+    n = len(times)
+    if stop is None:
         # The state after the last tick: check it like any other.
         state = plant.state()
         if not np.all(np.isfinite(state)):
-            rec.stop = ("diverged", f"non-finite state {state.tolist()}", n * control_period)
-    warnings = {k: v - warnings_before.get(k, 0) for k, v in plant.warning_counts().items()}
-    warnings = {k: v for k, v in warnings.items() if v}
-    if warnings and rec.stop is None:
-        rec.stop = ("diverged", f"MuJoCo warnings {warnings}", float(data.time))
+            stop = ("diverged", _nonfinite_state(state.tolist()), n * control_period)
+    warned = {k: v - warnings_before.get(k, 0) for k, v in plant.warning_counts().items()}
+    warned = {k: v for k, v in warned.items() if v}
+    if warned and stop is None:
+        stop = ("diverged", f"MuJoCo warnings {warned}", float(plant.data.time))
     md = _metadata(controller, reference, disturbance, duration, control_period, seed, plant.params,
                    plant.configuration, {"plant": "mujoco", "integrator": plant.integrator,
-                                         "timestep_s": plant.timestep, "mujoco_warnings": warnings, **(metadata or {})})
-    return rec.finish(plant.state(), n * control_period, md, plant.params)
+                                         "timestep_s": plant.timestep, "mujoco_warnings": warned, **(metadata or {})})
+    state = arrays[0]
+    final_state = state[-1] if at_tick else plant.state()
+    return _assemble(times, ref, dist, *arrays, names, stop, n * control_period, final_state, md, plant.params, error)
 
 
 def simulate_analytic(
@@ -492,7 +453,8 @@ def simulate_analytic(
     metadata: dict | None = None,
 ) -> Run:
     """The protocol of ``simulate`` on the analytic Lagrange model, integrated by RK4 with
-    ``timestep`` (s) and the force held over each control tick. Same arguments."""
+    ``timestep`` (s) and the force held over each control tick. Same arguments (the
+    controller object itself runs: the Python engine)."""
     check_configuration(configuration)
     steps = ticks_per_step(control_period, timestep)
     times, ref, dist = _prepare(controller, reference, disturbance, duration, control_period, seed, rng)
@@ -510,7 +472,7 @@ def simulate_analytic(
     final = state.copy()
     final[0] = wrap_angle(float(final[0]))
     if rec.stop is None and not np.all(np.isfinite(final)):
-        rec.stop = ("diverged", f"non-finite state {final.tolist()}", len(times) * control_period)
+        rec.stop = ("diverged", _nonfinite_state(final.tolist()), len(times) * control_period)
     md = _metadata(controller, reference, disturbance, duration, control_period, seed, params,
                    configuration, {"plant": "analytic", "integrator": "RK4", "timestep_s": timestep, **(metadata or {})})
     return rec.finish(final, len(times) * control_period, md, None)

@@ -16,10 +16,14 @@ def load(name):
 
 
 def test_closed_loop_benchmark_prints_ratio(capsys):
-    result = load("bench_closed_loop").main(["--steps", "500", "--repeats", "1"])
+    from ipmj.controllers.factory import FAMILIES
+
+    result = load("bench_closed_loop").main(["--duration", "0.3", "--repeats", "1"])
     out = capsys.readouterr().out
-    assert "ratio closed/bare:" in out
-    assert result["ratio"] > 0
+    assert "bare mj_step(nstep=300):" in out
+    for family in FAMILIES:  # one line per family: native ratio, Python engine's beside it
+        assert f"ratio {family}: " in out and result["ratios"][family] > 0 and result["python_ratios"][family] > 0
+    assert "run_scenario set-up per run:" in out and all(v > 0 for v in result["setup_ms"].values())
 
 
 def test_logging_benchmark_prints_ratio(capsys):

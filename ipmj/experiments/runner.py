@@ -68,8 +68,9 @@ class Job:
 
     @property
     def cost(self) -> float:
-        """A rough relative cost, to start the long jobs first (hybrid loops cost most)."""
-        cost = self.scenario.horizon * (3.0 if self.scenario.controller == "hybrid" else 1.0)
+        """A rough relative cost, to start the long jobs first (on the native engine every
+        family costs about the bare physics: the horizon)."""
+        cost = self.scenario.horizon
         return cost + (20.0 * self.scenario.horizon if self.video_dir else 0.0)
 
 
@@ -96,21 +97,10 @@ def _decimated(run: Any) -> dict[str, list[float]]:
     return out
 
 
-#: Per worker process: one plant per configuration, reused (``run_scenario`` edits its
-#: parameters in place and resets its data; a reused plant gives bit-identical runs,
-#: ``tests/test_experiments.py`` checks it), and the MJCF text per parameter set. Building
-#: either from XML costs ~50 ms, as much as a 6 s run of a PID.
-_PLANTS: dict[str, Any] = {}
+#: Per worker process: the MJCF text per parameter set (building it costs ~15 ms). The plant
+#: itself is the process's (``ipmj.plant.shared_plant``, which ``run_scenario`` uses: a reused
+#: plant gives bit-identical runs, ``tests/test_experiments.py`` checks it).
 _XML: dict[Any, str] = {}
-
-
-def _plant(configuration: str) -> Any:
-    if configuration not in _PLANTS:
-        from ipmj.params import TABLE_I
-        from ipmj.plant import CartPolePlant
-
-        _PLANTS[configuration] = CartPolePlant(TABLE_I, configuration=configuration)
-    return _PLANTS[configuration]
 
 
 def _write_log(run: Any, log_dir: str, scenario: Scenario) -> str | None:
@@ -148,7 +138,13 @@ def run_job(job: Job, *, reuse_plant: bool = True) -> dict[str, Any]:
         "measures": {m: None for m in job.measures}, "trajectory": None, "log": None,
     }
     try:
-        run = run_scenario(s, plant=_plant(s.configuration) if reuse_plant else None)
+        if reuse_plant:
+            run = run_scenario(s)
+        else:
+            from ipmj.params import TABLE_I
+            from ipmj.plant import CartPolePlant
+
+            run = run_scenario(s, plant=CartPolePlant(TABLE_I, configuration=s.configuration))
     except Exception as exc:  # a scenario that cannot be built is a result, not a crash
         out.update(status="error", reason=f"{exc}", end_time=0.0, wall_s=time.perf_counter() - t0)
         return out

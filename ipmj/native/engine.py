@@ -1,0 +1,275 @@
+"""The native engine: a lowered controller run as MuJoCo's native control callback.
+
+``NativeLoop`` holds one run's context (``ipmj.native.layout``): the addresses of MuJoCo's
+``qpos``/``qvel``/``ctrl`` and step counter, of the pre-sampled reference and disturbance, of
+the preallocated records, and of the lowered controller (``ipmj.native.lower``). Inside its
+``with`` block the compiled callback (``ipmj.native.kernel``) is installed through
+``ipmj.callbacks.control_callback``: directly, as a native function pointer, while no other
+handler or previous callback is active (MuJoCo then calls it without entering Python);
+otherwise through the dispatcher, by a Python handler that calls the same compiled code.
+
+``NativeLoop.run`` steps the whole run in C, ``mj_step(model, data, nstep)`` in batches of
+``BATCH_TICKS`` ticks. A run that stops (at a tick) stops evaluating; MuJoCo finishes the
+batch; the batch is then rewound (``mj_copyData`` from a copy taken at its start, and the
+controller's memory) and stepped again exactly to the end of the stop tick, so that the
+plant's data, its warning counters and the ``Run`` are what the Python engine leaves.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import sys
+import threading
+import weakref
+
+import mujoco
+import numpy as np
+
+from ipmj.callbacks import control_callback
+from ipmj.native import kernel
+from ipmj.native import layout as L
+from ipmj.native.compiling import cache_directory
+from ipmj.native.lower import Program
+from ipmj.plant import CartPolePlant
+
+__all__ = ["NativeLoop", "NativeResult", "BATCH_TICKS", "compile_note"]
+
+#: Ticks stepped per ``mj_step(..., nstep)`` call: large enough that the Python between two
+#: batches (a copy of mjData, ~5 us) is lost in the physics, small enough that a stopped
+#: run wastes little (at most two batches of physics).
+BATCH_TICKS = 1000
+
+_CALLBACK_TYPE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
+#: The compiled callback, callable from Python: ``(slot address, mjData address)``.
+_KERNEL = _CALLBACK_TYPE(kernel.callback.address)
+
+
+class _Trampoline:
+    """``void ipmj_control(const mjModel*, mjData*)`` calling ``callback(slot, d)``: the
+    address of its own ``slot`` (int64[1], the run's context address) is baked in. Built by
+    llvmlite in a few milliseconds (numba's cached callback cannot hold a per-process address)."""
+
+    def __init__(self) -> None:
+        import llvmlite.binding as llvm
+        from llvmlite import ir
+
+        self.slot = np.zeros(1, dtype=np.int64)
+        i8p = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i8p])
+        module = ir.Module(name="ipmj_native_trampoline")
+        fn = ir.Function(module, fnty, name="ipmj_control")
+        b = ir.IRBuilder(fn.append_basic_block())
+        target = b.inttoptr(ir.Constant(ir.IntType(64), kernel.callback.address), fnty.as_pointer())
+        slot = b.inttoptr(ir.Constant(ir.IntType(64), self.slot.ctypes.data), i8p)
+        b.call(target, [slot, fn.args[1]])
+        b.ret_void()
+        llvm.initialize_native_target()
+        llvm.initialize_native_asmprinter()
+        parsed = llvm.parse_assembly(str(module))
+        parsed.verify()
+        machine = llvm.Target.from_default_triple().create_target_machine()
+        self._engine = llvm.create_mcjit_compiler(parsed, machine)  # owns the machine code
+        self._engine.finalize_object()
+        self.pointer = _CALLBACK_TYPE(self._engine.get_function_address("ipmj_control"))
+
+
+_free: list[_Trampoline] = []
+_lock = threading.Lock()
+_noted = False
+
+
+def compile_note() -> str | None:
+    """One line on stderr, once per process, if this process compiled the callback (the
+    first run after an install or an edit of ``ipmj.native``); returns it, or None."""
+    global _noted
+    if _noted or not kernel.COMPILED_NOW:
+        return None
+    _noted = True
+    note = (f"ipmj: compiled the native engine in {kernel.COMPILE_SECONDS:.1f} s "
+            f"(cached in {cache_directory()}; later processes load it)")
+    print(note, file=sys.stderr)
+    return note
+
+
+_backups: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _backup(plant: CartPolePlant) -> mujoco.MjData:
+    """A second MjData of the plant's model, for rewinding a batch (allocating one: ~1 ms)."""
+    entry = _backups.get(plant)
+    if entry is None or entry[0] is not plant.model:
+        entry = (plant.model, mujoco.MjData(plant.model))
+        _backups[plant] = entry
+    return entry[1]
+
+
+@dataclasses.dataclass
+class NativeResult:
+    """What a native run recorded: ``count`` ticks (the stop tick included).
+
+    Attributes:
+        count: ticks recorded.
+        state: (count, 4); commanded, applied: (count,) N; internals: (count, width).
+        stop: ``layout.STOP_*`` (``STOP_NONE`` for a run that went through).
+        stop_force: the non-finite force that stopped the run (``STOP_NONFINITE_FORCE``).
+        evaluations: ticks at which the controller was evaluated.
+    """
+
+    count: int
+    state: np.ndarray
+    commanded: np.ndarray
+    applied: np.ndarray
+    internals: np.ndarray
+    stop: int
+    stop_force: float
+    evaluations: int
+
+
+class NativeLoop:
+    """One native run of ``program`` on ``plant`` (its data already reset), as a context manager.
+
+    Args:
+        plant: the MuJoCo plant.
+        program: the lowered controller (``ipmj.native.lower.lower``); its arrays are not changed.
+        reference, disturbance: (ticks,) the pre-sampled reference and disturbance (N).
+        steps_per_tick: physics steps per control tick.
+        angle_limit, track_limit: rad, m; force_limit: N (``inf``: no saturation).
+    """
+
+    def __init__(self, plant: CartPolePlant, program: Program, reference: np.ndarray, disturbance: np.ndarray,
+                 *, steps_per_tick: int, angle_limit: float, track_limit: float, force_limit: float) -> None:
+        n = len(reference)
+        self.plant, self.ticks, self.steps = plant, n, int(steps_per_tick)
+        d = plant.data
+        self._keep = keep = {
+            "reference": np.ascontiguousarray(reference, dtype=np.float64),
+            "disturbance": np.ascontiguousarray(disturbance, dtype=np.float64),
+            "state": np.empty((n, 4)), "commanded": np.empty(n), "applied": np.empty(n),
+            "internals": np.empty((n, program.width)), "program": program.program,
+            "parameters": program.parameters, "memory": program.memory.copy(), "fuzzy": program.fuzzy,
+        }
+        self.memory = keep["memory"]
+        counter = d.timer.number
+        ci = np.zeros(L.CTX_SIZE, dtype=np.int64)
+        cf = np.zeros(L.CTXF_SIZE, dtype=np.float64)
+        ci[L.CTX_DATA] = d._address
+        ci[L.CTX_QPOS], ci[L.CTX_QVEL], ci[L.CTX_CTRL] = d.qpos.ctypes.data, d.qvel.ctypes.data, d.ctrl.ctypes.data
+        ci[L.CTX_STEP_COUNTER] = counter.ctypes.data + counter.strides[0] * int(mujoco.mjtTimer.mjTIMER_STEP)
+        ci[L.CTX_START] = int(counter[int(mujoco.mjtTimer.mjTIMER_STEP)])
+        ci[L.CTX_STEPS], ci[L.CTX_TICKS] = self.steps, n
+        ci[L.CTX_IQ], ci[L.CTX_IX], ci[L.CTX_DQ], ci[L.CTX_DX] = (plant.qpos_theta, plant.qpos_x,
+                                                                  plant.dof_theta, plant.dof_x)
+        for field, name in ((L.CTX_REFERENCE, "reference"), (L.CTX_DISTURBANCE, "disturbance"),
+                            (L.CTX_STATE, "state"), (L.CTX_COMMANDED, "commanded"), (L.CTX_APPLIED, "applied"),
+                            (L.CTX_INTERNALS, "internals"), (L.CTX_PROGRAM, "program"),
+                            (L.CTX_PARAMETERS, "parameters"), (L.CTX_MEMORY, "memory"), (L.CTX_FUZZY, "fuzzy")):
+            ci[field] = keep[name].ctypes.data
+        ci[L.CTX_WIDTH] = program.width
+        ci[L.CTX_PROGRAM_SIZE], ci[L.CTX_PARAMETERS_SIZE] = len(program.program), len(program.parameters)
+        ci[L.CTX_MEMORY_SIZE], ci[L.CTX_FUZZY_SIZE] = len(program.memory), len(program.fuzzy)
+        ci[L.CTX_FLOATS] = cf.ctypes.data
+        ci[L.CTX_SATURATES] = int(np.isfinite(force_limit))
+        cf[L.CTXF_OFFSET] = plant.offset
+        cf[L.CTXF_ANGLE_LIMIT], cf[L.CTXF_TRACK_LIMIT], cf[L.CTXF_FORCE_LIMIT] = angle_limit, track_limit, force_limit
+        self.ci, self.cf = ci, cf
+        self._slot = np.array([ci.ctypes.data], dtype=np.int64)  # for the Python handler
+        self._slot_address = self._slot.ctypes.data
+        self._data_address = d._address
+        self._trampoline: _Trampoline | None = None
+        self._context = None
+
+    # --- installing the callback ---------------------------------------------------------
+
+    def _handler(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        _KERNEL(self._slot_address, self._data_address)  # the dispatcher routes only our data here
+
+    def __enter__(self) -> "NativeLoop":
+        with _lock:
+            self._trampoline = _free.pop() if _free else _Trampoline()
+        self._trampoline.slot[0] = self.ci.ctypes.data
+        self._context = control_callback(self.plant.data, self._handler, handler_checks_data=True,
+                                          native=self._trampoline.pointer)
+        try:
+            self._context.__enter__()
+        except BaseException:
+            self._release()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self._context.__exit__(*exc)
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        t, self._trampoline = self._trampoline, None
+        if t is not None:
+            t.slot[0] = 0
+            with _lock:
+                _free.append(t)
+
+    # --- stepping ------------------------------------------------------------------------
+
+    @property
+    def stopped(self) -> bool:
+        return bool(self.ci[L.CTX_STOP] != L.STOP_NONE)
+
+    @property
+    def evaluations(self) -> int:
+        """Ticks at which the controller has been evaluated so far."""
+        return int(self.ci[L.CTX_EVALUATIONS])
+
+    def step(self, nstep: int) -> None:
+        """``mj_step`` ``nstep`` times (inside the ``with`` block)."""
+        mujoco.mj_step(self.plant.model, self.plant.data, nstep=int(nstep))
+
+    def run(self, batch_ticks: int = BATCH_TICKS) -> NativeResult:
+        """Step every tick (inside the ``with`` block); the records (see the class docstring)."""
+        model, data, ci, steps = self.plant.model, self.plant.data, self.ci, self.steps
+        backup = _backup(self.plant)
+        memory = self.memory
+        saved = memory.copy()
+        total = self.ticks * steps
+        batch = max(1, int(batch_ticks)) * steps
+        done = 0
+        step, copy = mujoco.mj_step, mujoco.mj_copyData
+        while done < total:
+            nstep = min(batch, total - done)
+            copy(backup, model, data)
+            saved[:] = memory
+            next_tick, evaluations = int(ci[L.CTX_NEXT]), int(ci[L.CTX_EVALUATIONS])
+            step(model, data, nstep=nstep)
+            if ci[L.CTX_STOP] != L.STOP_NONE:
+                stop, k = int(ci[L.CTX_STOP]), int(ci[L.CTX_NEXT])
+                target = (k + 1) * steps - done  # the Python engine stops after this tick's steps
+                if target < nstep:
+                    copy(data, model, backup)
+                    memory[:] = saved
+                    ci[L.CTX_NEXT], ci[L.CTX_EVALUATIONS], ci[L.CTX_STOP] = next_tick, evaluations, L.STOP_NONE
+                    step(model, data, nstep=target)
+                    if int(ci[L.CTX_STOP]) != stop or int(ci[L.CTX_NEXT]) != k:
+                        raise RuntimeError("a rewound batch did not repeat itself: the physics is not deterministic")
+                break
+            done += nstep
+        return self.result()
+
+    def result(self) -> NativeResult:
+        """The records so far (copies where the run ended early)."""
+        ci, keep = self.ci, self._keep
+        stop, k = int(ci[L.CTX_STOP]), int(ci[L.CTX_NEXT])
+        count = k + 1 if stop != L.STOP_NONE else k
+        arrays = [keep[name] for name in ("state", "commanded", "applied", "internals")]
+        if count < self.ticks:
+            arrays = [a[:count].copy() for a in arrays]
+        state, commanded, applied, internals = arrays
+        if stop != L.STOP_NONE:
+            # The tick that ended the run has no force (NaN, as the Python engine records it),
+            # and no signals unless the controller was evaluated there.
+            commanded[k] = applied[k] = np.nan
+            if stop != L.STOP_NONFINITE_FORCE:
+                internals[k] = np.nan
+        return NativeResult(count=count, state=state, commanded=commanded, applied=applied, internals=internals,
+                            stop=stop, stop_force=float(self.cf[L.CTXF_STOP_FORCE]),
+                            evaluations=int(ci[L.CTX_EVALUATIONS]))

@@ -1,0 +1,121 @@
+"""``Run``: one closed-loop run sampled at the control ticks (what both engines return).
+
+Re-exported by ``ipmj.sim``, so ``from ipmj.sim import Run`` keeps working.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from ipmj.params import CartPoleParams
+
+__all__ = ["Run", "RunError", "STATUSES", "STATE_NAMES", "STATE_UNITS"]
+
+#: Names and units of the state columns, in the paper's order.
+STATE_NAMES = ("theta", "theta_dot", "x", "x_dot")
+STATE_UNITS = ("rad", "rad/s", "m", "m/s")
+#: Possible run statuses.
+STATUSES = ("completed", "fell", "diverged", "error")
+
+
+class RunError(RuntimeError):
+    """Raised by ``Run.raise_for_status`` for a run that ended in ``error`` or ``diverged``."""
+
+
+@dataclasses.dataclass(eq=False)
+class Run:
+    """One closed-loop run, sampled at the control ticks.
+
+    Sample ``k`` holds the tick at ``time[k]``: the measured state, the reference, and the
+    forces held over ``[time[k], time[k] + control_period)``. A run that ended at a tick
+    before the controller was evaluated has NaN forces in its last sample.
+
+    Attributes:
+        time: (N,) s.
+        state: (N, 4) ``[theta, theta_dot, x, x_dot]`` (rad, rad/s, m, m/s).
+        reference: (N,) the task's reference (m or m/s).
+        force_commanded: (N,) the controller's force, N.
+        force_applied: (N,) the force on the cart (commanded + disturbance, saturated), N.
+        disturbance: (N,) N.
+        internals: (N, K) the controller's internal signals, named by ``internal_names``.
+        internal_names: K names.
+        status: one of ``STATUSES``.
+        reason: why the run ended (empty for ``completed``).
+        end_time: simulated time at which it ended, s.
+        final_state: (4,) state at ``end_time`` (after the last tick for a completed run).
+        metadata: JSON-friendly description (plant, controller, task, condition, seed...).
+        model_xml_source: the MJCF actually simulated (after parametric edits), or the
+            parameters to build it from on first access of ``model_xml``; None if none.
+        error: the controller's exception, if one ended the run (not serialised).
+    """
+
+    time: np.ndarray
+    state: np.ndarray
+    reference: np.ndarray
+    force_commanded: np.ndarray
+    force_applied: np.ndarray
+    disturbance: np.ndarray
+    internals: np.ndarray
+    internal_names: tuple[str, ...]
+    status: str
+    reason: str
+    end_time: float
+    final_state: np.ndarray
+    metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
+    model_xml_source: str | CartPoleParams | None = None
+    error: BaseException | None = None
+
+    ARRAY_FIELDS = (
+        "time", "state", "reference", "force_commanded", "force_applied", "disturbance",
+        "internals", "final_state",
+    )
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    @property
+    def model_xml(self) -> str | None:
+        """The MJCF actually simulated, or None (analytic runs). Built on first use from the
+        plant's parameters (about 15 ms, so the run itself does not pay for it)."""
+        src = self.model_xml_source
+        if isinstance(src, CartPoleParams):
+            from ipmj.plant import build_xml
+
+            self.model_xml_source = src = build_xml(src)
+        return src
+
+    def signal(self, name: str) -> np.ndarray:
+        """A column by name: a state name, ``reference``, a force, or an internal signal."""
+        if name in STATE_NAMES:
+            return self.state[:, STATE_NAMES.index(name)]
+        if name in self.internal_names:
+            return self.internals[:, self.internal_names.index(name)]
+        if name in ("reference", "force_commanded", "force_applied", "disturbance", "time"):
+            return getattr(self, name)
+        raise KeyError(f"no signal {name!r}; have {', '.join(STATE_NAMES + self.internal_names)}")
+
+    def raise_for_status(self) -> "Run":
+        """Raise ``RunError`` (chained to the controller's exception) for error/diverged."""
+        if self.status in ("error", "diverged"):
+            raise RunError(f"run {self.status} at t = {self.end_time:.3f} s: {self.reason}") from self.error
+        return self
+
+    def equals(self, other: "Run") -> bool:
+        """Bit-for-bit equality of every array, the status, reason, names and metadata."""
+        if not isinstance(other, Run):
+            return False
+        for f in self.ARRAY_FIELDS:
+            a, b = getattr(self, f), getattr(other, f)
+            if a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
+                return False
+        return (
+            self.internal_names == other.internal_names
+            and self.status == other.status
+            and self.reason == other.reason
+            and self.end_time == other.end_time
+            and self.metadata == other.metadata
+            and self.model_xml == other.model_xml
+        )
