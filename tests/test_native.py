@@ -417,3 +417,23 @@ def test_lqr_position_law_is_the_python_expression():
         x = rng.normal(size=4)
         r = float(rng.normal())
         assert evaluate_arrays(p.program, p.parameters, p.memory.copy(), p.fuzzy, np.zeros(1), x, r) == float(c(0.0, x, r))
+
+
+def test_one_shared_plant_per_configuration_and_thread():
+    import threading
+
+    from ipmj.plant import shared_plant
+
+    a, b = shared_plant("upright"), shared_plant("hanging")
+    assert a is shared_plant("upright") and b is shared_plant("hanging") and a is not b
+    assert (a.configuration, b.configuration) == ("upright", "hanging")
+    other = []
+    t = threading.Thread(target=lambda: other.append(shared_plant("upright")))
+    t.start()
+    t.join()
+    assert other[0] is not a and other[0].configuration == "upright"
+    with pytest.raises(ValueError, match="configuration must be one of"):
+        shared_plant("sideways")
+    # run_scenario's default plant is the shared one: a run there equals one on a fresh plant.
+    s = Scenario("mrac", "position", condition="mass_variation", configuration="hanging", duration=0.5)
+    assert_same_run(run_scenario(s), run_scenario(s, plant=CartPolePlant(configuration="hanging")))

@@ -8,9 +8,9 @@ the preallocated records, and of the lowered controller (``ipmj.native.lower``).
 handler or previous callback is active (MuJoCo then calls it without entering Python);
 otherwise through the dispatcher, by a Python handler that calls the same compiled code.
 
-``NativeLoop.run`` steps the whole run in C, ``mj_step(model, data, nstep)`` in batches of
-``BATCH_TICKS`` ticks. A run that stops (at a tick) stops evaluating; MuJoCo finishes the
-batch; the batch is then rewound (``mj_copyData`` from a copy taken at its start, and the
+``NativeLoop.run`` steps the whole run in C, ``mj_step(model, data, nstep)`` in batches that
+grow from ``FIRST_BATCH_TICKS`` to ``BATCH_TICKS`` ticks. A run that stops (at a tick) stops
+evaluating; MuJoCo finishes the batch; the batch is then rewound (``mj_copyData`` from a copy taken at its start, and the
 controller's memory) and stepped again exactly to the end of the stop tick, so that the
 plant's data, its warning counters and the ``Run`` are what the Python engine leaves.
 """
@@ -33,12 +33,14 @@ from ipmj.native.compiling import cache_directory
 from ipmj.native.lower import Program
 from ipmj.plant import CartPolePlant
 
-__all__ = ["NativeLoop", "NativeResult", "BATCH_TICKS", "compile_note"]
+__all__ = ["NativeLoop", "NativeResult", "BATCH_TICKS", "FIRST_BATCH_TICKS", "compile_note"]
 
-#: Ticks stepped per ``mj_step(..., nstep)`` call: large enough that the Python between two
-#: batches (a copy of mjData, ~5 us) is lost in the physics, small enough that a stopped
-#: run wastes little (at most two batches of physics).
-BATCH_TICKS = 1000
+#: Ticks stepped per ``mj_step(..., nstep)`` call at most: large enough that the Python
+#: between two batches (a copy of mjData, ~5 us, ~10 us in all) is lost in the physics.
+BATCH_TICKS = 2000
+#: The first batch, doubled batch after batch up to ``BATCH_TICKS``: a run that falls early
+#: (the paper's upright gains fall within a second) rewinds and repeats little physics.
+FIRST_BATCH_TICKS = 250
 
 _CALLBACK_TYPE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
 #: The compiled callback, callable from Python: ``(slot address, mjData address)``.
@@ -226,17 +228,20 @@ class NativeLoop:
         mujoco.mj_step(self.plant.model, self.plant.data, nstep=int(nstep))
 
     def run(self, batch_ticks: int = BATCH_TICKS) -> NativeResult:
-        """Step every tick (inside the ``with`` block); the records (see the class docstring)."""
+        """Step every tick (inside the ``with`` block), in batches of at most ``batch_ticks``
+        ticks; the records (see the module docstring)."""
         model, data, ci, steps = self.plant.model, self.plant.data, self.ci, self.steps
         backup = _backup(self.plant)
         memory = self.memory
         saved = memory.copy()
         total = self.ticks * steps
-        batch = max(1, int(batch_ticks)) * steps
+        largest = max(1, int(batch_ticks))
+        batch = min(FIRST_BATCH_TICKS, largest)
         done = 0
         step, copy = mujoco.mj_step, mujoco.mj_copyData
         while done < total:
-            nstep = min(batch, total - done)
+            nstep = min(batch * steps, total - done)
+            batch = min(2 * batch, largest)
             copy(backup, model, data)
             saved[:] = memory
             next_tick, evaluations = int(ci[L.CTX_NEXT]), int(ci[L.CTX_EVALUATIONS])
