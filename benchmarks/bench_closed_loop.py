@@ -5,24 +5,31 @@ with the tuned gains (every family holds it). For each family the whole ``simula
 timed, on the native engine (compiled law in MuJoCo's native callback, stepped in C) and on
 the Python engine, against the bare C loop ``mj_step(model, data, nstep=N)`` over the same
 number of steps, measured just before and just after it: each ratio is that of one run to
-the mean of its two neighbouring bare loops, and the median of the repeats is printed.
+the mean of its two neighbouring bare loops; the median of the repeats is printed, with the
+quartiles of the repeats beside it (the spread of this machine's noise).
 Times are the process's CPU time (``time.process_time``): on a shared machine, wall time
 also counts the other processes. Then the per-run set-up of ``run_scenario``: the time of a
 one-tick scenario minus one bare step, per family, median over the repeats and the four
 conditions. The callback is compiled (or loaded from its cache) before anything is timed.
 
-    python benchmarks/bench_closed_loop.py [--duration 5] [--repeats 9]
+    python benchmarks/bench_closed_loop.py [--duration 20] [--repeats 11]
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import os
 import statistics
 import time
 
-import ipmj  # noqa: F401  (MUJOCO_GL before mujoco)
-import mujoco
+# One BLAS thread, as in the reproduction's workers: after a controller's design (a BLAS call)
+# OpenBLAS's idle threads spin for a while, and CPU time counts them.
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import ipmj  # noqa: E402,F401  (MUJOCO_GL before mujoco)
+import mujoco  # noqa: E402
 
 from ipmj.conditions import CONDITIONS, condition
 from ipmj.controllers.factory import FAMILIES, build_controller
@@ -79,8 +86,8 @@ def setup_cost(family: str, plant: CartPolePlant) -> float:
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
-    parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
+    parser.add_argument("--repeats", type=int, default=11)
     args = parser.parse_args(argv)
     plant = CartPolePlant(TABLE_I, configuration="upright")
     steps = round(args.duration / plant.timestep)
@@ -113,8 +120,9 @@ def main(argv=None) -> dict:
         rn, rp = statistics.median(ratios[(family, "native")]), statistics.median(ratios[(family, "python")])
         result["ratios"][family] = rn
         result["python_ratios"][family] = rp
-        print(f"ratio {family}: {rn:.3f}   (native {n * 1e6:.2f} us/step; python engine: ratio {rp:.2f}, "
-              f"{p * 1e6:.2f} us/step)")
+        q1, _, q3 = statistics.quantiles(ratios[(family, "native")], n=4) if args.repeats > 1 else (rn, rn, rn)
+        print(f"ratio {family}: {rn:.3f}   (quartiles {q1:.3f}-{q3:.3f}; native {n * 1e6:.2f} us/step; "
+              f"python engine: ratio {rp:.2f}, {p * 1e6:.2f} us/step)")
     worst = max(result["ratios"].values())
     print(f"worst native ratio {worst:.3f} (goal <= {GOAL_RATIO})")
     for family in FAMILIES:

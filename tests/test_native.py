@@ -118,7 +118,7 @@ def test_a_loop_alone_and_a_force_limit_and_a_slower_period(name):
     plant = CartPolePlant(configuration="hanging")
     for period in (0.001, 0.003):
         kw = dict(reference=Step(0.3, start=0.1), duration=1.5, disturbance=InputNoise(std=2.0, hold=0.01), seed=4,
-                  force_limit=8.0, control_period=period)
+                  force_limit=8.0, control_period=period, initial_state=np.array([0.2, -0.5, 0.1, 0.05]))
         py = simulate(plant, controller, engine="python", **kw)
         nat = simulate(plant, controller, engine="native", **kw)
         assert_same_run(py, nat)

@@ -10,9 +10,10 @@ otherwise through the dispatcher, by a Python handler that calls the same compil
 
 ``NativeLoop.run`` steps the whole run in C, ``mj_step(model, data, nstep)`` in batches that
 grow from ``FIRST_BATCH_TICKS`` to ``BATCH_TICKS`` ticks. A run that stops (at a tick) stops
-evaluating; MuJoCo finishes the batch; the batch is then rewound (``mj_copyData`` from a copy taken at its start, and the
-controller's memory) and stepped again exactly to the end of the stop tick, so that the
-plant's data, its warning counters and the ``Run`` are what the Python engine leaves.
+evaluating; MuJoCo finishes the batch; the batch is then rewound (``mj_copyData`` from a copy
+taken at its start, and the controller's memory) and stepped again exactly to the end of the
+stop tick, so that the plant's data, its warning counters and the ``Run`` are what the Python
+engine leaves.
 """
 
 from __future__ import annotations
