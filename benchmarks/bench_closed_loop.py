@@ -32,11 +32,13 @@ import ipmj  # noqa: E402,F401  (MUJOCO_GL before mujoco)
 import mujoco  # noqa: E402
 
 from ipmj.conditions import CONDITIONS, condition
-from ipmj.controllers.factory import FAMILIES, build_controller
+from ipmj.build import build_controller
+from ipmj.gainsets import FAMILIES
 from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
 from ipmj.references import task
-from ipmj.scenario import Scenario, resolve_gains, run_scenario
+from ipmj.gainsets import resolve_gains
+from ipmj.scenario import Scenario, run_scenario
 from ipmj.sim import simulate
 
 GOAL_RATIO = 1.15

@@ -16,7 +16,7 @@ Two engines run ``simulate``, with the same rules and the same results:
   ``engine="native"`` falls back to it with a ``PythonEngineFallback`` warning, once per
   controller class (and, silently, for a reference that is not finite everywhere).
 
-How the callback behaves (design.md), in both engines:
+How the callback behaves (docs/design.md), in both engines:
 
 - MuJoCo calls ``mjcb_control`` at every ``mj_forward`` and at each of RK4's four stages. The
   first callback of the first physics step of each control tick evaluates the controller on

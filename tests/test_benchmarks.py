@@ -16,7 +16,7 @@ def load(name):
 
 
 def test_closed_loop_benchmark_prints_ratio(capsys):
-    from ipmj.controllers.factory import FAMILIES
+    from ipmj.gainsets import FAMILIES
 
     result = load("bench_closed_loop").main(["--duration", "0.3", "--repeats", "1"])
     out = capsys.readouterr().out

@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from ipmj.conditions import CONDITIONS
-from ipmj.controllers.factory import FAMILIES, build_controller
+from ipmj.build import build_controller
+from ipmj.gainsets import FAMILIES
 from ipmj.controllers.lqr import LQRController
 from ipmj.controllers.mrac import AdaptivePID
 from ipmj.controllers.pid import PID, LoopSum
@@ -27,7 +28,8 @@ from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
 from ipmj.references import TASKS, Step
 from ipmj.run import Run
-from ipmj.scenario import Scenario, resolve_gains, run_scenario
+from ipmj.gainsets import resolve_gains
+from ipmj.scenario import Scenario, run_scenario
 from ipmj.sim import PythonEngineFallback, control_callback, simulate
 
 CONFIGURATIONS = ("upright", "hanging")
