@@ -90,6 +90,19 @@ def test_lqr_design_solves_the_riccati_equation_and_is_hurwitz(configuration, q_
     assert abs(design.K[2]) == pytest.approx(np.sqrt(q_diag[2] / r), rel=1e-9)
 
 
+@pytest.mark.parametrize("configuration", ["upright", "hanging"])
+@pytest.mark.parametrize("q_diag,r", [(paper.LQR_Q_DIAG, paper.LQR_R), ((0.58, 1.8, 6453.3, 0.0495), 1.5)])
+def test_lqr_design_is_python_controls_lqr_bit_for_bit(configuration, q_diag, r):
+    # lqr_design solves the Riccati equation with SciPy (python-control's import costs a
+    # second per worker); it must stay the gain python-control computes, to the last bit.
+    import control
+
+    lin = linearise(TABLE_I, configuration)
+    k, p, _ = control.lqr(lin.A, lin.B, np.diag(q_diag), r)
+    design = lqr_design(lin, q_diag, r)
+    assert np.array_equal(design.K, np.asarray(k).ravel()) and np.array_equal(design.P, np.asarray(p))
+
+
 @pytest.mark.parametrize("a,b,q,r", [(-1.0, 1.0, 1.0, 1.0), (2.0, 0.5, 3.0, 0.1), (0.0, -2.0, 5.0, 4.0),
                                      (10.0, 1.0, 1e-3, 1e3)])
 def test_lqr_design_of_a_scalar_plant_is_the_closed_form(a, b, q, r):

@@ -1,7 +1,10 @@
 """Linear quadratic regulator with the reference scaling of the paper's equation (11).
 
-Gains come from python-control's ``lqr`` on the analytic linearisation (``ipmj.dynamics``)
-of the chosen configuration; the controller itself only holds numbers (no mujoco import).
+Gains come from the continuous algebraic Riccati equation of the analytic linearisation
+(``ipmj.dynamics``) of the chosen configuration, solved by SciPy exactly as python-control's
+``lqr`` does without slycot (bit for bit, tested), without importing python-control: that
+import costs about a second in every worker process. The controller itself only holds
+numbers (no mujoco import).
 """
 
 from __future__ import annotations
@@ -9,8 +12,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import control
 import numpy as np
+import scipy.linalg
 
 from ipmj.controllers.base import ControllerBase, check_finite
 from ipmj.dynamics import LinearModel
@@ -31,9 +34,14 @@ class LQRDesign:
 
 
 def lqr_design(lin: LinearModel, q_diag, r: float) -> LQRDesign:
-    """python-control's continuous LQR for ``lin`` with ``Q = diag(q_diag)`` and ``R = r``."""
+    """The continuous LQR for ``lin`` with ``Q = diag(q_diag)`` and ``R = r``: P solves
+    ``A'P + PA - PB R^-1 B'P + Q = 0`` (stabilising), ``K = R^-1 B'P`` (python-control's
+    ``lqr``, operation for operation)."""
     q = np.diag(np.asarray(q_diag, dtype=float))
-    k, p, e = control.lqr(lin.A, lin.B, q, r)
+    rr = np.array([[float(r)]])
+    p = scipy.linalg.solve_continuous_are(lin.A, lin.B, q, rr)
+    k = np.linalg.solve(rr, lin.B.T @ p)
+    e, _ = np.linalg.eig(lin.A - lin.B @ k)
     return LQRDesign(K=np.asarray(k).ravel(), P=np.asarray(p), closed_loop_eigenvalues=np.asarray(e),
                      Q=q, R=float(r))
 
