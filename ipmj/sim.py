@@ -35,6 +35,7 @@ How the callback behaves (docs/design.md), in both engines:
 from __future__ import annotations
 
 import math
+import numbers
 import traceback
 import warnings
 
@@ -56,6 +57,7 @@ __all__ = [
     "STATE_NAMES",
     "STATE_UNITS",
     "ENGINES",
+    "check_limits",
     "PythonEngineFallback",
     "simulate",
     "simulate_analytic",
@@ -107,6 +109,27 @@ def _nonfinite_force(u: float) -> str:
 
 
 # --- the tick machinery of the Python engine (and the analytic plant) ---------------------
+
+
+def _as_force(value: object) -> float | None:
+    """A controller's output as a float, or None if it is not a real number: ``bool`` and
+    ``str`` are refused (``float(True)`` and ``float("0.5")`` would pass silently)."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        return None
+    if isinstance(value, numbers.Real):
+        return float(value)
+    if isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iuf":
+        return float(value)
+    return None
+
+
+def check_limits(*, angle_limit: float, track_limit: float, force_limit: float) -> None:
+    """``ValueError`` unless each limit is a positive number (``inf``: none); NaN would switch
+    fall detection or saturation off silently, a negative force limit would push on every tick."""
+    for name, value, unit in (("angle_limit", angle_limit, "rad"), ("track_limit", track_limit, "m"),
+                              ("force_limit", force_limit, "N")):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) or not value > 0:
+            raise ValueError(f"{name} must be a positive number of {unit} (inf for none), got {value!r}")
 
 
 class _Recorder:
@@ -173,13 +196,17 @@ class _Recorder:
         buf[3] = x_dot
         controller = self.controller
         try:
-            u = float(controller(t, buf, self._r[k]))
+            out = controller(t, buf, self._r[k])
+            u = out if out.__class__ is float else _as_force(out)  # one comparison when all is well
             if self.names:
                 self.internals.append(tuple(controller.signals()))
         except Exception as exc:  # noqa: BLE001 - kept on the Run and re-raisable
             self.error = exc
             tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
             self.stop = ("error", f"controller raised {tb}", t)
+            return None
+        if u is None:
+            self.stop = ("error", f"controller returned {out!r} ({type(out).__name__}), not a real number of newtons", t)
             return None
         if not math.isfinite(u):
             self.stop = ("error", _nonfinite_force(u), t)
@@ -397,6 +424,7 @@ def simulate(
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
     steps = ticks_per_step(control_period, plant.timestep)
+    check_limits(angle_limit=angle_limit, track_limit=track_limit, force_limit=force_limit)
     native = engine == "native" and _has_twin(controller)
     times, ref, dist = _prepare(controller, reference, disturbance, duration, control_period, seed, rng,
                                 known=native)
@@ -456,6 +484,7 @@ def simulate_analytic(
     ``timestep`` (s) and the force held over each control tick. Same arguments (the
     controller object itself runs: the Python engine)."""
     check_configuration(configuration)
+    check_limits(angle_limit=angle_limit, track_limit=track_limit, force_limit=force_limit)
     steps = ticks_per_step(control_period, timestep)
     times, ref, dist = _prepare(controller, reference, disturbance, duration, control_period, seed, rng)
     controller.reset()
