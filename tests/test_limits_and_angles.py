@@ -25,11 +25,12 @@ def lqr(configuration):
     return LQRController(k, N=reference_gain(lin, k, 2))
 
 
+@pytest.mark.parametrize("engine", ["native", "python"])
 @pytest.mark.parametrize("push", [30.0, -30.0])
-def test_cart_past_either_track_end_falls(push):
+def test_cart_past_either_track_end_falls(push, engine):
     for run in (
         simulate(CartPolePlant(configuration="hanging"), lqr("hanging"), reference=Step(0.0), duration=5.0,
-                 disturbance=StepDisturbance(magnitude=push, start=0.0), track_limit=0.5),
+                 disturbance=StepDisturbance(magnitude=push, start=0.0), track_limit=0.5, engine=engine),
         simulate_analytic(TABLE_I, lqr("hanging"), configuration="hanging", reference=Step(0.0), duration=5.0,
                           disturbance=StepDisturbance(magnitude=push, start=0.0), track_limit=0.5),
     ):
@@ -39,10 +40,12 @@ def test_cart_past_either_track_end_falls(push):
         assert np.all(np.abs(x[:-1]) <= 0.5)
 
 
+@pytest.mark.parametrize("engine", ["native", "python"])
 @pytest.mark.parametrize("push", [300.0, -300.0])
-def test_pendulum_past_either_angle_limit_falls(push):
+def test_pendulum_past_either_angle_limit_falls(push, engine):
     run = simulate(CartPolePlant(), lqr("upright"), reference=Step(0.0), duration=3.0,
-                   disturbance=Impulse(magnitude=push, start=0.2, duration=0.05), angle_limit=0.5)
+                   disturbance=Impulse(magnitude=push, start=0.2, duration=0.05), angle_limit=0.5,
+                   engine=engine)
     assert run.status == "fell" and "pendulum angle" in run.reason
     theta = run.state[:, 0]
     # Pushing the cart towards +x tips the bob back towards -x (theta < 0), and the reverse.

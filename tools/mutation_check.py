@@ -54,6 +54,7 @@ XML = "models/cartpole.xml"
 PID, LQR, MRAC, FUZ = ("ipmj/controllers/pid.py", "ipmj/controllers/lqr.py", "ipmj/controllers/mrac.py",
                        "ipmj/controllers/fuzzy.py")
 FUZI = "ipmj/controllers/fuzzy_inference.py"
+NK, NL = "ipmj/native/kernel.py", "ipmj/native/laws.py"
 
 MUTANTS: list[Mutant] = [
     # --- ipmj/sim.py: the loop (written against the text before the sim.py split) ---------
@@ -66,8 +67,8 @@ MUTANTS: list[Mutant] = [
     M(SIM, "                for _ in range(steps):\n                    step(model, data)",
       "                for _ in range(steps - 1):\n                    step(model, data)",
       "a multi-step tick advances one physics step too few"),
-    M(SIM, "    steps = ticks_per_step(control_period, plant.timestep)\n    times, ref, dist",
-      "    steps = 1\n    times, ref, dist", "control period ignored: one physics step per tick"),
+    M(SIM, "    steps = ticks_per_step(control_period, plant.timestep)\n",
+      "    steps = 1\n", "control period ignored: one physics step per tick"),
     M(SIM, "    n = round(control_period / timestep)", "    n = int(control_period / timestep)",
       "physics steps per tick truncated instead of rounded (0.6 ms / 0.2 ms = 2.999...)"),
     M(SIM, "    n = int(round(duration / control_period))", "    n = int(duration / control_period)",
@@ -81,6 +82,19 @@ MUTANTS: list[Mutant] = [
       "track limit only checked on the +x side"),
     M(SIM, "        if abs(theta) > self.angle_limit:", "        if theta > self.angle_limit:",
       "angle limit only checked on the positive side"),
+    # --- ipmj/native: the compiled callback and laws (each mutant recompiles the cached kernel) --
+    M(NK, "        applied = lim if applied > lim else (-lim if applied < -lim else applied)",
+      "        applied = applied", "native: saturation removed"),
+    M(NK, "    if abs(theta) > cf[L.CTXF_ANGLE_LIMIT]:", "    if theta > cf[L.CTXF_ANGLE_LIMIT]:",
+      "native: angle limit only checked on the positive side"),
+    M(NK, "    if steps_done != k * ci[L.CTX_STEPS]:", "    if steps_done < k * ci[L.CTX_STEPS]:",
+      "native: a tick evaluated at every callback of its steps, not once"),
+    M(NK, "    applied = u + f64_ptr(ci[L.CTX_DISTURBANCE])[k]", "    applied = u",
+      "native: disturbance not added to the force"),
+    M(NL, "    derivative = derivative + par[p + L.PID_ALPHA] * (d_raw - derivative)",
+      "    derivative = d_raw", "native PID: derivative filter dropped"),
+    M(NL, "    integral = mem[m + L.AD_INTEGRAL] + l2 * dt", "    integral = mem[m + L.AD_INTEGRAL] + l3 * dt",
+      "native adaptive PID: integral of lambda_3"),
     # --- ipmj/dynamics.py --------------------------------------------------------------------
     M(DYN, "    out[..., 0] = -params.m * params.l * q_dot**2 * s", "    out[..., 0] = params.m * params.l * q_dot**2 * s",
       "sign of the centrifugal term in the bias force"),
@@ -169,8 +183,8 @@ MUTANTS: list[Mutant] = [
     M(EVA, "    if math.isfinite(settled_at) and settled_at > window_start:",
       "    if math.isfinite(settled_at) and settled_at > t[-1]:", "final-window rule checks the record's end"),
     # --- ipmj/controllers/pid.py -------------------------------------------------------------
-    M(PID, "            if error * self.ki * (1.0 if u > 0 else -1.0) <= 0:",
-      "            if error * self.ki * (1.0 if u > 0 else -1.0) >= 0:", "anti-windup clamp inverted"),
+    M(PID, "            if integrand * self.ki * (1.0 if u > 0 else -1.0) <= 0:",
+      "            if integrand * self.ki * (1.0 if u > 0 else -1.0) >= 0:", "anti-windup clamp inverted"),
     M(PID, "                self.integral = integral  # integrating back out of saturation is allowed",
       "                pass", "integrator frozen even when it would unwind the saturation"),
     M(PID, "        if u > lim or u < -lim:", "        if u > lim:", "negative saturation of the PID output forgotten"),
@@ -219,6 +233,8 @@ TESTS = {
     LQR: ["tests/test_controllers.py", "tests/test_controller_edges.py"],
     MRAC: ["tests/test_mrac.py", "tests/test_controller_edges.py"],
     FUZ: ["tests/test_fuzzy.py", "tests/test_controller_edges.py"],
+    NK: ["tests/test_native.py", "tests/test_limits_and_angles.py", "tests/test_saturation.py"],
+    NL: ["tests/test_native.py"],
     FUZI: ["tests/test_fuzzy.py", "tests/test_controller_edges.py"],
 }
 
