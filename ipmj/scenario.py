@@ -4,8 +4,10 @@
 plant of the configuration (``ipmj.plant.shared_plant``, compiled once), applies the
 condition's parameter variation as an in-place edit, builds the controller (designed on the
 nominal model, as the paper's are; built once per process and scenario, reset by every run),
-and simulates with the task's reference and limits and the condition's disturbance, seeded,
-on the native engine by default. The scenario and the resolved gains go into the run's
+with the scenario's plant options (damping, dry friction, force limit:
+``ipmj.params.CartPoleParams``) applied on top of the condition's parameters, and simulates
+with the task's reference and limits and the condition's disturbance, seeded, on the native
+engine by default. The scenario and the resolved gains go into the run's
 metadata, so a log is enough to re-run it (``replay``).
 """
 
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import threading
 from typing import Any
 
@@ -25,7 +28,7 @@ from ipmj.plant import CartPolePlant, shared_plant
 from ipmj.references import task as get_task
 from ipmj.sim import ENGINES, Run, simulate
 
-__all__ = ["Scenario", "run_scenario", "replay", "ENGINES"]
+__all__ = ["Scenario", "run_scenario", "replay", "ENGINES", "PLANT_OPTIONS"]
 
 
 
@@ -39,6 +42,13 @@ class Scenario:
         gains: ``paper`` or ``tuned``.
         seed: seed of the run's random generator.
         duration: s; None for the task's default horizon.
+        cart_damping: viscous friction of the cart on its rail, N s/m (default 0).
+        pivot_damping: viscous friction of the hinge, N m s/rad (default 0).
+        cart_coulomb: dry friction of the cart on its rail, N (default 0).
+        force_limit: largest force the motor applies, N (default ``math.inf``: none).
+
+    The plant options are checked as ``CartPoleParams`` checks them; at their defaults a
+    scenario, its key and its stem are what they were before the options existed.
     """
 
     controller: str
@@ -48,6 +58,10 @@ class Scenario:
     gains: str = "tuned"
     seed: int = 0
     duration: float | None = None
+    cart_damping: float = 0.0
+    pivot_damping: float = 0.0
+    cart_coulomb: float = 0.0
+    force_limit: float = math.inf
 
     def __post_init__(self) -> None:
         check_family(self.controller)
@@ -60,9 +74,22 @@ class Scenario:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if self.duration is not None and not (isinstance(self.duration, (int, float)) and 0 < self.duration < 1e6):
             raise ValueError(f"duration must be a positive number of seconds, got {self.duration!r}")
+        checked = TABLE_I.replace(**self.plant_options)  # ValueError naming a bad option
+        for name, value in dataclasses.asdict(checked).items():
+            if name in PLANT_OPTIONS:
+                object.__setattr__(self, name, value + 0.0)  # floats, and -0.0 is 0.0: one scenario
+
+    @property
+    def plant_options(self) -> dict[str, float]:
+        """The plant options by name (``CartPoleParams`` fields), units as in the class doc."""
+        return {name: getattr(self, name) for name in PLANT_OPTIONS}
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """Every field by name, JSON-safe: an infinite ``force_limit`` is ``None``."""
+        out = dataclasses.asdict(self)
+        if math.isinf(self.force_limit):
+            out["force_limit"] = None
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Scenario":
@@ -70,6 +97,9 @@ class Scenario:
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"unknown scenario fields {sorted(unknown)}; allowed: {sorted(known)}")
+        d = dict(d)
+        if "force_limit" in d and d["force_limit"] is None:
+            d["force_limit"] = math.inf
         return cls(**d)
 
     @property
@@ -78,27 +108,47 @@ class Scenario:
         return float(self.duration) if self.duration is not None else get_task(self.task).duration
 
     @property
-    def key(self) -> tuple[str, str, str, str, str, int, float]:
-        """``(task, condition, configuration, gains, controller, seed, horizon)``: what makes two
-        runs the same run (a ``duration`` of None and the task's horizon are the same run)."""
+    def key(self) -> tuple:
+        """``(task, condition, configuration, gains, controller, seed, horizon)``, followed by
+        ``(name, value)`` for each plant option not at its default: what makes two runs the
+        same run (a ``duration`` of None and the task's horizon are the same run)."""
         return (self.task, self.condition, self.configuration, self.gains, self.controller, self.seed,
-                self.horizon)
+                self.horizon, *self._changed_options())
+
+    def _changed_options(self) -> tuple[tuple[str, float], ...]:
+        return tuple((name, value) for name, value in self.plant_options.items() if value != PLANT_OPTIONS[name])
 
     @property
     def key_text(self) -> str:
-        """``key`` as one string, ``task/condition/configuration/gains/controller/seed/horizon``."""
-        return "/".join(str(k) for k in self.key)
+        """``key`` as one string, ``task/condition/configuration/gains/controller/seed/horizon``
+        and ``/name=value`` per plant option not at its default."""
+        return "/".join(f"{k[0]}={k[1]!r}" if isinstance(k, tuple) else str(k) for k in self.key)
 
     @property
     def stem(self) -> str:
         """File stem of the run's log and results:
         ``{task}_{condition}_{configuration}_{gains}_{controller}_s{seed}``, with ``_d{horizon}``
-        (s) appended when the horizon is not the task's default. Distinct keys, distinct stems."""
+        (s) appended when the horizon is not the task's default, then ``_cd{cart_damping}``,
+        ``_pd{pivot_damping}``, ``_cc{cart_coulomb}``, ``_fl{force_limit}`` for the plant options
+        not at their defaults. Distinct keys, distinct stems."""
         stem = f"{self.task}_{self.condition}_{self.configuration}_{self.gains}_{self.controller}_s{self.seed}"
         if self.horizon != get_task(self.task).duration:
-            text = repr(self.horizon)  # shortest text that reads back as the same float
-            stem += f"_d{text[:-2] if text.endswith('.0') else text}"
+            stem += f"_d{_number(self.horizon)}"
+        for name, value in self._changed_options():
+            stem += f"_{_STEM_TAGS[name]}{_number(value)}"
         return stem
+
+
+#: The plant options a scenario may set, with their defaults (``CartPoleParams``'s).
+PLANT_OPTIONS: dict[str, float] = {"cart_damping": 0.0, "pivot_damping": 0.0, "cart_coulomb": 0.0,
+                                   "force_limit": math.inf}
+_STEM_TAGS = {"cart_damping": "cd", "pivot_damping": "pd", "cart_coulomb": "cc", "force_limit": "fl"}
+
+
+def _number(value: float) -> str:
+    """The shortest text that reads back as the same float (``repr``), without a final ``.0``."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
 
 
 _built = threading.local()
@@ -136,7 +186,9 @@ def run_scenario(
         gains: explicit gain data (overrides ``scenario.gains``; the tuner uses this).
         plant: a plant to use (its configuration must match); default: the process's
             (``ipmj.plant.shared_plant``). Its parameters are edited in place to the condition's.
-        design_params: parameters the controller is designed with (nominal Table I).
+        design_params: parameters the controller is designed with (nominal Table I, without
+            the scenario's plant options: the controllers are designed on the paper's model and
+            meet damping, dry friction and a force limit as unmodelled plant behaviour).
         engine: ``native`` or ``python`` (``ipmj.sim.simulate``); the same ``Run`` either way.
     """
     if engine not in ENGINES:
@@ -153,7 +205,7 @@ def run_scenario(
         g = gains
         controller = build_controller(scenario.controller, g, task_name=scenario.task,
                                       configuration=scenario.configuration, params=design_params)
-    plant.set_params(cond.params(TABLE_I))
+    plant.set_params(cond.params(TABLE_I.replace(**scenario.plant_options)))
     return simulate(
         plant, controller, reference=t.reference, duration=scenario.horizon,
         disturbance=cond.disturbance, seed=scenario.seed, angle_limit=t.angle_limit,

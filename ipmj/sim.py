@@ -389,7 +389,10 @@ def simulate(
         seed, rng: the run's randomness: one ``numpy.random.Generator`` (or a seed for one).
         control_period: s, an integer multiple of the plant's timestep (default 1 ms).
         angle_limit, track_limit: |theta| (rad) and |x| (m) beyond which the run ``fell``.
-        force_limit: saturation of the applied force, N (default: none).
+        force_limit: saturation of the applied force, N (default: none). The plant's own
+            limit (``plant.params.force_limit``, MuJoCo's ``ctrlrange``) applies too: the
+            force written into ``ctrl`` and recorded in ``Run.force_applied`` is clamped to
+            the smaller of the two, which is what MuJoCo's clamp of ``ctrl`` would apply.
         metadata: extra entries for ``Run.metadata``.
         engine: ``native`` (default; falls back to ``python`` for a controller without a
             compiled twin) or ``python`` (module docstring). Both give the same ``Run``.
@@ -397,6 +400,8 @@ def simulate(
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
     steps = ticks_per_step(control_period, plant.timestep)
+    # The recorded force is the force the plant applies: clamped like MuJoCo clamps ctrl.
+    force_limit = min(force_limit, plant.params.force_limit)
     native = engine == "native" and _has_twin(controller)
     times, ref, dist = _prepare(controller, reference, disturbance, duration, control_period, seed, rng,
                                 known=native)
@@ -454,8 +459,10 @@ def simulate_analytic(
 ) -> Run:
     """The protocol of ``simulate`` on the analytic Lagrange model, integrated by RK4 with
     ``timestep`` (s) and the force held over each control tick. Same arguments (the
-    controller object itself runs: the Python engine)."""
+    controller object itself runs: the Python engine); the recorded applied force is clamped
+    to ``min(force_limit, params.force_limit)``, as in ``simulate``."""
     check_configuration(configuration)
+    force_limit = min(force_limit, params.force_limit)
     steps = ticks_per_step(control_period, timestep)
     times, ref, dist = _prepare(controller, reference, disturbance, duration, control_period, seed, rng)
     controller.reset()

@@ -75,3 +75,46 @@ def test_output_folder(tmp_path):
     (tmp_path / "f").write_text("")
     with pytest.raises(CliError, match=f"cannot write to {tmp_path / 'f' / 'g'}: "):
         output_folder(tmp_path / "f" / "g")
+
+
+PLANT_FLAGS = ["--cart-damping", "0.5", "--pivot-damping", "0.01", "--cart-coulomb", "1", "--force-limit", "10"]
+
+
+def test_run_with_every_plant_option_names_its_files_by_them_and_replays_exactly(tmp_path, capsys):
+    assert _run(tmp_path, "--duration", "1", *PLANT_FLAGS) == 0
+    s = Scenario("pid", "position", "nominal", "hanging", "paper", 0, duration=1.0, cart_damping=0.5,
+                 pivot_damping=0.01, cart_coulomb=1.0, force_limit=10.0)
+    assert s.stem == "position_nominal_hanging_paper_pid_s0_d1_cd0.5_pd0.01_cc1_fl10"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{s.stem}.json", f"{s.stem}.mcap"]
+    data = json.loads((tmp_path / f"{s.stem}.json").read_text())
+    assert data["scenario"] == s.as_dict() and Scenario.from_dict(data["scenario"]) == s
+    capsys.readouterr()
+    assert main(["replay", str(tmp_path / f"{s.stem}.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert "largest difference from the logged trajectory: 0\n" in out
+    assert "largest difference in force_applied: 0\n" in out
+
+
+def test_plant_options_default_to_none_and_a_limit_of_none_is_no_limit(tmp_path):
+    assert _run(tmp_path, "--duration", "0.25") == 0
+    assert _run(tmp_path, "--duration", "0.25", "--force-limit", "none", "--cart-damping", "0") == 0
+    assert [p.name for p in tmp_path.glob("*.json")] == [f"{Scenario('pid', 'position', 'nominal', 'hanging', 'paper', 0, 0.25).stem}.json"]
+    for flags in (["--cart-damping", "0.5"], ["--pivot-damping", "0.01"], ["--cart-coulomb", "1"],
+                  ["--force-limit", "10"], ["--force-limit", "10", "--cart-coulomb", "1"]):
+        assert _run(tmp_path, "--duration", "0.25", *flags) == 0
+    assert len(list(tmp_path.glob("*.mcap"))) == len(list(tmp_path.glob("*.json"))) == 6
+
+
+@pytest.mark.parametrize("flag,value,message", [
+    ("--cart-damping", "-1", "must be a number from 0 to 100 N s/m (the cart's time constant is then 14 ms)"),
+    ("--pivot-damping", "2", "must be a number from 0 to 1 N m s/rad (the hinge's time constant is then 26 ms)"),
+    ("--cart-coulomb", "nan", "must be a number from 0 to 100 N (seven times the weight of cart and pendulum)"),
+    ("--force-limit", "0", "must be none or a number from 0.01 to 10000 N"),
+])
+def test_bad_plant_options_exit_with_one_line_stating_the_bounds(flag, value, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        _run(tmp_path, f"{flag}={value}")
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err == f"ipmj run: error: argument {flag}: {message}, got {value!r}\n"
+    assert list(tmp_path.iterdir()) == []

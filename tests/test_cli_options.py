@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from ipmj.cli import build_parser, main
 from ipmj.cli.options import (
-    BUDGET, CONTROL_TICK, DURATION, FPS, JOBS, JSON_PATH, MAX_DURATION, MP4_PATH, PIXELS,
+    BUDGET, CART_COULOMB, CART_DAMPING, CONTROL_TICK, DURATION, FORCE_LIMIT, FPS, PIVOT_DAMPING, JOBS, JSON_PATH, MAX_DURATION, MP4_PATH, PIXELS,
     RUN_BYTES_PER_SECOND, SEED, SEED_COUNT, TABLES, TUNED_GAINS, IntRange, PathWithSuffix,
 )
 from ipmj.cli.reproduce import add_common_options
@@ -28,7 +28,8 @@ from ipmj.scenario import Scenario, run_scenario
 from ipmj.sim import simulate
 
 NUMERIC = {"DURATION": DURATION, "JOBS": JOBS, "BUDGET": BUDGET, "SEED": SEED, "SEED_COUNT": SEED_COUNT,
-           "FPS": FPS, "PIXELS": PIXELS}
+           "FPS": FPS, "PIXELS": PIXELS, "CART_DAMPING": CART_DAMPING, "PIVOT_DAMPING": PIVOT_DAMPING,
+           "CART_COULOMB": CART_COULOMB, "FORCE_LIMIT": FORCE_LIMIT}
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -63,6 +64,9 @@ def test_numeric_options_return_a_value_in_bounds_or_one_line_with_the_bounds(na
             message = str(exc)
             assert "\n" not in message and len(message) < 300
             assert f"from {_bound(opt.minimum)}" in message and f"to {_bound(opt.maximum)}" in message
+            return
+        if opt is FORCE_LIMIT and value == math.inf:  # none: no limit
+            assert text.strip().lower() == "none"
             return
         assert opt.minimum <= value <= opt.maximum
         if isinstance(opt, IntRange):
@@ -111,6 +115,12 @@ def test_bounds_and_their_messages():
                      (FPS, "1001"), (PIXELS, "14"), (PIXELS, "4098"), (PIXELS, "641")):
         with pytest.raises(argparse.ArgumentTypeError):
             opt(bad)
+    assert FORCE_LIMIT("none") == FORCE_LIMIT(" None ") == math.inf and FORCE_LIMIT("10") == 10.0
+    assert CART_DAMPING("0") == PIVOT_DAMPING("0") == CART_COULOMB("0") == 0.0
+    for opt, bad in ((CART_DAMPING, "100.5"), (PIVOT_DAMPING, "-0.001"), (CART_COULOMB, "inf"), (FORCE_LIMIT, "inf"),
+                     (FORCE_LIMIT, "0.001"), (FORCE_LIMIT, "nonE1"), (FORCE_LIMIT, "")):
+        with pytest.raises(argparse.ArgumentTypeError):
+            opt(bad)
     assert TABLES("iv, 10 ,IV") == ("IV", "X")
     for bad in (",", "", " , ", "IV,XX"):
         with pytest.raises(argparse.ArgumentTypeError, match="must name one or more of IV,V,"):
@@ -155,7 +165,9 @@ BAD_CASES = [
     (["tune"], "--budget", BUDGET), (["tune"], "--out", JSON_PATH), (["reproduce"], "--jobs", JOBS),
     (["reproduce"], "--seeds", SEED_COUNT), (["reproduce"], "--tables", TABLES),
     (["video", "x.mcap", "-o", "x.mp4"], "--fps", FPS), (["video", "x.mcap", "-o", "x.mp4"], "--width", PIXELS),
-    (["video", "x.mcap"], "--output", MP4_PATH),
+    (["video", "x.mcap"], "--output", MP4_PATH), (["run"], "--cart-damping", CART_DAMPING),
+    (["run"], "--pivot-damping", PIVOT_DAMPING), (["run"], "--cart-coulomb", CART_COULOMB),
+    (["run"], "--force-limit", FORCE_LIMIT),
 ]
 
 

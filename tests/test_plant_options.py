@@ -207,7 +207,9 @@ def test_closed_loop_with_options_agrees_between_mujoco_and_analytic_plants(conf
                            duration=3.0, initial_state=x0)
     assert mj.status == an.status == "completed"
     assert np.max(np.abs(mj.state - an.state)) < 1e-6
-    assert np.max(np.abs(mj.force_applied)) > params.force_limit  # the command exceeded the limit
+    assert np.max(np.abs(mj.force_commanded)) > params.force_limit  # the command exceeded the limit
+    # ... and the recorded applied force is what the plant applied (both plants record it so).
+    assert np.max(np.abs(mj.force_applied)) == np.max(np.abs(an.force_applied)) == params.force_limit
 
 
 # --- dry friction (MuJoCo only) ---------------------------------------------------------------

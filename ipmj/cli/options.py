@@ -4,7 +4,8 @@ An option type is an argparse ``type=``: it returns the value or raises
 ``argparse.ArgumentTypeError`` with a one-line message that states the allowed range, which
 the parser prints as one line before exiting with status 2. The same option has the same type
 in every sub-command: ``DURATION``, ``JOBS``, ``BUDGET``, ``SEED``, ``SEED_COUNT``, ``FPS``,
-``PIXELS``, ``TABLES``, ``MP4_PATH``, ``JSON_PATH``, ``TUNED_GAINS``. A user error found after
+``PIXELS``, ``TABLES``, ``MP4_PATH``, ``JSON_PATH``, ``TUNED_GAINS`` and the plant options
+``CART_DAMPING``, ``PIVOT_DAMPING``, ``CART_COULOMB``, ``FORCE_LIMIT``. A user error found after
 parsing is a ``CliError``: ``main`` prints it as one line and exits with status 2.
 """
 
@@ -22,11 +23,11 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 __all__ = [
-    "CliError", "OneLineParser", "IntRange", "FloatRange", "TableList", "PathWithSuffix", "TunedGainsFile", "one_line",
+    "CliError", "OneLineParser", "IntRange", "FloatRange", "FloatRangeOrNone", "TableList", "PathWithSuffix", "TunedGainsFile", "one_line",
     "CONTROL_TICK", "MAX_DURATION", "RUN_BYTES_PER_SECOND", "MAX_JOBS", "MAX_BUDGET", "MAX_SEED",
     "MAX_SEED_COUNT", "MAX_FPS", "MAX_PIXELS", "MIN_PIXELS",
     "DURATION", "JOBS", "BUDGET", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
-    "TUNED_GAINS", "output_folder", "writable_file", "use_tuned_gains",
+    "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "FORCE_LIMIT", "output_folder", "writable_file", "use_tuned_gains",
 ]
 
 
@@ -140,6 +141,21 @@ class FloatRange:
 
 
 @dataclasses.dataclass(frozen=True)
+class FloatRangeOrNone(FloatRange):
+    """An option type: ``none`` (returned as ``math.inf``: no limit) or a number from
+    ``minimum`` to ``maximum``."""
+
+    def __call__(self, text: str) -> float:
+        if str(text).strip().lower() == "none":
+            return math.inf
+        return super().__call__(text)
+
+    def describe(self) -> str:
+        return "must be none or a number " + _range(_num(self.minimum), _num(self.maximum), self.unit, self.low,
+                                                     self.high)
+
+
+@dataclasses.dataclass(frozen=True)
 class TableList:
     """An option type: comma-separated paper tables (``IV,X`` or ``4,10``), at least one;
     returns their roman ids in the order given, each once."""
@@ -209,6 +225,13 @@ SEED = IntRange(0, MAX_SEED, "", "", "a signed 64-bit integer")
 SEED_COUNT = IntRange(1, MAX_SEED_COUNT, "", "", "the runs grow in proportion")
 FPS = FloatRange(1.0, MAX_FPS, "frames per second", "", "one frame per control tick")
 PIXELS = IntRange(MIN_PIXELS, MAX_PIXELS, "", "", "4K; even for H.264", even=True, kind="an even number of pixels")
+# The plant options (ipmj.params.CartPoleParams). The damping bounds keep the decay time
+# constants ((M + m) / b for the cart, 1.4 kg; I / c for the hinge, 0.026 kg m^2) at ten
+# physics steps or more, where RK4 at 1 ms still resolves them.
+CART_DAMPING = FloatRange(0.0, 100.0, "N s/m", "", "the cart's time constant is then 14 ms")
+PIVOT_DAMPING = FloatRange(0.0, 1.0, "N m s/rad", "", "the hinge's time constant is then 26 ms")
+CART_COULOMB = FloatRange(0.0, 100.0, "N", "", "seven times the weight of cart and pendulum")
+FORCE_LIMIT = FloatRangeOrNone(0.01, 10_000.0, "N", "", "")
 TABLES = TableList()
 MP4_PATH = PathWithSuffix(".mp4", "an H.264 video")
 JSON_PATH = PathWithSuffix(".json", "a JSON data file")

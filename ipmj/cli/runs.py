@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 from pathlib import Path
 from typing import Any
 
 from ipmj.cli.options import (
-    BUDGET, DURATION, JOBS, JSON_PATH, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
+    BUDGET, CART_COULOMB, CART_DAMPING, DURATION, FORCE_LIMIT, PIVOT_DAMPING, JOBS, JSON_PATH, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
     writable_file,
 )
 from ipmj.files import atomic_path, write_text
@@ -42,7 +43,9 @@ def _run(args: argparse.Namespace) -> int:
     try:
         scenario = Scenario(controller=args.controller, task=args.task, condition=args.condition,
                             configuration=args.configuration, gains=args.gains, seed=args.seed,
-                            duration=args.duration)
+                            duration=args.duration, cart_damping=args.cart_damping,
+                            pivot_damping=args.pivot_damping, cart_coulomb=args.cart_coulomb,
+                            force_limit=args.force_limit)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     out = output_folder(args.out)
@@ -139,6 +142,15 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=SEED, default=0, help=f"0 to {SEED.maximum}")
     p.add_argument("--duration", type=DURATION, default=None,
                    help=f"s, {DURATION.minimum:g} to {DURATION.maximum:g} (default: the task's)")
+    p.add_argument("--cart-damping", type=CART_DAMPING, default=0.0, metavar="B",
+                   help=f"viscous friction of the cart, N s/m, 0 to {CART_DAMPING.maximum:g} (default 0)")
+    p.add_argument("--pivot-damping", type=PIVOT_DAMPING, default=0.0, metavar="C",
+                   help=f"viscous friction of the hinge, N m s/rad, 0 to {PIVOT_DAMPING.maximum:g} (default 0)")
+    p.add_argument("--cart-coulomb", type=CART_COULOMB, default=0.0, metavar="F",
+                   help=f"dry friction of the cart, N, 0 to {CART_COULOMB.maximum:g} (default 0)")
+    p.add_argument("--force-limit", type=FORCE_LIMIT, default=math.inf, metavar="N",
+                   help=f"largest force the motor applies, N, {FORCE_LIMIT.minimum:g} to {FORCE_LIMIT.maximum:g} "
+                        "or none (default none)")
     p.add_argument("--engine", choices=ENGINES, default="native",
                    help="simulation loop (default native)")
     p.add_argument("--out", default="out/runs", help="folder for the JSON and the MCAP log")

@@ -137,12 +137,15 @@ class NativeLoop:
         program: the lowered controller (``ipmj.native.lower.lower``); its arrays are not changed.
         reference, disturbance: (ticks,) the pre-sampled reference and disturbance (N).
         steps_per_tick: physics steps per control tick.
-        angle_limit, track_limit: rad, m; force_limit: N (``inf``: no saturation).
+        angle_limit, track_limit: rad, m; force_limit: N (``inf``: no saturation); the plant's
+            own limit (``plant.params.force_limit``) applies too, so that the recorded applied
+            force is the one MuJoCo's ``ctrlrange`` clamp would apply.
     """
 
     def __init__(self, plant: CartPolePlant, program: Program, reference: np.ndarray, disturbance: np.ndarray,
                  *, steps_per_tick: int, angle_limit: float, track_limit: float, force_limit: float) -> None:
         n = len(reference)
+        force_limit = min(force_limit, plant.params.force_limit)
         self.plant, self.ticks, self.steps = plant, n, int(steps_per_tick)
         d = plant.data
         self._keep = keep = {
