@@ -104,12 +104,16 @@ def _loops():
         "pid_limited": PID(kp=40.0, ki=5.0, kd=2.0, output_index=2, output_limit=3.0),
         "adaptive": AdaptivePID(kp=5.0, ki=1.0, kd=2.0, output_index=2, gamma_p=0.5, gamma_i=0.5, gamma_d=0.5,
                                 gamma_feedback=0.5, feedback_sensitivity="output", normalised=False),
+        # Distinct adaptation gains, so that no two of theta_1..3 move alike (the gain sets give
+        # them equal gammas, which would hide a law that mixes up lambda_2 and lambda_3).
+        "adaptive_distinct": AdaptivePID(kp=5.0, ki=1.0, kd=2.0, output_index=2, gamma_p=0.3, gamma_i=0.9,
+                                         gamma_d=2.0, gamma_feedback=0.5),
         "lqr_velocity": build_controller("lqr", {"family": "lqr", "K": [-40.0, -8.0, -3.0, -6.0]},
                                          task_name="velocity", configuration="hanging"),
     }
 
 
-@pytest.mark.parametrize("name", ["pid_limited", "adaptive", "lqr_velocity", "fuzzy", "hybrid"])
+@pytest.mark.parametrize("name", ["pid_limited", "adaptive", "adaptive_distinct", "lqr_velocity", "fuzzy", "hybrid"])
 def test_a_loop_alone_and_a_force_limit_and_a_slower_period(name):
     if name in ("fuzzy", "hybrid"):
         s = Scenario(controller=name, task="position", configuration="hanging", gains="tuned")

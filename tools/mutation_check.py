@@ -88,6 +88,10 @@ MUTANTS: list[Mutant] = [
     M(NK, "    if abs(theta) > cf[L.CTXF_ANGLE_LIMIT]:", "    if theta > cf[L.CTXF_ANGLE_LIMIT]:",
       "native: angle limit only checked on the positive side"),
     M(NK, "    if steps_done != k * ci[L.CTX_STEPS]:", "    if steps_done < k * ci[L.CTX_STEPS]:",
+      "native: a tick due from its first step on rather than at it",
+      equivalent="k grows only when tick k is evaluated, so steps_done >= k * steps first holds at "
+                 "equality, at the first callback of the tick's first step: the same calls evaluate"),
+    M(NK, "    if steps_done != k * ci[L.CTX_STEPS]:", "    if steps_done > k * ci[L.CTX_STEPS]:",
       "native: a tick evaluated at every callback of its steps, not once"),
     M(NK, "    applied = u + f64_ptr(ci[L.CTX_DISTURBANCE])[k]", "    applied = u",
       "native: disturbance not added to the force"),
