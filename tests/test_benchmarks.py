@@ -3,7 +3,6 @@
 import importlib.util
 import pathlib
 
-import pytest
 
 BENCH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
 

@@ -24,7 +24,6 @@ from ipmj.controllers.lqr import LQRController
 from ipmj.controllers.mrac import AdaptivePID
 from ipmj.controllers.pid import PID, LoopSum
 from ipmj.disturbances import Impulse, InputNoise, StepDisturbance
-from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
 from ipmj.references import TASKS, Step
 from ipmj.run import Run
