@@ -50,6 +50,8 @@ class Run:
         model_xml_source: the MJCF actually simulated (after parametric edits), or the
             parameters to build it from on first access of ``model_xml``; None if none.
         error: the controller's exception, if one ended the run (not serialised).
+        measured: (N, 4) the state the controller saw (``ipmj.sensors``), or None where it
+            saw the true state; ``measured_state`` is either.
     """
 
     time: np.ndarray
@@ -67,11 +69,17 @@ class Run:
     metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
     model_xml_source: str | CartPoleParams | None = None
     error: BaseException | None = None
+    measured: np.ndarray | None = None
 
     ARRAY_FIELDS = (
         "time", "state", "reference", "force_commanded", "force_applied", "disturbance",
-        "internals", "final_state",
+        "internals", "final_state", "measured_state",
     )
+
+    @property
+    def measured_state(self) -> np.ndarray:
+        """(N, 4) what the controller saw: ``measured``, or ``state`` without a sensor model."""
+        return self.state if self.measured is None else self.measured
 
     def __len__(self) -> int:
         return len(self.time)

@@ -26,9 +26,10 @@ from ipmj.gainsets import GAIN_SETS, check_family, resolve_gains
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 from ipmj.plant import CartPolePlant, shared_plant
 from ipmj.references import task as get_task
+from ipmj.sensors import SensorModel, delay_ticks
 from ipmj.sim import ENGINES, Run, simulate
 
-__all__ = ["Scenario", "run_scenario", "replay", "ENGINES", "PLANT_OPTIONS"]
+__all__ = ["Scenario", "run_scenario", "replay", "ENGINES", "PLANT_OPTIONS", "SENSOR_OPTIONS"]
 
 
 
@@ -46,9 +47,14 @@ class Scenario:
         pivot_damping: viscous friction of the hinge, N m s/rad (default 0).
         cart_coulomb: dry friction of the cart on its rail, N (default 0).
         force_limit: largest force the motor applies, N (default ``math.inf``: none).
+        sensor_noise: (4,) standard deviation of the measurement noise per channel
+            ``[theta rad, theta_dot rad/s, x m, x_dot m/s]`` (default zeros; a number: all four).
+        quantization: (4,) measurement resolution per channel, same units (default zeros: none).
+        delay: measurement delay, s, a whole number of control ticks (default 0).
 
-    The plant options are checked as ``CartPoleParams`` checks them; at their defaults a
-    scenario, its key and its stem are what they were before the options existed.
+    The plant options are checked as ``CartPoleParams`` checks them, the sensor options as
+    ``ipmj.sensors`` checks them; at their defaults a scenario, its ``as_dict``, its key and
+    its stem are what they were before the options existed.
     """
 
     controller: str
@@ -62,6 +68,9 @@ class Scenario:
     pivot_damping: float = 0.0
     cart_coulomb: float = 0.0
     force_limit: float = math.inf
+    sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    quantization: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    delay: float = 0.0
 
     def __post_init__(self) -> None:
         check_family(self.controller)
@@ -78,6 +87,15 @@ class Scenario:
         for name, value in dataclasses.asdict(checked).items():
             if name in PLANT_OPTIONS:
                 object.__setattr__(self, name, value + 0.0)  # floats, and -0.0 is 0.0: one scenario
+        model = SensorModel(self.sensor_noise, self.quantization, delay_ticks(self.delay, CONTROL_PERIOD))
+        object.__setattr__(self, "sensor_noise", tuple(v + 0.0 for v in model.noise_std))
+        object.__setattr__(self, "quantization", tuple(v + 0.0 for v in model.quantization))
+        object.__setattr__(self, "delay", float(self.delay) + 0.0)
+
+    @property
+    def sensor_model(self) -> SensorModel:
+        """What the controller sees (``ipmj.sensors``)."""
+        return SensorModel(self.sensor_noise, self.quantization, delay_ticks(self.delay, CONTROL_PERIOD))
 
     @property
     def plant_options(self) -> dict[str, float]:
@@ -85,10 +103,16 @@ class Scenario:
         return {name: getattr(self, name) for name in PLANT_OPTIONS}
 
     def as_dict(self) -> dict[str, Any]:
-        """Every field by name, JSON-safe: an infinite ``force_limit`` is ``None``."""
+        """Every field by name, JSON-safe: an infinite ``force_limit`` is ``None``; the sensor
+        options only where not at their defaults (as lists)."""
         out = dataclasses.asdict(self)
         if math.isinf(self.force_limit):
             out["force_limit"] = None
+        for name, default in SENSOR_OPTIONS.items():  # only where set: older records stay as they were
+            if out[name] == default:
+                del out[name]
+            elif isinstance(default, tuple):
+                out[name] = list(out[name])
         return out
 
     @classmethod
@@ -115,8 +139,11 @@ class Scenario:
         return (self.task, self.condition, self.configuration, self.gains, self.controller, self.seed,
                 self.horizon, *self._changed_options())
 
-    def _changed_options(self) -> tuple[tuple[str, float], ...]:
-        return tuple((name, value) for name, value in self.plant_options.items() if value != PLANT_OPTIONS[name])
+    def _changed_options(self) -> tuple[tuple[str, Any], ...]:
+        plant = [(name, value) for name, value in self.plant_options.items() if value != PLANT_OPTIONS[name]]
+        sensors = [(name, getattr(self, name)) for name, default in SENSOR_OPTIONS.items()
+                   if getattr(self, name) != default]
+        return tuple(plant + sensors)
 
     @property
     def key_text(self) -> str:
@@ -130,19 +157,33 @@ class Scenario:
         ``{task}_{condition}_{configuration}_{gains}_{controller}_s{seed}``, with ``_d{horizon}``
         (s) appended when the horizon is not the task's default, then ``_cd{cart_damping}``,
         ``_pd{pivot_damping}``, ``_cc{cart_coulomb}``, ``_fl{force_limit}`` for the plant options
-        not at their defaults. Distinct keys, distinct stems."""
+        and ``_sn{sensor_noise}``, ``_q{quantization}``, ``_dl{delay}`` for the sensor options
+        not at their defaults (four numbers joined by ``x``, or one where all four are equal).
+        Distinct keys, distinct stems."""
         stem = f"{self.task}_{self.condition}_{self.configuration}_{self.gains}_{self.controller}_s{self.seed}"
         if self.horizon != get_task(self.task).duration:
             stem += f"_d{_number(self.horizon)}"
         for name, value in self._changed_options():
-            stem += f"_{_STEM_TAGS[name]}{_number(value)}"
+            stem += f"_{_STEM_TAGS[name]}{_numbers(value)}"
         return stem
 
 
 #: The plant options a scenario may set, with their defaults (``CartPoleParams``'s).
 PLANT_OPTIONS: dict[str, float] = {"cart_damping": 0.0, "pivot_damping": 0.0, "cart_coulomb": 0.0,
                                    "force_limit": math.inf}
-_STEM_TAGS = {"cart_damping": "cd", "pivot_damping": "pd", "cart_coulomb": "cc", "force_limit": "fl"}
+#: The sensor options (``ipmj.sensors``) with their defaults.
+SENSOR_OPTIONS: dict[str, Any] = {"sensor_noise": (0.0,) * 4, "quantization": (0.0,) * 4, "delay": 0.0}
+#: The control period of every scenario, s (the sensor delay is a whole number of them).
+CONTROL_PERIOD = 0.001
+_STEM_TAGS = {"cart_damping": "cd", "pivot_damping": "pd", "cart_coulomb": "cc", "force_limit": "fl",
+              "sensor_noise": "sn", "quantization": "q", "delay": "dl"}
+
+
+def _numbers(value) -> str:
+    """``_number`` of a float, or of four joined by ``x`` (one where all are equal)."""
+    if not isinstance(value, tuple):
+        return _number(value)
+    return _number(value[0]) if len(set(value)) == 1 else "x".join(_number(v) for v in value)
 
 
 def _number(value: float) -> str:
@@ -209,7 +250,7 @@ def run_scenario(
     return simulate(
         plant, controller, reference=t.reference, duration=scenario.horizon,
         disturbance=cond.disturbance, seed=scenario.seed, angle_limit=t.angle_limit,
-        track_limit=t.track_limit, engine=engine,
+        track_limit=t.track_limit, engine=engine, sensors=scenario.sensor_model,
         metadata={"scenario": scenario.as_dict(), "gains": g, "condition": cond.describe(),
                   "task": t.describe(), "design_params": design_params.as_dict()},
     )

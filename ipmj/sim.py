@@ -48,6 +48,8 @@ from ipmj.disturbances import NoDisturbance
 from ipmj.dynamics import rk4_step, wrap_angle
 from ipmj.params import CartPoleParams, check_configuration
 from ipmj.plant import CartPolePlant
+from ipmj.sensors import SensorModel
+from ipmj.stops import angle_beyond, cart_beyond, nonfinite_force, nonfinite_state
 from ipmj.run import STATE_NAMES, STATE_UNITS, STATUSES, Run, RunError
 
 __all__ = [
@@ -87,25 +89,6 @@ def ticks_per_step(control_period: float, timestep: float) -> int:
             f"control_period {control_period!r} s is not an integer multiple of the timestep {timestep!r} s"
         )
     return n
-
-
-# --- why a run ends at a tick (the same words for both engines) ---------------------------
-
-
-def _nonfinite_state(state: list[float]) -> str:
-    return f"non-finite state {state}"
-
-
-def _angle_beyond(theta: float, limit: float) -> str:
-    return f"pendulum angle {theta:.4g} rad beyond the limit of +-{limit:.4g} rad"
-
-
-def _cart_beyond(x: float, limit: float) -> str:
-    return f"cart at x = {x:.4g} m beyond the track limit of +-{limit:.4g} m"
-
-
-def _nonfinite_force(u: float) -> str:
-    return f"controller returned a non-finite force {u!r}"
 
 
 # --- the tick machinery of the Python engine (and the analytic plant) ---------------------
@@ -149,8 +132,13 @@ class _Recorder:
         angle_limit: float,
         track_limit: float,
         force_limit: float,
+        sensors: SensorModel | None = None,
+        noise: np.ndarray | None = None,
     ) -> None:
         self.controller = controller
+        self.sensors = sensors if sensors is not None and sensors.active else None
+        self.noise = noise
+        self.measured: list[list[float]] = []
         self.times = times
         self.reference = reference
         self.dist = disturbance
@@ -180,20 +168,26 @@ class _Recorder:
         k = self.k
         t = self._t[k]
         self.rows.append((theta, theta_dot, x, x_dot))
+        sensors = self.sensors
+        if sensors is not None:  # what the controller sees; the checks below use the true state
+            self.measured.append(sensors.measure(self.rows, k, self.noise))
         if not math.isfinite(theta + theta_dot + x + x_dot):
-            self.stop = ("diverged", _nonfinite_state([theta, theta_dot, x, x_dot]), t)
+            self.stop = ("diverged", nonfinite_state([theta, theta_dot, x, x_dot]), t)
             return None
         if abs(theta) > self.angle_limit:
-            self.stop = ("fell", _angle_beyond(theta, self.angle_limit), t)
+            self.stop = ("fell", angle_beyond(theta, self.angle_limit), t)
             return None
         if abs(x) > self.track_limit:
-            self.stop = ("fell", _cart_beyond(x, self.track_limit), t)
+            self.stop = ("fell", cart_beyond(x, self.track_limit), t)
             return None
         buf = self.buf
-        buf[0] = theta
-        buf[1] = theta_dot
-        buf[2] = x
-        buf[3] = x_dot
+        if sensors is not None:
+            buf[:] = self.measured[k]
+        else:
+            buf[0] = theta
+            buf[1] = theta_dot
+            buf[2] = x
+            buf[3] = x_dot
         controller = self.controller
         try:
             out = controller(t, buf, self._r[k])
@@ -209,7 +203,7 @@ class _Recorder:
             self.stop = ("error", f"controller returned {out!r} ({type(out).__name__}), not a real number of newtons", t)
             return None
         if not math.isfinite(u):
-            self.stop = ("error", _nonfinite_force(u), t)
+            self.stop = ("error", nonfinite_force(u), t)
             return None
         self.commanded.append(u)
         applied = u + self._d[k]
@@ -235,6 +229,10 @@ class _Recorder:
         state = np.array(self.rows, dtype=float).reshape(n, 4)
         return state, column(self.commanded), column(self.applied), column(self.internals, len(self.names))
 
+    def measured_state(self) -> np.ndarray | None:
+        """(count, 4) what the controller saw, or None if it saw the true state."""
+        return None if self.sensors is None else np.array(self.measured, dtype=float).reshape(self.count, 4)
+
     def finish(self, final_state: np.ndarray, end_time: float, metadata: dict, model_xml) -> Run:
         state, commanded, applied, internals = self.arrays()
         # Ended at a tick: the state there is the final one (the plant may have been
@@ -242,11 +240,11 @@ class _Recorder:
         at_tick = self.stop is not None and self.k < self.count
         return _assemble(self.times, self.reference, self.dist, state, commanded, applied, internals, self.names,
                          self.stop, end_time, state[-1] if at_tick else final_state, metadata, model_xml,
-                         self.error)
+                         self.error, self.measured_state())
 
 
 def _assemble(times, reference, disturbance, state, commanded, applied, internals, names, stop, end_time,
-              final_state, metadata, model_xml, error) -> Run:
+              final_state, metadata, model_xml, error, measured=None) -> Run:
     n = len(state)
     status, reason, t_end = stop if stop else ("completed", "", end_time)
     return Run(
@@ -265,10 +263,12 @@ def _assemble(times, reference, disturbance, state, commanded, applied, internal
         metadata=metadata,
         model_xml_source=model_xml,
         error=error,
+        measured=measured,
     )
 
 
-def _prepare(controller, reference, disturbance, duration, control_period, seed, rng, *, known: bool = False):
+def _prepare(controller, reference, disturbance, duration, control_period, seed, rng, *, known: bool = False,
+             sensors: SensorModel | None = None):
     # A controller with a compiled twin is one of ipmj's own: no need for the (slow) check
     # of the runtime protocol.
     if not known and not isinstance(controller, Controller):
@@ -283,7 +283,8 @@ def _prepare(controller, reference, disturbance, duration, control_period, seed,
     times = np.arange(n) * control_period
     ref = reference.sample(times) if hasattr(reference, "sample") else np.array([reference(t) for t in times], float)
     dist = (disturbance or NoDisturbance()).sample(times, rng)
-    return times, np.asarray(ref, dtype=float), np.asarray(dist, dtype=float)
+    noise = sensors.sample_noise(rng, n) if sensors is not None else None  # after: same disturbance
+    return times, np.asarray(ref, dtype=float), np.asarray(dist, dtype=float), noise
 
 
 def _metadata(controller, reference, disturbance, duration, control_period, seed, params, configuration, extra):
@@ -359,15 +360,16 @@ def _run_python(plant, rec: _Recorder, steps: int) -> None:
                     break
 
 
-def _run_native(plant, controller, times, ref, dist, steps, *, angle_limit, track_limit, force_limit):
-    """The native engine: ``(stop or None, (state, commanded, applied, internals))``."""
+def _run_native(plant, controller, times, ref, dist, steps, *, angle_limit, track_limit, force_limit, sensors,
+                noise):
+    """The native engine: ``(stop or None, (state, commanded, applied, internals), measured)``."""
     from ipmj.native import layout
     from ipmj.native.engine import NativeLoop, compile_note
     from ipmj.native.lower import lower
 
     compile_note()
     loop = NativeLoop(plant, lower(controller), ref, dist, steps_per_tick=steps, angle_limit=angle_limit,
-                      track_limit=track_limit, force_limit=force_limit)
+                      track_limit=track_limit, force_limit=force_limit, sensors=sensors, noise=noise)
     with loop:
         res = loop.run()
     stop = None
@@ -376,14 +378,14 @@ def _run_native(plant, controller, times, ref, dist, steps, *, angle_limit, trac
         theta, theta_dot, x, x_dot = res.state[k].tolist()
         t = float(times[k])
         if res.stop == layout.STOP_NONFINITE_STATE:
-            stop = ("diverged", _nonfinite_state([theta, theta_dot, x, x_dot]), t)
+            stop = ("diverged", nonfinite_state([theta, theta_dot, x, x_dot]), t)
         elif res.stop == layout.STOP_ANGLE:
-            stop = ("fell", _angle_beyond(theta, angle_limit), t)
+            stop = ("fell", angle_beyond(theta, angle_limit), t)
         elif res.stop == layout.STOP_TRACK:
-            stop = ("fell", _cart_beyond(x, track_limit), t)
+            stop = ("fell", cart_beyond(x, track_limit), t)
         else:
-            stop = ("error", _nonfinite_force(res.stop_force), t)
-    return stop, (res.state, res.commanded, res.applied, res.internals)
+            stop = ("error", nonfinite_force(res.stop_force), t)
+    return stop, (res.state, res.commanded, res.applied, res.internals), res.measured
 
 
 def simulate(
@@ -402,6 +404,7 @@ def simulate(
     force_limit: float = math.inf,
     metadata: dict | None = None,
     engine: str = "native",
+    sensors: SensorModel | None = None,
 ) -> Run:
     """Run ``controller`` on the MuJoCo ``plant`` for ``duration`` seconds.
 
@@ -423,6 +426,8 @@ def simulate(
         metadata: extra entries for ``Run.metadata``.
         engine: ``native`` (default; falls back to ``python`` for a controller without a
             compiled twin) or ``python`` (module docstring). Both give the same ``Run``.
+        sensors: what the controller sees (``ipmj.sensors.SensorModel``; default: the true
+            state); ``Run.measured_state`` records it.
     """
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
@@ -430,9 +435,10 @@ def simulate(
     check_limits(angle_limit=angle_limit, track_limit=track_limit, force_limit=force_limit)
     # The recorded force is the force the plant applies: clamped like MuJoCo clamps ctrl.
     force_limit = min(force_limit, plant.params.force_limit)
+    sensors = sensors if sensors is not None and sensors.active else None
     native = engine == "native" and _has_twin(controller)
-    times, ref, dist = _prepare(controller, reference, disturbance, duration, control_period, seed, rng,
-                                known=native)
+    times, ref, dist, noise = _prepare(controller, reference, disturbance, duration, control_period, seed, rng,
+                                       known=native, sensors=sensors)
     native = native and bool(np.all(np.isfinite(ref)))  # the adaptive PID's check stays in Python
     controller.reset()
     plant.reset(initial_state)
@@ -440,31 +446,34 @@ def simulate(
     warnings_before = plant.warning_counts()
     error = None
     if native:
-        stop, arrays = _run_native(plant, controller, times, ref, dist, steps, angle_limit=angle_limit,
-                                   track_limit=track_limit, force_limit=force_limit)
+        stop, arrays, measured = _run_native(plant, controller, times, ref, dist, steps, angle_limit=angle_limit,
+                                             track_limit=track_limit, force_limit=force_limit, sensors=sensors,
+                                             noise=noise)
         at_tick = stop is not None
     else:
         rec = _Recorder(controller, times, ref, dist, angle_limit=angle_limit, track_limit=track_limit,
-                        force_limit=force_limit)
+                        force_limit=force_limit, sensors=sensors, noise=noise)
         _run_python(plant, rec, steps)
-        stop, arrays, error = rec.stop, rec.arrays(), rec.error
+        stop, arrays, error, measured = rec.stop, rec.arrays(), rec.error, rec.measured_state()
         at_tick = stop is not None and rec.k < rec.count
     n = len(times)
     if stop is None:
         # The state after the last tick: check it like any other.
         state = plant.state()
         if not np.all(np.isfinite(state)):
-            stop = ("diverged", _nonfinite_state(state.tolist()), n * control_period)
+            stop = ("diverged", nonfinite_state(state.tolist()), n * control_period)
     warned = {k: v - warnings_before.get(k, 0) for k, v in plant.warning_counts().items()}
     warned = {k: v for k, v in warned.items() if v}
     if warned and stop is None:
         stop = ("diverged", f"MuJoCo warnings {warned}", float(plant.data.time))
     md = _metadata(controller, reference, disturbance, duration, control_period, seed, plant.params,
                    plant.configuration, {"plant": "mujoco", "integrator": plant.integrator,
-                                         "timestep_s": plant.timestep, "mujoco_warnings": warned, **(metadata or {})})
+                                         "timestep_s": plant.timestep, "mujoco_warnings": warned,
+                                         **({"sensors": sensors.describe()} if sensors else {}), **(metadata or {})})
     state = arrays[0]
     final_state = state[-1] if at_tick else plant.state()
-    return _assemble(times, ref, dist, *arrays, names, stop, n * control_period, final_state, md, plant.params, error)
+    return _assemble(times, ref, dist, *arrays, names, stop, n * control_period, final_state, md, plant.params, error,
+                     measured)
 
 
 def simulate_analytic(
@@ -484,6 +493,7 @@ def simulate_analytic(
     track_limit: float = math.inf,
     force_limit: float = math.inf,
     metadata: dict | None = None,
+    sensors: SensorModel | None = None,
 ) -> Run:
     """The protocol of ``simulate`` on the analytic Lagrange model, integrated by RK4 with
     ``timestep`` (s) and the force held over each control tick. Same arguments (the
@@ -493,10 +503,12 @@ def simulate_analytic(
     check_limits(angle_limit=angle_limit, track_limit=track_limit, force_limit=force_limit)
     force_limit = min(force_limit, params.force_limit)
     steps = ticks_per_step(control_period, timestep)
-    times, ref, dist = _prepare(controller, reference, disturbance, duration, control_period, seed, rng)
+    times, ref, dist, noise = _prepare(controller, reference, disturbance, duration, control_period, seed, rng,
+                                       sensors=sensors)
     controller.reset()
+    sensors = sensors if sensors is not None and sensors.active else None
     rec = _Recorder(controller, times, ref, dist, angle_limit=angle_limit, track_limit=track_limit,
-                    force_limit=force_limit)
+                    force_limit=force_limit, sensors=sensors, noise=noise)
     # Integrated unwrapped, like MuJoCo's hinge; the angle is wrapped only when measured.
     state = np.zeros(4) if initial_state is None else np.asarray(initial_state, dtype=float).copy()
     for _k in range(len(times)):
@@ -508,7 +520,8 @@ def simulate_analytic(
     final = state.copy()
     final[0] = wrap_angle(float(final[0]))
     if rec.stop is None and not np.all(np.isfinite(final)):
-        rec.stop = ("diverged", _nonfinite_state(final.tolist()), len(times) * control_period)
+        rec.stop = ("diverged", nonfinite_state(final.tolist()), len(times) * control_period)
     md = _metadata(controller, reference, disturbance, duration, control_period, seed, params,
-                   configuration, {"plant": "analytic", "integrator": "RK4", "timestep_s": timestep, **(metadata or {})})
+                   configuration, {"plant": "analytic", "integrator": "RK4", "timestep_s": timestep,
+                                   **({"sensors": sensors.describe()} if sensors else {}), **(metadata or {})})
     return rec.finish(final, len(times) * control_period, md, None)

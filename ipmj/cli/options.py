@@ -5,7 +5,8 @@ An option type is an argparse ``type=``: it returns the value or raises
 the parser prints as one line before exiting with status 2. The same option has the same type
 in every sub-command: ``DURATION``, ``JOBS``, ``BUDGET``, ``SEED``, ``SEED_COUNT``, ``FPS``,
 ``PIXELS``, ``TABLES``, ``MP4_PATH``, ``JSON_PATH``, ``TUNED_GAINS`` and the plant options
-``CART_DAMPING``, ``PIVOT_DAMPING``, ``CART_COULOMB``, ``FORCE_LIMIT``. A user error found after
+``CART_DAMPING``, ``PIVOT_DAMPING``, ``CART_COULOMB``, ``FORCE_LIMIT`` and the sensor options
+``SENSOR_NOISE``, ``QUANTIZATION``, ``DELAY``. A user error found after
 parsing is a ``CliError``: ``main`` prints it as one line and exits with status 2.
 """
 
@@ -27,7 +28,8 @@ __all__ = [
     "CONTROL_TICK", "MAX_DURATION", "RUN_BYTES_PER_SECOND", "MAX_JOBS", "MAX_BUDGET", "MAX_SEED",
     "MAX_SEED_COUNT", "MAX_FPS", "MAX_PIXELS", "MIN_PIXELS",
     "DURATION", "JOBS", "BUDGET", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
-    "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "FORCE_LIMIT", "output_folder", "writable_file", "use_tuned_gains",
+    "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "FORCE_LIMIT", "ChannelNumbers",
+    "WholeTicks", "SENSOR_NOISE", "QUANTIZATION", "DELAY", "output_folder", "writable_file", "use_tuned_gains",
 ]
 
 
@@ -156,6 +158,46 @@ class FloatRangeOrNone(FloatRange):
 
 
 @dataclasses.dataclass(frozen=True)
+class ChannelNumbers:
+    """An option type: one number for every state channel, or four comma-separated ones
+    (theta, theta_dot, x, x_dot), each from 0 to ``maximum`` in the channel's ``units``."""
+
+    maximum: float
+    units: str = "rad, rad/s, m, m/s"
+
+    def __call__(self, text: str) -> tuple[float, float, float, float]:
+        parts = str(text).split(",")
+        values = []
+        for part in parts:
+            try:
+                values.append(float(part.strip()))
+            except ValueError:
+                values.append(math.nan)
+        if len(values) not in (1, 4) or not all(0 <= v <= self.maximum for v in values):
+            raise argparse.ArgumentTypeError(self.describe() + f", got {_shown(text)}")
+        return tuple(values * 4 if len(values) == 1 else values)  # type: ignore[return-value]
+
+    def describe(self) -> str:
+        return (f"must be one number or four comma-separated numbers (theta, theta_dot, x, x_dot; "
+                f"{self.units}), each from 0 to {_num(self.maximum)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class WholeTicks(FloatRange):
+    """An option type: seconds from ``minimum`` to ``maximum``, a whole number of control ticks."""
+
+    def __call__(self, text: str) -> float:
+        value = super().__call__(text)
+        n = round(value / CONTROL_TICK)
+        if abs(n * CONTROL_TICK - value) > 1e-9 * CONTROL_TICK:
+            raise argparse.ArgumentTypeError(self.describe() + f", got {_shown(text)}")
+        return value
+
+    def describe(self) -> str:
+        return super().describe() + f", a whole number of control ticks of {_num(CONTROL_TICK)} s"
+
+
+@dataclasses.dataclass(frozen=True)
 class TableList:
     """An option type: comma-separated paper tables (``IV,X`` or ``4,10``), at least one;
     returns their roman ids in the order given, each once."""
@@ -232,6 +274,10 @@ CART_DAMPING = FloatRange(0.0, 100.0, "N s/m", "", "the cart's time constant is 
 PIVOT_DAMPING = FloatRange(0.0, 1.0, "N m s/rad", "", "the hinge's time constant is then 26 ms")
 CART_COULOMB = FloatRange(0.0, 100.0, "N", "", "seven times the weight of cart and pendulum")
 FORCE_LIMIT = FloatRangeOrNone(0.01, 10_000.0, "N", "", "")
+# The sensor options (ipmj.sensors): bounds far beyond any encoder's, finite so the text is checked.
+SENSOR_NOISE = ChannelNumbers(1000.0)
+QUANTIZATION = ChannelNumbers(1000.0)
+DELAY = WholeTicks(0.0, 1.0, "s", "", "a second of dead time")
 TABLES = TableList()
 MP4_PATH = PathWithSuffix(".mp4", "an H.264 video")
 JSON_PATH = PathWithSuffix(".json", "a JSON data file")

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj.cli.options import (
-    BUDGET, CART_COULOMB, CART_DAMPING, DURATION, FORCE_LIMIT, PIVOT_DAMPING, JOBS, JSON_PATH, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
+    BUDGET, CART_COULOMB, CART_DAMPING, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, PIVOT_DAMPING, JOBS, JSON_PATH, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
     writable_file,
 )
 from ipmj.files import atomic_path, write_text
@@ -45,7 +45,8 @@ def _run(args: argparse.Namespace) -> int:
                             configuration=args.configuration, gains=args.gains, seed=args.seed,
                             duration=args.duration, cart_damping=args.cart_damping,
                             pivot_damping=args.pivot_damping, cart_coulomb=args.cart_coulomb,
-                            force_limit=args.force_limit)
+                            force_limit=args.force_limit, sensor_noise=args.sensor_noise,
+                            quantization=args.quantization, delay=args.delay)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     out = output_folder(args.out)
@@ -151,6 +152,13 @@ def register(sub: Any) -> None:
     p.add_argument("--force-limit", type=FORCE_LIMIT, default=math.inf, metavar="N",
                    help=f"largest force the motor applies, N, {FORCE_LIMIT.minimum:g} to {FORCE_LIMIT.maximum:g} "
                         "or none (default none)")
+    p.add_argument("--sensor-noise", type=SENSOR_NOISE, default=(0.0,) * 4, metavar="S",
+                   help="standard deviation of the measurement noise: one number or four "
+                        "(theta rad, theta_dot rad/s, x m, x_dot m/s), comma-separated (default 0)")
+    p.add_argument("--quantization", type=QUANTIZATION, default=(0.0,) * 4, metavar="Q",
+                   help="measurement resolution: one number or four, same channels and units (default 0: none)")
+    p.add_argument("--delay", type=DELAY, default=0.0, metavar="T",
+                   help=f"measurement delay, s, 0 to {DELAY.maximum:g}, whole ticks of 1 ms (default 0)")
     p.add_argument("--engine", choices=ENGINES, default="native",
                    help="simulation loop (default native)")
     p.add_argument("--out", default="out/runs", help="folder for the JSON and the MCAP log")

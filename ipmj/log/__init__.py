@@ -67,6 +67,7 @@ from ipmj.log.schemas import (
     TOPIC_INTERNALS,
     TOPIC_STATE,
     TOPIC_STATUS,
+    TOPIC_MEASURED_STATE,
 )
 from ipmj.log.writer import (
     DEFAULT_CHUNK_TICKS,
@@ -96,6 +97,7 @@ __all__ = [
     "TOPIC_CONTROL",
     "TOPIC_INTERNALS",
     "TOPIC_STATUS",
+    "TOPIC_MEASURED_STATE",
     "CONTROL_NAMES",
     "DEFAULT_CHUNK_TICKS",
     "DEFAULT_COMPRESSION_LEVEL",

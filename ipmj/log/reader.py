@@ -24,6 +24,7 @@ from ipmj.log.schemas import (
     STATUS_INCOMPLETE,
     TOPIC_CONTROL,
     TOPIC_INTERNALS,
+    TOPIC_MEASURED_STATE,
     TOPIC_STATE,
     TOPIC_STATUS,
     from_json_number,
@@ -147,7 +148,11 @@ def _build_run(found: Scan, where: str) -> tuple[Run | None, str]:
     state = _decode_floats(found, TOPIC_STATE, 1 + len(STATE_NAMES))
     control = _decode_floats(found, TOPIC_CONTROL, len(CONTROL_NAMES))
     internals = _decode_floats(found, TOPIC_INTERNALS, len(names)) if names else None
-    counts = [len(state), len(control)] + ([len(internals)] if names else [])
+    # A log without the channel (no sensor model, or older than it): the controller saw the state.
+    has_measured = channel_by_topic(found, TOPIC_MEASURED_STATE) is not None
+    measured = _decode_floats(found, TOPIC_MEASURED_STATE, 1 + len(STATE_NAMES)) if has_measured else None
+    counts = [len(state), len(control)] + ([len(internals)] if names else []) \
+        + ([len(measured)] if has_measured else [])
     n = min(counts)
     if not detail:
         try:
@@ -179,6 +184,7 @@ def _build_run(found: Scan, where: str) -> tuple[Run | None, str]:
         end_time=float(state[n - 1, 0]) if n else 0.0,
         final_state=np.full(len(STATE_NAMES), np.nan),  # unknown: never invented
         metadata=metadata,
+        measured=measured[:n, 1:].copy() if has_measured else None,
         **{_MODEL_FIELD: model_xml},
     )
     if not detail:

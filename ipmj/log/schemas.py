@@ -27,6 +27,7 @@ __all__ = [
     "TOPIC_CONTROL",
     "TOPIC_INTERNALS",
     "TOPIC_STATUS",
+    "TOPIC_MEASURED_STATE",
     "CONTROL_NAMES",
     "STATE_FIELDS",
     "FORMAT",
@@ -47,6 +48,9 @@ TOPIC_STATE = "/state"
 TOPIC_CONTROL = "/control"
 TOPIC_INTERNALS = "/controller/internals"
 TOPIC_STATUS = "/status"
+#: What the controller saw (``Run.measured``, ``ipmj.sensors``): the ``State`` message of
+#: ``/state``; written only for a run with a sensor model.
+TOPIC_MEASURED_STATE = "/measured_state"
 #: Fields of ``/control``, in order (units: the reference's, then N).
 CONTROL_NAMES = ("reference", "force_commanded", "force_applied", "disturbance")
 #: Fields of ``/state``, in order: simulated time (s), then the state.

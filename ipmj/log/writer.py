@@ -42,6 +42,7 @@ from ipmj.log.schemas import (
     TOPIC_INTERNALS,
     TOPIC_STATE,
     TOPIC_STATUS,
+    TOPIC_MEASURED_STATE,
     field_names,
     json_number,
     proto_schema,
@@ -162,6 +163,7 @@ class RunLogger:
         expected_samples: int | None = None,
         chunk_ticks: int = DEFAULT_CHUNK_TICKS,
         compression_level: int = DEFAULT_COMPRESSION_LEVEL,
+        measured: bool = False,
     ) -> None:
         if not (isinstance(chunk_ticks, int) and chunk_ticks >= 1):
             raise ValueError(f"chunk_ticks must be a positive integer, got {chunk_ticks!r}")
@@ -169,6 +171,7 @@ class RunLogger:
         run_md, json_keys = _encode_metadata(metadata or {})  # fails before the file exists
         self.path = check_writable(path)
         self.internal_names = names
+        self.measured = bool(measured)
         self.chunk_ticks = chunk_ticks
         self._pending: list[tuple[np.ndarray, ...]] = []
         self._n_pending = 0
@@ -218,6 +221,10 @@ class RunLogger:
             i = self._add_protobuf_schema("ControllerInternals", fields)
             self._channels.append(w.add_channel(TOPIC_INTERNALS, "protobuf", i, {
                 "fields": ",".join(fields), "names": json.dumps(list(self.internal_names))}))
+        if self.measured:
+            self._channels.append(w.add_channel(TOPIC_MEASURED_STATE, "protobuf", s, {
+                "fields": ",".join(STATE_FIELDS), "units": ",".join(("s",) + STATE_UNITS),
+                "measured": "what the controller saw (sensor noise, quantisation, delay)"}))
         st = w.add_schema("ipmj.Status", "jsonschema", STATUS_SCHEMA)
         self._ch_status = w.add_channel(TOPIC_STATUS, "json", st, {})
         w.add_metadata("ipmj.log", {
@@ -260,6 +267,7 @@ class RunLogger:
         force_applied: np.ndarray,
         disturbance: np.ndarray,
         internals: np.ndarray | None = None,
+        measured_state: np.ndarray | None = None,
     ) -> None:
         """Buffer m ticks (m >= 1; scalars for one tick) and write every full chunk.
 
@@ -271,6 +279,7 @@ class RunLogger:
             state: (m, 4) ``[theta, theta_dot, x, x_dot]``.
             reference, force_commanded, force_applied, disturbance: (m,).
             internals: (m, K) in the order of ``internal_names`` (None if K = 0).
+            measured_state: (m, 4) what the controller saw; required with ``measured=True``.
         """
         self._check_open()
         if self._ended:
@@ -287,6 +296,9 @@ class RunLogger:
             inter = np.asarray(internals, dtype=float).reshape(m, k)
         elif internals is not None and np.size(internals):
             raise ValueError("internals given for a controller with no internal signals")
+        if self.measured != (measured_state is not None):
+            raise ValueError("measured_state is required with measured=True and refused without")
+        seen = [np.asarray(measured_state, dtype=float).reshape(m, len(STATE_NAMES))] if self.measured else []
         if t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(t < 0):
             raise ValueError("tick times must be finite and >= 0 s")
         if m and (t[0] <= self._last_time or np.any(np.diff(t) <= 0)):
@@ -294,7 +306,8 @@ class RunLogger:
         if m == 0:
             return
         self._last_time = float(t[-1])
-        values = [np.column_stack([t, st]), np.column_stack(cols)] + ([inter] if k else [])
+        values = [np.column_stack([t, st]), np.column_stack(cols)] + ([inter] if k else []) \
+            + [np.column_stack([t, s]) for s in seen]
         self._pending.append(tuple(values))
         self._n_pending += m
         with self._failing():
@@ -423,11 +436,11 @@ def write(
     """
     with RunLogger(path, internal_names=run.internal_names, metadata=run.metadata,
                    model_xml=run.model_xml, expected_samples=len(run), chunk_ticks=chunk_ticks,
-                   compression_level=compression_level) as logger:
+                   compression_level=compression_level, measured=run.measured is not None) as logger:
         if len(run):
             logger.append(run.time, run.state, run.reference, run.force_commanded,
                           run.force_applied, run.disturbance,
-                          run.internals if run.internal_names else None)
+                          run.internals if run.internal_names else None, measured_state=run.measured)
         logger.end(status=run.status, reason=run.reason, end_time=run.end_time,
                    final_state=run.final_state)
     return logger.path

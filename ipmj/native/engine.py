@@ -33,6 +33,7 @@ from ipmj.native import layout as L
 from ipmj.native.compiling import cache_directory
 from ipmj.native.lower import Program
 from ipmj.plant import CartPolePlant
+from ipmj.sensors import SensorModel
 
 __all__ = ["NativeLoop", "NativeResult", "BATCH_TICKS", "FIRST_BATCH_TICKS", "compile_note"]
 
@@ -117,6 +118,7 @@ class NativeResult:
         stop: ``layout.STOP_*`` (``STOP_NONE`` for a run that went through).
         stop_force: the non-finite force that stopped the run (``STOP_NONFINITE_FORCE``).
         evaluations: ticks at which the controller was evaluated.
+        measured: (count, 4) what the controller saw, or None without a sensor model.
     """
 
     count: int
@@ -127,6 +129,7 @@ class NativeResult:
     stop: int
     stop_force: float
     evaluations: int
+    measured: np.ndarray | None = None
 
 
 class NativeLoop:
@@ -137,13 +140,16 @@ class NativeLoop:
         program: the lowered controller (``ipmj.native.lower.lower``); its arrays are not changed.
         reference, disturbance: (ticks,) the pre-sampled reference and disturbance (N).
         steps_per_tick: physics steps per control tick.
+        sensors, noise: the sensor model (``ipmj.sensors``) and its (ticks, 4) pre-sampled
+            noise (None: none).
         angle_limit, track_limit: rad, m; force_limit: N (``inf``: no saturation); the plant's
             own limit (``plant.params.force_limit``) applies too, so that the recorded applied
             force is the one MuJoCo's ``ctrlrange`` clamp would apply.
     """
 
     def __init__(self, plant: CartPolePlant, program: Program, reference: np.ndarray, disturbance: np.ndarray,
-                 *, steps_per_tick: int, angle_limit: float, track_limit: float, force_limit: float) -> None:
+                 *, steps_per_tick: int, angle_limit: float, track_limit: float, force_limit: float,
+                 sensors: SensorModel | None = None, noise: np.ndarray | None = None) -> None:
         n = len(reference)
         force_limit = min(force_limit, plant.params.force_limit)
         self.plant, self.ticks, self.steps = plant, n, int(steps_per_tick)
@@ -154,7 +160,10 @@ class NativeLoop:
             "state": np.empty((n, 4)), "commanded": np.empty(n), "applied": np.empty(n),
             "internals": np.empty((n, program.width)), "program": program.program,
             "parameters": program.parameters, "memory": program.memory.copy(), "fuzzy": program.fuzzy,
+            "measured": np.empty((n, 4)),
+            "noise": None if noise is None else np.ascontiguousarray(noise, dtype=np.float64).reshape(n, 4),
         }
+        self.sensing = sensors is not None and sensors.active
         self.memory = keep["memory"]
         counter = d.timer.number
         ci = np.zeros(L.CTX_SIZE, dtype=np.int64)
@@ -177,6 +186,11 @@ class NativeLoop:
         ci[L.CTX_FLOATS] = cf.ctypes.data
         ci[L.CTX_SATURATES] = int(np.isfinite(force_limit))
         cf[L.CTXF_OFFSET] = plant.offset
+        if self.sensing:
+            ci[L.CTX_SENSING], ci[L.CTX_DELAY] = 1, sensors.delay_ticks
+            ci[L.CTX_MEASURED] = keep["measured"].ctypes.data
+            ci[L.CTX_NOISE] = 0 if keep["noise"] is None else keep["noise"].ctypes.data
+            cf[L.CTXF_QUANTIZATION:L.CTXF_QUANTIZATION + 4] = sensors.quantization
         cf[L.CTXF_ANGLE_LIMIT], cf[L.CTXF_TRACK_LIMIT], cf[L.CTXF_FORCE_LIMIT] = angle_limit, track_limit, force_limit
         self.ci, self.cf = ci, cf
         self._slot = np.array([ci.ctypes.data], dtype=np.int64)  # for the Python handler
@@ -269,10 +283,10 @@ class NativeLoop:
         ci, keep = self.ci, self._keep
         stop, k = int(ci[L.CTX_STOP]), int(ci[L.CTX_NEXT])
         count = k + 1 if stop != L.STOP_NONE else k
-        arrays = [keep[name] for name in ("state", "commanded", "applied", "internals")]
+        arrays = [keep[name] for name in ("state", "commanded", "applied", "internals", "measured")]
         if count < self.ticks:
             arrays = [a[:count].copy() for a in arrays]
-        state, commanded, applied, internals = arrays
+        state, commanded, applied, internals, measured = arrays
         if stop != L.STOP_NONE:
             # The tick that ended the run has no force (NaN, as the Python engine records it),
             # and no signals unless the controller was evaluated there.
@@ -281,4 +295,4 @@ class NativeLoop:
                 internals[k] = np.nan
         return NativeResult(count=count, state=state, commanded=commanded, applied=applied, internals=internals,
                             stop=stop, stop_force=float(self.cf[L.CTXF_STOP_FORCE]),
-                            evaluations=int(ci[L.CTX_EVALUATIONS]))
+                            evaluations=int(ci[L.CTX_EVALUATIONS]), measured=measured if self.sensing else None)

@@ -11,8 +11,9 @@ MuJoCo the ``void (*)(const mjModel*, mjData*)`` it calls. Every call:
    four calls of an RK4 step and for any extra ``mj_forward``: the controller advances exactly
    once per tick, and ``ctrl`` is held in between (zero-order hold);
 2. otherwise does what ``ipmj.sim``'s Python engine does at a tick (``_Recorder.tick``):
-   records the state, stops the run at a non-finite state, a pendulum past the angle limit or
-   a cart past the track limit, evaluates the compiled law (``evaluate``), records the
+   records the state and what the sensor model measures (``ipmj.sensors``), stops the run at a non-finite state, a pendulum past the angle limit or
+   a cart past the track limit (the true state), evaluates the compiled law (``evaluate``) on
+   the measured state, records the
    internal signals, stops at a non-finite force, adds the pre-sampled disturbance,
    saturates, records the forces and writes the applied force into ``ctrl``.
 """
@@ -125,6 +126,27 @@ def evaluate(prog, par, mem, fz, sig, state, reference):
     return u
 
 
+@njit
+def _measure(ci, cf, k):
+    """Row ``k`` of the measured records, written: ``ipmj.sensors.SensorModel.measure``,
+    operation for operation."""
+    j = k - ci[L.CTX_DELAY]
+    if j < 0:
+        j = 0
+    src = f64_ptr(ci[L.CTX_STATE] + 32 * j)
+    out = f64_ptr(ci[L.CTX_MEASURED] + 32 * k)
+    noise = ci[L.CTX_NOISE]
+    for i in range(4):
+        v = src[i]
+        if noise != 0:
+            v = v + f64_ptr(noise + 32 * k)[i]
+        q = cf[L.CTXF_QUANTIZATION + i]
+        if q > 0.0:
+            v = q * np.floor(v / q + 0.5)
+        out[i] = v
+    return out
+
+
 def _callback(slot, dp):
     address = void_to_i64_ptr(slot)[0]
     if address == 0:
@@ -152,6 +174,9 @@ def _callback(slot, dp):
     row[1] = theta_dot
     row[2] = x
     row[3] = x_dot
+    seen = row
+    if ci[L.CTX_SENSING] != 0:
+        seen = _measure(ci, cf, k)
     if not math.isfinite(theta + theta_dot + x + x_dot):
         ci[L.CTX_STOP] = L.STOP_NONFINITE_STATE
         return
@@ -163,7 +188,7 @@ def _callback(slot, dp):
         return
     sig = f64_ptr(ci[L.CTX_INTERNALS] + 8 * ci[L.CTX_WIDTH] * k)
     u = evaluate(i64_ptr(ci[L.CTX_PROGRAM]), f64_ptr(ci[L.CTX_PARAMETERS]), f64_ptr(ci[L.CTX_MEMORY]),
-                 f64_ptr(ci[L.CTX_FUZZY]), sig, row, f64_ptr(ci[L.CTX_REFERENCE])[k])
+                 f64_ptr(ci[L.CTX_FUZZY]), sig, seen, f64_ptr(ci[L.CTX_REFERENCE])[k])
     ci[L.CTX_EVALUATIONS] += 1
     if not math.isfinite(u):
         cf[L.CTXF_STOP_FORCE] = u
