@@ -49,6 +49,7 @@ class Mutant:
 
 
 M = Mutant
+REC = "ipmj/recorder.py"
 SIM, PLANT, DYN, MET, EVA = "ipmj/sim.py", "ipmj/plant.py", "ipmj/dynamics.py", "ipmj/metrics.py", "ipmj/evaluation.py"
 XML = "models/cartpole.xml"
 PID, LQR, MRAC, FUZ = ("ipmj/controllers/pid.py", "ipmj/controllers/lqr.py", "ipmj/controllers/mrac.py",
@@ -58,12 +59,12 @@ NK, NL = "ipmj/native/kernel.py", "ipmj/native/laws.py"
 
 MUTANTS: list[Mutant] = [
     # --- ipmj/sim.py: the loop (written against the text before the sim.py split) ---------
-    M(SIM, "applied = lim if applied > lim else (-lim if applied < -lim else applied)",
+    M(REC, "applied = lim if applied > lim else (-lim if applied < -lim else applied)",
       "applied = applied", "saturation removed"),
-    M(SIM, "applied = lim if applied > lim else (-lim if applied < -lim else applied)",
+    M(REC, "applied = lim if applied > lim else (-lim if applied < -lim else applied)",
       "applied = lim if u > lim else (-lim if u < -lim else applied)",
       "saturation tests the commanded force, not commanded + disturbance"),
-    M(SIM, "applied = u + self._d[k]", "applied = u", "disturbance not added to the force"),
+    M(REC, "applied = u + self._d[k]", "applied = u", "disturbance not added to the force"),
     M(SIM, "                for _ in range(steps):\n                    step(model, data)",
       "                for _ in range(steps - 1):\n                    step(model, data)",
       "a multi-step tick advances one physics step too few"),
@@ -78,9 +79,9 @@ MUTANTS: list[Mutant] = [
       "analytic plant integrates each physics step over the whole control period"),
     M(SIM, "        force = tick(theta, v[dq], q[ix], v[dx])", "        force = tick(theta, v[dx], q[ix], v[dq])",
       "velocities swapped in the measured state"),
-    M(SIM, "        if abs(x) > self.track_limit:", "        if x > self.track_limit:",
+    M(REC, "        if abs(x) > self.track_limit:", "        if x > self.track_limit:",
       "track limit only checked on the +x side"),
-    M(SIM, "        if abs(theta) > self.angle_limit:", "        if theta > self.angle_limit:",
+    M(REC, "        if abs(theta) > self.angle_limit:", "        if theta > self.angle_limit:",
       "angle limit only checked on the positive side"),
     # --- ipmj/native: the compiled callback and laws (each mutant recompiles the cached kernel) --
     M(NK, "        applied = lim if applied > lim else (-lim if applied < -lim else applied)",
@@ -224,6 +225,8 @@ MUTANTS: list[Mutant] = [
 
 #: Test files per mutated module (missing files, e.g. after a move, are skipped).
 TESTS = {
+    REC: ["tests/test_sim.py", "tests/test_saturation.py", "tests/test_control_period.py",
+          "tests/test_limits_and_angles.py", "tests/test_sim_inputs.py"],
     SIM: ["tests/test_sim.py", "tests/test_saturation.py", "tests/test_control_period.py",
           "tests/test_limits_and_angles.py"],
     DYN: ["tests/test_physics.py", "tests/test_sim.py", "tests/test_limits_and_angles.py",
