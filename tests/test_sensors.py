@@ -198,3 +198,27 @@ def test_log_keeps_true_and_measured_state_apart(tmp_path):
     assert channel_by_topic(scan(read_log_bytes(plain_path), True), log.TOPIC_MEASURED_STATE) is None
     again = log.read(plain_path)
     assert again.measured is None and again.measured_state is again.state and again.equals(plain)
+
+
+def test_cli_run_with_every_plant_and_sensor_option_replays_exactly(tmp_path, capsys):
+    # Issue 12's "replay of a run with every option reports a difference of 0": the plant's
+    # friction, damping and actuator limit and the sensors' noise, resolution and delay at once,
+    # on a run that saturates (the hybrid's tuned balance, a 12 N limit).
+    from ipmj import log
+    from ipmj.cli import main
+
+    flags = ["--cart-damping", "0.3", "--pivot-damping", "0.002", "--cart-coulomb", "0.5", "--force-limit", "12",
+             *SENSOR_FLAGS]
+    assert main(["run", "--controller", "hybrid", "--task", "balance", "--configuration", "upright",
+                 "--condition", "disturbance", "--seed", "3", "--out", str(tmp_path), "--duration", "2",
+                 *flags]) == 0
+    (path,) = tmp_path.glob("*.mcap")
+    assert "_cd0.3_pd0.002_cc0.5_fl12_sn" in path.name
+    run = log.read(path)
+    assert run.status == "completed" and np.max(np.abs(run.force_applied)) <= 12.0
+    assert not np.array_equal(run.measured_state, run.state)  # the controller saw the sensors
+    capsys.readouterr()
+    assert main(["replay", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "largest difference in measured_state: 0\n" in out
+    assert "largest difference from the logged trajectory: 0\n" in out

@@ -103,7 +103,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     same_length = len(rerun) == len(logged)
     n = min(len(rerun), len(logged))
     worst = {}
-    for name in ("state", "force_commanded", "force_applied", "disturbance", "reference"):
+    for name in ("state", "measured_state", "force_commanded", "force_applied", "disturbance", "reference"):
         a, b = getattr(logged, name)[:n], getattr(rerun, name)[:n]
         both_nan = np.isnan(a) & np.isnan(b)
         diff = np.where(both_nan, 0.0, np.abs(a - b))
