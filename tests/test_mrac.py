@@ -322,3 +322,17 @@ def test_default_reference_model_settles_in_about_three_seconds():
     settling = t[outside[-1] + 1]
     assert 2.5 < settling < 3.5 and model.settling_time_estimate() == pytest.approx(2.96, abs=0.01)
     assert y.max() - 1.0 < 0.002  # 0.15 % overshoot
+
+
+@pytest.mark.parametrize("damping,natural_frequency,dt", [(0.9, 1.5, 0.001), (0.2, 7.0, 0.003), (1.5, 0.3, 0.01)])
+def test_zero_order_hold_is_scipy_signals_bit_for_bit(damping, natural_frequency, dt):
+    # ipmj discretises the reference model without importing scipy.signal (its import costs
+    # half a second per worker); it must stay cont2discrete's result to the last bit.
+    from scipy.signal import cont2discrete
+
+    from ipmj.controllers.mrac import ReferenceModel, zero_order_hold
+
+    ss = ReferenceModel(damping=damping, natural_frequency=natural_frequency).state_space()
+    ad, bd, _, _, _ = cont2discrete(ss, dt, method="zoh")
+    ad2, bd2 = zero_order_hold(ss[0], ss[1], dt)
+    assert np.array_equal(ad, ad2) and np.array_equal(bd, bd2)

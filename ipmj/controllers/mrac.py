@@ -81,7 +81,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import cont2discrete
+import scipy.linalg
 
 from ipmj.controllers.base import ControllerBase, check_finite, check_nonnegative, check_output_index, check_positive
 from ipmj.controllers.pid import PID
@@ -94,6 +94,7 @@ __all__ = [
     "DEFAULTS",
     "ReferenceModel",
     "DiscreteReferenceModel",
+    "zero_order_hold",
     "AdaptivePID",
 ]
 
@@ -177,6 +178,25 @@ class ReferenceModel:
         return {"damping": self.damping, "natural_frequency": self.natural_frequency}
 
 
+def zero_order_hold(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: ``expm(dt [[A, B], [0, 0]]) = [[Ad, Bd], [0, I]]``.
+
+    The operations of ``scipy.signal.cont2discrete(..., method="zoh")``, bit for bit (tested),
+    without importing ``scipy.signal`` (half a second in every worker process).
+
+    Args:
+        a: (n, n) continuous state matrix, 1/s. b: (n, m) input matrix. dt: sample time, s.
+    Returns:
+        ``(Ad, Bd)``, shapes (n, n) and (n, m).
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    em_upper = np.hstack((a, b))
+    em_lower = np.hstack((np.zeros((b.shape[1], a.shape[0])), np.zeros((b.shape[1], b.shape[1]))))
+    ms = scipy.linalg.expm(dt * np.vstack((em_upper, em_lower)))[: a.shape[0], :]
+    return ms[:, : a.shape[1]], ms[:, a.shape[1]:]
+
+
 class DiscreteReferenceModel:
     """``x[k+1] = Ad x[k] + Bd r[k]``, ``y_m[k] = x1[k]``: ``G_m`` under a zero-order hold.
 
@@ -189,7 +209,7 @@ class DiscreteReferenceModel:
     def __init__(self, model: ReferenceModel, sample_time: float) -> None:
         self.model = model
         self.sample_time = check_positive("sample_time", sample_time)
-        ad, bd, _, _, _ = cont2discrete(model.state_space(), self.sample_time, method="zoh")
+        ad, bd = zero_order_hold(*model.state_space()[:2], self.sample_time)
         self.Ad, self.Bd = np.asarray(ad, dtype=float), np.asarray(bd, dtype=float)
         (self._a11, self._a12), (self._a21, self._a22) = (tuple(float(v) for v in row) for row in self.Ad)
         self._b1, self._b2 = float(self.Bd[0, 0]), float(self.Bd[1, 0])
