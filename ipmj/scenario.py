@@ -232,8 +232,6 @@ def run_scenario(
             meet damping, dry friction and a force limit as unmodelled plant behaviour).
         engine: ``native`` or ``python`` (``ipmj.sim.simulate``); the same ``Run`` either way.
     """
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
     cond = get_condition(scenario.condition)
     t = get_task(scenario.task)
     if plant is None:
