@@ -17,6 +17,7 @@ from collections.abc import Mapping
 from typing import Any
 
 __all__ = [
+    "ACTUATOR_LIMIT",
     "CartPoleParams",
     "TABLE_I",
     "BOB_INERTIA",
@@ -166,6 +167,12 @@ class CartPoleParams:
 
 #: Table I of the paper: g = 9.8 m/s^2, m = 0.2 kg, M = 1.2 kg, l = 0.36 m.
 TABLE_I = CartPoleParams()
+
+#: The actuator limit of the reproduction and of every tuning search, N: the same hard
+#: saturation (the plant's ``force_limit``) for every family. The paper states none; 20 N is
+#: about 1.5 (M+m) g for Table I, the edge of the fuzzy universes, and over twice what a
+#: well-damped 0.3 m step needs.
+ACTUATOR_LIMIT = 20.0
 
 
 @dataclasses.dataclass(frozen=True)
