@@ -3,10 +3,14 @@
 The one place where gain data (``ipmj.gainsets``) meets the control laws
 (``ipmj.controllers``). Loop families get one loop per channel, joined by
 ``ipmj.controllers.pid.LoopSum`` with the configuration's sign (``loop_sign``); the angle loop
-gets reference 0, the cart loop the task's. LQR gets ``u = -K x + N r`` with equation (11)'s
-``N`` (a position or balance task), or tracks the velocity reference's state (velocity task);
-a K designed from Q and R uses the linearisation of the design parameters, computed once per
-process for each (configuration, parameters, Q, R) and task output.
+gets reference 0, the cart loop the task's (a loop on any output but the task's gets 0: the
+``table2-velocity-loop`` reading's speed loop on the position task). LQR gets
+``u = -K x + N r`` with equation (11)'s ``N`` (a position or balance task), or tracks the
+velocity reference's state (velocity task); a K designed from Q and R uses the linearisation
+of the design parameters, computed once per process for each (configuration, parameters, Q,
+R) and task output. A reading of the paper
+(``ipmj.readings``) that changes a law, not the gains (the MIT rule's normaliser), is applied
+here; one that changes the gains is in the gain set already (``ipmj.gainsets.resolve``).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from ipmj.gainsets import (
     AdaptiveGains, FuzzyGains, GainSet, HybridGains, LoopGains, LQRGains, PIDGains, check_family,
 )
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
+from ipmj.readings import DEFAULT_READING, check_reading, reading as get_reading
 from ipmj.references import OUTPUT_INDEX, task as get_task
 
 __all__ = ["build_controller", "build_loop", "lqr_law", "shared_inference"]
@@ -52,9 +57,11 @@ def lqr_law(configuration: str, params: CartPoleParams, gains: LQRGains,
     return tuple(float(v) for v in k), n
 
 
-def build_loop(family: str, role: str, gains: LoopGains, *, sample_time: float = 0.001):
+def build_loop(family: str, role: str, gains: LoopGains, *, sample_time: float = 0.001,
+               normalised: bool = True):
     """One loop of ``family`` (``pid``, ``mrac``, ``fuzzy``, ``hybrid``) on channel ``role``
-    with the family's record ``gains``; named ``{role}_{family}``."""
+    with the family's record ``gains``; named ``{role}_{family}``. ``normalised``: the
+    adaptive part's MIT rule (``AdaptivePID(normalised=...)``)."""
     index = OUTPUT_INDEX[role]
     name = f"{role}_{family}"
     if family == "pid" and isinstance(gains, PIDGains):
@@ -67,10 +74,12 @@ def build_loop(family: str, role: str, gains: LoopGains, *, sample_time: float =
     if family == "mrac" and isinstance(gains, AdaptiveGains):
         return AdaptivePID(kp=gains.kp, ki=gains.ki, kd=gains.kd, output_index=index,
                            gamma_p=gains.gamma_p, gamma_i=gains.gamma_i, gamma_d=gains.gamma_d,
-                           gamma_feedback=gains.gamma_feedback, sample_time=sample_time, name=name)
+                           gamma_feedback=gains.gamma_feedback, sample_time=sample_time, name=name,
+                           normalised=normalised)
     if family == "hybrid" and isinstance(gains, HybridGains):
         return HybridLoop(build_loop("fuzzy", role, gains.fuzzy, sample_time=sample_time),
-                          build_loop("mrac", role, gains.adaptive, sample_time=sample_time), name=name)
+                          build_loop("mrac", role, gains.adaptive, sample_time=sample_time, normalised=normalised),
+                          name=name)
     raise ValueError(f"no {family!r} loop from {gains!r}; loop families: pid, mrac, fuzzy, hybrid, "
                      "each with its record of ipmj.gainsets")
 
@@ -83,6 +92,7 @@ def build_controller(
     configuration: str,
     params: CartPoleParams = TABLE_I,
     sample_time: float = 0.001,
+    reading: str = DEFAULT_READING,
 ) -> Controller:
     """A controller of ``family`` with ``gains`` for ``task_name`` on ``configuration``.
 
@@ -91,10 +101,14 @@ def build_controller(
         params: the parameters the controller is designed with (LQR's linearisation and
             N): the nominal Table I, also when the plant runs a parameter variation.
         sample_time: controller period, s.
+        reading: a reading of ``ipmj.readings.READINGS`` that applies to ``family`` and
+            ``task_name`` (``ValueError`` otherwise): its law changes (the MIT rule's
+            normaliser); its gain changes are ``gains``' (``ipmj.gainsets.resolve``).
     """
     check_family(family)
     t = get_task(task_name)
     check_configuration(configuration)
+    check_reading(reading, controller=family, task=task_name)
     if isinstance(gains, GainSet):
         if gains.family != family:
             raise ValueError(f"gain set is for {gains.family!r}, not {family!r}")
@@ -107,6 +121,7 @@ def build_controller(
             return LQRController(np.asarray(k), task_output="velocity", sample_time=sample_time)
         return LQRController(np.asarray(k), N=n, sample_time=sample_time)
     sign = loop_sign(configuration)
-    loops = [(build_loop(family, role, g, sample_time=sample_time), sign, role != "angle")
+    normalised = get_reading(reading).normalised_mit_rule
+    loops = [(build_loop(family, role, g, sample_time=sample_time, normalised=normalised), sign, role == t.output)
              for role, g in gain_set.channels.items()]
     return LoopSum(loops, name=family)

@@ -54,6 +54,7 @@ from ipmj import paper
 from ipmj.controllers.base import check_finite, check_nonnegative, check_positive
 from ipmj.controllers.fuzzy import DEFAULTS as FUZZY_DEFAULTS
 from ipmj.params import check_configuration
+from ipmj.readings import DEFAULT_READING, check_reading, reading as get_reading
 from ipmj.references import OUTPUT_INDEX, task as get_task
 
 __all__ = [
@@ -360,26 +361,39 @@ class GainSet:
 # --------------------------------------------------------------------------- resolution
 
 
-def _paper_pid(task_name: str) -> dict[str, PIDGains]:
-    """Tables II and III verbatim: VI.A has one loop on the cart, VI.B an angle and a position loop."""
+def _paper_pid(task_name: str, velocity_loop: bool = False) -> dict[str, PIDGains]:
+    """Tables II and III verbatim: VI.A has one loop on the cart, VI.B an angle and a position
+    loop; with ``velocity_loop`` (the ``table2-velocity-loop`` reading, position task) Table
+    II's Velocity row joins the Position row, on the cart speed."""
     if task_name == "balance":
         return {role: PIDGains(**g) for role, g in paper.PID_TABLE_III.items()}
+    if velocity_loop:
+        return {role: PIDGains(**paper.PID_TABLE_II[role]) for role in ("position", "velocity")}
     return {task_name: PIDGains(**paper.PID_TABLE_II[task_name])}
 
 
-@functools.lru_cache(maxsize=None)
-def paper_gain_set(family: str, task_name: str, configuration: str) -> GainSet:
+def paper_gain_set(family: str, task_name: str, configuration: str, *,
+                   reading: str = DEFAULT_READING) -> GainSet:
     """The ``paper`` gain set: every number the paper gives, verbatim; the rest defaults.
 
     The paper prints loops for VI.A on the cart alone even where the pendulum is upright:
-    they are kept as printed (and fall), never completed silently.
+    they are kept as printed (and fall), never completed silently. ``reading``: a reading of
+    ``ipmj.readings.READINGS`` that applies to ``family`` and ``task_name`` (``ValueError``
+    otherwise); the ``table2-velocity-loop`` one adds the velocity channel. One frozen record
+    per arguments, however they are passed.
     """
+    return _paper_gain_set(family, task_name, configuration, reading)
+
+
+@functools.lru_cache(maxsize=None)
+def _paper_gain_set(family: str, task_name: str, configuration: str, reading: str) -> GainSet:
     check_family(family)
     get_task(task_name)
     check_configuration(configuration)
+    check_reading(reading, controller=family, task=task_name, gains="paper")
     if family == "lqr":
         return GainSet("lqr", lqr=LQRGains(K=paper.K_REPORTED))
-    pid = _paper_pid(task_name)
+    pid = _paper_pid(task_name, get_reading(reading).velocity_loop)
     if family == "pid":
         return GainSet("pid", pid)
     if family == "mrac":
@@ -390,9 +404,10 @@ def paper_gain_set(family: str, task_name: str, configuration: str) -> GainSet:
                               for r, g in pid.items()})
 
 
-def paper_gains(family: str, task_name: str, configuration: str) -> dict[str, Any]:
+def paper_gains(family: str, task_name: str, configuration: str, *,
+                reading: str = DEFAULT_READING) -> dict[str, Any]:
     """``paper_gain_set`` in its JSON form (a fresh copy per call)."""
-    return paper_gain_set(family, task_name, configuration).as_dict()
+    return paper_gain_set(family, task_name, configuration, reading=reading).as_dict()
 
 
 def tuned_gains_path() -> str | None:
@@ -442,11 +457,14 @@ def tuned_gain_sets() -> Mapping[tuple[str, str, str], GainSet]:
     return _parsed(tuned_gains_path())
 
 
-def resolve(family: str, gain_set: str, task_name: str, configuration: str) -> GainSet:
-    """Gain set ``gain_set`` (``paper`` or ``tuned``) of ``family`` for a task and configuration."""
+def resolve(family: str, gain_set: str, task_name: str, configuration: str, *,
+            reading: str = DEFAULT_READING) -> GainSet:
+    """Gain set ``gain_set`` (``paper`` or ``tuned``) of ``family`` for a task and configuration,
+    under ``reading`` (``ipmj.readings``; ``ValueError`` where it does not apply)."""
     check_gain_set(gain_set)
+    check_reading(reading, controller=family, task=task_name, gains=gain_set)
     if gain_set == "paper":
-        return paper_gain_set(family, task_name, configuration)
+        return paper_gain_set(family, task_name, configuration, reading=reading)
     try:
         return tuned_gain_sets()[(family, configuration, task_name)]
     except KeyError:
@@ -461,9 +479,11 @@ class _ScenarioLike(Protocol):
     task: str
     configuration: str
     gains: str
+    reading: str
 
 
 def resolve_gains(scenario: _ScenarioLike) -> dict[str, Any]:
     """The gain set of ``scenario`` (an ``ipmj.scenario.Scenario``) in its JSON form, as run
     metadata records it (a fresh copy per call)."""
-    return resolve(scenario.controller, scenario.gains, scenario.task, scenario.configuration).as_dict()
+    return resolve(scenario.controller, scenario.gains, scenario.task, scenario.configuration,
+                   reading=getattr(scenario, "reading", DEFAULT_READING)).as_dict()

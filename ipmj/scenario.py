@@ -7,7 +7,8 @@ nominal model, as the paper's are; built once per process and scenario, reset by
 with the scenario's plant options (damping, dry friction, force limit:
 ``ipmj.params.CartPoleParams``) applied on top of the condition's parameters, and simulates
 with the task's reference and limits and the condition's disturbance, seeded, on the native
-engine by default. The scenario and the resolved gains go into the run's
+engine by default. The scenario's reading of the paper (``ipmj.readings``) reaches the gains
+and the build. The scenario (its reading included) and the resolved gains go into the run's
 metadata, so a log is enough to re-run it (``replay``).
 """
 
@@ -25,6 +26,7 @@ from ipmj import gainsets
 from ipmj.gainsets import GAIN_SETS, check_family, resolve_gains
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 from ipmj.plant import CartPolePlant, shared_plant
+from ipmj.readings import DEFAULT_READING, check_reading
 from ipmj.references import task as get_task
 from ipmj.sensors import SensorModel, delay_ticks
 from ipmj.sim import ENGINES, Run, simulate
@@ -51,10 +53,12 @@ class Scenario:
             ``[theta rad, theta_dot rad/s, x m, x_dot m/s]`` (default zeros; a number: all four).
         quantization: (4,) measurement resolution per channel, same units (default zeros: none).
         delay: measurement delay, s, a whole number of control ticks (default 0).
+        reading: a reading of the paper, ``ipmj.readings.READINGS`` (default ``as-built``);
+            one that does not apply to the controller, task and gains is a ``ValueError``.
 
     The plant options are checked as ``CartPoleParams`` checks them, the sensor options as
     ``ipmj.sensors`` checks them; at their defaults a scenario, its ``as_dict``, its key and
-    its stem are what they were before the options existed.
+    its stem are what they were before the options existed; so are they at the default reading.
     """
 
     controller: str
@@ -71,6 +75,7 @@ class Scenario:
     sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     quantization: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     delay: float = 0.0
+    reading: str = DEFAULT_READING
 
     def __post_init__(self) -> None:
         check_family(self.controller)
@@ -91,6 +96,7 @@ class Scenario:
         object.__setattr__(self, "sensor_noise", tuple(v + 0.0 for v in model.noise_std))
         object.__setattr__(self, "quantization", tuple(v + 0.0 for v in model.quantization))
         object.__setattr__(self, "delay", float(self.delay) + 0.0)
+        check_reading(self.reading, controller=self.controller, task=self.task, gains=self.gains)
 
     @property
     def sensor_model(self) -> SensorModel:
@@ -104,7 +110,7 @@ class Scenario:
 
     def as_dict(self) -> dict[str, Any]:
         """Every field by name, JSON-safe: an infinite ``force_limit`` is ``None``; the sensor
-        options only where not at their defaults (as lists)."""
+        options and the reading only where not at their defaults (as lists)."""
         out = dataclasses.asdict(self)
         if math.isinf(self.force_limit):
             out["force_limit"] = None
@@ -113,6 +119,8 @@ class Scenario:
                 del out[name]
             elif isinstance(default, tuple):
                 out[name] = list(out[name])
+        if self.reading == DEFAULT_READING:
+            del out["reading"]
         return out
 
     @classmethod
@@ -134,8 +142,9 @@ class Scenario:
     @property
     def key(self) -> tuple:
         """``(task, condition, configuration, gains, controller, seed, horizon)``, followed by
-        ``(name, value)`` for each plant option not at its default: what makes two runs the
-        same run (a ``duration`` of None and the task's horizon are the same run)."""
+        ``(name, value)`` for each plant and sensor option not at its default and for a reading
+        not the default: what makes two runs the same run (a ``duration`` of None and the
+        task's horizon are the same run)."""
         return (self.task, self.condition, self.configuration, self.gains, self.controller, self.seed,
                 self.horizon, *self._changed_options())
 
@@ -143,7 +152,8 @@ class Scenario:
         plant = [(name, value) for name, value in self.plant_options.items() if value != PLANT_OPTIONS[name]]
         sensors = [(name, getattr(self, name)) for name, default in SENSOR_OPTIONS.items()
                    if getattr(self, name) != default]
-        return tuple(plant + sensors)
+        reading = [("reading", self.reading)] if self.reading != DEFAULT_READING else []
+        return tuple(plant + sensors + reading)
 
     @property
     def key_text(self) -> str:
@@ -158,13 +168,13 @@ class Scenario:
         (s) appended when the horizon is not the task's default, then ``_cd{cart_damping}``,
         ``_pd{pivot_damping}``, ``_cc{cart_coulomb}``, ``_fl{force_limit}`` for the plant options
         and ``_sn{sensor_noise}``, ``_q{quantization}``, ``_dl{delay}`` for the sensor options
-        not at their defaults (four numbers joined by ``x``, or one where all four are equal).
-        Distinct keys, distinct stems."""
+        not at their defaults (four numbers joined by ``x``, or one where all four are equal),
+        and ``_{reading}`` for a reading not the default. Distinct keys, distinct stems."""
         stem = f"{self.task}_{self.condition}_{self.configuration}_{self.gains}_{self.controller}_s{self.seed}"
         if self.horizon != get_task(self.task).duration:
             stem += f"_d{_number(self.horizon)}"
         for name, value in self._changed_options():
-            stem += f"_{_STEM_TAGS[name]}{_numbers(value)}"
+            stem += f"_{value}" if name == "reading" else f"_{_STEM_TAGS[name]}{_numbers(value)}"
         return stem
 
 
@@ -202,13 +212,14 @@ def _gains_and_controller(scenario: Scenario, design_params: CartPoleParams):
     cache = getattr(_built, "cache", None)
     if cache is None:
         cache = _built.cache = {}
-    key = (scenario.controller, scenario.task, scenario.configuration, scenario.gains, design_params,
-           gainsets.tuned_gain_sets, gainsets.tuned_gains_path())
+    key = (scenario.controller, scenario.task, scenario.configuration, scenario.gains, scenario.reading,
+           design_params, gainsets.tuned_gain_sets, gainsets.tuned_gains_path())
     entry = cache.get(key)
     if entry is None:
         g = resolve_gains(scenario)
         entry = cache[key] = (g, build_controller(scenario.controller, g, task_name=scenario.task,
-                                                  configuration=scenario.configuration, params=design_params))
+                                                  configuration=scenario.configuration, params=design_params,
+                                                  reading=scenario.reading))
     return copy.deepcopy(entry[0]), entry[1]
 
 
@@ -243,7 +254,8 @@ def run_scenario(
     else:
         g = gains
         controller = build_controller(scenario.controller, g, task_name=scenario.task,
-                                      configuration=scenario.configuration, params=design_params)
+                                      configuration=scenario.configuration, params=design_params,
+                                      reading=scenario.reading)
     plant.set_params(cond.params(TABLE_I.replace(**scenario.plant_options)))
     return simulate(
         plant, controller, reference=t.reference, duration=scenario.horizon,

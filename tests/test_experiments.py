@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from ipmj.experiments import analysis
+from ipmj.experiments import analysis, readings
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
-from ipmj.experiments.tables import CLAIMS, CONFIGURATIONS, CONTROLLERS, GAINS, TABLES, paper_data, table
+from ipmj.experiments.tables import CLAIMS, CONFIGURATIONS, CONTROLLERS, GAINS, QUICK_HORIZON, TABLES, paper_data, table
 from ipmj.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -224,7 +224,10 @@ def test_script_runs_its_table_alone(number, tmp_path):
     assert f"{t.paper['hybrid']['settling_s']:.4f}" in proc.stdout  # the paper's value beside ours
     doc = json.loads((tmp_path / "results.json").read_text())
     assert list(doc["tables"]) == [t.id]
-    assert doc["meta"]["runs"] == len(CONTROLLERS) * len(GAINS) * len(CONFIGURATIONS)
+    # The table's cells, and the runs of the readings of the paper that can change them.
+    extra = len(readings.scenarios([t], seeds=1, duration=QUICK_HORIZON))
+    assert extra == {"position": 3}.get(t.task, 1)  # velocity loop: hybrid, pid; normaliser: hybrid
+    assert doc["meta"]["runs"] == len(CONTROLLERS) * len(GAINS) * len(CONFIGURATIONS) + extra
 
 
 def test_bad_options_exit_with_one_line(tmp_path):
@@ -361,3 +364,22 @@ def test_the_log_options_of_the_command_line():
     assert exc.value.code == 2
     assert with_all_logs("ipmj reproduce --out 'a b' --logs none --quick") == "ipmj reproduce --out 'a b' --quick --logs all"
     assert with_all_logs("python experiments/table_04.py --no-logs") == "python experiments/table_04.py --logs all"
+
+
+def test_the_report_runs_each_reading_and_says_whether_a_verdict_changes(quick):
+    out, doc = quick
+    sec = doc["readings"]
+    assert [r["name"] for r in sec["readings"]] == list(readings.other_readings())
+    runs = {r["key"]: r for r in doc["runs"]}
+    for s in readings.scenarios(list(TABLES.values()), seeds=1, duration=QUICK_HORIZON):
+        assert s.key_text in runs  # every extra run was made
+    by_name = {r["name"]: r for r in sec["readings"]}
+    claim_ids = {c["id"] for c in by_name["table2-velocity-loop"]["claims"]}
+    assert claim_ids == {c.id for c in CLAIMS if set(c.tables) & {"IV", "VI", "VIII"}}
+    assert {c["id"] for c in by_name["mit-unnormalised"]["claims"]} == {c.id for c in CLAIMS}
+    before = {c["id"]: c["verdict"] for c in doc["claims"]["paper_primary"]}
+    for r in sec["readings"]:  # "before" is the report's own verdict with the paper's gains
+        assert all(c["before"] == before[c["id"]] and c["changed"] == (c["before"] != c["after"]) for c in r["claims"])
+    report = (out / "REPORT.md").read_text()
+    assert "## Readings of the paper" in report and "### `table2-velocity-loop`" in report
+    assert report.index("## Readings of the paper") < report.index("## Tables (primary configuration)")

@@ -28,6 +28,7 @@ from ipmj.plant import CartPolePlant
 from ipmj.references import TASKS, Step
 from ipmj.run import Run
 from ipmj.gainsets import resolve_gains
+from ipmj.readings import DEFAULT_READING, READINGS, reading
 from ipmj.scenario import Scenario, run_scenario
 from ipmj.sim import PythonEngineFallback, control_callback, simulate
 
@@ -68,6 +69,22 @@ def test_engines_equal_for_every_task_configuration_condition_and_gain_set(famil
                 assert np.any(nat.disturbance != 0.0)
     # The paper's upright gains fall within the second: statuses, reasons and times compared too.
     assert {"completed", "fell"} <= statuses
+
+
+@pytest.mark.parametrize("name", [n for n in READINGS if n != DEFAULT_READING])
+def test_engines_equal_under_every_reading_of_the_paper(name):
+    # Every family, task, configuration and condition the reading applies to (paper gains).
+    r = reading(name)
+    count = 0
+    for family, task, conf, cond in itertools.product(r.families, r.tasks, CONFIGURATIONS, CONDITIONS):
+        for seed in ((1,) if cond == "disturbance" else (0,)):
+            s = Scenario(controller=family, task=task, condition=cond, configuration=conf, gains="paper", seed=seed,
+                         duration=DURATION, reading=name)
+            py, nat = both(s)
+            assert_same_run(py, nat)
+            assert nat.metadata["scenario"]["reading"] == name
+            count += 1
+    assert count == len(r.families) * len(r.tasks) * len(CONFIGURATIONS) * len(CONDITIONS)
 
 
 def test_a_fallen_paper_run_has_its_reason_and_time():

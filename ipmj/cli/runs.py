@@ -37,6 +37,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from ipmj import log
     from ipmj.evaluation import evaluate, measures_for
+    from ipmj.readings import DEFAULT_READING
     from ipmj.references import task
     from ipmj.scenario import Scenario, run_scenario
 
@@ -46,7 +47,7 @@ def _run(args: argparse.Namespace) -> int:
                             duration=args.duration, cart_damping=args.cart_damping,
                             pivot_damping=args.pivot_damping, cart_coulomb=args.cart_coulomb,
                             force_limit=args.force_limit, sensor_noise=args.sensor_noise,
-                            quantization=args.quantization, delay=args.delay)
+                            quantization=args.quantization, delay=args.delay, reading=args.reading)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     out = output_folder(args.out)
@@ -75,7 +76,8 @@ def _run(args: argparse.Namespace) -> int:
         if not isinstance(cause, OSError):
             raise
         raise OSError(cause.errno, cause.strerror, str(out)) from None
-    print(f"{scenario.controller} ({scenario.gains} gains), task {scenario.task}, {scenario.condition}, "
+    shown_reading = "" if scenario.reading == DEFAULT_READING else f", reading {scenario.reading}"
+    print(f"{scenario.controller} ({scenario.gains} gains{shown_reading}), task {scenario.task}, {scenario.condition}, "
           f"{scenario.configuration}: {run.status}" + (f" at t = {run.end_time:.3f} s: {run.reason}" if run.reason else ""))
     for measure, idx in result["measures"].items():
         if idx is None:
@@ -131,6 +133,7 @@ def register(sub: Any) -> None:
     """Add ``ipmj run`` and ``ipmj tune`` to ``sub`` (what ``add_subparsers`` returned)."""
     from ipmj.conditions import CONDITIONS
     from ipmj.gainsets import FAMILIES, GAIN_SETS
+    from ipmj.readings import DEFAULT_READING, READINGS
     from ipmj.references import TASKS
     from ipmj.scenario import ENGINES
 
@@ -159,6 +162,9 @@ def register(sub: Any) -> None:
                    help="measurement resolution: one number or four, same channels and units (default 0: none)")
     p.add_argument("--delay", type=DELAY, default=0.0, metavar="T",
                    help=f"measurement delay, s, 0 to {DELAY.maximum:g}, whole ticks of 1 ms (default 0)")
+    p.add_argument("--reading", choices=tuple(READINGS), default=DEFAULT_READING,
+                   help=f"a reading of the paper where it is ambiguous (default {DEFAULT_READING}; "
+                        "ipmj.readings and docs/design.md say what each changes)")
     p.add_argument("--engine", choices=ENGINES, default="native",
                    help="simulation loop (default native)")
     p.add_argument("--out", default="out/runs", help="folder for the JSON and the MCAP log")

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj import files
+from ipmj.experiments.readings import render as render_readings
 from ipmj.experiments.tables import (
     GAINS, INDEX_KEYS, SECTION_CONFIGURATION, SUMMARIES, TABLES, TableDef, other_configuration,
 )
@@ -296,6 +297,8 @@ def write_report(out: Path, doc: dict[str, Any]) -> Path:
         "",
     ]
     lines += _claims_section(doc["claims"], primary=True)
+    if doc.get("readings"):  # ipmj.experiments.readings: the verdicts under each reading of the paper
+        lines += ["", *render_readings(doc["readings"]).rstrip("\n").split("\n")]
     lines += ["", "## Tables (primary configuration)", ""]
     for tid, tj in tables.items():
         tdef = TABLES[tid]

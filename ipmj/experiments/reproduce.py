@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj import files
-from ipmj.experiments import analysis, report
+from ipmj.experiments import analysis, readings, report
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tables import (
@@ -187,6 +187,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     video_dir = str(stage / "videos") if videos else None
     job_list = plan(tdefs, seeds=seeds, duration=duration, log_dir=log_dir, video_dir=video_dir,
                     all_logs=logs == "all")
+    job_list += readings.jobs(tdefs, seeds=seeds, duration=duration, log_dir=log_dir, all_logs=logs == "all")
 
     # Response figures: each is drawn as soon as the runs it shows are in, overlapping the
     # runs still to come; the summaries (which need every table) and the errata go last/first.
@@ -255,6 +256,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
 
     claims = {f"{g}_{which}": analysis.judge_claims(table_json, which=which, gains=g)
               for which in ("primary", "other") for g in GAINS}
+    readings_doc = readings.section(readings.judge(tdefs, results, seeds=seeds, duration=duration),
+                                    readings.adaptation_extents(duration, readings.task_configurations(tdefs)))
     made_videos = sorted(r["video"] for r in results.values() if r.get("video"))
     video_errors = sorted({r["video_error"] for r in results.values() if r.get("video_error")})
     for e in video_errors:
@@ -274,6 +277,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         },
         "tables": table_json,
         "claims": claims,
+        "readings": readings_doc,
         "errata": errata,
         "summary_figures": summary_figures,
         "videos": made_videos,
