@@ -7,7 +7,9 @@ value), with one change for finite records: the final value is the mean over the
 settled only if it stays in the band over that whole window. (With the last sample as the
 final value every record "settles" by its end, a growing oscillation included.) The pendulum
 angle, regulated to zero, uses the regulation indices of ``ipmj.metrics`` (band relative to
-the largest excursion), with the same rule. A run that did not complete has no indices: its
+the largest excursion), with the same rule; under a random disturbance its band is the larger
+of that and five times the RMS of the last 20% of the record (``ipmj.settling``), so that the
+noise cannot keep a settled angle out of it. A run that did not complete has no indices: its
 status and reason stand in their place.
 """
 
@@ -15,6 +17,8 @@ from __future__ import annotations
 
 import math
 from typing import Any
+
+import numpy as np
 
 from ipmj import metrics
 from ipmj.references import Task, task as get_task
@@ -74,7 +78,10 @@ def evaluate(run: Run, task: Task, measure: str, *, band: float = 0.02) -> dict[
                                 reference_start=task.reference.start, window=FINAL_WINDOW).as_dict()
         idx["final_value"] = final
     else:
-        idx = metrics.regulation_info(t, y, band=band).as_dict()
+        # Under a random disturbance the angle settles into its own noise: a band the noise
+        # cannot keep it out of (ipmj.settling); a noise-free record keeps the 2% band.
+        noisy = bool(np.any(run.disturbance[np.isfinite(run.disturbance)] != 0.0))
+        idx = metrics.regulation_info(t, y, band=band, noisy=noisy).as_dict()
     settled_at = idx["settling_time"] + (task.reference.start if kind == "step" else t[0])
     if math.isfinite(settled_at) and settled_at > window_start:
         idx["settling_time"] = math.inf  # still moving in the final window: not settled

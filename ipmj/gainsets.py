@@ -19,7 +19,11 @@ configurations, adds the angle loop (Fig. 4), since no loop on the cart alone ca
 pendulum up (``ipmj assess``, erratum 6).
 
 Gain sets (``GAIN_SETS``): ``paper`` is every number the paper gives, verbatim (Tables II and
-III, the reported K), completed by the defaults below; ``tuned`` is read from the data file
+III, the reported K), completed by the defaults below; ``design`` exists only for LQR: the
+paper's design procedure, equations (8)-(11) with its Q and R (``ipmj.paper.LQR_Q_DIAG``,
+``LQR_R``), carried out on the linearisation of the run's configuration (``ipmj.build.lqr_law``
+solves the Riccati equation and computes N from equation (11)); the paper gives only numbers
+for the other families, so they have no ``design`` set; ``tuned`` is read from the data file
 (or the file the environment variable ``IPMJ_TUNED_GAINS`` names: ``ipmj run --tuned-gains``),
 parsed once per process into frozen records (a reproduction resolves gains for each of its
 hundreds of runs). ``ipmj.build.build_controller`` turns a gain set into a controller.
@@ -57,16 +61,18 @@ from ipmj.params import check_configuration
 from ipmj.references import OUTPUT_INDEX, task as get_task
 
 __all__ = [
-    "FAMILIES", "GAIN_SETS", "TUNED_GAINS_FILE", "TUNED_GAINS_ENV", "FUZZY_SCALING", "MRAC_ADAPTATION",
+    "FAMILIES", "GAIN_SETS", "DESIGN_FAMILIES", "TUNED_GAINS_FILE", "TUNED_GAINS_ENV", "FUZZY_SCALING", "MRAC_ADAPTATION",
     "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains", "CHANNEL_RECORDS",
-    "check_family", "check_gain_set", "channels_for", "paper_gain_set", "paper_gains",
+    "check_family", "check_gain_set", "channels_for", "paper_gain_set", "paper_gains", "design_gain_set",
     "tuned_gains", "tuned_gains_path", "parse_tuned_gains", "tuned_gain_sets", "resolve", "resolve_gains",
 ]
 
 #: Controller families, in the order reports list them.
 FAMILIES = ("hybrid", "lqr", "pid", "mrac", "fuzzy")
 #: Gain sets (docs/design.md).
-GAIN_SETS = ("paper", "tuned")
+GAIN_SETS = ("paper", "design", "tuned")
+#: The families that have a ``design`` gain set: only LQR, whose design procedure the paper gives.
+DESIGN_FAMILIES = ("lqr",)
 #: The tuned gain sets, written by ``ipmj tune`` (``ipmj/tuning.py``), shipped in ``ipmj/``.
 TUNED_GAINS_FILE = "tuned_gains.json"
 #: Environment variable naming a tuned-gains file to use instead (``ipmj run --tuned-gains``).
@@ -94,10 +100,15 @@ def check_family(family: str) -> str:
     return family
 
 
-def check_gain_set(gain_set: str) -> str:
-    """``gain_set`` if it is one of ``GAIN_SETS``, else ``ValueError`` listing them."""
+def check_gain_set(gain_set: str, family: str | None = None) -> str:
+    """``gain_set`` if it is one of ``GAIN_SETS`` (and, given ``family``, one that family has),
+    else a one-line ``ValueError`` saying what is allowed."""
     if gain_set not in GAIN_SETS:
         raise ValueError(f"gains must be one of {', '.join(GAIN_SETS)}; got {gain_set!r}")
+    if gain_set == "design" and family is not None and family not in DESIGN_FAMILIES:
+        others = ", ".join(f for f in FAMILIES if f not in DESIGN_FAMILIES)
+        raise ValueError(f"gain set 'design' exists only for {', '.join(DESIGN_FAMILIES)}: the paper gives only "
+                         f"numbers for {others}, no design procedure (use paper or tuned); got controller {family!r}")
     return gain_set
 
 
@@ -390,6 +401,19 @@ def paper_gain_set(family: str, task_name: str, configuration: str) -> GainSet:
                               for r, g in pid.items()})
 
 
+@functools.lru_cache(maxsize=None)
+def design_gain_set(family: str, task_name: str, configuration: str) -> GainSet:
+    """The ``design`` gain set: LQR designed by the paper's procedure, equations (8)-(11) with
+    its ``Q = diag(LQR_Q_DIAG)`` and ``R = LQR_R``, on the linearisation of ``configuration``
+    (the weights are the record; ``ipmj.build.lqr_law`` turns them into K and N). ``ValueError``
+    for any other family (``check_gain_set``)."""
+    check_family(family)
+    check_gain_set("design", family)
+    get_task(task_name)
+    check_configuration(configuration)
+    return GainSet("lqr", lqr=LQRGains(Q_diag=paper.LQR_Q_DIAG, R=paper.LQR_R))
+
+
 def paper_gains(family: str, task_name: str, configuration: str) -> dict[str, Any]:
     """``paper_gain_set`` in its JSON form (a fresh copy per call)."""
     return paper_gain_set(family, task_name, configuration).as_dict()
@@ -443,10 +467,14 @@ def tuned_gain_sets() -> Mapping[tuple[str, str, str], GainSet]:
 
 
 def resolve(family: str, gain_set: str, task_name: str, configuration: str) -> GainSet:
-    """Gain set ``gain_set`` (``paper`` or ``tuned``) of ``family`` for a task and configuration."""
-    check_gain_set(gain_set)
+    """Gain set ``gain_set`` (``paper``, ``design`` or ``tuned``) of ``family`` for a task and
+    configuration; ``ValueError`` for ``design`` of a family other than LQR."""
+    check_family(family)
+    check_gain_set(gain_set, family)
     if gain_set == "paper":
         return paper_gain_set(family, task_name, configuration)
+    if gain_set == "design":
+        return design_gain_set(family, task_name, configuration)
     try:
         return tuned_gain_sets()[(family, configuration, task_name)]
     except KeyError:

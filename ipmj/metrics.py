@@ -14,8 +14,10 @@ functions return ``math.inf`` (see each docstring).
 
 Regulation indices (for a signal that starts at 0, is kicked and must return
 to 0, like the pendulum angle) use the largest excursion as the scale,
-because a band relative to a final value of 0 is meaningless.  These are a
-documented choice of this project, not a standard.
+because a band relative to a final value of 0 is meaningless; under a
+random disturbance the band is widened to one the noise cannot keep the
+signal out of (``ipmj.settling``).  These are a documented choice of this
+project, not a standard.  The input checks live in ``ipmj.samples``.
 
 Invalid input (empty, non-1-D, mismatched lengths, non-finite values,
 non-increasing time, band outside (0, 1), zero step size) raises
@@ -26,10 +28,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Union
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from ipmj.settling import noisy_regulation_settling_time
+from ipmj.samples import (  # the shared checks, under this module's own short names
+    Reference, as_band as _band, as_finite as _scalar, as_pair as _pair, as_reference as _reference,
+    as_signal as _signal, settle_index as _settle_index, start_index as _from, step_ends as _step_ends,
+    trapezoid as _trapz,
+)
 
 __all__ = [
     "RegulationIndices",
@@ -50,123 +58,6 @@ __all__ = [
     "steady_state_error",
     "step_info",
 ]
-
-Reference = Union[float, ArrayLike]
-
-
-# --------------------------------------------------------------------------
-# Validation helpers
-# --------------------------------------------------------------------------
-
-def _signal(x: ArrayLike, name: str) -> np.ndarray:
-    """Return ``x`` as a finite, non-empty 1-D float array or raise ValueError."""
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric array, got {type(x).__name__}") from exc
-    if a.ndim != 1:
-        raise ValueError(f"{name} must be 1-D, got shape {a.shape}")
-    if a.size == 0:
-        raise ValueError(f"{name} must not be empty")
-    bad = np.count_nonzero(~np.isfinite(a))
-    if bad:
-        raise ValueError(f"{name} must contain only finite values, found {bad} non-finite")
-    return a
-
-
-def _time(t: ArrayLike) -> np.ndarray:
-    a = _signal(t, "t")
-    dt = np.diff(a)
-    if np.any(dt <= 0):
-        i = int(np.argmax(dt <= 0))
-        raise ValueError(
-            f"t must be strictly increasing, but t[{i}]={a[i]!r} >= t[{i + 1}]={a[i + 1]!r}"
-        )
-    return a
-
-
-def _pair(t: ArrayLike, y: ArrayLike, name: str = "y") -> tuple[np.ndarray, np.ndarray]:
-    ta = _time(t)
-    ya = _signal(y, name)
-    if ta.size != ya.size:
-        raise ValueError(f"t and {name} must have the same length, got {ta.size} and {ya.size}")
-    return ta, ya
-
-
-def _reference(reference: Reference, n: int) -> np.ndarray:
-    """Broadcast a scalar or (N,) reference to shape (N,)."""
-    try:
-        r = np.asarray(reference, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(
-            f"reference must be a scalar or a numeric array, got {type(reference).__name__}"
-        ) from exc
-    if r.ndim == 0:
-        r = np.full(n, float(r))
-    elif r.shape != (n,):
-        raise ValueError(
-            f"reference must be a scalar or have the same length as t ({n}), got shape {r.shape}"
-        )
-    if not np.all(np.isfinite(r)):
-        raise ValueError("reference must contain only finite values")
-    return r
-
-
-def _band(band: float) -> float:
-    b = float(band)
-    if not (0.0 < b < 1.0):
-        raise ValueError(f"band must be in the open interval (0, 1), got {band!r}")
-    return b
-
-
-def _scalar(x: float, name: str) -> float:
-    v = float(x)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {x!r}")
-    return v
-
-
-def _from(t: np.ndarray, start: float | None, name: str) -> tuple[float, int]:
-    """Time origin and index of the first sample at or after ``start``.
-
-    ``start=None`` means ``t[0]``.  Samples before ``start`` are ignored by
-    the caller; reported times are measured from ``start``.
-    """
-    if start is None:
-        return float(t[0]), 0
-    s = _scalar(start, name)
-    if s > t[-1]:
-        raise ValueError(f"{name} must not be after the last sample t[-1]={t[-1]!r}, got {s!r}")
-    return s, int(np.searchsorted(t, s, side="left"))
-
-
-def _step_ends(
-    y: np.ndarray, final_value: float | None, initial_value: float | None
-) -> tuple[float, float, float]:
-    """Initial value, final value and step size ``final - initial``."""
-    y0 = float(y[0]) if initial_value is None else _scalar(initial_value, "initial_value")
-    yf = float(y[-1]) if final_value is None else _scalar(final_value, "final_value")
-    step = yf - y0
-    if step == 0.0:
-        raise ValueError(
-            f"step size final_value - initial_value is zero ({yf!r} - {y0!r}); "
-            "step indices are undefined, use the regulation_* functions"
-        )
-    return y0, yf, step
-
-
-def _trapz(t: np.ndarray, f: np.ndarray) -> float:
-    # Written out rather than np.trapezoid/np.trapz, whose name differs across numpy versions.
-    if t.size < 2:
-        return 0.0
-    return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t)))
-
-
-def _settle_index(outside: np.ndarray) -> int:
-    """Index of the first sample after the last one outside the band (0 if none)."""
-    idx = np.flatnonzero(outside)
-    return 0 if idx.size == 0 else int(idx[-1]) + 1
-
 
 # --------------------------------------------------------------------------
 # Step-response indices (python-control step_info conventions)
@@ -513,18 +404,22 @@ def regulation_info(
     *,
     band: float = 0.02,
     disturbance_start: float | None = None,
+    noisy: bool = False,
 ) -> RegulationIndices:
     """All regulation indices of ``y`` regulated to 0 (error ``e = -y``).
 
     Samples before ``disturbance_start`` (default ``t[0]``) are dropped;
     times and the ITAE weight are measured from it.  ``peak`` is ``max |y|``
-    and ``peak_time`` its first time.
+    and ``peak_time`` its first time.  ``noisy``: the settling time uses
+    the noise band of ``ipmj.settling`` (a band the noise cannot keep the
+    signal out of) instead of ``band`` alone.
     """
     ta, ya = _pair(t, y)
     t0, k0 = _from(ta, disturbance_start, "disturbance_start")
     ta, ya = ta[k0:], ya[k0:]
+    settle = noisy_regulation_settling_time if noisy else regulation_settling_time
     return RegulationIndices(
-        settling_time=regulation_settling_time(ta, ya, band=band, disturbance_start=t0),
+        settling_time=settle(ta, ya, band=band, disturbance_start=t0),
         overshoot_pct=regulation_overshoot(ta, ya),
         peak=peak(ya),
         peak_time=peak_time(ta, ya, reference_start=t0),

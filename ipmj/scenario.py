@@ -22,7 +22,7 @@ from typing import Any
 from ipmj.build import build_controller
 from ipmj.conditions import condition as get_condition
 from ipmj import gainsets
-from ipmj.gainsets import GAIN_SETS, check_family, resolve_gains
+from ipmj.gainsets import check_family, check_gain_set, resolve_gains
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 from ipmj.plant import CartPolePlant, shared_plant
 from ipmj.references import task as get_task
@@ -40,7 +40,7 @@ class Scenario:
         task: ``position``, ``velocity`` or ``balance``.
         condition: ``nominal``, ``disturbance``, ``mass_variation``, ``mass_length_variation``.
         configuration: ``upright`` or ``hanging``.
-        gains: ``paper`` or ``tuned``.
+        gains: ``paper``, ``design`` (lqr only) or ``tuned``.
         seed: seed of the run's random generator.
         duration: s; None for the task's default horizon.
         cart_damping: viscous friction of the cart on its rail, N s/m (default 0).
@@ -77,8 +77,7 @@ class Scenario:
         get_task(self.task)
         get_condition(self.condition)
         check_configuration(self.configuration)
-        if self.gains not in GAIN_SETS:
-            raise ValueError(f"gains must be one of {', '.join(GAIN_SETS)}; got {self.gains!r}")
+        check_gain_set(self.gains, self.controller)  # design exists only for lqr
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if self.duration is not None and not (isinstance(self.duration, (int, float)) and 0 < self.duration < 1e6):

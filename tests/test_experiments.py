@@ -1,6 +1,6 @@
 """The paper's protocol: ``ipmj reproduce``, the per-table scripts, the report's contents.
 
-One quick reproduction (short horizons, one seed) is shared by the tests of this module.
+One quick reproduction (short horizons, three seeds) is shared by the tests of this module.
 """
 
 from __future__ import annotations
@@ -16,7 +16,9 @@ import pytest
 
 from ipmj.experiments import analysis
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
-from ipmj.experiments.tables import CLAIMS, CONFIGURATIONS, CONTROLLERS, GAINS, TABLES, paper_data, table
+from ipmj.experiments.tables import (
+    BASELINES, CLAIMS, CONFIGURATIONS, CONTROLLERS, GAIN_CONTROLLERS, GAINS, QUICK_SEEDS, TABLES, paper_data, table,
+)
 from ipmj.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,7 +47,7 @@ def test_every_table_has_three_controllers_with_numbers_or_a_status(quick):
         for conf in CONFIGURATIONS:
             for gains in GAINS:
                 cells = tj["results"][conf][gains]["controllers"]
-                assert list(cells) == list(CONTROLLERS)
+                assert list(cells) == list(GAIN_CONTROLLERS[gains])
                 for c, e in cells.items():
                     ts = e["ours"]["settling_time"]
                     if ts is None:
@@ -56,14 +58,15 @@ def test_every_table_has_three_controllers_with_numbers_or_a_status(quick):
                     if e["status"] != "completed":  # a failed run carries no numbers at all
                         assert all(v is None for v in e["ours"].values())
                     if TABLES[tid].noisy:
-                        assert e["seeds"]["k"] == 1
+                        assert e["seeds"]["k"] == QUICK_SEEDS == 3
 
 
 def test_every_claim_has_a_verdict(quick):
     out, doc = quick
     ids = [c.id for c in CLAIMS]
     assert {c["id"] for c in paper_data()["claims"]} == set(ids)
-    for which in ("tuned_primary", "paper_primary", "tuned_other", "paper_other"):
+    assert set(doc["claims"]) == {f"{b}_{w}" for b in BASELINES for w in ("primary", "other")}
+    for which in doc["claims"]:
         got = doc["claims"][which]
         assert [j["id"] for j in got] == ids
         for j in got:
@@ -120,7 +123,8 @@ def test_paper_numbers_equal_the_shared_transcription(quick):
 
 
 def _small_jobs() -> list[Job]:
-    return [Job(Scenario(c, "position", "disturbance", "hanging", "paper", seed, duration=6.0), ("cart position",))
+    # The reproduction's own runs (with its actuator limit), so that they can be looked up in it.
+    return [Job(TABLES["VI"].scenario(c, "hanging", "paper", seed, 6.0), ("cart position",))
             for c in ("hybrid", "pid") for seed in (0, 1)]
 
 
@@ -151,39 +155,73 @@ def test_missing_tuned_gains_is_a_status_not_a_crash(monkeypatch):
     assert e["text"]["settling_time"] == "error: no tuned gains" and e["ours"]["settling_time"] is None
 
 
-def _cell(status: str, ts: float | None = None, os_: float | None = None, end: float = 1.0) -> dict:
-    r = {"status": status, "reason": "no tuned gains ..." if status == "error" else "", "end_time": end,
-         "measures": {"cart position": None if status != "completed" else
-                      {"settling_time": ts, "overshoot_pct": os_, "steady_state_error": 0.0}}}
-    return r
+def test_report_opens_with_its_conclusion(quick):
+    out, doc = quick
+    report = (out / "REPORT.md").read_text()
+    sections = re.findall(r"^## (.+)$", report, flags=re.M)
+    assert sections[0] == "Conclusion" and sections[1] == "Protocol"
+    conclusion = report.split("## Conclusion", 1)[1].split("\n## ", 1)[0]
+    claims = doc["claims"]
+    for baseline, text in (("tuned", "every controller tuned"),
+                           ("design_lqr", "the paper's LQR design on the correct model"),
+                           ("paper", "the paper's printed gains")):
+        judged = claims[f"{baseline}_primary"]
+        n = {v: sum(j["verdict"] == v for j in judged) for v in analysis.VERDICTS}
+        assert text in conclusion
+        for v, k in n.items():
+            assert re.search(rf"\b{k} (holds?|do(es)? not hold|(is|are) inconclusive)\b", conclusion), (baseline, v, k)
+    assert "20 N" in conclusion and "3 paired noise seeds" in conclusion
+    assert all(w not in report for w in ("not comparable",))
 
 
-def _judge(claim_id: str, tid: str, **runs: dict) -> dict:
-    claim = next(c for c in CLAIMS if c.id == claim_id)
-    cells = {c: analysis.cell(TABLES[tid], c, r) for c, r in runs.items()}
-    return analysis.judge_claim(claim, {tid: {"controllers": cells}})
+def test_the_design_lqr_is_beside_the_other_gain_sets(quick):
+    out, doc = quick
+    report = (out / "REPORT.md").read_text()
+    for tid, tj in doc["tables"].items():
+        for conf in CONFIGURATIONS:
+            assert list(tj["results"][conf]["design"]["controllers"]) == ["lqr"]
+        assert any(r.startswith("design,") or ",design,lqr," in r for r in (out / tj["files"]["csv"]).read_text().splitlines())
+    assert report.count("| design | lqr |") == 2 * len(TABLES)
+    for j in doc["claims"]["design_lqr_primary"]:
+        assert j["gains"]["lqr"] == "design" and j["gains"]["hybrid"] == "tuned"
+        for c in j["comparisons"]:
+            if "lqr" in (c["a"], c["b"]):
+                assert "lqr (design)" in report
+    # Every run of the reproduction has the hard actuator limit.
+    assert {r["scenario"]["force_limit"] for r in doc["runs"]} == {20.0}
 
 
-def test_claim_logic():
-    ok = dict(hybrid=_cell("completed", 5.0, 1.0), lqr=_cell("completed", 10.0, 3.0), pid=_cell("completed", 8.0, 9.0))
-    assert _judge("A-nominal-settling", "IV", **ok)["verdict"] == "holds"
-    slow = dict(ok, hybrid=_cell("completed", 9.0, 1.0))
-    assert _judge("A-nominal-settling", "IV", **slow)["verdict"] == "does not hold"
-    fell = dict(ok, hybrid=_cell("fell", end=0.53))
-    j = _judge("A-nominal-settling", "IV", **fell)
-    assert j["verdict"] == "does not hold" and "fell at 0.53 s" in j["why"]
-    others_fell = dict(ok, pid=_cell("fell"), lqr=_cell("completed", None, 3.0))
-    assert _judge("A-nominal-settling", "IV", **others_fell)["verdict"] == "not comparable"
-    assert _judge("A-nominal-overshoot", "IV", **others_fell)["verdict"] == "not comparable"
-    assert _judge("A-mass-variation", "VIII", **dict(ok, lqr=_cell("fell")))["verdict"] == "holds"
-    assert _judge("A-mass-variation", "VIII", **ok)["verdict"] == "does not hold"
-    assert _judge("A-mass-variation", "VIII", **dict(ok, hybrid=_cell("error")))["verdict"] == "not comparable"
+_NUMBER = re.compile(r"^-?\d+(\.\d+)?( \[.*\])?( \(n=\d+\))?$")
 
 
-def test_t_interval():
-    mean, lo, hi = analysis.t_interval([1.0, 2.0, 3.0])
-    assert mean == 2.0 and lo == pytest.approx(2.0 - 4.302652729911275 / 3 ** 0.5) and hi == pytest.approx(4 - lo)
-    assert analysis.t_interval([]) is None
+def test_not_settled_is_never_a_number(quick):
+    out, doc = quick
+    unsettled = 0
+    for tid, tj in doc["tables"].items():
+        rows = (out / tj["files"]["csv"]).read_text().splitlines()
+        header = rows[0].split(",")
+        for conf, by_gains in tj["results"].items():
+            for gains, tr in by_gains.items():
+                for c, e in tr["controllers"].items():
+                    if e["state"] != "not settled":
+                        continue
+                    unsettled += 1
+                    assert all(t == "not settled" for t in e["text"].values())
+                    assert all(v is None for v in e["ours"].values())
+                    row = next(r.split(",") for r in rows[1:] if r.split(",")[1:4] == [conf, gains, c])
+                    for k in ("settling_time", "overshoot_pct", "steady_state_error"):
+                        if f"{k}_ours" in header:
+                            assert row[header.index(f"{k}_ours")] == "not settled"
+                            assert row[header.index(f"{k}_ratio")] == ""
+    assert unsettled > 0  # the quick run has responses that do not settle (the paper's gains, 6 s)
+    # In REPORT.md: the "ours" cells of a not-settled row hold the words, no number.
+    report = (out / "REPORT.md").read_text()
+    for line in report.splitlines():
+        if line.startswith("| ") and "not settled" in line and "| fell of" not in line:
+            cells = [x.strip() for x in line.strip("|").split("|")]
+            idx = [i for i, x in enumerate(cells) if x == "not settled"]
+            for i in idx:  # the ratio beside it is no number either
+                assert cells[i + 1] == "—", line
 
 
 def test_table_lookup_and_shared_runs():
@@ -224,7 +262,8 @@ def test_script_runs_its_table_alone(number, tmp_path):
     assert f"{t.paper['hybrid']['settling_s']:.4f}" in proc.stdout  # the paper's value beside ours
     doc = json.loads((tmp_path / "results.json").read_text())
     assert list(doc["tables"]) == [t.id]
-    assert doc["meta"]["runs"] == len(CONTROLLERS) * len(GAINS) * len(CONFIGURATIONS)
+    assert "| design | lqr |" in proc.stdout
+    assert doc["meta"]["runs"] == sum(len(GAIN_CONTROLLERS[g]) for g in GAINS) * len(CONFIGURATIONS)
 
 
 def test_bad_options_exit_with_one_line(tmp_path):
@@ -259,8 +298,8 @@ def test_an_interrupted_rerun_leaves_the_old_reproduction_as_it_was(quick, tmp_p
     staged = {}
     real = report.write_report
 
-    def interrupted(stage, doc):  # the last step, once every other file is written
-        real(stage, doc)
+    def interrupted(stage, doc, **kwargs):  # the last step, once every other file is written
+        real(stage, doc, **kwargs)
         staged.update(_tree(stage))
         raise KeyboardInterrupt
 

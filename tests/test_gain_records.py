@@ -84,7 +84,9 @@ def test_resolution_is_parsed_once_and_matches_the_file():
         assert resolve_gains(Scenario(f, t, configuration=c, gains="paper")) == gainsets.paper_gains(f, t, c)
         if f != "lqr":
             assert tuple(resolve(f, "tuned", t, c).channels) == channels_for(t, c)
-    with pytest.raises(ValueError, match="gains must be one of paper, tuned; got 'design'"):
+    with pytest.raises(ValueError, match="gains must be one of paper, design, tuned; got 'optimal'"):
+        resolve("pid", "optimal", "position", "upright")
+    with pytest.raises(ValueError, match="^gain set 'design' exists only for lqr"):  # issue 14
         resolve("pid", "design", "position", "upright")
 
 

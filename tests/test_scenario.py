@@ -23,6 +23,8 @@ from ipmj.scenario import PLANT_OPTIONS, Scenario, run_scenario
 def _grid(seeds=(0, 1, 10), durations=(None, 2.5, 6.0, 6.000000000000001, 20.0)):
     for c, t, cond, conf, g, seed, d in itertools.product(FAMILIES, TASKS, CONDITIONS, ("upright", "hanging"),
                                                          GAIN_SETS, seeds, durations):
+        if g == "design" and c != "lqr":  # only LQR has a design gain set
+            continue
         yield Scenario(c, t, cond, conf, g, seed, d)
 
 
@@ -84,7 +86,8 @@ def test_measures_for_each_task():
 def test_table_cells_are_scenarios_of_the_table():
     t = TABLES["XII"]
     s = t.scenario("lqr", "upright", "paper", 2, 6.0)
-    assert s == Scenario("lqr", "balance", "disturbance", "upright", "paper", 2, 6.0)
+    # With the reproduction's hard actuator limit (ipmj.params.ACTUATOR_LIMIT, 20 N).
+    assert s == Scenario("lqr", "balance", "disturbance", "upright", "paper", 2, 6.0, force_limit=20.0)
     assert TABLES["XIII"].scenario("lqr", "upright", "paper", 2, 6.0).key == s.key  # XII/XIII share runs
 
 

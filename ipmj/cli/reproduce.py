@@ -23,16 +23,16 @@ __all__ = ["register", "cmd_reproduce", "table_main", "add_common_options"]
 
 def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
     """Options shared by ``ipmj reproduce`` and the table scripts."""
-    from ipmj.experiments.tables import DEFAULT_SEEDS, LOG_CHOICES, LOG_RULES, QUICK_HORIZON
+    from ipmj.experiments.tables import DEFAULT_SEEDS, LOG_CHOICES, LOG_RULES, QUICK_HORIZON, QUICK_SEEDS
 
     p.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
     p.add_argument("--quick", action="store_true",
-                   help=f"short horizons ({QUICK_HORIZON:g} s) and one noise seed: a smoke test, not the protocol")
+                   help=f"short horizons ({QUICK_HORIZON:g} s) and {QUICK_SEEDS} noise seeds: a smoke test, not the protocol")
     p.add_argument("--jobs", type=JOBS, default=None,
                    help=f"worker processes, 1 to {JOBS.maximum} (default: the CPU count, {os.cpu_count()})")
     p.add_argument("--seeds", type=SEED_COUNT, default=None,
                    help=f"noise seeds K for the disturbance tables, 1 to {SEED_COUNT.maximum} "
-                        f"(default {DEFAULT_SEEDS}; 1 with --quick)")
+                        f"(default {DEFAULT_SEEDS}; {QUICK_SEEDS} with --quick)")
     p.add_argument("--tuned-gains", type=TUNED_GAINS, default=None, metavar="FILE",
                    help="the tuned gain sets from FILE (as ipmj tune writes) instead of ipmj's own")
     p.add_argument("--logs", choices=LOG_CHOICES, default="default",
@@ -58,9 +58,12 @@ def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Run every table (or ``--tables``), write REPORT.md, results.json, tables/, figures/."""
     doc = _run(args, "ipmj reproduce", list(args.tables) if args.tables else None, _argv_of(args))
-    for j in doc["claims"].get("tuned_primary", []):
-        print(f"  {j['id']:<24} tuned: {j['verdict']:<15} paper's gains: "
-              f"{next(p['verdict'] for p in doc['claims']['paper_primary'] if p['id'] == j['id'])}")
+    claims = doc["claims"]
+    for j in claims.get("tuned_primary", []):
+        def verdict(baseline: str) -> str:
+            return next((v["verdict"] for v in claims.get(f"{baseline}_primary", []) if v["id"] == j["id"]), "—")
+        print(f"  {j['id']:<24} tuned: {j['verdict']:<14} LQR design: {verdict('design_lqr'):<14} "
+              f"paper's gains: {verdict('paper')}")
     print(f"{doc['meta']['runs']} runs in {doc['meta']['wall_s']:.1f} s -> {os.path.join(args.out, 'REPORT.md')}")
     return 0
 
@@ -68,8 +71,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def register(sub: Any) -> None:
     """Add ``ipmj reproduce`` to ``sub`` (what ``add_subparsers`` returned)."""
     p = sub.add_parser("reproduce", help="run every paper table and write the reproduction report",
-                       description="Run Tables IV-XV (hybrid, LQR, PID; paper and tuned gains; both "
-                                   "configurations) in parallel and write REPORT.md, results.json, "
+                       description="Run Tables IV-XV (hybrid, LQR, PID; paper and tuned gains, and the "
+                                   "design LQR; both configurations) in parallel and write REPORT.md, results.json, "
                                    "tables/, figures/ and logs/ into --out, replacing those of an "
                                    "earlier reproduction there once all is done.")
     add_common_options(p, "reproduction")
@@ -115,7 +118,7 @@ def table_main(table_id: str, argv: Sequence[str] | None = None) -> int:
             from ipmj.experiments.report import console_table
 
             p = OneLineParser(prog=prog, description=f"Table {tdef.id} of the paper: {tdef.title} "
-                              f"({tdef.section}); runs hybrid, LQR and PID with both gain sets on both "
+                              f"({tdef.section}); runs hybrid, LQR and PID with the tuned and paper gain sets (and the design LQR) on both "
                               "configurations and prints the paper's values beside ours.")
             add_common_options(p, f"reproduction/table_{tdef.number:02d}")
             args = state["args"] = p.parse_args(argv)

@@ -81,8 +81,10 @@ def _run(args: argparse.Namespace) -> int:
         if idx is None:
             continue
         ts = idx["settling_time"]
-        print(f"  {measure}: settling time {'not settled' if ts is None else f'{ts:.3f} s'}, "
-              f"overshoot {idx['overshoot_pct']:.3f} %"
+        if ts is None:  # the indices of a response that never settled are no numbers to print
+            print(f"  {measure}: not settled (settling time, overshoot and steady-state error undefined)")
+            continue
+        print(f"  {measure}: settling time {ts:.3f} s, overshoot {idx['overshoot_pct']:.3f} %"
               + (f", steady-state error {idx['steady_state_error']:.4g}" if "steady_state_error" in idx else ""))
     print(f"  indices: {json_path}\n  log: {log_path}")
     return 0 if run.status in ("completed", "fell") else 1

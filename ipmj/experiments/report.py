@@ -1,7 +1,14 @@
 """Write the reproduction: REPORT.md, results.json, per-table CSV/JSON, console tables.
 
 Everything here formats results that ``ipmj.experiments.analysis`` computed; nothing is
-simulated or judged here. Every file is written whole (``ipmj.files``).
+simulated or judged here (the verdicts' words: ``ipmj.experiments.verdict_text``). Every file
+is written whole (``ipmj.files``). An index of a response that did not settle is written
+``not settled`` in every table, CSV and console text, never as a number.
+
+REPORT.md opens with its conclusion. Sections that other parts of ipmj add (the tuning's
+convergence figure, the readings of the paper) are functions ``(doc, out) -> lines``
+passed to ``write_report(..., sections=...)``: each returns its markdown lines (its own
+``##`` heading first) or None to leave nothing, and is placed after the claims.
 """
 
 from __future__ import annotations
@@ -10,15 +17,23 @@ import csv
 import io
 import math
 import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from ipmj import files
+from ipmj.experiments.analysis import NOT_SETTLED
 from ipmj.experiments.tables import (
     GAINS, INDEX_KEYS, SECTION_CONFIGURATION, SUMMARIES, TABLES, TableDef, other_configuration,
 )
+from ipmj.experiments.verdict_text import claims_section, conclusion
+from ipmj.experiments.verdicts import RESOLUTION
 
-__all__ = ["markdown_table", "console_table", "csv_rows", "write_json", "write_table_files", "write_report", "clean"]
+__all__ = ["markdown_table", "console_table", "csv_rows", "write_json", "write_table_files", "write_report", "clean",
+           "ReportSection"]
+
+#: A section of REPORT.md that another part of ipmj adds: ``(doc, out) -> markdown lines | None``.
+ReportSection = Callable[[dict[str, Any], Path], "list[str] | None"]
 
 _SHORT = {"settling_time": "Ts (s)", "overshoot_pct": "OS (%)", "steady_state_error": "SSE"}
 
@@ -87,9 +102,9 @@ def markdown_table(tdef: TableDef, by_gains: dict[str, dict[str, Any]]) -> str:
         k_seeds = any_entry["seeds"]["k"]
         plural = "s" if k_seeds != 1 else ""
         head += [f"{_SHORT[k]}{' (' + tdef.unit + ')' if k == 'steady_state_error' else ''} over {k_seeds} "
-                 f"seed{plural}: mean [95% t-interval]" for k in idx] + [f"fell of {k_seeds}"]
+                 f"seed{plural}: mean [95% t-interval] of the settled" for k in idx] + [f"fell of {k_seeds}"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for gains in GAINS:
+    for gains in GAINS:  # the design LQR is a row of its own, beside the tuned and the paper's
         if gains not in by_gains:
             continue
         for c, e in by_gains[gains]["controllers"].items():
@@ -98,7 +113,8 @@ def markdown_table(tdef: TableDef, by_gains: dict[str, dict[str, Any]]) -> str:
                 pk = {v: kk for kk, v in INDEX_KEYS.items()}[k]
                 # A run that did not complete says so once, in its settling-time cell.
                 ours = e["text"][k] if (e["status"] == "completed" or k == "settling_time") else "—"
-                row += [_num(e["paper"].get(pk)), ours, _ratio(e["ratio"][k])]
+                ratio = _ratio(e["ratio"][k]) if e["settled"] else "—"
+                row += [_num(e["paper"].get(pk)), ours, ratio]
             if noisy:
                 s = e["seeds"]
                 row += [_stat(s["indices"][k]) for k in idx]
@@ -136,8 +152,9 @@ def csv_rows(tdef: TableDef, table_json: dict[str, Any]) -> list[dict[str, Any]]
                     if pk not in tdef.paper_indices:
                         continue
                     row[f"{k}_paper"] = e["paper"].get(pk)
-                    row[f"{k}_ours"] = e["ours"][k]
-                    row[f"{k}_ratio"] = e["ratio"][k]
+                    # A response that did not settle has no index: the words, never a number.
+                    row[f"{k}_ours"] = NOT_SETTLED if e["state"] == NOT_SETTLED else e["ours"][k]
+                    row[f"{k}_ratio"] = e["ratio"][k] if e["settled"] else None
                 if "seeds" in e:
                     s = e["seeds"]
                     row.update(seeds=s["k"], fell=s["fell"], not_settled=s["not_settled"], errors=s["errors"])
@@ -167,55 +184,6 @@ def write_table_files(out: Path, tdef: TableDef, table_json: dict[str, Any]) -> 
 
 
 # --- REPORT.md --------------------------------------------------------------------------------
-
-
-def _pct(x: float | None) -> str:
-    return "—" if x is None or not math.isfinite(x) else f"{100 * x:.1f}%"
-
-
-def _claim_numbers(j: dict[str, Any]) -> str:
-    if not j["comparisons"]:
-        return j["why"]
-    parts = []
-    for c in j["comparisons"]:
-        name = f"{c['table']} {'Ts' if c['index'] == 'settling_time' else 'OS'} {c['a']}/{c['b']}"
-        tables_pct = _pct(c.get("paper_ratio_tables"))
-        paper = (f"paper {c['paper_pct_text']:g}% (its tables: {tables_pct})" if c["paper_pct_text"] is not None
-                 else f"paper's tables {tables_pct}")
-        r = c["ratio"]
-        if r is not None and math.isfinite(r):
-            ours = _pct(r)
-        elif r is not None and math.isinf(r):
-            ours = f"∞ ({c['why'].split(': ', 1)[-1]})"
-        else:  # no ratio: say why (a run fell, did not settle, could not be made)
-            ours = f"— ({c['why'].split(': ', 1)[-1]})"
-        parts.append(f"{name}: {paper}, ours {ours}")
-    return "; ".join(parts)
-
-
-def _claims_section(claims: dict[str, list[dict[str, Any]]], primary: bool) -> list[str]:
-    key_t, key_p = ("tuned_primary", "paper_primary") if primary else ("tuned_other", "paper_other")
-    if not claims.get(key_t):
-        return ["(no claim of the paper rests on these tables alone)"]
-    lines = [
-        "| claim | table | paper says | verdict (tuned gains) | verdict (paper's gains) |",
-        "|---|---|---|---|---|",
-    ]
-    by_id_p = {j["id"]: j for j in claims[key_p]}
-    for j in claims[key_t]:
-        p = by_id_p[j["id"]]
-        lines.append(f"| {j['id']} | {', '.join(j['tables'])} ({j['configuration']}) | {j['text']} | "
-                     f"**{j['verdict']}** | **{p['verdict']}** |")
-    lines.append("")
-    for j in claims[key_t]:
-        p = by_id_p[j["id"]]
-        lines.append(f"- **{j['id']}** — {j['text']}")
-        for label, v in (("tuned gains", j), ("paper's gains", p)):
-            numbers = _claim_numbers(v)
-            # The numbers already say why a comparison is missing; name what refutes a claim.
-            why = f" Why: {v['why']}." if v["verdict"] == "does not hold" and v["why"] != numbers else ""
-            lines.append(f"  - {label}: **{v['verdict']}**. {numbers}.{why}")
-    return lines
 
 
 def _fmt_ev(ev: list[list[float]]) -> str:
@@ -257,20 +225,30 @@ def _rel(path: str | None, out: Path) -> str | None:
     return None if path is None else os.path.relpath(path, out)
 
 
-def write_report(out: Path, doc: dict[str, Any]) -> Path:
-    """REPORT.md in ``out`` from the results document ``doc`` (what results.json holds)."""
+def write_report(out: Path, doc: dict[str, Any], *, sections: Sequence[ReportSection] = ()) -> Path:
+    """REPORT.md in ``out`` from the results document ``doc`` (what results.json holds),
+    written whole. It opens with ``## Conclusion``; ``sections`` (module docstring) come
+    after the claims, in order."""
     meta = doc["meta"]
     tables = doc["tables"]
+    k = meta["seeds"]
+    limit = meta.get("force_limit")
+    limit_text = f"{limit:g} N" if limit is not None else "none"
+    quick = f" (quick: {meta['horizons'].get('position', 0):g} s horizons, {k} seeds — a smoke test, not the paper protocol)"
     lines: list[str] = [
         '# Reproduction of "Hybrid Fuzzy Control of Nonlinear Inverted Pendulum System" on MuJoCo',
         "",
-        f"Made by `{meta['command']}`{' (quick: short horizons, one seed — not the paper protocol)' if meta['quick'] else ''}: "
-        f"{meta['runs']} distinct runs on {meta['jobs']} processes in {meta['wall_s']:.1f} s. "
-        f"Horizons: {', '.join(f'{k} {v:g} s' for k, v in meta['horizons'].items())}; "
-        f"noise seeds 0..{meta['seeds'] - 1} (K = {meta['seeds']}) for the disturbance tables. "
-        f"All numbers: [results.json](results.json); per table: [tables/](tables/).",
+    ]
+    lines += conclusion(doc)
+    lines += [
         "",
         "## Protocol",
+        "",
+        f"Made by `{meta['command']}`{quick if meta['quick'] else ''}: "
+        f"{meta['runs']} distinct runs on {meta['jobs']} processes in {meta['wall_s']:.1f} s. "
+        f"Horizons: {', '.join(f'{k_} {v:g} s' for k_, v in meta['horizons'].items())}; "
+        f"noise seeds 0..{k - 1} (K = {k}) for the disturbance tables; the plant's actuator limit "
+        f"{limit_text} in every run. All numbers: [results.json](results.json); per table: [tables/](tables/).",
         "",
         "- **Configurations** (docs/design.md). The same MJCF runs with the pendulum `upright` or `hanging`; each "
         "section is judged where its protocol makes physical sense, and the other configuration is reported "
@@ -279,23 +257,46 @@ def write_report(out: Path, doc: dict[str, Any]) -> Path:
     for section, (conf, why) in SECTION_CONFIGURATION.items():
         lines.append(f"  - Section {section} runs on **{conf}**: {why}")
     lines += [
-        "- **Gain sets.** `paper`: the paper's numbers verbatim (Tables II-III, its K); `tuned`: the testbed's "
-        f"own tuning, the same cost and budget for every controller (`ipmj/tuned_gains.json`: {meta['tuned_gains']}). "
-        "Claims are judged with the tuned gains on the primary configuration (the fair comparison); the "
-        "verdict with the paper's gains is given beside it.",
+        "- **Gain sets.** `paper`: the paper's numbers verbatim (Tables II-III, its printed K); `design`: the "
+        "paper's LQR design procedure carried out on the correct model, equations (8)-(11) with its "
+        "Q = diag(1, 9, 230, 180) and R = 1.5 on the linearisation of the run's configuration, N from "
+        "equation (11) (only LQR has one: the paper gives only numbers for the others); `tuned`: the "
+        f"testbed's own tuning, the same cost and budget for every controller (`ipmj/tuned_gains.json`: "
+        f"{meta['tuned_gains']}). Every run has the actuator limit {limit_text}, the limit the tuning works under.",
+        "- **Baselines.** Each claim is judged three times: every controller tuned (the fair comparison); the "
+        "tuned hybrid and PID against the `design` LQR (the paper's own procedure, done right); and every "
+        "controller with the paper's printed gains. The tables show the `design` LQR as a row of its own.",
         "- **Indices** (`ipmj.evaluation`): settling time in a 2% band (steps: of the step, around the final "
         "value, the mean of the last 5% of the record; the pendulum angle, regulated to 0: of its largest "
-        "excursion), a response counting as settled only if it stays in its band over that last 5%; percent "
-        "overshoot; steady-state error (reference − output, mean of the last 5% of the record). A run that "
-        "fell shows `fell at t s`, one that never settled `not settled`, one that could not be made `error: ...`.",
+        "excursion; under input noise the angle's band is the larger of that and 5 times the RMS of the last "
+        "20% of the record, so that the noise cannot keep a settled angle out of it, `ipmj.settling`), a "
+        "response counting as settled only if it stays in its band over that last 5%; percent overshoot; "
+        "steady-state error (reference − output, mean of the last 5% of the record). A run that fell shows "
+        f"`fell at t s`, one that could not be made `error: ...`; every index of a response that did not settle "
+        f"shows `{NOT_SETTLED}`, never a number.",
         f"- **Noise.** The paper shows one realisation; the tables give seed 0 and, beside it, the mean and a "
-        f"95% Student-t interval over seeds 0..{meta['seeds'] - 1} of the runs that have the index "
-        "(runs that fell are counted in `fell of K`, never averaged). Claims use seed 0.",
+        f"95% Student-t interval over seeds 0..{k - 1} of the runs that settled (runs that fell or did not "
+        "settle are counted, never averaged).",
+        "- **Verdicts** (`ipmj.experiments.verdicts`): `holds`, `does not hold` or `inconclusive`. Under noise, "
+        "seed s of one controller is paired with seed s of the other (the same noise realisation) and the "
+        "claim holds only where the 95% interval of the paired difference lies on the claimed side, does not "
+        "hold where it lies on the other side, and is inconclusive otherwise (Student-t interval of the mean "
+        "difference; where a run never settled in some pair, the distribution-free interval of the median "
+        "difference, which needs 6 pairs). Noise-free tables compare their one run each against a resolution "
+        f"of {RESOLUTION['settling_time'] * 1000:g} ms (2 control ticks) for times and "
+        f"{RESOLUTION['overshoot_pct']:g} percentage point for overshoot. A fall or a failure to settle is "
+        "the worst outcome in every index, on whichever side it is: a rival that falls counts for the hybrid "
+        "exactly as the hybrid falling counts against it. Beside each direction: our ratio a/b (with its "
+        "interval under noise) against the paper's.",
         "",
         "## Claims",
         "",
     ]
-    lines += _claims_section(doc["claims"], primary=True)
+    lines += claims_section(doc["claims"], primary=True)
+    for section in sections:
+        extra = section(doc, out)
+        if extra:
+            lines += [""] + list(extra)
     lines += ["", "## Tables (primary configuration)", ""]
     for tid, tj in tables.items():
         tdef = TABLES[tid]
@@ -320,7 +321,7 @@ def write_report(out: Path, doc: dict[str, Any]) -> Path:
     lines += ["## Errata of the paper's equations (computed by `ipmj.assessment.errata`)", ""]
     lines += _errata_section(doc.get("errata"))
     lines += ["", "## The other configuration", "",
-              "Each table on the configuration it is not judged on (VI.A upright, VI.B hanging), with both gain sets.",
+              "Each table on the configuration it is not judged on (VI.A upright, VI.B hanging), with every gain set.",
               ""]
     for tid, tj in tables.items():
         tdef = TABLES[tid]
@@ -330,7 +331,7 @@ def write_report(out: Path, doc: dict[str, Any]) -> Path:
             lines += ["", f"![Table {tid}, {conf}]({tj['figure_other']})"]
         lines.append("")
     lines += ["### Claims on the other configuration", ""]
-    lines += _claims_section(doc["claims"], primary=False)
+    lines += claims_section(doc["claims"], primary=False)
     if doc.get("videos"):
         lines += ["", "## Videos", ""] + [f"- [{Path(v).name}]({v})" for v in doc["videos"]]
     if doc.get("logs"):

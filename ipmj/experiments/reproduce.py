@@ -1,8 +1,13 @@
 """The whole reproduction (or a few of its tables): plan the runs, run them, draw, report.
 
 ``reproduce`` is what ``ipmj reproduce`` and ``experiments/table_NN.py`` call. Each table
-asks for hybrid, LQR and PID, with both gain sets, on both configurations, at seed 0 (seeds
-0..K-1 under noise); runs are keyed so that tables sharing a simulation share the run.
+asks for hybrid, LQR and PID with the tuned and the paper's gains, and the ``design`` LQR, on
+both configurations, at seed 0 (seeds 0..K-1 under noise), every run with the actuator limit
+``tables.FORCE_LIMIT``; runs are keyed so that tables sharing a simulation share the run.
+Claims are judged against every baseline of ``tables.BASELINES``.
+
+``REPORT_SECTIONS``: the sections other parts of ipmj add to REPORT.md (``report.ReportSection``),
+in order, after the claims.
 """
 
 from __future__ import annotations
@@ -21,16 +26,22 @@ from ipmj.experiments import analysis, report
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tables import (
-    CONFIGURATIONS, DEFAULT_SEEDS, GAINS, INDEX_KEYS, LOG_CHOICES, LOG_RULES, QUICK_HORIZON, SUMMARIES, TABLES,
-    TableDef, other_configuration, table,
+    BASELINES, CONFIGURATIONS, DEFAULT_SEEDS, FORCE_LIMIT, GAINS, INDEX_KEYS, LOG_CHOICES, LOG_RULES, QUICK_HORIZON,
+    QUICK_SEEDS, SUMMARIES, TABLES, TableDef, other_configuration, table,
 )
 from ipmj.log import versions
 from ipmj.references import TASKS
 from ipmj.scenario import Scenario
 
-__all__ = ["reproduce", "plan", "command_line", "with_all_logs", "DEFAULT_SEEDS", "QUICK_HORIZON", "OUTPUTS",
-           "LOG_CHOICES", "LOG_RULES"]
+__all__ = ["reproduce", "plan", "command_line", "with_all_logs", "DEFAULT_SEEDS", "QUICK_SEEDS", "QUICK_HORIZON",
+           "OUTPUTS", "LOG_CHOICES", "LOG_RULES", "REPORT_SECTIONS"]
 
+#: Sections of REPORT.md that other parts of ipmj add (``report.ReportSection``: ``(doc, out)
+#: -> markdown lines | None``), placed after the claims in this order.
+REPORT_SECTIONS: tuple[report.ReportSection, ...] = ()
+
+#: The gain sets the response figures show.
+FIGURE_GAINS = ("paper", "tuned")
 #: What a reproduction writes into its folder, and replaces there whole (REPORT.md last).
 OUTPUTS = ("REPORT.md", "results.json", "tables", "figures", "logs", "videos")
 
@@ -47,7 +58,7 @@ def plan(tdefs: Sequence[TableDef], *, seeds: int, duration: float | None, log_d
     for t in tdefs:
         for conf in CONFIGURATIONS:
             for gains in GAINS:
-                for c in t.controllers:
+                for c in t.controllers_for(gains):
                     for seed in range(seeds if t.noisy else 1):
                         s = t.scenario(c, conf, gains, seed, duration)
                         video = video_dir if (seed == 0 and conf == t.primary_configuration) else None
@@ -80,9 +91,9 @@ def _tuned_description() -> str:
 def _panels(tdef: TableDef, results: dict[tuple, dict[str, Any]], conf: str,
             duration: float | None) -> dict[str, dict[str, Any]]:
     panels: dict[str, dict[str, Any]] = {}
-    for gains in ("paper", "tuned"):
+    for gains in FIGURE_GAINS:
         runs = {}
-        for c in tdef.controllers:
+        for c in tdef.controllers_for(gains):
             r = results.get(tdef.scenario(c, conf, gains, 0, duration).key)
             e = analysis.cell(tdef, c, r)
             runs[c] = {"trajectory": None if r is None else r.get("trajectory"),
@@ -134,9 +145,10 @@ def reproduce(
     an interrupted or failed job leaves ``out`` as it was.
 
     Args:
-        quick: every horizon ``QUICK_HORIZON`` s, one seed (unless ``seeds`` is given).
+        quick: every horizon ``QUICK_HORIZON`` s, ``QUICK_SEEDS`` seeds (unless ``seeds`` is given).
         jobs: worker processes (default ``os.cpu_count()``; 1 runs in this process).
-        seeds: K noise seeds for the disturbance tables (default ``DEFAULT_SEEDS``, 1 if quick).
+        seeds: K noise seeds for the disturbance tables (default ``DEFAULT_SEEDS``, ``QUICK_SEEDS``
+            if quick).
         logs: which runs' full-rate MCAP logs go into ``out/logs`` (``LOG_CHOICES``):
             ``"default"`` noise seed 0 of every table cell and every run that did not complete;
             ``"all"`` every run; ``"none"`` none.
@@ -150,7 +162,7 @@ def reproduce(
     tdefs = [table(t) for t in (tables or tuple(TABLES))]
     tdefs = sorted(dict.fromkeys(tdefs), key=lambda t: t.number)
     jobs = jobs or os.cpu_count() or 1
-    seeds = seeds if seeds is not None else (1 if quick else DEFAULT_SEEDS)
+    seeds = seeds if seeds is not None else (QUICK_SEEDS if quick else DEFAULT_SEEDS)
     if seeds < 1:
         raise ValueError(f"seeds must be at least 1, got {seeds}")
     if logs not in LOG_CHOICES:
@@ -195,7 +207,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     if figures:
         for t in tdefs:
             for conf in CONFIGURATIONS:
-                waiting[(t.id, conf)] = {t.scenario(c, conf, g, 0, duration).key for g in GAINS for c in t.controllers}
+                waiting[(t.id, conf)] = {t.scenario(c, conf, g, 0, duration).key for g in FIGURE_GAINS
+                                         for c in t.controllers_for(g)}
                 figure_paths[(t.id, conf)] = f"figures/table_{t.number:02d}_{conf}.png"
     done: dict[tuple, dict[str, Any]] = {}
     extra: dict[str, Any] = {}
@@ -253,8 +266,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         list(ex.imap(make_figure, specs))
         phases["summary_figures"] = time.perf_counter() - t_start - phases["runs_and_figures"]
 
-    claims = {f"{g}_{which}": analysis.judge_claims(table_json, which=which, gains=g)
-              for which in ("primary", "other") for g in GAINS}
+    claims = {f"{b}_{which}": analysis.judge_claims(table_json, which=which, baseline=b)
+              for which in ("primary", "other") for b in BASELINES}
     made_videos = sorted(r["video"] for r in results.values() if r.get("video"))
     video_errors = sorted({r["video_error"] for r in results.values() if r.get("video_error")})
     for e in video_errors:
@@ -265,11 +278,13 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     horizons = {name: (QUICK_HORIZON if quick else tk.duration) for name, tk in TASKS.items()}
     doc = {
         "meta": {
-            "command": command, "quick": quick, "jobs": jobs, "seeds": seeds,
+            "command": command, "quick": quick, "jobs": jobs, "seeds": seeds, "force_limit": FORCE_LIMIT,
+            "baselines": BASELINES,
             "horizons": horizons, "runs": len(results), "wall_s": time.perf_counter() - t_start,
             "phases_s": phases,
             "tables": [t.id for t in tdefs], "tuned_gains": _tuned_description(),
-            "interval": "95% Student-t interval of the mean over the seeds that have the index",
+            "interval": "95% Student-t interval of the mean over the seeds that settled",
+            "verdicts": "ipmj.experiments.verdicts: paired 95% intervals under noise, a resolution without",
             "versions": dict(versions()),
         },
         "tables": table_json,
@@ -283,7 +298,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         "runs": runs,
     }
     report.write_json(stage / "results.json", doc)
-    report.write_report(stage, doc)
+    report.write_report(stage, doc, sections=REPORT_SECTIONS)
     return doc
 
 

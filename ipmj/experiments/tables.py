@@ -17,17 +17,24 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any
 
+from ipmj.params import ACTUATOR_LIMIT
 from ipmj.references import task as get_task
 from ipmj.scenario import Scenario
 
 __all__ = [
-    "DEFAULT_SEEDS", "QUICK_HORIZON", "LOG_RULES", "LOG_CHOICES", "CONTROLLERS", "CONFIGURATIONS", "GAINS", "INDEX_KEYS", "SECTION_CONFIGURATION",
+    "DEFAULT_SEEDS", "QUICK_SEEDS", "QUICK_HORIZON", "FORCE_LIMIT", "BASELINES", "GAIN_CONTROLLERS", "LOG_RULES", "LOG_CHOICES", "CONTROLLERS", "CONFIGURATIONS", "GAINS", "INDEX_KEYS", "SECTION_CONFIGURATION",
     "TableDef", "ClaimDef", "Comparison", "TABLES", "CLAIMS", "SUMMARIES", "paper_data", "table",
     "table_ids", "other_configuration",
 ]
 
-#: Noise seeds K of the full reproduction (measured to fit its 3-minute budget on 2 cores).
-DEFAULT_SEEDS = 5
+#: Noise seeds K of the full reproduction: paired differences over K seeds decide the noisy
+#: claims (``ipmj.experiments.verdicts``).
+DEFAULT_SEEDS = 20
+#: Noise seeds K under ``--quick``.
+QUICK_SEEDS = 3
+#: The plant's force limit in every run of the reproduction, N: the hard actuator limit the
+#: tuned gains are tuned under (``ipmj.params.ACTUATOR_LIMIT``).
+FORCE_LIMIT = ACTUATOR_LIMIT
 #: Horizon of every run under ``--quick``, s (a smoke test, not the paper's protocol).
 QUICK_HORIZON = 6.0
 #: ``--logs``: which runs of a reproduction keep their full-rate MCAP log (107 to 208 kB per
@@ -43,8 +50,20 @@ LOG_CHOICES = tuple(LOG_RULES)
 CONTROLLERS = ("hybrid", "lqr", "pid")
 #: Both configurations of the MJCF (docs/design.md).
 CONFIGURATIONS = ("hanging", "upright")
-#: Gain sets, the fair comparison (tuned) first.
-GAINS = ("tuned", "paper")
+#: Gain sets, the fair comparison (tuned) first; ``design`` is the paper's LQR procedure on the
+#: correct model, which only LQR has (``ipmj.gainsets``).
+GAINS = ("tuned", "design", "paper")
+#: The controllers each gain set has in the tables.
+GAIN_CONTROLLERS = {"tuned": CONTROLLERS, "design": ("lqr",), "paper": CONTROLLERS}
+#: The baselines a claim is judged against: which gain set each controller of a comparison
+#: has. ``tuned`` is the fair comparison; ``design_lqr`` keeps the tuned hybrid and PID and puts
+#: the paper's own LQR design on the correct model in place of the tuned LQR; ``paper`` is
+#: every controller with the paper's printed gains.
+BASELINES: dict[str, dict[str, str]] = {
+    "tuned": {"hybrid": "tuned", "lqr": "tuned", "pid": "tuned"},
+    "design_lqr": {"hybrid": "tuned", "lqr": "design", "pid": "tuned"},
+    "paper": {"hybrid": "paper", "lqr": "paper", "pid": "paper"},
+}
 #: The paper's index names (paper_tables.json) -> ours (``ipmj.evaluation``).
 INDEX_KEYS = {"settling_s": "settling_time", "overshoot_pct": "overshoot_pct", "sse": "steady_state_error"}
 
@@ -152,10 +171,16 @@ class TableDef:
 
     def scenario(self, controller: str, configuration: str, gains: str, seed: int = 0,
                  duration: float | None = None) -> Scenario:
-        """The run behind one cell of this table (``duration``: s, None for the task's horizon);
-        its ``key`` is how the reproduction's results are looked up."""
+        """The run behind one cell of this table (``duration``: s, None for the task's horizon),
+        with the actuator limit ``FORCE_LIMIT``; its ``key`` is how the reproduction's results
+        are looked up."""
         return Scenario(controller=controller, task=self.task, condition=self.condition,
-                        configuration=configuration, gains=gains, seed=seed, duration=duration)
+                        configuration=configuration, gains=gains, seed=seed, duration=duration,
+                        force_limit=FORCE_LIMIT)
+
+    def controllers_for(self, gains: str) -> tuple[str, ...]:
+        """The controllers of this table that gain set ``gains`` has (``GAIN_CONTROLLERS``)."""
+        return tuple(c for c in self.controllers if c in GAIN_CONTROLLERS[gains])
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -231,8 +256,9 @@ class Comparison:
 class ClaimDef:
     """A claim of the paper made checkable.
 
-    ``kind``: ``ratios`` (holds if every comparison's ratio is below 1) or ``fails_vs_stabilises``
-    (holds if ``failing`` falls or does not settle while ``stabilising`` settles, on ``table``).
+    ``kind``: ``ratios`` (holds if every comparison holds, ``ipmj.experiments.verdicts``) or
+    ``fails_vs_stabilises`` (holds if ``failing`` falls or does not settle while ``stabilising``
+    settles, on ``table``).
     """
 
     id: str
@@ -249,6 +275,13 @@ class ClaimDef:
     @property
     def tables_text(self) -> str:
         return self._paper()["table"]
+
+    @property
+    def controllers(self) -> tuple[str, ...]:
+        """The controllers the claim compares."""
+        if self.kind == "ratios":
+            return tuple(dict.fromkeys(x for c in self.comparisons for x in (c.a, c.b)))
+        return (self.failing, self.stabilising)
 
     @property
     def tables(self) -> tuple[str, ...]:

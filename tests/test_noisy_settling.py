@@ -1,0 +1,96 @@
+"""The settling band of a noisy regulated signal (``ipmj.settling``; issue 14, item 4), on
+synthetic signals with closed forms, and where ``ipmj.evaluation`` uses it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ipmj import metrics, settling
+from ipmj.evaluation import evaluate
+from ipmj.params import ACTUATOR_LIMIT
+from ipmj.references import TASKS
+from ipmj.scenario import Scenario, run_scenario
+
+DT = 0.001
+T = np.arange(0.0, 10.0, DT)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_decaying_exponential_in_white_noise_settles_where_it_crosses_the_band(seed):
+    amplitude, tau, sigma = 0.1, 0.3, 1e-3
+    rng = np.random.default_rng(seed)
+    y = amplitude * np.exp(-T / tau) + rng.normal(0.0, sigma, T.size)
+    # The noise level is the RMS of the last 20% (the exponential is 1e-11 there): sigma.
+    assert settling.noise_level(T, y) == pytest.approx(sigma, rel=0.05)
+    h = settling.noise_band(T, y)
+    assert h == pytest.approx(settling.NOISE_MULTIPLE * settling.noise_level(T, y), rel=1e-12)
+    assert h > 0.02 * np.max(np.abs(y))  # the noise term decides the band here
+    ts = settling.noisy_regulation_settling_time(T, y)
+    # Closed form: the exponential enters the band at tau ln(A / h); a noise sample can lift
+    # it out again only while the exponential is above h - 4 sigma (a 4-sigma sample).
+    enters = tau * math.log(amplitude / h)
+    last_lift = tau * math.log(amplitude / (h - 4 * sigma))
+    assert enters - 2 * DT <= ts <= last_lift + DT
+    # The 2% band of the excursion lies inside the noise (2 sigma): the noise decides it.
+    assert metrics.regulation_settling_time(T, y) > 5.0
+    assert metrics.regulation_info(T, y, noisy=True).settling_time == ts
+
+
+def test_without_noise_the_band_is_the_two_percent_band():
+    amplitude, tau = 0.1, 0.3
+    y = amplitude * np.exp(-T / tau)
+    # Noise level 0 (to rounding): the band is 2% of the peak, entered at tau ln(50).
+    assert settling.noise_band(T, y) == pytest.approx(0.02 * amplitude, rel=1e-12)
+    expected = tau * math.log(50.0)
+    assert settling.noisy_regulation_settling_time(T, y) == pytest.approx(expected, abs=1.5 * DT)
+    assert settling.noisy_regulation_settling_time(T, y) == metrics.regulation_settling_time(T, y)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pure_noise_and_oscillations_that_do_not_decay_are_not_settled(seed):
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(0.0, 1e-3, T.size)
+    # Pure noise: nothing rises above the noise floor, nothing settles (documented).
+    assert settling.noisy_regulation_settling_time(T, noise) == math.inf
+    # A growing oscillation, a sustained one, with noise or without.
+    growing = 0.01 * np.exp(T / 4.0) * np.sin(2 * np.pi * T)
+    sustained = 0.05 * np.sin(2 * np.pi * 0.7 * T)
+    for y in (growing, growing + noise, sustained, sustained + noise):
+        assert settling.noisy_regulation_settling_time(T, y) == math.inf
+    # A kick far smaller than the noise floor is no transient either.
+    small = 2e-3 * np.exp(-T / 0.3) + noise
+    assert settling.noisy_regulation_settling_time(T, small) == math.inf
+    # A kick well above it settles.
+    assert settling.noisy_regulation_settling_time(T, 0.1 * np.exp(-T / 0.3) + noise) < 2.0
+
+
+def test_sample_conventions_and_bad_input():
+    t = np.arange(11.0)
+    y = np.array([0, 4, -2, 1, 0, 0, 0, 0, 0, 0, 0], dtype=float)
+    # Noise level 0 at the end: h = 2% of 4; the last sample outside is k = 3: settled at t[4].
+    assert settling.noisy_regulation_settling_time(t, y) == 4.0
+    assert settling.noisy_regulation_settling_time(t, y, disturbance_start=1.0) == 3.0
+    assert settling.noisy_regulation_settling_time(t, np.zeros(11)) == 0.0
+    with pytest.raises(ValueError, match="window must be in"):
+        settling.noise_level(t, y, window=0.0)
+    with pytest.raises(ValueError, match="multiple must be a positive number"):
+        settling.noise_band(t, y, multiple=-1.0)
+    with pytest.raises(ValueError, match="band must be in the open interval"):
+        settling.noisy_regulation_settling_time(t, y, band=1.0)
+
+
+def test_evaluation_uses_the_noise_band_only_under_a_random_disturbance():
+    def angle(condition: str) -> tuple[float | None, np.ndarray, np.ndarray]:
+        s = Scenario("lqr", "balance", condition, "upright", "design", seed=1, force_limit=ACTUATOR_LIMIT)
+        run = run_scenario(s)
+        assert run.status == "completed"
+        return evaluate(run, TASKS["balance"], "pendulum angle")["indices"]["settling_time"], run.time, \
+            run.signal("theta")
+
+    noisy_ts, t, theta = angle("disturbance")
+    assert noisy_ts == pytest.approx(settling.noisy_regulation_settling_time(t, theta), abs=1e-12)
+    nominal_ts, t, theta = angle("nominal")
+    assert nominal_ts == pytest.approx(metrics.regulation_settling_time(t, theta), abs=1e-12)
