@@ -296,7 +296,7 @@ def test_the_extra_runs_are_the_affected_cells_of_the_primary_configuration_with
     jobs = rx.jobs(tdefs, seeds=2, duration=None, log_dir="logs")
     assert [j.scenario for j in jobs] == ss
     assert {j.scenario.key: j.measures for j in jobs}[
-        Scenario("hybrid", "balance", "nominal", "upright", "paper", reading=UNNORMALISED).key] == \
+        dataclasses.replace(TABLES["X"].scenario("hybrid", "upright", "paper"), reading=UNNORMALISED).key] == \
         ("cart position", "pendulum angle")
     assert all(j.log_always == (j.scenario.seed == 0) for j in jobs)
 

@@ -122,7 +122,7 @@ def judge(tdefs: Sequence[TableDef], results: Mapping[tuple, dict[str, Any]], *,
     """The claims (``analysis.judge_claims``, primary configuration, ``GAINS``) under every
     reading, the default first: reading name -> list of claim dicts."""
     return {name: analysis.judge_claims(table_results(tdefs, results, name, seeds=seeds, duration=duration),
-                                        which="primary", gains=GAINS)
+                                        which="primary", baseline="paper")
             for name in READINGS}
 
 
