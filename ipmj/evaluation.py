@@ -9,7 +9,9 @@ final value every record "settles" by its end, a growing oscillation included.) 
 angle, regulated to zero, uses the regulation indices of ``ipmj.metrics`` (band relative to
 the largest excursion), with the same rule; under a random disturbance its band is the larger
 of that and five times the RMS of the last 20% of the record (``ipmj.settling``), so that the
-noise cannot keep a settled angle out of it. A run that did not complete has no indices: its
+noise cannot keep a settled angle out of it; a step under a random disturbance likewise gets
+the larger of 2% of the step and five times the RMS of the last 20% about the final value
+(``settling.noisy_step_band``). A run that did not complete has no indices: its
 status and reason stand in their place.
 """
 
@@ -20,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ipmj import metrics
+from ipmj import metrics, settling
 from ipmj.references import Task, task as get_task
 from ipmj.sim import Run
 
@@ -73,14 +75,20 @@ def evaluate(run: Run, task: Task, measure: str, *, band: float = 0.02) -> dict[
     t = run.time
     window_start = t[-1] - FINAL_WINDOW * (t[-1] - t[0])
     final = float(y[t >= window_start].mean())
+    # Under a random disturbance a response settles into its own noise: a band the noise
+    # cannot keep it out of (ipmj.settling); a noise-free record keeps the 2% band.
+    noisy = bool(np.any(run.disturbance[np.isfinite(run.disturbance)] != 0.0))
     if kind == "step":
-        idx = metrics.step_info(t, y, reference=run.reference, band=band, final_value=final,
+        step_band = band
+        if noisy:
+            step = task.reference.amplitude - task.reference.initial
+            step_band = settling.noisy_step_band(t, y, step=step, final_value=final, band=band)
+        idx = metrics.step_info(t, y, reference=run.reference, band=band if math.isinf(step_band) else step_band, final_value=final,
                                 reference_start=task.reference.start, window=FINAL_WINDOW).as_dict()
+        if math.isinf(step_band):
+            idx["settling_time"] = math.inf  # the final window is not a noise floor
         idx["final_value"] = final
     else:
-        # Under a random disturbance the angle settles into its own noise: a band the noise
-        # cannot keep it out of (ipmj.settling); a noise-free record keeps the 2% band.
-        noisy = bool(np.any(run.disturbance[np.isfinite(run.disturbance)] != 0.0))
         idx = metrics.regulation_info(t, y, band=band, noisy=noisy).as_dict()
     settled_at = idx["settling_time"] + (task.reference.start if kind == "step" else t[0])
     if math.isfinite(settled_at) and settled_at > window_start:

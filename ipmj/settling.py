@@ -27,6 +27,11 @@ Definition (docs/design.md, "Indices"), with ``t0`` the first sample considered:
 ``ipmj.evaluation`` uses this band for the pendulum angle of a run with a random disturbance
 only; a noise-free record keeps the 2% band (its final window holds the transient's own tail,
 not noise).
+
+A noisy step (the tracked cart position or velocity under input noise) gets the same rule
+about its final value (``noisy_step_band``): the band's half-width is the larger of 2% of the
+step and ``NOISE_MULTIPLE`` times the RMS of the final window about the final value, and the
+response is not settled where that noise term exceeds half the step.
 """
 
 from __future__ import annotations
@@ -38,7 +43,8 @@ from numpy.typing import ArrayLike
 
 from ipmj.samples import as_band, as_pair, settle_index, start_index
 
-__all__ = ["NOISE_WINDOW", "NOISE_MULTIPLE", "noise_level", "noise_band", "noisy_regulation_settling_time"]
+__all__ = ["NOISE_WINDOW", "NOISE_MULTIPLE", "noise_level", "noise_band", "noisy_regulation_settling_time",
+           "noisy_step_band"]
 
 #: Fraction of the record at its end over which the noise level is measured.
 NOISE_WINDOW = 0.2
@@ -116,3 +122,30 @@ def noisy_regulation_settling_time(
     h = noise_band(ta, ya, band=band, window=window, multiple=multiple)
     k = settle_index(np.abs(ya) >= h)
     return math.inf if k >= ta.size else float(ta[k] - t0)
+
+
+def noisy_step_band(
+    t: ArrayLike, y: ArrayLike, *, step: float, final_value: float, band: float = 0.02,
+    window: float = NOISE_WINDOW, multiple: float = NOISE_MULTIPLE,
+) -> float:
+    """Relative settling band of a noisy step response (module docstring), as a fraction of
+    ``|step|`` (what ``ipmj.metrics.settling_time``'s ``band`` takes):
+    ``max(band, multiple * noise / |step|)`` with ``noise`` the RMS of ``y - final_value`` over
+    the last ``window`` of the record; ``math.inf`` where ``multiple * noise > |step| / 2`` (no
+    settled response: the final window is the response itself, not a noise floor).
+
+    Args: ``t`` (N,) s, strictly increasing; ``y`` (N,); ``step`` the step's size (final
+    reference minus initial value, units of ``y``, nonzero); ``final_value`` units of ``y``.
+    """
+    ta, ya = as_pair(t, y)
+    b = as_band(band)
+    c = float(multiple)
+    if not (math.isfinite(c) and c > 0):
+        raise ValueError(f"multiple must be a positive number, got {multiple!r}")
+    size = abs(float(step))
+    if not (math.isfinite(size) and size > 0):
+        raise ValueError(f"step must be a nonzero finite number, got {step!r}")
+    noise = noise_level(ta, ya - float(final_value), window=window)
+    if c * noise > size / 2:
+        return math.inf
+    return max(b, c * noise / size)

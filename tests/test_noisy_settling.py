@@ -94,3 +94,65 @@ def test_evaluation_uses_the_noise_band_only_under_a_random_disturbance():
     assert noisy_ts == pytest.approx(settling.noisy_regulation_settling_time(t, theta), abs=1e-12)
     nominal_ts, t, theta = angle("nominal")
     assert nominal_ts == pytest.approx(metrics.regulation_settling_time(t, theta), abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_noisy_first_order_step_settles_where_it_enters_the_noise_band(seed):
+    step, tau, sigma = 0.3, 0.5, 2e-3
+    rng = np.random.default_rng(seed)
+    y = step * (1.0 - np.exp(-T / tau)) + rng.normal(0.0, sigma, T.size)
+    final = float(y[T >= T[-1] - 0.05 * T[-1]].mean())
+    rel = settling.noisy_step_band(T, y, step=step, final_value=final)
+    h = rel * step
+    # The noise term decides: 5 sigma = 10 mm against the 2% band's 6 mm.
+    assert h == pytest.approx(settling.NOISE_MULTIPLE * sigma, rel=0.06) and rel > 0.02
+    ts = metrics.settling_time(T, y, band=rel, final_value=final)
+    # Closed form as for the regulation band: enters at tau ln(step / h), can be lifted out
+    # again by a 4-sigma sample only while the exponential is above h - 4 sigma.
+    enters = tau * math.log(step / (h + abs(final - step)))
+    last_lift = tau * math.log(step / (h - 4 * sigma - abs(final - step)))
+    assert enters - 2 * DT <= ts <= last_lift + DT
+    # The 2% band (6 mm = 3 sigma) is crossed by the noise all through the record.
+    assert metrics.settling_time(T, y, band=0.02, final_value=final) > 5.0
+
+
+def test_a_noisy_step_without_a_noise_floor_is_not_settled_and_bad_input_is_refused():
+    y = 0.3 + 0.1 * np.sin(2 * math.pi * T)  # a sustained oscillation about the final value
+    assert settling.noisy_step_band(T, y, step=0.3, final_value=0.3) == math.inf
+    quiet = 0.3 * (1.0 - np.exp(-T / 0.5))
+    assert settling.noisy_step_band(T, quiet, step=0.3, final_value=0.3) == 0.02  # no noise: 2%
+    for bad in (0.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="step must be"):
+            settling.noisy_step_band(T, quiet, step=bad, final_value=0.3)
+    with pytest.raises(ValueError, match="multiple"):
+        settling.noisy_step_band(T, quiet, step=0.3, final_value=0.3, multiple=-1.0)
+
+
+def test_a_tracked_step_under_a_random_disturbance_uses_the_noise_band():
+    # The design LQR's cart position under Table VI's input noise: its final window's noise
+    # (about 1.4 mm) times 5 exceeds the 2% band (6 mm), so the band is the noise band.
+    sc = Scenario("lqr", "position", "disturbance", "hanging", "design", seed=0, force_limit=ACTUATOR_LIMIT)
+    run = run_scenario(sc)
+    got = evaluate(run, TASKS["position"], "cart position")["indices"]["settling_time"]
+    t, y = run.time, run.signal("x")
+    final = float(y[t >= t[-1] - 0.05 * (t[-1] - t[0])].mean())
+    rel = settling.noisy_step_band(t, y, step=0.3, final_value=final)
+    assert rel > 0.02
+    start = TASKS["position"].reference.start
+    k0 = int(np.searchsorted(t, start))
+    assert got == pytest.approx(metrics.settling_time(t[k0:], y[k0:], band=rel, final_value=final,
+                                                      reference_start=start), abs=1e-12)
+    assert got <= metrics.settling_time(t[k0:], y[k0:], band=0.02, final_value=final, reference_start=start)
+
+
+def test_a_noisy_step_that_never_settles_is_not_settled_not_an_error():
+    # The paper's PID on the hanging cart (the Position row alone: unstable, a growing swing)
+    # under input noise: its final window is the response itself, no noise floor.
+    sc = Scenario("pid", "position", "disturbance", "hanging", "paper", seed=0, duration=6.0,
+                  force_limit=ACTUATOR_LIMIT)
+    run = run_scenario(sc)
+    t, y = run.time, run.signal("x")
+    final = float(y[t >= t[-1] - 0.05 * (t[-1] - t[0])].mean())
+    assert settling.noisy_step_band(t, y, step=0.3, final_value=final) == math.inf
+    out = evaluate(run, TASKS["position"], "cart position")
+    assert out["status"] == "completed" and out["indices"]["settling_time"] is None
