@@ -17,6 +17,7 @@ import copy
 import dataclasses
 import math
 import threading
+from collections.abc import Mapping
 from typing import Any
 
 from ipmj.build import build_controller
@@ -219,6 +220,7 @@ def run_scenario(
     plant: CartPolePlant | None = None,
     design_params: CartPoleParams = TABLE_I,
     engine: str = "native",
+    params: Mapping[str, float] | None = None,
 ) -> Run:
     """Simulate ``scenario`` on MuJoCo.
 
@@ -231,6 +233,12 @@ def run_scenario(
             the scenario's plant options: the controllers are designed on the paper's model and
             meet damping, dry friction and a force limit as unmodelled plant behaviour).
         engine: ``native`` or ``python`` (``ipmj.sim.simulate``); the same ``Run`` either way.
+        params: physical parameters of the plant the run meets, by ``CartPoleParams`` field
+            (``M`` kg, ``m`` kg, ``l`` m, ``g`` m/s^2), in place of Table I's; the scenario's
+            plant options and the condition's variation apply on top (``mass_variation`` then
+            scales this ``M``). The controller stays designed on ``design_params``: a sweep
+            (``ipmj.sweep``) varies the plant, not the design. Recorded in the metadata as
+            ``plant_params`` (``replay`` reads it). None: Table I.
     """
     cond = get_condition(scenario.condition)
     t = get_task(scenario.task)
@@ -244,13 +252,17 @@ def run_scenario(
         g = gains
         controller = build_controller(scenario.controller, g, task_name=scenario.task,
                                       configuration=scenario.configuration, params=design_params)
-    plant.set_params(cond.params(TABLE_I.replace(**scenario.plant_options)))
+    extra = {} if params is None else {"plant_params": {k: float(v) for k, v in params.items()}}
+    if set(extra.get("plant_params", {})) & set(PLANT_OPTIONS):
+        raise ValueError(f"params must not set the plant options {sorted(PLANT_OPTIONS)} (the scenario's own), "
+                         f"got {sorted(params)}")
+    plant.set_params(cond.params(TABLE_I.replace(**extra.get("plant_params", {}), **scenario.plant_options)))
     return simulate(
         plant, controller, reference=t.reference, duration=scenario.horizon,
         disturbance=cond.disturbance, seed=scenario.seed, angle_limit=t.angle_limit,
         track_limit=t.track_limit, engine=engine, sensors=scenario.sensor_model,
         metadata={"scenario": scenario.as_dict(), "gains": g, "condition": cond.describe(),
-                  "task": t.describe(), "design_params": design_params.as_dict()},
+                  "task": t.describe(), "design_params": design_params.as_dict(), **extra},
     )
 
 
@@ -269,4 +281,5 @@ def replay(run: Run) -> Run:
     if plant.params != params:
         raise ValueError(f"the attached model's parameters {plant.params} differ from the metadata's {params}")
     return run_scenario(scenario, gains=md["gains"], plant=plant,
-                        design_params=CartPoleParams.from_mapping(md["design_params"]))
+                        design_params=CartPoleParams.from_mapping(md["design_params"]),
+                        params=md.get("plant_params"))

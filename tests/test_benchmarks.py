@@ -37,3 +37,14 @@ def test_fuzzy_benchmark_prints_speed_up(capsys, monkeypatch):
     module.main()
     out = capsys.readouterr().out.lower()
     assert "speed-up" in out or "ratio" in out
+
+
+def test_sweep_benchmark_prints_throughput_memory_and_the_resumed_table(capsys):
+    result = load("bench_sweep").main(["--quick", "--runs", "200"])
+    out = capsys.readouterr().out
+    assert "parallel efficiency" in out and "ray / local" in out and "resumed sweep:" in out
+    t = result["throughput"]
+    assert t["local1"] > 0 and t["local2"] > 0 and t["ray2"] > 0
+    m = result["memory"]
+    assert m["complete"] and 0 < m["killed_at"] < m["runs"] == 200
+    assert m["resumed"]["at90_mb"] > 0

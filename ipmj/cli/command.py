@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from ipmj.cli import assess, faults, gl, logs, reproduce, runs
+from ipmj.cli import assess, faults, gl, logs, reproduce, runs, sweep
 from ipmj.cli.options import OneLineParser
 
 __all__ = ["OneLineParser", "build_parser", "main"]
@@ -21,7 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The parser of every sub-command; each sets ``func``, the command to call with the options."""
     parser = OneLineParser(prog="ipmj", description="MuJoCo cart-pole testbed")
     sub = parser.add_subparsers(dest="command", required=True)
-    for module in (assess, runs, logs, reproduce):
+    for module in (assess, runs, logs, reproduce, sweep):
         module.register(sub)
     return parser
 
@@ -43,11 +43,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def output_folders() -> list[str]:
         args = state.get("args")
-        return [args.out] if args is not None and args.command == "reproduce" else []
+        return [args.out] if args is not None and args.command in ("reproduce", "sweep") else []
 
     rendering = gl.renders(argv)
     with gl.gl_off(not rendering):
         return faults.run_command(prog, run, sweep=output_folders)
 
 
-_COMMANDS = ("assess", "run", "tune", "log", "video", "replay", "reproduce")
+_COMMANDS = ("assess", "run", "tune", "log", "video", "replay", "reproduce", "sweep")

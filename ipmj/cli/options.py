@@ -4,7 +4,7 @@ An option type is an argparse ``type=``: it returns the value or raises
 ``argparse.ArgumentTypeError`` with a one-line message that states the allowed range, which
 the parser prints as one line before exiting with status 2. The same option has the same type
 in every sub-command: ``DURATION``, ``JOBS``, ``BUDGET``, ``SEED``, ``SEED_COUNT``, ``FPS``,
-``PIXELS``, ``TABLES``, ``MP4_PATH``, ``JSON_PATH``, ``TUNED_GAINS`` and the plant options
+``PIXELS``, ``TABLES``, ``AXIS``, ``MP4_PATH``, ``JSON_PATH``, ``TUNED_GAINS`` and the plant options
 ``CART_DAMPING``, ``PIVOT_DAMPING``, ``CART_COULOMB``, ``FORCE_LIMIT`` and the sensor options
 ``SENSOR_NOISE``, ``QUANTIZATION``, ``DELAY``. A user error found after
 parsing is a ``CliError``: ``main`` prints it as one line and exits with status 2.
@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 __all__ = [
-    "CliError", "OneLineParser", "IntRange", "FloatRange", "FloatRangeOrNone", "TableList", "PathWithSuffix", "TunedGainsFile", "one_line",
+    "CliError", "OneLineParser", "IntRange", "FloatRange", "FloatRangeOrNone", "TableList", "AxisOption", "AXIS", "PathWithSuffix", "TunedGainsFile", "one_line",
     "CONTROL_TICK", "MAX_DURATION", "RUN_BYTES_PER_SECOND", "MAX_JOBS", "MAX_BUDGET", "MAX_SEED",
     "MAX_SEED_COUNT", "MAX_FPS", "MAX_PIXELS", "MIN_PIXELS",
     "DURATION", "JOBS", "BUDGET", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
@@ -220,6 +220,20 @@ class TableList:
 
 
 @dataclasses.dataclass(frozen=True)
+class AxisOption:
+    """An option type: a sweep axis ``NAME=START:STOP:COUNT`` (``ipmj.sweep.grid.parse_axis``);
+    the message names the axis, the bad part and what is allowed."""
+
+    def __call__(self, text: str):
+        from ipmj.sweep.grid import parse_axis
+
+        try:
+            return parse_axis(str(text))
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+@dataclasses.dataclass(frozen=True)
 class PathWithSuffix:
     """An option type: a file path ending in ``suffix`` (case-insensitive), as a ``Path``."""
 
@@ -279,6 +293,7 @@ SENSOR_NOISE = ChannelNumbers(1000.0)
 QUANTIZATION = ChannelNumbers(1000.0)
 DELAY = WholeTicks(0.0, 1.0, "s", "", "a second of dead time")
 TABLES = TableList()
+AXIS = AxisOption()
 MP4_PATH = PathWithSuffix(".mp4", "an H.264 video")
 JSON_PATH = PathWithSuffix(".json", "a JSON data file")
 TUNED_GAINS = TunedGainsFile()

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from ipmj.cli import faults, gl
+from ipmj.cli.sweep import add_backend_options, check_backend_options
 from ipmj.cli.options import (
     JOBS, SEED_COUNT, TABLES, TUNED_GAINS, CliError, OneLineParser, output_folder, use_tuned_gains,
 )
@@ -40,18 +41,22 @@ def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
                         + "; ".join(f"{k}: {v}" for k, v in LOG_RULES.items()) + " (default: default)")
     p.add_argument("--no-logs", dest="logs", action="store_const", const="none", help="the same as --logs none")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
+    add_backend_options(p)
 
 
 def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv: Sequence[str]) -> dict:
+    from ipmj.backends import BackendUnavailable
     from ipmj.experiments.reproduce import command_line, reproduce
 
+    check_backend_options(args)
     output_folder(args.out)
     with use_tuned_gains(args.tuned_gains):
         try:
             return reproduce(args.out, tables=tables, quick=args.quick, jobs=args.jobs, seeds=args.seeds,
                              videos=getattr(args, "videos", False), logs=args.logs, progress=args.progress,
-                             command=command_line([*prog.split(), *argv]))
-        except ValueError as exc:
+                             command=command_line([*prog.split(), *argv]), backend=args.backend,
+                             address=args.address)
+        except (ValueError, BackendUnavailable) as exc:
             raise CliError(str(exc)) from None
 
 
@@ -94,6 +99,8 @@ def _argv_of(args: argparse.Namespace) -> list[str]:
         out += ["--tuned-gains", str(args.tuned_gains)]
     if args.logs != "default":
         out += ["--logs", args.logs]
+    if getattr(args, "backend", "local") != "local":
+        out += ["--backend", args.backend] + (["--address", args.address] if args.address else [])
     for flag, on in (("--no-progress", not args.progress),
                      ("--videos", getattr(args, "videos", False))):
         if on:

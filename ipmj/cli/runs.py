@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
 import shlex
@@ -100,6 +101,19 @@ def _read_tuned_file(path: Path) -> dict[str, Any]:
     return data
 
 
+def _backend_of(args: argparse.Namespace) -> dict[str, Any]:
+    """``backend``/``address`` for ``tuning.tune_all``, only where not the default (local)."""
+    from ipmj import tuning
+    from ipmj.cli.sweep import check_backend_options
+
+    check_backend_options(args)
+    if args.backend == "local":
+        return {}
+    if "backend" not in inspect.signature(tuning.tune_all).parameters:
+        raise CliError("ipmj tune cannot use --backend ray: this ipmj's tuning runs on the local pool only")
+    return {"backend": args.backend, "address": args.address}
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
     """Tune the chosen combinations and write the gain sets to ``--out`` (default
     ``./tuned_gains.json``): a new file, or with ``--force`` a replaced one, or with
@@ -111,6 +125,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     # Refuse now, not after many minutes of tuning: an unwritable destination, an existing
     # file not asked to be replaced, a file to merge into that is not tuned-gains data.
     writable_file(out)
+    backend = _backend_of(args)
     if out.exists() and not (args.force or args.merge):
         raise CliError(f"{one_line(str(out))} exists; pass --force to replace it or --merge to update "
                        "only the tuned combinations in it")
@@ -118,7 +133,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         _read_tuned_file(out)
     data = tuning.tune_all(families=args.controllers, configurations=args.configurations, tasks=args.tasks,
                            budget=budget, jobs=args.jobs,
-                           progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+                           progress=lambda msg: print(msg, file=sys.stderr, flush=True), **backend)
     if args.merge and out.exists():  # read again: the file as it is now, not as it was
         command = shlex.join(["ipmj", *getattr(args, "argv", ["tune"])])
         data = tuning.merge(_read_tuned_file(out), data, command=command)
@@ -132,6 +147,7 @@ def register(sub: Any) -> None:
     from ipmj.conditions import CONDITIONS
     from ipmj.gainsets import FAMILIES, GAIN_SETS
     from ipmj.references import TASKS
+    from ipmj.cli.sweep import add_backend_options
     from ipmj.scenario import ENGINES
 
     p = sub.add_parser("run", help="one closed-loop run: indices as JSON and an MCAP log")
@@ -179,4 +195,5 @@ def register(sub: Any) -> None:
     g.add_argument("--force", action="store_true", help="replace --out if it exists")
     g.add_argument("--merge", action="store_true",
                    help="update only the tuned combinations in --out, keeping every other entry")
+    add_backend_options(p)
     p.set_defaults(func=cmd_tune)

@@ -126,6 +126,8 @@ def reproduce(
     figures: bool = True,
     progress: bool = True,
     command: str | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Run ``tables`` (roman ids; default all twelve) and write the reproduction into ``out``.
 
@@ -136,6 +138,8 @@ def reproduce(
     Args:
         quick: every horizon ``QUICK_HORIZON`` s, one seed (unless ``seeds`` is given).
         jobs: worker processes (default ``os.cpu_count()``; 1 runs in this process).
+        backend, address: where the runs go (``ipmj.backends``: ``local`` or ``ray``); the
+            workers write logs and figures into ``out``, which a cluster's nodes must share.
         seeds: K noise seeds for the disturbance tables (default ``DEFAULT_SEEDS``, 1 if quick).
         logs: which runs' full-rate MCAP logs go into ``out/logs`` (``LOG_CHOICES``):
             ``"default"`` noise seed 0 of every table cell and every run that did not complete;
@@ -158,7 +162,8 @@ def reproduce(
     out = Path(out)
     _check_replaceable(out)
     settings = {"quick": quick, "jobs": jobs, "seeds": seeds, "videos": videos, "logs": logs,
-                "figures": figures, "progress": progress, "command": command or "ipmj reproduce"}
+                "figures": figures, "progress": progress, "command": command or "ipmj reproduce",
+                "backend": backend, "address": address}
     with files.staged_folder(out, OUTPUTS, last="REPORT.md") as stage:
         return _reproduce_into(stage, tdefs, t_start, **settings)
 
@@ -180,7 +185,8 @@ def _check_replaceable(out: Path) -> None:
 
 
 def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick: bool, jobs: int, seeds: int,
-                    videos: bool, logs: str, figures: bool, progress: bool, command: str) -> dict[str, Any]:
+                    videos: bool, logs: str, figures: bool, progress: bool, command: str, backend: str = "local",
+                    address: str | None = None) -> dict[str, Any]:
     """The reproduction written into ``stage`` (an empty folder); returns results.json's document."""
     duration = QUICK_HORIZON if quick else None
     log_dir = None if logs == "none" else str(stage / "logs")
@@ -224,7 +230,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
                     follow.append((make_figure, spec))
         return follow
 
-    with Executor(jobs) as ex:
+    with Executor(jobs, backend=backend, address=address) as ex:
         results = run_jobs(job_list, ex, progress=progress, description="runs and figures",
                            urgent=[(_errata_job, None)], on_result=on_result)
         phases = {"runs_and_figures": time.perf_counter() - t_start}

@@ -13,10 +13,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import multiprocessing
-import os
-import queue
-import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -25,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ipmj.backends import LocalPool, Pool, map_batches, open_pool
 from ipmj.scenario import Scenario
 
 __all__ = ["Job", "run_job", "Executor", "run_jobs", "DECIMATE", "short_reason"]
@@ -179,41 +176,28 @@ def _video(run: Any, video_dir: str, scenario: Scenario, out: dict[str, Any]) ->
         out["video_error"] = f"{type(exc).__name__}: {exc}"
 
 
-#: Set in the workers' environment (they read it at start-up): headless figures, and one BLAS
-#: thread each, since N workers already use the N cores.
-_WORKER_ENV = {"MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-
-
 class Executor:
-    """A spawn pool of ``jobs`` processes, or the calling process itself when ``jobs`` is 1.
+    """A pool of ``jobs`` workers of ``backend`` (``ipmj.backends``): spawned processes on this
+    machine (``local``; the calling process itself when ``jobs`` is 1) or Ray tasks (``ray``,
+    a local instance, or the cluster at ``address``).
 
     ``spawn`` rather than ``fork``: MuJoCo's control callback is process-wide state, and a
-    forked child of a parent holding a plant would inherit it. The workers ignore SIGINT: a
-    Ctrl-C reaches the terminal's whole process group, and only the parent acts on it (it
-    terminates the pool on the way out).
+    forked child of a parent holding a plant would inherit it. The local workers ignore
+    SIGINT: a Ctrl-C reaches the terminal's whole process group, and only the parent acts on
+    it (it terminates the pool on the way out).
     """
 
-    def __init__(self, jobs: int) -> None:
+    def __init__(self, jobs: int, *, backend: str = "local", address: str | None = None) -> None:
         if jobs < 1:
             raise ValueError(f"jobs must be at least 1, got {jobs}")
         self.jobs = jobs
-        self._pool = None
-        if jobs > 1:
-            saved = {k: os.environ.get(k) for k in _WORKER_ENV}
-            os.environ.update({k: v for k, v in _WORKER_ENV.items() if saved[k] is None})
-            try:
-                self._pool = multiprocessing.get_context("spawn").Pool(
-                    jobs, initializer=signal.signal, initargs=(signal.SIGINT, signal.SIG_IGN))
-            finally:  # the parent's own environment is left as it was
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
+        self._pool: Pool | None = open_pool(backend, jobs=jobs, address=address)
 
     def imap(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
         """Results of ``fn`` over ``items``, in completion order."""
-        if self._pool is None:
-            return map(fn, items)
-        return self._pool.imap_unordered(fn, items, chunksize=1)
+        if isinstance(self._pool, LocalPool):
+            return self._pool.imap_unordered(fn, items)
+        return map_batches(fn, items, pool=self._pool)
 
     def run_dynamic(
         self,
@@ -230,29 +214,19 @@ class Executor:
         """
         first: collections.deque[Task] = collections.deque(urgent)
         rest: collections.deque[Task] = collections.deque(tasks)
-        if self._pool is None:
-            while first or rest:
+        pool = self._pool
+        fns: dict[int, Callable[[Any], Any]] = {}
+        while first or rest or pool.pending:
+            while (first or rest) and pool.pending < pool.capacity:  # one queued: no worker idles
                 fn, arg = (first or rest).popleft()
-                first.extend(then(fn, fn(arg)))
-            return
-        done: queue.SimpleQueue = queue.SimpleQueue()
-        inflight = 0
-        while first or rest or inflight:
-            while (first or rest) and inflight < self.jobs + 1:  # one queued: no worker idles
-                fn, arg = (first or rest).popleft()
-                self._pool.apply_async(fn, (arg,), callback=lambda r, fn=fn: done.put((fn, r, None)),
-                                       error_callback=lambda e, fn=fn: done.put((fn, None, e)))
-                inflight += 1
-            fn, r, err = done.get()
-            inflight -= 1
-            if err is not None:
-                raise err
+                fns[pool.submit(fn, arg)] = fn
+            ticket, r = pool.next_done()
+            fn = fns.pop(ticket)
             first.extend(then(fn, r))
 
     def close(self) -> None:
         if self._pool is not None:
             self._pool.close()
-            self._pool.join()
             self._pool = None
 
     def __enter__(self) -> "Executor":
@@ -261,6 +235,7 @@ class Executor:
     def __exit__(self, *exc: object) -> None:
         if exc[0] is not None and self._pool is not None:
             self._pool.terminate()
+            self._pool = None
         self.close()
 
 

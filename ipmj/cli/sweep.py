@@ -1,0 +1,105 @@
+"""``ipmj sweep``: robustness maps over plant parameters (``ipmj.sweep``), on this machine or a
+Ray cluster; and the ``--backend``/``--address`` options that ``reproduce`` and ``tune`` share.
+
+A bad option (an axis included) exits with status 2 and one line; a changed grid in an existing
+``--out`` too. An interrupted sweep keeps every row written so far: run the same command again
+to finish it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+from typing import Any
+
+from ipmj.cli.options import (
+    AXIS, DURATION, FORCE_LIMIT, JOBS, SEED_COUNT, TUNED_GAINS, CliError, output_folder, use_tuned_gains,
+)
+
+__all__ = ["register", "cmd_sweep", "add_backend_options", "check_backend_options"]
+
+
+def add_backend_options(p: argparse.ArgumentParser) -> None:
+    """``--backend local|ray`` and ``--address`` (``ipmj.backends``)."""
+    from ipmj.backends import BACKENDS
+
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="where the runs go: local (a process pool here, default) or ray (the ipmj[ray] extra: "
+                        "a local Ray instance, or the cluster at --address)")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="with --backend ray: join the Ray cluster at ADDR (auto: the one `ray start` made here; "
+                        "or HOST:PORT) instead of starting a local instance")
+
+
+def check_backend_options(args: argparse.Namespace) -> None:
+    """``CliError`` for an ``--address`` without ``--backend ray``."""
+    if getattr(args, "address", None) is not None and args.backend != "ray":
+        raise CliError(f"--address ({args.address!r}) needs --backend ray")
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run the grid's missing cells into ``--out``; write the maps and SUMMARY.md."""
+    from ipmj.backends import BackendUnavailable
+    from ipmj.references import task
+    from ipmj.sweep import Grid, GridChanged, sweep
+
+    check_backend_options(args)
+    duration = args.duration if args.duration is not None else task(args.task).duration
+    try:
+        grid = Grid(tuple(dict.fromkeys(args.controller)), args.task, args.configuration, args.condition, args.gains,
+                    args.seeds, float(duration), args.force_limit, tuple(args.axis))
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    out = output_folder(args.out)
+    jobs = args.jobs if args.jobs is not None else (None if args.address else os.cpu_count() or 1)
+    command = shlex.join(["ipmj", *getattr(args, "argv", ["sweep"])])
+    with use_tuned_gains(args.tuned_gains):
+        try:
+            r = sweep(grid, out, jobs=jobs, backend=args.backend, address=args.address, progress=args.progress,
+                      command=command)
+        except (GridChanged, BackendUnavailable) as exc:
+            raise CliError(str(exc)) from None
+    print(f"{r['runs']} runs ({r['ran']} run now, {r['failed']} did not complete) in {r['wall_s']:.1f} s"
+          + (f"; {r['dropped']} incomplete row(s) dropped and run again" if r["dropped"] else ""))
+    print(f"  table: {out / 'results.csv'}\n  summary: {r['summary']}\n  maps: " + ", ".join(
+        os.path.basename(p) for p in r["maps"]))
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add ``ipmj sweep`` to ``sub`` (what ``add_subparsers`` returned)."""
+    from ipmj.conditions import CONDITIONS
+    from ipmj.gainsets import FAMILIES, GAIN_SETS
+    from ipmj.params import ACTUATOR_LIMIT
+    from ipmj.references import TASKS
+    from ipmj.sweep.grid import AXES
+
+    p = sub.add_parser("sweep", help="robustness maps: controllers x plant-parameter axes x seeds",
+                       description="Run every controller on a grid of plants (--axis, repeatable) with --seeds "
+                                   "seeds per cell, the controllers designed on the nominal model; write "
+                                   "OUT/results.csv (a row per run, as runs finish), heatmaps OUT/*.png and "
+                                   "OUT/SUMMARY.md. Run it again into the same OUT to finish an interrupted sweep.")
+    p.add_argument("--controller", nargs="+", choices=FAMILIES, required=True)
+    p.add_argument("--task", choices=tuple(TASKS), default="balance")
+    p.add_argument("--configuration", choices=("upright", "hanging"), default="upright")
+    p.add_argument("--condition", choices=tuple(CONDITIONS), default="nominal")
+    p.add_argument("--gains", choices=GAIN_SETS, default="tuned")
+    p.add_argument("--axis", type=AXIS, action="append", required=True, metavar="NAME=START:STOP:COUNT",
+                   help="COUNT evenly spaced values from START to STOP (both included) of one plant parameter: "
+                        + ", ".join(AXES) + " (repeatable; the grid is their product)")
+    p.add_argument("--seeds", type=SEED_COUNT, default=1, help=f"seeds per cell, 1 to {SEED_COUNT.maximum} (default 1)")
+    p.add_argument("--duration", type=DURATION, default=None,
+                   help=f"s, {DURATION.minimum:g} to {DURATION.maximum:g} (default: the task's)")
+    p.add_argument("--force-limit", type=FORCE_LIMIT, default=ACTUATOR_LIMIT, metavar="N",
+                   help=f"largest force the motor applies, N, or none (default {ACTUATOR_LIMIT:g}: the "
+                        "reproduction's and the tuning's)")
+    p.add_argument("--out", required=True, help="output folder (resumed if it holds this sweep)")
+    p.add_argument("--jobs", type=JOBS, default=None,
+                   help=f"workers, 1 to {JOBS.maximum} (default: the CPU count, {os.cpu_count()}; with --address "
+                        "every CPU of the cluster)")
+    add_backend_options(p)
+    p.add_argument("--tuned-gains", type=TUNED_GAINS, default=None, metavar="FILE",
+                   help="the tuned gain sets from FILE (as ipmj tune writes) instead of ipmj's own")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
