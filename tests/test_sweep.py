@@ -260,3 +260,92 @@ def test_no_ray_is_one_line_naming_the_extra(monkeypatch):
     with pytest.raises(ValueError, match="backend must be one of local, ray"):
         open_pool("dask")
     assert math.isfinite(TABLE_I.M)
+
+
+def test_sigterm_ends_a_sweep_with_one_line_and_whole_rows(tmp_path):
+    out = tmp_path / "termed"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "ipmj.cli", *COMMAND, "--out", str(out), "--jobs", "1"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    table = out / "results.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if table.exists() and table.read_text().count("\n") >= 4:
+            break
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and err.strip().splitlines()[-1] == "ipmj sweep: terminated"
+    text = table.read_text()
+    assert text.endswith("\n") and 3 <= text.count("\n") - 1 < 48
+    assert not [p for p in out.iterdir() if p.name.endswith(".partial")]
+
+
+class _Recorder:
+    def __init__(self, with_backend: bool):
+        self.calls = []
+
+        def tune_all(*, families, configurations, tasks, budget, jobs, progress, backend="local", address=None):
+            self.calls.append({"backend": backend, "address": address, "jobs": jobs})
+            return {"gains": {}}
+
+        def tune_all_local(*, families, configurations, tasks, budget, jobs, progress):
+            self.calls.append({"jobs": jobs})
+            return {"gains": {}}
+
+        self.tune_all = tune_all if with_backend else tune_all_local
+
+
+@pytest.mark.parametrize("with_backend", [True, False])
+def test_tune_passes_the_backend_only_when_asked_and_refuses_what_tuning_cannot(monkeypatch, tmp_path, with_backend):
+    from ipmj import tuning
+
+    rec = _Recorder(with_backend)
+    monkeypatch.setattr(tuning, "tune_all", rec.tune_all)
+    monkeypatch.setattr(tuning, "write", lambda data, path: Path(path).write_text("{}"))
+    base = ["tune", "--controllers", "lqr", "--out", str(tmp_path / "g.json"), "--force"]
+    assert main(base) == 0 and rec.calls[-1] == ({"backend": "local", "address": None, "jobs": 2} if with_backend
+                                                  else {"jobs": 2})
+    err = io.StringIO()
+    with redirect_stderr(err):
+        status = main([*base, "--backend", "ray", "--address", "auto"])
+    if with_backend:
+        assert status == 0 and rec.calls[-1] == {"backend": "ray", "address": "auto", "jobs": 2}
+    else:
+        assert status == 2 and len(rec.calls) == 1 and "cannot use --backend ray" in err.getvalue()
+
+
+def test_reproduce_takes_the_backend_and_refuses_an_address_without_ray(monkeypatch, tmp_path):
+    import ipmj.experiments.reproduce as rep
+
+    seen = {}
+
+    def fake(out, **kw):
+        seen.update(kw)
+        return {"claims": {}, "meta": {"runs": 0, "wall_s": 0.0}}
+
+    monkeypatch.setattr(rep, "reproduce", fake)
+    assert main(["reproduce", "--out", str(tmp_path), "--backend", "ray", "--address", "auto", "--quick"]) == 0
+    assert seen["backend"] == "ray" and seen["address"] == "auto" and "--backend ray --address auto" in seen["command"]
+    err = io.StringIO()
+    with redirect_stderr(err):
+        assert main(["reproduce", "--out", str(tmp_path), "--address", "auto"]) == 2
+    assert "needs --backend ray" in err.getvalue()
+
+
+def test_changed_tuned_gains_are_a_changed_grid(reference, tmp_path):
+    import json
+
+    from ipmj.cli.options import use_tuned_gains
+    from ipmj.gainsets import tuned_gains_path
+
+    out = tmp_path / "s"
+    out.mkdir()
+    (out / "sweep.json").write_bytes((reference / "sweep.json").read_bytes())
+    data = json.loads((ROOT / "ipmj" / "tuned_gains.json").read_text())
+    assert tuned_gains_path() is None and "lqr" in data["gains"]
+    data["gains"]["lqr"]["upright"]["balance"]["R"] *= 2.0  # another tuning of LQR
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(data))
+    with use_tuned_gains(other), pytest.raises(GridChanged, match="gains_data differ"):
+        sweep(grid_of(), out, progress=False)

@@ -42,7 +42,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Run the grid's missing cells into ``--out``; write the maps and SUMMARY.md."""
     from ipmj.backends import BackendUnavailable
     from ipmj.references import task
-    from ipmj.sweep import Grid, GridChanged, sweep
+    from ipmj.sweep import Grid, sweep
 
     check_backend_options(args)
     duration = args.duration if args.duration is not None else task(args.task).duration
@@ -58,7 +58,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         try:
             r = sweep(grid, out, jobs=jobs, backend=args.backend, address=args.address, progress=args.progress,
                       command=command)
-        except (GridChanged, BackendUnavailable) as exc:
+        except (ValueError, BackendUnavailable) as exc:  # GridChanged, no tuned gains
             raise CliError(str(exc)) from None
     print(f"{r['runs']} runs ({r['ran']} run now, {r['failed']} did not complete) in {r['wall_s']:.1f} s"
           + (f"; {r['dropped']} incomplete row(s) dropped and run again" if r["dropped"] else ""))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import math
 import struct
 import zlib
@@ -236,11 +237,18 @@ class Grid:
 
     def definition(self) -> dict[str, Any]:
         """The grid as JSON-safe data (``sweep.json``): two sweeps with equal definitions are
-        the same sweep."""
+        the same sweep. It holds each controller's resolved gain data too (``gains_data``), so
+        that a sweep resumed after the tuned gains changed (``ipmj tune``, ``--tuned-gains``)
+        is refused rather than mixed. ``ValueError`` if a controller has no such gain set."""
+        from ipmj.gainsets import resolve_gains
+        from ipmj.scenario import Scenario
+
+        gains = {c: resolve_gains(Scenario(controller=c, task=self.task, configuration=self.configuration,
+                                           gains=self.gains)) for c in self.controllers}
         return {"controllers": list(self.controllers), "task": self.task, "configuration": self.configuration,
                 "condition": self.condition, "gains": self.gains, "seeds": self.seeds, "duration": self.duration,
                 "force_limit": None if math.isinf(self.force_limit) else self.force_limit,
-                "axes": [a.as_dict() for a in self.axes]}
+                "axes": [a.as_dict() for a in self.axes], "gains_data": json.loads(json.dumps(gains))}
 
     @classmethod
     def from_definition(cls, d: dict[str, Any]) -> "Grid":

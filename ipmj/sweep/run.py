@@ -89,7 +89,7 @@ def batch_size(grid: Grid, pending: int, workers: int) -> int:
 
 def _check_definition(out: Path, grid: Grid) -> None:
     path = out / DEFINITION_NAME
-    mine = grid.definition()
+    mine = grid.definition()  # ValueError: no such gain set
     if path.exists():
         try:
             theirs = json.loads(path.read_text())
