@@ -27,6 +27,7 @@ import multiprocessing
 import os
 import queue
 import signal
+import socket
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -169,6 +170,19 @@ def _ray():
     return ray
 
 
+def _probe(address: str, timeout: float = 5.0) -> None:
+    """For a ``HOST:PORT`` address, check that something listens there (``ray.init`` would
+    retry for minutes); ``BackendUnavailable`` if not. Other forms (``auto``, ``ray://``) pass."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or "/" in address:
+        return
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise BackendUnavailable(f"--backend ray could not reach a Ray cluster at {address}: "
+                                 f"{exc.strerror or exc}") from None
+
+
 class RayPool(Pool):
     """Ray tasks on a local instance (no ``address``) or on the cluster at ``address``."""
 
@@ -189,6 +203,7 @@ class RayPool(Pool):
                 options.update(address="local", num_cpus=jobs or os.cpu_count() or 1)
             else:
                 options["address"] = address
+                _probe(address)
             try:
                 ray.init(**options)
             except (ConnectionError, ValueError, RuntimeError) as exc:

@@ -349,3 +349,11 @@ def test_changed_tuned_gains_are_a_changed_grid(reference, tmp_path):
     other.write_text(json.dumps(data))
     with use_tuned_gains(other), pytest.raises(GridChanged, match="gains_data differ"):
         sweep(grid_of(), out, progress=False)
+
+
+def test_an_unreachable_cluster_is_one_line(tmp_path):
+    err = io.StringIO()
+    with redirect_stderr(err):
+        status = main([*COMMAND, "--out", str(tmp_path), "--backend", "ray", "--address", "127.0.0.1:1"])
+    assert status == 2 and err.getvalue().count("\n") == 1
+    assert "ipmj sweep: error: --backend ray could not reach a Ray cluster at 127.0.0.1:1" in err.getvalue()
