@@ -21,7 +21,7 @@ from ipmj.controllers.base import Controller
 from ipmj.controllers.fuzzy import CompiledFuzzyInference, FuzzyPIDController
 from ipmj.controllers.hybrid import HybridLoop
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
-from ipmj.controllers.mrac import AdaptivePID
+from ipmj.controllers.mrac import AdaptivePID, ReferenceModel
 from ipmj.controllers.pid import PID, LoopSum, loop_sign
 from ipmj.dynamics import linearise
 from ipmj.gainsets import (
@@ -67,7 +67,8 @@ def build_loop(family: str, role: str, gains: LoopGains, *, sample_time: float =
     if family == "mrac" and isinstance(gains, AdaptiveGains):
         return AdaptivePID(kp=gains.kp, ki=gains.ki, kd=gains.kd, output_index=index,
                            gamma_p=gains.gamma_p, gamma_i=gains.gamma_i, gamma_d=gains.gamma_d,
-                           gamma_feedback=gains.gamma_feedback, sample_time=sample_time, name=name)
+                           gamma_feedback=gains.gamma_feedback, sample_time=sample_time, name=name,
+                           reference_model=ReferenceModel(gains.reference_damping, gains.reference_frequency))
     if family == "hybrid" and isinstance(gains, HybridGains):
         return HybridLoop(build_loop("fuzzy", role, gains.fuzzy, sample_time=sample_time),
                           build_loop("mrac", role, gains.adaptive, sample_time=sample_time), name=name)

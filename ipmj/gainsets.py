@@ -8,7 +8,8 @@ and in run logs (metadata ``gains``, read back by ``replay``) it is JSON-friendl
 
     {"family": "pid",    "channels": {"angle": {"kp", "ki", "kd"}, "position": {...}}}
     {"family": "lqr",    "K": [4 numbers]}            or  {"family": "lqr", "Q_diag": [...], "R": r}
-    {"family": "mrac",   "channels": {role: {"kp", "ki", "kd", "gamma_p", "gamma_i", "gamma_d", "gamma_feedback"}}}
+    {"family": "mrac",   "channels": {role: {"kp", "ki", "kd", "gamma_p", "gamma_i", "gamma_d", "gamma_feedback",
+                                              ["reference_damping", "reference_frequency"]}}}
     {"family": "fuzzy",  "channels": {role: {"kp", "ki", "kd", "pi_scale", "de_scale", "output_scale"}}}
     {"family": "hybrid", "channels": {role: {"fuzzy": {...fuzzy...}, "adaptive": {...mrac...}}}}
 
@@ -53,6 +54,7 @@ from typing import Any, ClassVar, Protocol
 from ipmj import paper
 from ipmj.controllers.base import check_finite, check_nonnegative, check_positive
 from ipmj.controllers.fuzzy import DEFAULTS as FUZZY_DEFAULTS
+from ipmj.controllers.mrac import DEFAULTS as MRAC_DEFAULTS
 from ipmj.params import check_configuration
 from ipmj.references import OUTPUT_INDEX, task as get_task
 
@@ -122,7 +124,8 @@ def _fields_of(data: Any, cls: type, where: str) -> dict[str, Any]:
     unknown = [k for k in data if k not in names]
     if unknown:
         raise ValueError(f"{where} has unknown field {unknown[0]!r}; allowed: {', '.join(names)}")
-    missing = [n for n in names if n not in data]
+    # Fields with a default (the reference model of AdaptiveGains) may be left out.
+    missing = [f.name for f in dataclasses.fields(cls) if f.name not in data and f.default is dataclasses.MISSING]
     if missing:
         raise ValueError(f"{where} is missing {', '.join(missing)} (needs {', '.join(names)})")
     return dict(data)
@@ -169,8 +172,11 @@ class PIDGains(_Record):
 
 @dataclasses.dataclass(frozen=True)
 class AdaptiveGains(_Record):
-    """One MIT-rule adaptive PID loop: the PID gains (as :class:`PIDGains`) and the adaptation
-    gains ``gamma_p, gamma_i, gamma_d, gamma_feedback`` (1/s, normalised MIT rule), >= 0."""
+    """One MIT-rule adaptive PID loop: the PID gains (as :class:`PIDGains`), the adaptation
+    gains ``gamma_p, gamma_i, gamma_d, gamma_feedback`` (1/s, normalised MIT rule), >= 0, and
+    the reference model of equation (13): ``reference_damping`` zeta (dimensionless) and
+    ``reference_frequency`` omega_n (rad/s), > 0, optional in the JSON form (default
+    ``ipmj.controllers.mrac.DEFAULTS``'s, which every gain set had before they could be set)."""
 
     kp: float
     ki: float
@@ -179,9 +185,12 @@ class AdaptiveGains(_Record):
     gamma_i: float
     gamma_d: float
     gamma_feedback: float
+    reference_damping: float = MRAC_DEFAULTS.damping
+    reference_frequency: float = MRAC_DEFAULTS.natural_frequency
 
-    CHECKS: ClassVar[dict[str, Any]] = {g: check_nonnegative for g in ("gamma_p", "gamma_i", "gamma_d",
-                                                                         "gamma_feedback")}
+    CHECKS: ClassVar[dict[str, Any]] = {
+        **{g: check_nonnegative for g in ("gamma_p", "gamma_i", "gamma_d", "gamma_feedback")},
+        "reference_damping": check_positive, "reference_frequency": check_positive}
 
     @classmethod
     def from_pid(cls, pid: PIDGains, adaptation: Mapping[str, float] = MRAC_ADAPTATION) -> "AdaptiveGains":

@@ -1,66 +1,225 @@
-"""`ipmj tune`: the tuning routine writes gains and its search record (issue 4), to a file of the
-working folder, whole, replacing or merging only when asked (issue 11); `--tuned-gains FILE`."""
+"""`ipmj tune`: CMA-ES with restarts, the convergence rule, the robust cost under the actuator
+limit, the gains file and its search record (issue 14, item 2); where it writes (issue 11)."""
 
 import json
+import math
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import ipmj
 from ipmj import log
 from ipmj.cli import main
-from ipmj.gainsets import TUNED_GAINS_ENV, TUNED_GAINS_FILE
+from ipmj.experiments.convergence import plot_all_convergence, plot_convergence
+from ipmj.gainsets import TUNED_GAINS_ENV, TUNED_GAINS_FILE, GainSet
+from ipmj.params import ACTUATOR_LIMIT
 from ipmj.scenario import Scenario, run_scenario
-from ipmj.tuning import FORCE_BUDGET, INFEASIBLE, cost_of, merge, problem
+from ipmj.tuning import (
+    INFEASIBLE, NOISE_SEEDS, agreeing, merge, order, problem, run_cost, search, stalled, tune_one, tuning_runs,
+)
+from ipmj.tuning.cost import evaluate_batch
+from ipmj.tuning.driver import problem_key
+from ipmj.tuning.problems import UNIT
+
+#: A tiny tune: a one-loop PID, 0.4 s runs (the landscape is still a closed loop's).
+TINY = dict(horizon=0.4, seed=3)
 
 
-def test_tune_writes_gains_that_run(tmp_path, capsys):
-    out = tmp_path / "gains.json"
-    assert main(["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "position",
-                 "--budget", "4", "--jobs", "1", "--out", str(out)]) == 0
-    data = json.loads(out.read_text())
-    gains = data["gains"]["pid"]["hanging"]["position"]
-    record = data["search"]["pid"]["hanging"]["position"]
-    assert record["evaluations"] <= 4 and record["cost"] <= record["initial_cost"]
-    assert data["cost"]["force_budget_N"] == FORCE_BUDGET
-    run = run_scenario(Scenario(controller="pid", task="position", configuration="hanging", duration=5.0),
-                       gains=gains)
-    assert run.status == "completed"
+# --- the convergence rule, on synthetic histories ---
+
+def _best_so_far(values):
+    return list(np.minimum.accumulate(np.asarray(values, dtype=float)))
 
 
-def test_identical_problems_are_searched_once(tmp_path):
-    out = tmp_path / "gains.json"
-    assert main(["tune", "--controllers", "lqr", "--configurations", "upright", "--tasks", "position",
-                 "balance", "--budget", "2", "--jobs", "1", "--out", str(out)]) == 0
-    data = json.loads(out.read_text())
-    record = data["search"]["lqr"]["upright"]
-    assert record["balance"]["same_problem_as"] == "lqr/upright/position"
-    assert data["gains"]["lqr"]["upright"]["balance"] == data["gains"]["lqr"]["upright"]["position"]
+def test_a_history_still_improving_has_not_stalled():
+    improving = _best_so_far(1.0 + np.exp(-np.arange(200) / 40.0))  # 1.0 + a decaying excess
+    assert not stalled(improving)
+    assert stalled(_best_so_far([5.0] * 50 + [2.0] * 150))  # flat over the last 30%: stalled
+    # The edge: the last 30% of 100 evaluations (30) improved the best by 0.2%, then by 0.05%.
+    assert not stalled([2.0] * 70 + [1.996] * 30)
+    assert stalled([2.0] * 70 + [1.999] * 30)
+    assert not stalled([1.0])  # one evaluation says nothing
 
 
-def test_a_fall_is_infeasible():
+def test_two_restarts_must_stall_and_agree_within_one_percent():
+    rec = lambda best, st=True: {"best": best, "stalled": st}  # noqa: E731
+    assert agreeing([rec(1.000), rec(1.009)])
+    assert not agreeing([rec(1.000), rec(1.02)])  # disagreeing restarts
+    assert not agreeing([rec(1.000, st=False), rec(1.005)])  # the best has not stalled
+    assert not agreeing([rec(1.000), rec(1.005, st=False)])
+    assert agreeing([rec(1.3), rec(1.000), rec(1.004)])  # the best and one other
+    assert not agreeing([rec(1.000), rec(1.3), rec(1.3)])  # two agree, but not with the best
+    assert not agreeing([rec(1.0)])
+
+
+def test_search_converges_on_a_smooth_cost_and_stops():
+    calls = []
+
+    def cost(points):
+        calls.append(len(points))
+        return [1.0 + float(np.sum((p - 3.0) ** 2)) for p in points]
+
+    res = search(cost, np.full(3, 7.0), np.random.default_rng(1), evaluations=4000)
+    assert res["converged"] and len(res["restarts"]) == 2 and all(r["stalled"] for r in res["restarts"])
+    assert res["best"] == pytest.approx(1.0, abs=1e-3) and np.allclose(res["x"], 3.0, atol=0.05)
+    assert res["evaluations"] == sum(calls) == sum(r["evaluations"] for r in res["restarts"]) < 4000
+    assert res["restarts"][0]["start"] == "initial guess" and res["restarts"][1]["start"] != "initial guess"
+    # The recorded history is the best so far at the evaluations where it improved.
+    hist = res["history"]
+    assert hist[-1] == [res["evaluations"], res["best"]]
+    assert all(b[1] < a[1] for a, b in zip(hist, hist[1:-1]))
+
+
+def test_restarts_that_disagree_run_to_the_cap_and_say_so():
+    offset = [0.0]
+
+    def cost(points):  # each restart finds a minimum 10% above the one before
+        return [1.0 + offset[0] + float(np.sum((p - 3.0) ** 2)) for p in points]
+
+    def progress(msg):
+        offset[0] += 0.1
+
+    res = search(cost, np.full(2, 5.0), np.random.default_rng(0), evaluations=100000, restarts=3, progress=progress)
+    assert not res["converged"] and len(res["restarts"]) == 3
+    assert all(r["stalled"] for r in res["restarts"])
+    assert [round(r["best"], 2) for r in res["restarts"]] == [1.0, 1.1, 1.2]
+    capped = search(cost, np.full(2, 5.0), np.random.default_rng(0), evaluations=60)
+    assert not capped["converged"] and capped["evaluations"] <= 60
+    assert capped["restarts"][0]["stop"] == "cap" and not capped["restarts"][0]["stalled"]
+
+
+# --- the problems: every free parameter, in a box ---
+
+@pytest.mark.parametrize("family,configuration,task,n", [
+    ("pid", "hanging", "position", 3), ("pid", "upright", "balance", 6), ("lqr", "upright", "velocity", 4),
+    ("fuzzy", "hanging", "velocity", 4), ("mrac", "hanging", "position", 9), ("mrac", "upright", "balance", 13),
+    ("hybrid", "hanging", "position", 10), ("hybrid", "upright", "balance", 15)])
+def test_every_free_parameter_is_searched(family, configuration, task, n):
+    prob = problem(family, configuration, task)
+    assert prob.dimension == n
+    names = prob.names
+    if family in ("mrac", "hybrid"):
+        assert {"channels.position." + ("adaptive." if family == "hybrid" else "") + k
+                for k in ("gamma_p", "gamma_i", "gamma_d", "gamma_feedback", "reference_damping",
+                          "reference_frequency")} <= set(names)
+    low, high = prob.gains(np.zeros(n)), prob.gains(np.full(n, UNIT))
+    for p in prob.parameters:  # the box's corners are the bounds
+        assert _get(low, p.path) == pytest.approx(p.lower) and _get(high, p.path) == pytest.approx(p.upper)
+    g = GainSet.from_dict(prob.gains(prob.initial()))  # a valid gain set at the initial guess
+    if family == "hybrid":
+        for ch in g.channels.values():  # eq. (20): one set of PID gains, input scales tied
+            assert (ch.adaptive.kp, ch.adaptive.ki, ch.adaptive.kd) == (ch.fuzzy.kp, ch.fuzzy.ki, ch.fuzzy.kd)
+            assert ch.fuzzy.pi_scale == ch.fuzzy.de_scale == 1.0 / ch.fuzzy.output_scale
+
+
+def _get(d, path):
+    for k in path:
+        d = d[k]
+    return d
+
+
+# --- the cost: the paper's conditions, under the actuator limit ---
+
+def test_every_tuning_run_has_the_actuator_limit_and_the_task_conditions():
+    runs = tuning_runs("pid", "upright", "balance")
+    assert [s.condition for s, _ in runs] == ["nominal"] + ["disturbance"] * len(NOISE_SEEDS) + \
+        ["mass_length_variation"]
+    assert [s.seed for s, _ in runs if s.condition == "disturbance"] == list(NOISE_SEEDS)
+    assert math.fsum(w for _, w in runs) == pytest.approx(1.0)
+    assert {s.force_limit for s, _ in runs} == {ACTUATOR_LIMIT}
+    assert [s.condition for s, _ in tuning_runs("lqr", "hanging", "velocity")][-1] == "mass_variation"
+    # Gains that command far more than 20 N: the plant applies at most the limit.
+    prob = problem("pid", "hanging", "position")
+    gains = prob.gains(np.full(prob.dimension, UNIT))
+    s = tuning_runs("pid", "hanging", "position", horizon=0.5)[0][0]
+    (cost, info), = evaluate_batch([(s, gains)])
+    assert info["peak_force"] == pytest.approx(ACTUATOR_LIMIT)
+    free = run_scenario(Scenario("pid", "position", configuration="hanging", duration=0.5), gains=gains)
+    assert np.abs(free.force_applied).max() > 10 * ACTUATOR_LIMIT
+
+
+def test_a_fall_is_infeasible_and_lasting_longer_ranks_better():
     prob = problem("pid", "upright", "balance")
-    gains = prob.gains(prob.initial())
-    gains["channels"]["angle"]["kp"] = 1.0  # far below (M+m) g: the pendulum falls
-    run = run_scenario(Scenario(controller="pid", task="balance", configuration="upright", duration=5.0),
-                       gains=gains)
-    assert run.status == "fell"
-    cost, info = cost_of(run, "balance")
-    assert cost > INFEASIBLE and info["status"] == "fell"
+    costs = []
+    for kp in (1.0, 12.0):  # both far below (M+m) g = 13.7 N/rad: the pendulum falls, the second later
+        gains = prob.gains(prob.initial())
+        gains["channels"]["angle"]["kp"] = kp
+        run = run_scenario(Scenario(controller="pid", task="balance", configuration="upright", duration=5.0),
+                           gains=gains)
+        assert run.status == "fell"
+        cost, info = run_cost(run, "balance")
+        assert cost > INFEASIBLE and info["status"] == "fell"
+        costs.append((run.end_time, cost))
+    (t1, c1), (t2, c2) = costs
+    assert (t2 > t1) == (c2 < c1)
+
+
+def test_upright_position_and_balance_are_different_searches_now():
+    # VI.A's conditions (cart mass +20%) and VI.B's (length +5%, mass +15%), and the angle in
+    # the balance cost: no two tasks share a search.
+    assert problem_key("lqr", "upright", "position") != problem_key("lqr", "upright", "balance")
+    assert order(["pid", "hybrid", "mrac", "lqr"], ["upright", "hanging"], ["position", "velocity", "balance"])[:9] \
+        == [(f, c, t) for f in ("pid", "hybrid", "lqr") for c, t in
+            (("upright", "balance"), ("hanging", "position"), ("hanging", "velocity"))]
+
+
+# --- a small tune, end to end ---
+
+def test_a_small_tune_converges_and_is_deterministic():
+    a = tune_one("pid", "hanging", "velocity", evaluations=3000, **TINY)
+    assert a["converged"] and len(a["restarts"]) >= 2 and a["evaluations"] < 3000
+    assert a["cost"] <= a["initial_cost"] and a["runs"] == a["evaluations"] * (2 + len(NOISE_SEEDS))
+    bests = sorted(r["best"] for r in a["restarts"] if r["stalled"])
+    assert bests[1] - bests[0] <= 0.01 * bests[0] and a["cost"] == bests[0]
+    for r in a["restarts"]:
+        assert r["stalled"] == stalled([p for p in _expand(r["history"])])
+    b = tune_one("pid", "hanging", "velocity", evaluations=3000, jobs=2, **TINY)  # in two processes
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_s", "workers")}  # noqa: E731
+    assert strip(a) == strip(b)
+
+
+def _expand(history):
+    """A decimated best-so-far history back to one value per evaluation (it is a step function)."""
+    out = []
+    for (e, v), nxt in zip(history, history[1:] + [None]):
+        out += [v] * ((nxt[0] if nxt else e + 1) - e)
+    return out
+
+
+def test_tune_writes_a_file_with_the_search_records_and_gains_that_run(tmp_path):
+    out = tmp_path / "gains.json"
+    assert main(["tune", "--controllers", "pid", "mrac", "--configurations", "hanging", "--tasks", "position",
+                 "--budget", "40", "--restarts", "2", "--horizon", "0.4", "--jobs", "1", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["cost"]["actuator_limit_N"] == ACTUATOR_LIMIT and data["cost"]["horizon_s"] == 0.4
+    assert data["command"].startswith("ipmj tune --controllers pid mrac")
+    for family, n in (("pid", 3), ("mrac", 9)):
+        record = data["search"][family]["hanging"]["position"]
+        assert record["converged"] is False and record["evaluations"] <= 40 and record["dimension"] == n
+        assert record["budget_evaluations"] == 40 and record["max_restarts"] == 2 and record["workers"] == 1
+        assert record["history"][-1][0] == record["evaluations"] and record["cost"] <= record["initial_cost"]
+        assert set(record["indices"]) == {"nominal", "mass_variation"} | {f"disturbance/seed {s}" for s in NOISE_SEEDS}
+        gains = data["gains"][family]["hanging"]["position"]
+        assert GainSet.from_dict(gains).as_dict() == gains
+    plot_convergence(data["search"]["pid"]["hanging"]["position"], tmp_path / "one.png")
+    plot_all_convergence(data, tmp_path / "all.png")
+    assert (tmp_path / "one.png").read_bytes()[:4] == (tmp_path / "all.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_tune_refuses_a_tiny_budget(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["tune", "--budget", "1", "--out", str(tmp_path / "never-written.json")])
     assert exit_.value.code == 2
-    assert "argument --budget: must be an integer from 2 runs" in capsys.readouterr().err
+    assert "argument --budget: must be an integer from 2 evaluations" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
 
 
 # --- where `ipmj tune` writes (issue 11): never into the package, never over a file unasked ---
 
-ONE = ["--controllers", "lqr", "--configurations", "upright", "--tasks", "position", "--budget", "2", "--jobs", "1"]
+ONE = ["--controllers", "lqr", "--configurations", "upright", "--tasks", "position", "--budget", "8",
+       "--restarts", "2", "--horizon", "0.2", "--jobs", "1"]
 
 
 def _shipped_bytes() -> bytes:
@@ -90,8 +249,8 @@ def test_a_partial_tune_merged_into_a_file_keeps_every_other_entry(tmp_path):
     copy = tmp_path / "copy.json"
     copy.write_bytes(_shipped_bytes())
     before = json.loads(copy.read_text())
-    argv = ["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "position", "--budget", "3",
-            "--jobs", "1", "--out", str(copy), "--merge"]
+    argv = ["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "position", "--budget", "7",
+            "--restarts", "2", "--horizon", "0.2", "--jobs", "1", "--out", str(copy), "--merge"]
     assert main(argv) == 0
     after = json.loads(copy.read_text())
     tuned = ("pid", "hanging", "position")
@@ -101,7 +260,7 @@ def test_a_partial_tune_merged_into_a_file_keeps_every_other_entry(tmp_path):
                 if (f, c, t) != tuned:
                     assert after["gains"][f][c][t] == gains and after["search"][f][c][t] == before["search"][f][c][t]
     record = after["search"]["pid"]["hanging"]["position"]
-    assert record["budget_runs"] == 3 and record["evaluations"] <= 3
+    assert record["budget_evaluations"] == 7 and record["evaluations"] <= 7
     assert {k: after[k] for k in ("description", "cost", "command")} == {k: before[k] for k in ("description", "cost", "command")}
     assert after["merges"] == [{"command": "ipmj " + " ".join(argv), "combinations": ["pid/hanging/position"]}]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.json"]

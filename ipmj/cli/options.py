@@ -25,9 +25,9 @@ from typing import Any, NoReturn
 
 __all__ = [
     "CliError", "OneLineParser", "IntRange", "FloatRange", "FloatRangeOrNone", "TableList", "PathWithSuffix", "TunedGainsFile", "one_line",
-    "CONTROL_TICK", "MAX_DURATION", "RUN_BYTES_PER_SECOND", "MAX_JOBS", "MAX_BUDGET", "MAX_SEED",
+    "CONTROL_TICK", "MAX_DURATION", "RUN_BYTES_PER_SECOND", "MAX_JOBS", "MAX_BUDGET", "MAX_RESTARTS", "MAX_SEED",
     "MAX_SEED_COUNT", "MAX_FPS", "MAX_PIXELS", "MIN_PIXELS",
-    "DURATION", "JOBS", "BUDGET", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
+    "DURATION", "JOBS", "BUDGET", "RESTARTS", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
     "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "FORCE_LIMIT", "ChannelNumbers",
     "WholeTicks", "SENSOR_NOISE", "QUANTIZATION", "DELAY", "output_folder", "writable_file", "use_tuned_gains",
 ]
@@ -77,9 +77,11 @@ MAX_DURATION = 600.0
 #: Most worker processes: 4 per CPU core here (the runs are CPU-bound; more only cost memory,
 #: ~150 MB each).
 MAX_JOBS = 4 * (os.cpu_count() or 1)
-#: Largest tuning budget, closed-loop runs per search (Nelder-Mead on at most 12 parameters
-#: settles within a few hundred; 10000 runs are hours per search).
+#: Largest tuning budget, cost evaluations per search (each a candidate's runs over the task's
+#: conditions; 10000 evaluations are hours per search).
 MAX_BUDGET = 10_000
+#: Most restarts of a tuning search.
+MAX_RESTARTS = 20
 #: Largest ``--seed``: a signed 64-bit integer (what other tools reading the logs hold).
 MAX_SEED = 2**63 - 1
 #: Most noise seeds per disturbance table (the runs grow in proportion; the default is 5).
@@ -261,8 +263,9 @@ DURATION = FloatRange(
     f"a run keeps {RUN_BYTES_PER_SECOND // 1000} kB per simulated second in memory, "
     f"{RUN_BYTES_PER_SECOND * MAX_DURATION / 1e6:.0f} MB at the maximum")
 JOBS = IntRange(1, MAX_JOBS, "", "", "4 worker processes per CPU core here: more only cost memory")
-BUDGET = IntRange(2, MAX_BUDGET, "runs", "a simplex needs two",
+BUDGET = IntRange(2, MAX_BUDGET, "evaluations", "a CMA-ES population has at least two",
                   "hours per search at the maximum")
+RESTARTS = IntRange(2, MAX_RESTARTS, "", "two restarts must agree", "each may use the whole budget left")
 SEED = IntRange(0, MAX_SEED, "", "", "a signed 64-bit integer")
 SEED_COUNT = IntRange(1, MAX_SEED_COUNT, "", "", "the runs grow in proportion")
 FPS = FloatRange(1.0, MAX_FPS, "frames per second", "", "one frame per control tick")

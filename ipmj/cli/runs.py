@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj.cli.options import (
-    BUDGET, CART_COULOMB, CART_DAMPING, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, PIVOT_DAMPING, JOBS, JSON_PATH, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
+    BUDGET, CART_COULOMB, CART_DAMPING, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, PIVOT_DAMPING, JOBS, JSON_PATH, RESTARTS, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
     writable_file,
 )
 from ipmj.files import atomic_path, write_text
@@ -107,7 +107,6 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from ipmj import tuning
 
     out = Path(args.out)
-    budget = tuning.DEFAULT_BUDGET if args.budget is None else args.budget
     # Refuse now, not after many minutes of tuning: an unwritable destination, an existing
     # file not asked to be replaced, a file to merge into that is not tuned-gains data.
     writable_file(out)
@@ -116,11 +115,14 @@ def cmd_tune(args: argparse.Namespace) -> int:
                        "only the tuned combinations in it")
     if args.merge and out.exists():
         _read_tuned_file(out)
+    command = shlex.join(["ipmj", *getattr(args, "argv", ["tune"])])
+    # --backend and --address come with the sweeps' backends; without them the runs stay local.
     data = tuning.tune_all(families=args.controllers, configurations=args.configurations, tasks=args.tasks,
-                           budget=budget, jobs=args.jobs,
+                           evaluations=args.budget, restarts=args.restarts, horizon=args.horizon, seed=args.seed,
+                           jobs=args.jobs, backend=getattr(args, "backend", "local"),
+                           address=getattr(args, "address", None), command=command,
                            progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     if args.merge and out.exists():  # read again: the file as it is now, not as it was
-        command = shlex.join(["ipmj", *getattr(args, "argv", ["tune"])])
         data = tuning.merge(_read_tuned_file(out), data, command=command)
     tuning.write(data, out)
     print(f"tuned gains written to {out}")
@@ -166,12 +168,21 @@ def register(sub: Any) -> None:
                    help="the tuned gain sets from FILE (as ipmj tune writes) instead of ipmj's own")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("tune", help="regenerate the tuned gain sets (same cost and budget for all)")
+    from ipmj.tuning import MAX_RESTARTS, TUNING_HORIZON
+
+    p = sub.add_parser("tune", help="regenerate the tuned gain sets (CMA-ES, the same cost and rule for all)")
     p.add_argument("--controllers", nargs="+", choices=FAMILIES, default=list(FAMILIES))
     p.add_argument("--configurations", nargs="+", choices=("upright", "hanging"), default=["upright", "hanging"])
     p.add_argument("--tasks", nargs="+", choices=tuple(TASKS), default=list(TASKS))
     p.add_argument("--budget", type=BUDGET, default=None,
-                   help=f"closed-loop runs per search, {BUDGET.minimum} to {BUDGET.maximum} (default 120)")
+                   help=f"most cost evaluations per search, {BUDGET.minimum} to {BUDGET.maximum} "
+                        "(default: scaled to the search's dimension, ipmj.tuning.default_evaluations)")
+    p.add_argument("--restarts", type=RESTARTS, default=MAX_RESTARTS,
+                   help=f"most CMA-ES restarts per search, {RESTARTS.minimum} to {RESTARTS.maximum} "
+                        f"(default {MAX_RESTARTS})")
+    p.add_argument("--horizon", type=DURATION, default=TUNING_HORIZON,
+                   help=f"s, of every tuning run (default {TUNING_HORIZON:g})")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the searches' generators (default 0)")
     p.add_argument("--jobs", type=JOBS, default=min(2, JOBS.maximum), help=f"worker processes, 1 to {JOBS.maximum}")
     p.add_argument("--out", type=JSON_PATH, default=Path(DEFAULT_TUNE_OUT),
                    help=f"data file to write (default ./{DEFAULT_TUNE_OUT}; ipmj's own is never written)")

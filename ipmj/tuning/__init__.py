@@ -1,0 +1,57 @@
+"""The ``tuned`` gain sets: one search per family, configuration and task, the same for all.
+
+Each search (``tune_one``) minimises one robust cost with CMA-ES and restarts until it has
+converged or reaches its caps; ``ipmj tune`` runs them all (``tune_all``) and writes the gains
+file. The parts, one module each:
+
+- ``ipmj.tuning.problems``: the free parameters of each family, their bounds and the initial
+  guess (from the LQR gain of the configuration's linearisation). Every free parameter is
+  searched, in log space within bounds: PID kp, ki, kd per channel; LQR the four weights of Q
+  (R fixed at 1.5: only Q/R matters); MRAC the PID gains, the four adaptation gains and the
+  reference model (zeta, omega_n) per channel; fuzzy kp, ki, kd and the output scale (the input
+  scales tied as 1/output scale: they are redundant with the gains); hybrid the fuzzy part's,
+  and the adaptive part's adaptation gains and reference model, its kp, ki, kd being the fuzzy
+  part's (equation 20). On an angle channel (reference 0) the three feed-forward adaptation
+  gains act on nothing and are not searched.
+- ``ipmj.tuning.cost``: the cost of a candidate: the mean over the paper's conditions of the
+  task (nominal, disturbance over 3 seeds, the section's parameter variation) of a run cost
+  made of what the verdicts compare (settling time and overshoot of the tracked output; for
+  VI.B also the pendulum angle's settling time) and an ITAE term that shapes the landscape;
+  falls are a large, graded penalty. Every tuning run has the hard actuator limit
+  ``ipmj.params.ACTUATOR_LIMIT`` (20 N, saturated in the plant, the same for every family),
+  and is ``TUNING_HORIZON`` (10 s) long.
+- ``ipmj.tuning.search``: CMA-ES (``cma``) with its default population ``4 + 3 ln n``, restarts
+  from the initial guess and from perturbed starts, and the convergence rule: a restart stops
+  when its best improved by less than 0.1% over its last 30% of evaluations; a search has
+  converged when two restarts (the best one among them) agree within 1%. Caps: ``--restarts``
+  (4) and ``--budget`` evaluations per search (default ``default_evaluations(n)``, scaled to
+  the dimension n).
+- ``ipmj.tuning.driver``: the searches, their evaluations in parallel (a CMA-ES population's
+  runs over ``--jobs`` processes, or the Ray backend), the gains file and ``merge``.
+
+The gains file (``ipmj tune`` writes ``./tuned_gains.json``; the shipped
+``ipmj/tuned_gains.json`` is only ever read; ``ipmj run --tuned-gains FILE`` uses another)
+holds the gains (``ipmj.gainsets.parse_tuned_gains``) and per search its record: ``converged``,
+the evaluations and runs used, the caps, every restart (start, seed, best, stall, history) and
+the best-so-far history (``ipmj.experiments.convergence`` draws it). Identical problems are
+searched once and share the result (``same_problem_as``).
+
+Order and size: the primary tables' families (hybrid, LQR, PID) on their primary
+configurations (VI.A hanging: position and velocity; VI.B upright: balance) come first, then
+their other combinations, then MRAC and fuzzy.
+"""
+
+from ipmj.tuning.cost import (
+    INFEASIBLE, ITAE_WEIGHT, NOISE_SEEDS, NOT_SETTLED_PENALTY, OVERSHOOT_WEIGHT, TUNING_HORIZON, conditions_for,
+    run_cost, tuning_runs,
+)
+from ipmj.tuning.driver import BACKENDS, PRIMARY, Evaluations, merge, order, tune_all, tune_one, write
+from ipmj.tuning.problems import Parameter, TuningProblem, problem
+from ipmj.tuning.search import MAX_RESTARTS, agreeing, default_evaluations, search, stalled
+
+__all__ = [
+    "TuningProblem", "Parameter", "problem", "run_cost", "tuning_runs", "conditions_for", "tune_one", "tune_all",
+    "merge", "write", "order", "Evaluations", "BACKENDS", "PRIMARY", "search", "stalled", "agreeing",
+    "default_evaluations", "MAX_RESTARTS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "NOT_SETTLED_PENALTY", "INFEASIBLE",
+    "TUNING_HORIZON", "NOISE_SEEDS",
+]

@@ -1,0 +1,144 @@
+"""The tuning cost: one number per candidate gain set, over the paper's conditions of its task.
+
+The runs of a candidate (``tuning_runs``): the task's section's conditions (section VI.A,
+position and velocity: nominal, disturbance, cart mass +20%; VI.B, balance: nominal,
+disturbance, pendulum length +5% with cart mass +15%), the disturbance over ``NOISE_SEEDS``,
+every run ``TUNING_HORIZON`` long with the hard actuator limit ``ACTUATOR_LIMIT`` (the plant
+saturates the force, the same for every family). The candidate's cost is the mean over the
+three conditions of the run costs (the disturbance's being the mean over its seeds).
+
+Cost of a run that completed (``run_cost``), in seconds::
+
+    J = T_s(y) + OVERSHOOT_WEIGHT * OS(y) + ITAE_WEIGHT * ITAE(y) / |r|
+        [balance: + T_s(theta) (noise-free conditions) + ITAE_WEIGHT * ITAE(theta) / ANGLE_SCALE]
+
+with ``y`` the tracked output (cart position or velocity), ``T_s`` the 2% settling time, ``OS``
+the percent overshoot and ``ITAE`` as ``ipmj.evaluation`` computes them (the indices the
+verdicts compare), ``r`` the step. ``T_s`` is piecewise constant in the gains; the ITAE is the
+smooth term that shapes the landscape between its steps. A response that has not settled by
+the end of the run counts ``T_s = TUNING_HORIZON + NOT_SETTLED_PENALTY`` (its ITAE still grades
+it). Under input noise the pendulum angle's settling time (band relative to its largest
+excursion) measures the noise floor, not the controller's transient (with the earlier tuned
+gains of every family it landed at 6-9 s of a 10 s run and 15-18 s of a 20 s one): there the
+angle enters by its ITAE only. A run that fell, diverged or erred costs ``INFEASIBLE + (horizon - end time)``: large, and
+lasting longer still ranks better.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from ipmj.evaluation import evaluate
+from ipmj.params import ACTUATOR_LIMIT
+from ipmj.references import task as get_task
+
+__all__ = [
+    "TUNING_HORIZON", "NOISE_SEEDS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "ANGLE_SCALE", "NOT_SETTLED_PENALTY",
+    "INFEASIBLE", "SECTION_CONDITIONS", "conditions_for", "tuning_runs", "run_cost", "evaluate_batch",
+    "candidate_cost", "describe",
+]
+
+#: Horizon of every tuning run, s: shorter than the tables' 30 s (VI.A) and 20 s (VI.B), for
+#: speed; three to twenty times the settling times the tuned controllers reach.
+TUNING_HORIZON = 6.0
+#: Seeds of the disturbance runs of every candidate (the same for all: common random numbers).
+NOISE_SEEDS = (1, 2, 3)
+#: Cost per percent of overshoot, s: 10% of overshoot weighs as much as 0.5 s of settling.
+OVERSHOOT_WEIGHT = 0.05
+#: Weight of the normalised ITAE terms, 1/s (ITAE / |r| is in s^2).
+ITAE_WEIGHT = 1.0
+#: Scale of the pendulum angle's ITAE, rad: about the largest excursion of a 0.3 m move.
+ANGLE_SCALE = 0.1
+#: Added to the horizon as the settling time of a response that has not settled, s.
+NOT_SETTLED_PENALTY = 5.0
+#: Base cost of a run that fell, diverged or raised.
+INFEASIBLE = 1000.0
+#: The paper's conditions of each section.
+SECTION_CONDITIONS = {"VI.A": ("nominal", "disturbance", "mass_variation"),
+                      "VI.B": ("nominal", "disturbance", "mass_length_variation")}
+
+
+def conditions_for(task_name: str) -> tuple[str, ...]:
+    """The conditions a task's candidates run under (module docstring)."""
+    get_task(task_name)
+    return SECTION_CONDITIONS["VI.B" if task_name == "balance" else "VI.A"]
+
+
+def tuning_runs(family: str, configuration: str, task_name: str, *, horizon: float = TUNING_HORIZON,
+                seeds: tuple[int, ...] = NOISE_SEEDS) -> list[tuple[Any, float]]:
+    """The runs of one candidate: ``(Scenario, weight)`` pairs, weights summing to 1 (the mean
+    over conditions, the disturbance's weight shared by its seeds); every run with the force
+    limit ``ACTUATOR_LIMIT``."""
+    from ipmj.scenario import Scenario
+
+    out = []
+    conds = conditions_for(task_name)
+    for cond in conds:
+        cond_seeds = seeds if cond == "disturbance" else (0,)
+        for seed in cond_seeds:
+            s = Scenario(controller=family, task=task_name, condition=cond, configuration=configuration,
+                         gains="paper", seed=seed, duration=horizon, force_limit=ACTUATOR_LIMIT)
+            out.append((s, 1.0 / (len(conds) * len(cond_seeds))))
+    return out
+
+
+def _settling(ts: float | None, horizon: float) -> float:
+    return horizon + NOT_SETTLED_PENALTY if ts is None else ts
+
+
+def run_cost(run, task_name: str, *, angle_settling: bool = True) -> tuple[float, dict[str, Any]]:
+    """The cost of one run (module docstring) and the indices behind it; ``angle_settling``:
+    whether the pendulum angle's settling time counts (balance, noise-free conditions)."""
+    t = get_task(task_name)
+    horizon = float(run.metadata.get("scenario", {}).get("duration") or t.duration)
+    if run.status != "completed":
+        return INFEASIBLE + (horizon - run.end_time), {"status": run.status, "end_time": run.end_time}
+    measure = "cart velocity" if t.output == "velocity" else "cart position"
+    idx = evaluate(run, t, measure)["indices"]
+    j = (_settling(idx["settling_time"], horizon) + OVERSHOOT_WEIGHT * idx["overshoot_pct"]
+         + ITAE_WEIGHT * idx["itae"] / abs(t.reference.amplitude))
+    info: dict[str, Any] = {"status": run.status, "settling_time": idx["settling_time"],
+                            "overshoot_pct": idx["overshoot_pct"], "itae": idx["itae"], "peak_force": idx["peak_force"]}
+    if task_name == "balance":
+        angle = evaluate(run, t, "pendulum angle")["indices"]
+        j += ITAE_WEIGHT * angle["itae"] / ANGLE_SCALE
+        if angle_settling:
+            j += _settling(angle["settling_time"], horizon)
+        info.update(angle_settling_time=angle["settling_time"], angle_itae=angle["itae"])
+    return float(j), info
+
+
+def _one(item) -> tuple[float, dict[str, Any]]:
+    from ipmj.scenario import run_scenario
+
+    scenario, gains = item
+    try:
+        run = run_scenario(scenario, gains=gains)
+    except ValueError as exc:  # a gain set the laws refuse (numpy's LinAlgError included): infeasible
+        return INFEASIBLE + scenario.horizon, {"status": "error", "reason": str(exc)[:200]}
+    return run_cost(run, scenario.task, angle_settling=scenario.condition != "disturbance")
+
+
+def evaluate_batch(batch: list) -> list[tuple[float, dict[str, Any]]]:
+    """Run each ``(Scenario, gain data)`` of ``batch`` and return its ``(cost, indices)``: the
+    one function the workers run (a module-level function, so that any backend can ship it)."""
+    return [_one(item) for item in batch]
+
+
+def candidate_cost(results: list[tuple[float, dict[str, Any]]], weights: list[float]) -> float:
+    """The candidate's cost: the weighted sum (``tuning_runs``'s weights) of its run costs."""
+    return float(math.fsum(w * c for (c, _), w in zip(results, weights)))
+
+
+def describe() -> dict[str, Any]:
+    """The cost's constants, as the gains file records them."""
+    return {"terms": "T_s(y) + overshoot_weight OS(y) + itae_weight ITAE(y)/|r|; balance also "
+                     "T_s(theta) (noise-free conditions) + itae_weight ITAE(theta)/angle_scale (ipmj.tuning.cost)",
+            "aggregate": "mean over the task's conditions (disturbance: mean over its seeds)",
+            "overshoot_weight_s_per_pct": OVERSHOOT_WEIGHT, "itae_weight_per_s": ITAE_WEIGHT,
+            "angle_scale_rad": ANGLE_SCALE, "not_settled_penalty_s": NOT_SETTLED_PENALTY,
+            "infeasible": INFEASIBLE, "horizon_s": TUNING_HORIZON, "noise_seeds": list(NOISE_SEEDS),
+            "conditions": {"position": list(conditions_for("position")), "velocity": list(conditions_for("velocity")),
+                           "balance": list(conditions_for("balance"))},
+            "actuator_limit_N": ACTUATOR_LIMIT}

@@ -1,0 +1,247 @@
+"""Run the searches: one or all combinations, their evaluations in parallel, and the gains file.
+
+Every candidate's runs (``ipmj.tuning.cost.tuning_runs``) of a whole CMA-ES population go out
+together through one function, :meth:`Evaluations.map` (batches of ``(Scenario, gains)`` to
+``ipmj.tuning.cost.evaluate_batch``), on ``jobs`` local processes (spawned; they ignore SIGINT:
+a Ctrl-C reaches the whole process group and only the parent acts on it) or, with
+``backend="ray"``, through ``ipmj.backends.map_batches``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import os
+import signal
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ipmj.files import write_text
+from ipmj.gainsets import FAMILIES, channels_for
+from ipmj.references import TASKS
+from ipmj.tuning import cost as tc
+from ipmj.tuning.problems import UNIT, problem
+from ipmj.tuning.search import MAX_RESTARTS, default_evaluations, search
+
+__all__ = ["Evaluations", "BACKENDS", "PRIMARY", "order", "tune_one", "tune_all", "merge", "write"]
+
+#: Where the evaluations run.
+BACKENDS = ("local", "ray")
+#: The primary tables' families and (configuration, task): tuned first.
+PRIMARY = {"families": ("hybrid", "lqr", "pid"),
+           "problems": (("hanging", "position"), ("hanging", "velocity"), ("upright", "balance"))}
+#: Runs per batch sent to a worker: a few, so that two workers share a population evenly.
+BATCH_RUNS = 4
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class Evaluations:
+    """Where the runs go: in this process (``jobs == 1``), a local pool of ``jobs`` spawned
+    processes, or the Ray backend. A context manager (the pool lives inside it)."""
+
+    def __init__(self, *, jobs: int = 1, backend: str = "local", address: str | None = None) -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}; got {backend!r}")
+        if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+            raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+        self.jobs, self.backend, self.address = jobs, backend, address
+        self._pool = None
+
+    def __enter__(self) -> "Evaluations":
+        if self.backend == "local" and self.jobs > 1:
+            import multiprocessing as mp
+
+            self._pool = mp.get_context("spawn").Pool(self.jobs, initializer=_ignore_sigint)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+
+    def map(self, fn: Callable[[list], list], batches: list[list]) -> list[list]:
+        """``[fn(batch) for batch in batches]``, in order, wherever the runs go."""
+        if self.backend == "ray":
+            from ipmj import backends  # the sweeps' backends (Ray), imported only when asked for
+
+            return list(backends.map_batches(fn, batches, backend="ray", jobs=self.jobs, address=self.address))
+        if self._pool is None:
+            return [fn(b) for b in batches]
+        return self._pool.map(fn, batches, chunksize=1)
+
+
+def _population_cost(prob, runs, evaluations: Evaluations, best: dict[str, Any]):
+    weights = [w for _, w in runs]
+
+    def cost(points: list[np.ndarray]) -> list[float]:
+        gains = [prob.gains(u) for u in points]
+        items = [(s, g) for g in gains for s, _ in runs]
+        batches = [items[i:i + BATCH_RUNS] for i in range(0, len(items), BATCH_RUNS)]
+        results = [r for batch in evaluations.map(tc.evaluate_batch, batches) for r in batch]
+        out = []
+        for k, g in enumerate(gains):
+            mine = results[k * len(runs):(k + 1) * len(runs)]
+            j = tc.candidate_cost(mine, weights)
+            if j < best.get("cost", np.inf):
+                best.update(cost=j, gains=g, indices={s.condition + ("" if s.condition != "disturbance" else
+                                                                      f"/seed {s.seed}"): info
+                                                      for (s, _), (_, info) in zip(runs, mine)})
+            out.append(j)
+        return out
+
+    return cost
+
+
+def _search_seed(seed: int, family: str, configuration: str, task: str) -> np.random.Generator:
+    # One Generator per search, from the tune's seed and the combination alone: a search's
+    # result does not depend on which other combinations were tuned with it, nor in what order.
+    return np.random.default_rng([seed, FAMILIES.index(family), ("upright", "hanging").index(configuration),
+                                  tuple(TASKS).index(task)])
+
+
+def tune_one(family: str, configuration: str, task: str, *, evaluations: int | None = None,
+             restarts: int = MAX_RESTARTS, horizon: float = tc.TUNING_HORIZON, seed: int = 0, jobs: int = 1,
+             backend: str = "local", address: str | None = None, pool: Evaluations | None = None,
+             progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """One search (``ipmj.tuning``): the best gains, its cost and indices, and the search record.
+
+    Args:
+        evaluations: cap on candidate evaluations (each ``len(tuning_runs)`` runs); None:
+            ``default_evaluations`` of the problem's dimension.
+        restarts: most CMA-ES restarts. horizon: s, of every run. seed: of the search's Generator.
+        jobs, backend, address: where the runs go (``Evaluations``), unless ``pool`` (an
+            open ``Evaluations``) is given.
+    """
+    prob = problem(family, configuration, task)
+    cap = default_evaluations(prob.dimension) if evaluations is None else int(evaluations)
+    runs = tc.tuning_runs(family, configuration, task, horizon=horizon)
+    start = time.perf_counter()
+    # A pool lent by tune_all stays open for the next search.
+    with contextlib.nullcontext(pool) if pool is not None else Evaluations(jobs=jobs, backend=backend,
+                                                                           address=address) as ev:
+        best: dict[str, Any] = {}  # the initial guess first: the result if no generation fits the cap
+        initial_cost = _population_cost(prob, runs, ev, best)([prob.initial()])[0]
+        rng = _search_seed(seed, family, configuration, task)
+        result = search(_population_cost(prob, runs, ev, best), prob.initial(), rng, evaluations=cap,
+                        restarts=restarts, progress=progress)
+        workers = ev.jobs
+    wall = time.perf_counter() - start
+    if progress:
+        progress(f"{family}/{configuration}/{task}: cost {initial_cost:.4g} -> {best['cost']:.6g} in "
+                 f"{result['evaluations']} evaluations, {len(result['restarts'])} restarts, "
+                 f"{'converged' if result['converged'] else 'NOT converged'} ({wall:.0f} s)")
+    return {"gains": best["gains"], "cost": best["cost"], "initial_cost": initial_cost,
+            "converged": result["converged"], "evaluations": result["evaluations"],
+            "runs": result["evaluations"] * len(runs), "budget_evaluations": cap, "max_restarts": restarts,
+            "dimension": prob.dimension, "parameters": prob.names,
+            # Parameters that ended within 1% of the box's edge: their optimum may lie beyond the bounds.
+            "at_bounds": [p.name for p, u in zip(prob.parameters, prob.point(best["gains"]))
+                          if min(u, UNIT - u) < 0.01 * UNIT],
+            "indices": best["indices"],
+            "restarts": result["restarts"], "history": result["history"],
+            "wall_s": round(wall, 1), "workers": workers, "backend": backend}
+
+
+def problem_key(family: str, configuration: str, task: str) -> tuple:
+    """What makes two searches the same search: the family, the configuration, the loops (or
+    LQR's output), the reference, the limits, the conditions and the cost's terms."""
+    t = TASKS[task]
+    return (family, configuration, channels_for(task, configuration) if family != "lqr" else t.output, t.reference,
+            t.angle_limit, t.track_limit, tc.conditions_for(task), task == "balance")
+
+
+def order(families: Sequence[str], configurations: Sequence[str], tasks: Sequence[str]) -> list[tuple[str, str, str]]:
+    """The combinations in the order they are tuned: the primary tables' families on their
+    primary configurations first (``PRIMARY``), then those families' other combinations, then
+    the other families; within each group, the order asked for."""
+    combos = list(dict.fromkeys((f, c, t) for f in families for c in configurations for t in tasks))
+
+    def rank(combo):
+        f, c, t = combo
+        primary_family = f in PRIMARY["families"]
+        return (0 if primary_family and (c, t) in PRIMARY["problems"] else 1 if primary_family else 2)
+
+    return sorted(combos, key=rank)
+
+
+def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str] = ("upright", "hanging"),
+             tasks: Sequence[str] = tuple(TASKS), evaluations: int | None = None, restarts: int = MAX_RESTARTS,
+             horizon: float = tc.TUNING_HORIZON, seed: int = 0, jobs: int = 1, backend: str = "local",
+             address: str | None = None, command: str = "ipmj tune",
+             progress: Callable[[str], None] | None = print) -> dict[str, Any]:
+    """Tune every combination (``order``) and return the gains file's contents."""
+    combos, aliases, seen = [], {}, {}
+    for f, c, t in order(families, configurations, tasks):
+        key = problem_key(f, c, t)
+        if key in seen:  # the same search: searched once, its result shared
+            aliases[(f, c, t)] = seen[key]
+        else:
+            seen[key] = (f, c, t)
+            combos.append((f, c, t))
+    results: dict[tuple, dict] = {}
+    start = time.perf_counter()
+    with Evaluations(jobs=jobs, backend=backend, address=address) as pool:
+        for i, (f, c, t) in enumerate(combos):
+            if progress:
+                progress(f"[{i + 1}/{len(combos)}] {f}/{c}/{t} ...")
+            results[(f, c, t)] = tune_one(f, c, t, evaluations=evaluations, restarts=restarts, horizon=horizon,
+                                          seed=seed, pool=pool, backend=backend, progress=progress)
+    wall = time.perf_counter() - start
+    for alias, source in aliases.items():
+        results[alias] = {**results[source], "same_problem_as": "/".join(source)}
+    gains: dict[str, Any] = {}
+    record: dict[str, Any] = {}
+    for (f, c, t), res in sorted(results.items()):
+        gains.setdefault(f, {}).setdefault(c, {})[t] = res["gains"]
+        record.setdefault(f, {}).setdefault(c, {})[t] = {k: v for k, v in res.items() if k != "gains"}
+    return {
+        "description": "Tuned gain sets of ipmj, written by `ipmj tune` (ipmj/tuning): CMA-ES with restarts, the "
+                       "same robust cost, actuator limit and convergence rule for every controller.",
+        "command": command,
+        "cost": {**tc.describe(), "horizon_s": horizon,
+                 "optimizer": "CMA-ES (cma) on log parameters in a box, restarts; ipmj.tuning.search",
+                 "convergence": "a restart stops when its best improved < 0.1% over its last 30% of evaluations; a "
+                                "search has converged when its best and another restart agree within 1%",
+                 "budget_evaluations": evaluations or "default_evaluations(dimension)", "max_restarts": restarts,
+                 "seed": seed},
+        "wall_s": round(wall, 1), "workers": jobs, "backend": backend,
+        "gains": gains,
+        "search": record,
+    }
+
+
+def merge(old: dict[str, Any], new: dict[str, Any], *, command: str) -> dict[str, Any]:
+    """``old`` (a tuned-gains file's contents) with the combinations ``new`` tuned replaced.
+
+    Every other entry of ``old`` is kept as it was, its top-level records (description, cost,
+    command) included; each new search record carries its own caps and convergence, and the
+    merge is listed under ``merges`` (``command`` and the combinations). Returns a new dict."""
+    out = copy.deepcopy(old)
+    tuned = []
+    for f, per_conf in new.get("gains", {}).items():
+        for c, per_task in per_conf.items():
+            for t, gains in per_task.items():
+                out.setdefault("gains", {}).setdefault(f, {}).setdefault(c, {})[t] = copy.deepcopy(gains)
+                record = new.get("search", {}).get(f, {}).get(c, {}).get(t)
+                if record is not None:
+                    out.setdefault("search", {}).setdefault(f, {}).setdefault(c, {})[t] = copy.deepcopy(record)
+                tuned.append(f"{f}/{c}/{t}")
+    for key in ("description", "cost", "command"):
+        out.setdefault(key, copy.deepcopy(new.get(key)))
+    out.setdefault("merges", []).append({"command": command, "combinations": tuned})
+    return out
+
+
+def write(data: dict[str, Any], path: str | os.PathLike) -> Path:
+    """Write tuned-gains ``data`` to ``path`` whole (``ipmj.files``: a temporary file renamed into
+    place, so an interrupted write leaves the old file); returns the path."""
+    return write_text(path, json.dumps(data, indent=1, sort_keys=False) + "\n")

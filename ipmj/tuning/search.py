@@ -1,0 +1,169 @@
+"""CMA-ES with restarts, and the convergence rule of a search (issue 14, item 2).
+
+``search`` minimises a cost over the box ``[0, UNIT]^n`` (``ipmj.tuning.problems``) with
+CMA-ES (the ``cma`` package, ask/tell, its default population ``4 + 3 ln n``, bounds by its
+boundary transformation). The first restart starts from the documented initial guess, every
+later one from that guess moved by a normal step of ``START_SPREAD`` in every coordinate (from
+the search's seeded ``numpy.random.Generator``, which also seeds each restart's CMA-ES).
+
+Convergence, as the issue states it:
+
+- a restart has *stalled* when its best cost improved by less than ``STALL_TOLERANCE``
+  (0.1%) over its last ``STALL_WINDOW`` (30%) of its evaluations (checked after each
+  generation, from ``MIN_GENERATIONS`` generations on); it then stops;
+- a search has *converged* when its best restart and another restart have both stalled and
+  their best costs agree within ``AGREEMENT`` (1%) of the best. It then stops; else another
+  restart runs, until ``restarts`` restarts or ``evaluations`` cost evaluations (the caps:
+  then ``converged`` is false). The first restart may use at most half of the evaluations,
+  so that a second always has room.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from ipmj.tuning.problems import UNIT
+
+__all__ = [
+    "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "SIGMA0", "START_SPREAD", "MAX_RESTARTS",
+    "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "search", "decimate",
+]
+
+#: Fraction of a restart's evaluations over which its best must still improve.
+STALL_WINDOW = 0.3
+#: Relative improvement of the best over that window below which a restart has stalled.
+STALL_TOLERANCE = 1e-3
+#: Relative difference of two restarts' bests within which they agree.
+AGREEMENT = 0.01
+#: Generations a restart runs before its stall is tested (the window then spans >= 8).
+MIN_GENERATIONS = 25
+#: Initial step size of CMA-ES in box units (the box is UNIT = 10 wide: a fifth of it).
+SIGMA0 = 2.0
+#: Standard deviation of the move of a later restart's start from the initial guess, box units.
+START_SPREAD = 1.5
+#: Most restarts of a search.
+MAX_RESTARTS = 6
+#: Most points of a recorded best-so-far history.
+HISTORY_POINTS = 300
+
+
+def popsize(dimension: int) -> int:
+    """CMA-ES's default population, ``4 + floor(3 ln n)``."""
+    return 4 + int(3 * math.log(dimension))
+
+
+#: Generations of the default cap of a search (``default_evaluations``).
+CAP_GENERATIONS = 100
+
+
+def default_evaluations(dimension: int) -> int:
+    """The default cap of cost evaluations of a search of ``dimension`` parameters:
+    ``CAP_GENERATIONS`` generations of the default population, room for four restarts that
+    stall at ``MIN_GENERATIONS`` (``ipmj.tuning``: how this was sized)."""
+    return popsize(dimension) * CAP_GENERATIONS
+
+
+def stalled(history: Sequence[float], *, window: float = STALL_WINDOW, tolerance: float = STALL_TOLERANCE) -> bool:
+    """Whether the best-so-far ``history`` (one entry per evaluation, non-increasing) improved
+    by less than ``tolerance`` (relative) over its last ``window`` of evaluations."""
+    n = len(history)
+    m = math.ceil(window * n)
+    if n < 2 or m >= n:
+        return False
+    before, end = float(history[n - m - 1]), float(history[-1])
+    return before - end < tolerance * abs(before)
+
+
+def agreeing(restarts: Sequence[dict[str, Any]], *, tolerance: float = AGREEMENT) -> bool:
+    """Whether the best restart (``{"best", "stalled"}`` records) has stalled and another
+    stalled restart's best lies within ``tolerance`` (relative) of it."""
+    if len(restarts) < 2:
+        return False
+    order = sorted(range(len(restarts)), key=lambda i: restarts[i]["best"])
+    best = restarts[order[0]]
+    if not best["stalled"]:
+        return False
+    return any(restarts[i]["stalled"] and abs(restarts[i]["best"] - best["best"]) <= tolerance * abs(best["best"])
+               for i in order[1:])
+
+
+def decimate(history: Sequence[float], offset: int = 0, points: int = HISTORY_POINTS) -> list[list[float]]:
+    """A best-so-far ``history`` as ``[evaluation, best]`` pairs (evaluations counted from
+    ``offset + 1``): every evaluation where the best improved, and the last one, thinned evenly
+    to at most ``points`` (the first and the last kept)."""
+    keep = [i for i in range(len(history)) if i == 0 or history[i] < history[i - 1]]
+    if keep[-1] != len(history) - 1:
+        keep.append(len(history) - 1)
+    if len(keep) > points:
+        picks = np.unique(np.round(np.linspace(0, len(keep) - 1, points)).astype(int))
+        keep = [keep[i] for i in picks]
+    return [[offset + i + 1, float(history[i])] for i in keep]
+
+
+def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng: np.random.Generator, *,
+           evaluations: int, restarts: int = MAX_RESTARTS,
+           progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Minimise ``cost`` (points of [0, UNIT]^n -> costs, a population at a time) from ``x0``.
+
+    Returns ``{"x", "best", "converged", "evaluations", "restarts": [...], "history"}``:
+    the best point (n,) and cost, the convergence flag (module docstring), the evaluations used,
+    per restart its start, seed, population, evaluations, best, stall and stop reason and its
+    decimated best-so-far history, and the search's decimated best-so-far history.
+    """
+    import cma
+
+    n = len(x0)
+    lam = popsize(n)
+    history: list[float] = []
+    records: list[dict[str, Any]] = []
+    best_x, best = np.asarray(x0, dtype=float), math.inf
+    converged = False
+    for r in range(restarts):
+        room = evaluations - len(history)
+        if room < lam:  # no room for one more generation
+            break
+        cap = max(lam, room // 2) if r == 0 else room
+        start = np.asarray(x0, dtype=float) if r == 0 else \
+            np.clip(x0 + START_SPREAD * rng.standard_normal(n), 0.05 * UNIT, 0.95 * UNIT)
+        seed = int(rng.integers(1, 2**31 - 1))
+        es = cma.CMAEvolutionStrategy(start.tolist(), SIGMA0, {
+            "seed": seed, "bounds": [0.0, UNIT], "popsize": lam, "verbose": -9, "maxfevals": math.inf,
+            "tolfun": 0.0, "tolfunhist": 0.0, "tolx": 1e-9, "tolflatfitness": 10})
+        own: list[float] = []
+        generations, why = 0, "cap"
+        while len(own) + lam <= cap:
+            xs = es.ask()
+            fs = [float(f) for f in cost([np.asarray(x) for x in xs])]
+            es.tell(xs, fs)
+            generations += 1
+            for x, f in zip(xs, fs):
+                if f < best:
+                    best, best_x = f, np.asarray(x, dtype=float)
+                own.append(min(f, own[-1]) if own else f)
+                history.append(min(f, history[-1]) if history else f)
+            if generations >= MIN_GENERATIONS and stalled(own):
+                why = "stalled"
+                break
+            stop = {k: v for k, v in es.stop().items() if k != "maxfevals"}
+            if stop:
+                why = "cma: " + ", ".join(sorted(stop))
+                break
+        record = {"start": "initial guess" if r == 0 else f"initial guess + N(0, {START_SPREAD}^2) per coordinate",
+                  "seed": seed, "popsize": lam, "generations": generations, "evaluations": len(own),
+                  "best": own[-1] if own else math.inf, "stalled": bool(own) and stalled(own) and
+                  generations >= MIN_GENERATIONS, "stop": why,
+                  "history": decimate(own, offset=len(history) - len(own)) if own else []}
+        records.append(record)
+        if progress:
+            progress(f"  restart {r + 1}: best {record['best']:.6g} after {record['evaluations']} evaluations "
+                     f"({why})")
+        if agreeing(records):
+            converged = True
+            break
+    return {"x": best_x, "best": best, "converged": converged, "evaluations": len(history), "restarts": records,
+            "history": decimate(history) if history else []}
