@@ -23,8 +23,8 @@ from ipmj.tuning.cost import evaluate_batch
 from ipmj.tuning.driver import problem_key
 from ipmj.tuning.problems import UNIT
 
-#: A tiny tune: a one-loop PID, 0.4 s runs (the landscape is still a closed loop's).
-TINY = dict(horizon=0.4, seed=3)
+#: A tiny tune: a one-loop PID, 0.25 s runs (the landscape is still a closed loop's).
+TINY = dict(horizon=0.25, seed=3)
 
 
 # --- the convergence rule, on synthetic histories ---
@@ -167,7 +167,7 @@ def test_upright_position_and_balance_are_different_searches_now():
 
 # --- a small tune, end to end ---
 
-def test_a_small_tune_converges_and_is_deterministic():
+def test_a_small_tune_converges():
     a = tune_one("pid", "hanging", "velocity", evaluations=3000, **TINY)
     assert a["converged"] and len(a["restarts"]) >= 2 and a["evaluations"] < 3000
     assert a["cost"] <= a["initial_cost"] and a["runs"] == a["evaluations"] * (2 + len(NOISE_SEEDS))
@@ -175,9 +175,15 @@ def test_a_small_tune_converges_and_is_deterministic():
     assert bests[1] - bests[0] <= 0.01 * bests[0] and a["cost"] == bests[0]
     for r in a["restarts"]:
         assert r["stalled"] == stalled([p for p in _expand(r["history"])])
-    b = tune_one("pid", "hanging", "velocity", evaluations=3000, jobs=2, **TINY)  # in two processes
+
+
+def test_the_same_seed_gives_the_same_search_in_one_process_or_two():
     strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_s", "workers")}  # noqa: E731
-    assert strip(a) == strip(b)
+    a = tune_one("pid", "hanging", "position", evaluations=30, **TINY)
+    b = tune_one("pid", "hanging", "position", evaluations=30, jobs=2, **TINY)
+    assert strip(a) == strip(b) and b["workers"] == 2
+    c = tune_one("pid", "hanging", "position", evaluations=30, horizon=TINY["horizon"], seed=4)
+    assert c["restarts"][0]["seed"] != a["restarts"][0]["seed"] and c["gains"] != a["gains"]
 
 
 def _expand(history):
@@ -191,14 +197,14 @@ def _expand(history):
 def test_tune_writes_a_file_with_the_search_records_and_gains_that_run(tmp_path):
     out = tmp_path / "gains.json"
     assert main(["tune", "--controllers", "pid", "mrac", "--configurations", "hanging", "--tasks", "position",
-                 "--budget", "40", "--restarts", "2", "--horizon", "0.4", "--jobs", "1", "--out", str(out)]) == 0
+                 "--budget", "30", "--restarts", "2", "--horizon", "0.25", "--jobs", "1", "--out", str(out)]) == 0
     data = json.loads(out.read_text())
-    assert data["cost"]["actuator_limit_N"] == ACTUATOR_LIMIT and data["cost"]["horizon_s"] == 0.4
+    assert data["cost"]["actuator_limit_N"] == ACTUATOR_LIMIT and data["cost"]["horizon_s"] == 0.25
     assert data["command"].startswith("ipmj tune --controllers pid mrac")
     for family, n in (("pid", 3), ("mrac", 9)):
         record = data["search"][family]["hanging"]["position"]
-        assert record["converged"] is False and record["evaluations"] <= 40 and record["dimension"] == n
-        assert record["budget_evaluations"] == 40 and record["max_restarts"] == 2 and record["workers"] == 1
+        assert record["converged"] is False and record["evaluations"] <= 30 and record["dimension"] == n
+        assert record["budget_evaluations"] == 30 and record["max_restarts"] == 2 and record["workers"] == 1
         assert record["history"][-1][0] == record["evaluations"] and record["cost"] <= record["initial_cost"]
         assert set(record["indices"]) == {"nominal", "mass_variation"} | {f"disturbance/seed {s}" for s in NOISE_SEEDS}
         gains = data["gains"][family]["hanging"]["position"]

@@ -39,6 +39,13 @@ PRIMARY = {"families": ("hybrid", "lqr", "pid"),
 BATCH_RUNS = 4
 
 
+def _cpu_seconds() -> float:
+    import resource
+
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                  resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
 def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
@@ -188,14 +195,14 @@ def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str
             seen[key] = (f, c, t)
             combos.append((f, c, t))
     results: dict[tuple, dict] = {}
-    start = time.perf_counter()
+    start, cpu0 = time.perf_counter(), _cpu_seconds()
     with Evaluations(jobs=jobs, backend=backend, address=address) as pool:
         for i, (f, c, t) in enumerate(combos):
             if progress:
                 progress(f"[{i + 1}/{len(combos)}] {f}/{c}/{t} ...")
             results[(f, c, t)] = tune_one(f, c, t, evaluations=evaluations, restarts=restarts, horizon=horizon,
                                           seed=seed, pool=pool, backend=backend, progress=progress)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, _cpu_seconds() - cpu0  # the local workers have been reaped
     for alias, source in aliases.items():
         results[alias] = {**results[source], "same_problem_as": "/".join(source)}
     gains: dict[str, Any] = {}
@@ -213,7 +220,8 @@ def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str
                                 "search has converged when its best and another restart agree within 1%",
                  "budget_evaluations": evaluations or "default_evaluations(dimension)", "max_restarts": restarts,
                  "seed": seed},
-        "wall_s": round(wall, 1), "workers": jobs, "backend": backend,
+        # cpu_s: this process and its (local) workers: what an idle machine would need, spread over the workers.
+        "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "workers": jobs, "backend": backend,
         "gains": gains,
         "search": record,
     }

@@ -40,8 +40,8 @@ STALL_WINDOW = 0.3
 STALL_TOLERANCE = 1e-3
 #: Relative difference of two restarts' bests within which they agree.
 AGREEMENT = 0.01
-#: Generations a restart runs before its stall is tested (the window then spans >= 8).
-MIN_GENERATIONS = 25
+#: Generations a restart runs before its stall is tested (the window then spans >= 9).
+MIN_GENERATIONS = 30
 #: Initial step size of CMA-ES in box units (the box is UNIT = 10 wide: a fifth of it).
 SIGMA0 = 2.0
 #: Standard deviation of the move of a later restart's start from the initial guess, box units.
@@ -58,7 +58,7 @@ def popsize(dimension: int) -> int:
 
 
 #: Generations of the default cap of a search (``default_evaluations``).
-CAP_GENERATIONS = 100
+CAP_GENERATIONS = 120
 
 
 def default_evaluations(dimension: int) -> int:
