@@ -20,8 +20,8 @@ the end of the run counts ``T_s = TUNING_HORIZON + NOT_SETTLED_PENALTY`` (its IT
 it). Under input noise the pendulum angle's settling time (band relative to its largest
 excursion) measures the noise floor, not the controller's transient (with the earlier tuned
 gains of every family it landed at 6-9 s of a 10 s run and 15-18 s of a 20 s one): there the
-angle enters by its ITAE only. A run that fell, diverged or erred costs ``INFEASIBLE + (horizon - end time)``: large, and
-lasting longer still ranks better.
+angle enters by its ITAE only. A run that fell, diverged or erred costs
+``INFEASIBLE + (horizon - end time)``: large, and lasting longer still ranks better.
 """
 
 from __future__ import annotations

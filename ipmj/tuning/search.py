@@ -2,9 +2,13 @@
 
 ``search`` minimises a cost over the box ``[0, UNIT]^n`` (``ipmj.tuning.problems``) with
 CMA-ES (the ``cma`` package, ask/tell, its default population ``4 + 3 ln n``, bounds by its
-boundary transformation). The first restart starts from the documented initial guess, every
-later one from that guess moved by a normal step of ``START_SPREAD`` in every coordinate (from
-the search's seeded ``numpy.random.Generator``, which also seeds each restart's CMA-ES).
+boundary transformation). The first restart starts from the documented initial guess; every
+later one from the best point found so far moved by a normal step of ``START_SPREAD`` in every
+coordinate (from the search's seeded ``numpy.random.Generator``, which also seeds each
+restart's CMA-ES), with the full initial step size ``SIGMA0``: a different start, which tests
+whether searching on from the best would still improve it (what made the earlier tunes'
+comparisons unfair). Restarts from random starts were tried first: in 10 to 15 dimensions
+they stall in far worse regions (costs 2 to 3 times the best) and never agree.
 
 Convergence, as the issue states it:
 
@@ -30,7 +34,8 @@ import numpy as np
 from ipmj.tuning.problems import UNIT
 
 __all__ = [
-    "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "SIGMA0", "START_SPREAD", "MAX_RESTARTS",
+    "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "SIGMA0", "START_SPREAD",
+    "MAX_RESTARTS",
     "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "search", "decimate",
 ]
 
@@ -44,8 +49,9 @@ AGREEMENT = 0.01
 MIN_GENERATIONS = 30
 #: Initial step size of CMA-ES in box units (the box is UNIT = 10 wide: a fifth of it).
 SIGMA0 = 2.0
-#: Standard deviation of the move of a later restart's start from the initial guess, box units.
-START_SPREAD = 1.5
+#: Standard deviation of the move of a later restart's start from the best so far, box units
+#: (a tenth of the box: a factor of 2.5 on a gain of four decades' range).
+START_SPREAD = 1.0
 #: Most restarts of a search.
 MAX_RESTARTS = 6
 #: Most points of a recorded best-so-far history.
@@ -129,7 +135,7 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
             break
         cap = max(lam, room // 2) if r == 0 else room
         start = np.asarray(x0, dtype=float) if r == 0 else \
-            np.clip(x0 + START_SPREAD * rng.standard_normal(n), 0.05 * UNIT, 0.95 * UNIT)
+            np.clip(best_x + START_SPREAD * rng.standard_normal(n), 0.0, UNIT)
         seed = int(rng.integers(1, 2**31 - 1))
         es = cma.CMAEvolutionStrategy(start.tolist(), SIGMA0, {
             "seed": seed, "bounds": [0.0, UNIT], "popsize": lam, "verbose": -9, "maxfevals": math.inf,
@@ -153,7 +159,7 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
             if stop:
                 why = "cma: " + ", ".join(sorted(stop))
                 break
-        record = {"start": "initial guess" if r == 0 else f"initial guess + N(0, {START_SPREAD}^2) per coordinate",
+        record = {"start": "initial guess" if r == 0 else f"best so far + N(0, {START_SPREAD}^2) per coordinate",
                   "seed": seed, "popsize": lam, "generations": generations, "evaluations": len(own),
                   "best": own[-1] if own else math.inf, "stalled": bool(own) and stalled(own) and
                   generations >= MIN_GENERATIONS, "stop": why,
