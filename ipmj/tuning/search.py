@@ -5,10 +5,11 @@ CMA-ES (the ``cma`` package, ask/tell, its default population ``4 + 3 ln n``, bo
 boundary transformation). The first restart starts from the documented initial guess; every
 later one from the best point found so far moved by a normal step of ``START_SPREAD`` in every
 coordinate (from the search's seeded ``numpy.random.Generator``, which also seeds each
-restart's CMA-ES), with the full initial step size ``SIGMA0``: a different start, which tests
-whether searching on from the best would still improve it (what made the earlier tunes'
-comparisons unfair). Restarts from random starts were tried first: in 10 to 15 dimensions
-they stall in far worse regions (costs 2 to 3 times the best) and never agree.
+restart's CMA-ES), with the step size ``RESTART_SIGMA``: a fresh search from a different start,
+which tests whether searching on around the best would still improve it (what made the earlier
+tunes' comparisons unfair). It checks a local optimum, not a global one: restarts from random
+starts, or from the best with the full step size, were tried first, and in 10 to 15
+dimensions they stall in far worse regions (costs 1.2 to 3 times the best) and never agree.
 
 Convergence, as the issue states it:
 
@@ -34,8 +35,8 @@ import numpy as np
 from ipmj.tuning.problems import UNIT
 
 __all__ = [
-    "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "SIGMA0", "START_SPREAD",
-    "MAX_RESTARTS",
+    "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "SIGMA0", "RESTART_SIGMA",
+    "START_SPREAD", "MAX_RESTARTS",
     "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "search", "decimate",
 ]
 
@@ -50,8 +51,10 @@ MIN_GENERATIONS = 30
 #: Initial step size of CMA-ES in box units (the box is UNIT = 10 wide: a fifth of it).
 SIGMA0 = 2.0
 #: Standard deviation of the move of a later restart's start from the best so far, box units
-#: (a tenth of the box: a factor of 2.5 on a gain of four decades' range).
-START_SPREAD = 1.0
+#: (3% of the box: a factor of 1.3 on a gain of four decades' range).
+START_SPREAD = 0.3
+#: Initial step size of the later restarts, box units.
+RESTART_SIGMA = 0.6
 #: Most restarts of a search.
 MAX_RESTARTS = 6
 #: Most points of a recorded best-so-far history.
@@ -137,7 +140,7 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
         start = np.asarray(x0, dtype=float) if r == 0 else \
             np.clip(best_x + START_SPREAD * rng.standard_normal(n), 0.0, UNIT)
         seed = int(rng.integers(1, 2**31 - 1))
-        es = cma.CMAEvolutionStrategy(start.tolist(), SIGMA0, {
+        es = cma.CMAEvolutionStrategy(start.tolist(), SIGMA0 if r == 0 else RESTART_SIGMA, {
             "seed": seed, "bounds": [0.0, UNIT], "popsize": lam, "verbose": -9, "maxfevals": math.inf,
             "tolfun": 0.0, "tolfunhist": 0.0, "tolx": 1e-9, "tolflatfitness": 10})
         own: list[float] = []
@@ -160,7 +163,8 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
                 why = "cma: " + ", ".join(sorted(stop))
                 break
         record = {"start": "initial guess" if r == 0 else f"best so far + N(0, {START_SPREAD}^2) per coordinate",
-                  "seed": seed, "popsize": lam, "generations": generations, "evaluations": len(own),
+                  "sigma0": SIGMA0 if r == 0 else RESTART_SIGMA, "seed": seed, "popsize": lam,
+                  "generations": generations, "evaluations": len(own),
                   "best": own[-1] if own else math.inf, "stalled": bool(own) and stalled(own) and
                   generations >= MIN_GENERATIONS, "stop": why,
                   "history": decimate(own, offset=len(history) - len(own)) if own else []}
