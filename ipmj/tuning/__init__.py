@@ -19,13 +19,16 @@ file. The parts, one module each:
   VI.B also the pendulum angle's settling time) and an ITAE term that shapes the landscape;
   falls are a large, graded penalty. Every tuning run has the hard actuator limit
   ``ipmj.params.ACTUATOR_LIMIT`` (20 N, saturated in the plant, the same for every family),
-  and is ``TUNING_HORIZON`` (10 s) long.
-- ``ipmj.tuning.search``: CMA-ES (``cma``) with its default population ``4 + 3 ln n``, restarts
-  from the initial guess and from perturbed starts, and the convergence rule: a restart stops
-  when its best improved by less than 0.1% over its last 30% of evaluations; a search has
-  converged when two restarts (the best one among them) agree within 1%. Caps: ``--restarts``
-  (4) and ``--budget`` evaluations per search (default ``default_evaluations(n)``, scaled to
-  the dimension n).
+  and is ``TUNING_HORIZON`` (4 s) long.
+- ``ipmj.tuning.search``: CMA-ES (``cma``) with its default population ``4 + 3 ln n``; the
+  first restart from the initial guess, every later one from the best point so far moved by a
+  random step, with a smaller step size (a fresh search from a different start: it checks that
+  searching on would not improve the best, a local optimum, not a global one); and the
+  convergence rule: a restart stops when its best improved by less than 0.1% over its last 30%
+  of evaluations (after at least 30 generations); a search has converged when two restarts
+  (the best one among them) agree within 1%. Caps: ``--restarts`` (8) and ``--budget``
+  evaluations per search (default ``default_evaluations(n)``: 200 generations of the default
+  population, scaled so to the dimension n).
 - ``ipmj.tuning.driver``: the searches, their evaluations in parallel (a CMA-ES population's
   runs over ``--jobs`` processes, or the Ray backend), the gains file and ``merge``.
 

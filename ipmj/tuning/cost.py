@@ -40,8 +40,9 @@ __all__ = [
 ]
 
 #: Horizon of every tuning run, s: shorter than the tables' 30 s (VI.A) and 20 s (VI.B), for
-#: speed; two to fifteen times the settling times the tuned controllers reach.
-TUNING_HORIZON = 5.0
+#: speed; 1.5 to 10 times the settling times the tuned controllers reach (the tests run the
+#: shipped gains over the tables' horizons).
+TUNING_HORIZON = 4.0
 #: Seeds of the disturbance runs of every candidate (the same for all: common random numbers).
 NOISE_SEEDS = (1, 2, 3)
 #: Cost per percent of overshoot, s: 10% of overshoot weighs as much as 0.5 s of settling.

@@ -54,9 +54,9 @@ SIGMA0 = 2.0
 #: (3% of the box: a factor of 1.3 on a gain of four decades' range).
 START_SPREAD = 0.3
 #: Initial step size of the later restarts, box units.
-RESTART_SIGMA = 0.6
+RESTART_SIGMA = 0.4
 #: Most restarts of a search.
-MAX_RESTARTS = 6
+MAX_RESTARTS = 8
 #: Most points of a recorded best-so-far history.
 HISTORY_POINTS = 300
 
@@ -67,7 +67,7 @@ def popsize(dimension: int) -> int:
 
 
 #: Generations of the default cap of a search (``default_evaluations``).
-CAP_GENERATIONS = 120
+CAP_GENERATIONS = 200
 
 
 def default_evaluations(dimension: int) -> int:
