@@ -206,6 +206,7 @@ def test_tune_writes_a_file_with_the_search_records_and_gains_that_run(tmp_path)
         assert record["converged"] is False and record["evaluations"] <= 30 and record["dimension"] == n
         assert record["budget_evaluations"] == 30 and record["max_restarts"] == 2 and record["workers"] == 1
         assert record["history"][-1][0] == record["evaluations"] and record["cost"] <= record["initial_cost"]
+        assert len(record["parameters"]) == n and set(record["at_bounds"]) <= set(record["parameters"])
         assert set(record["indices"]) == {"nominal", "mass_variation"} | {f"disturbance/seed {s}" for s in NOISE_SEEDS}
         gains = data["gains"][family]["hanging"]["position"]
         assert GainSet.from_dict(gains).as_dict() == gains

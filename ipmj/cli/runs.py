@@ -168,7 +168,7 @@ def register(sub: Any) -> None:
                    help="the tuned gain sets from FILE (as ipmj tune writes) instead of ipmj's own")
     p.set_defaults(func=cmd_run)
 
-    from ipmj.tuning import MAX_RESTARTS, TUNING_HORIZON
+    from ipmj.tuning import HORIZONS, MAX_RESTARTS
 
     p = sub.add_parser("tune", help="regenerate the tuned gain sets (CMA-ES, the same cost and rule for all)")
     p.add_argument("--controllers", nargs="+", choices=FAMILIES, default=list(FAMILIES))
@@ -180,8 +180,9 @@ def register(sub: Any) -> None:
     p.add_argument("--restarts", type=RESTARTS, default=MAX_RESTARTS,
                    help=f"most CMA-ES restarts per search, {RESTARTS.minimum} to {RESTARTS.maximum} "
                         f"(default {MAX_RESTARTS})")
-    p.add_argument("--horizon", type=DURATION, default=TUNING_HORIZON,
-                   help=f"s, of every tuning run (default {TUNING_HORIZON:g})")
+    p.add_argument("--horizon", type=DURATION, default=None,
+                   help=f"s, of every tuning run (default {HORIZONS['cart']:g} for VI.A's loops on the hanging "
+                        f"cart, {HORIZONS['pendulum']:g} otherwise)")
     p.add_argument("--seed", type=SEED, default=0, help="seed of the searches' generators (default 0)")
     p.add_argument("--jobs", type=JOBS, default=min(2, JOBS.maximum), help=f"worker processes, 1 to {JOBS.maximum}")
     p.add_argument("--out", type=JSON_PATH, default=Path(DEFAULT_TUNE_OUT),

@@ -19,7 +19,7 @@ file. The parts, one module each:
   VI.B also the pendulum angle's settling time) and an ITAE term that shapes the landscape;
   falls are a large, graded penalty. Every tuning run has the hard actuator limit
   ``ipmj.params.ACTUATOR_LIMIT`` (20 N, saturated in the plant, the same for every family),
-  and is ``TUNING_HORIZON`` (4 s) long.
+  and is 4 s (VI.A's loops on the hanging cart) or 6 s (the rest) long (``horizon_for``).
 - ``ipmj.tuning.search``: CMA-ES (``cma``) with its default population ``4 + 3 ln n``; the
   first restart from the initial guess, every later one from the best point so far moved by a
   random step, with a smaller step size (a fresh search from a different start: it checks that
@@ -45,8 +45,8 @@ their other combinations, then MRAC and fuzzy.
 """
 
 from ipmj.tuning.cost import (
-    INFEASIBLE, ITAE_WEIGHT, NOISE_SEEDS, NOT_SETTLED_PENALTY, OVERSHOOT_WEIGHT, TUNING_HORIZON, conditions_for,
-    run_cost, tuning_runs,
+    HORIZONS, INFEASIBLE, ITAE_WEIGHT, NOISE_SEEDS, NOT_SETTLED_PENALTY, OVERSHOOT_WEIGHT, TUNING_HORIZON,
+    conditions_for, horizon_for, run_cost, tuning_runs,
 )
 from ipmj.tuning.driver import BACKENDS, PRIMARY, Evaluations, merge, order, tune_all, tune_one, write
 from ipmj.tuning.problems import Parameter, TuningProblem, problem
@@ -56,5 +56,5 @@ __all__ = [
     "TuningProblem", "Parameter", "problem", "run_cost", "tuning_runs", "conditions_for", "tune_one", "tune_all",
     "merge", "write", "order", "Evaluations", "BACKENDS", "PRIMARY", "search", "stalled", "agreeing",
     "default_evaluations", "MAX_RESTARTS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "NOT_SETTLED_PENALTY", "INFEASIBLE",
-    "TUNING_HORIZON", "NOISE_SEEDS",
+    "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS",
 ]

@@ -3,7 +3,7 @@
 The runs of a candidate (``tuning_runs``): the task's section's conditions (section VI.A,
 position and velocity: nominal, disturbance, cart mass +20%; VI.B, balance: nominal,
 disturbance, pendulum length +5% with cart mass +15%), the disturbance over ``NOISE_SEEDS``,
-every run ``TUNING_HORIZON`` long with the hard actuator limit ``ACTUATOR_LIMIT`` (the plant
+every run ``horizon_for`` the task (4 or 6 s) long with the hard actuator limit ``ACTUATOR_LIMIT`` (the plant
 saturates the force, the same for every family). The candidate's cost is the mean over the
 three conditions of the run costs (the disturbance's being the mean over its seeds).
 
@@ -16,7 +16,7 @@ with ``y`` the tracked output (cart position or velocity), ``T_s`` the 2% settli
 the percent overshoot and ``ITAE`` as ``ipmj.evaluation`` computes them (the indices the
 verdicts compare), ``r`` the step. ``T_s`` is piecewise constant in the gains; the ITAE is the
 smooth term that shapes the landscape between its steps. A response that has not settled by
-the end of the run counts ``T_s = TUNING_HORIZON + NOT_SETTLED_PENALTY`` (its ITAE still grades
+the end of the run counts ``T_s = horizon + NOT_SETTLED_PENALTY`` (its ITAE still grades
 it). Under input noise the pendulum angle's settling time (band relative to its largest
 excursion) measures the noise floor, not the controller's transient (with the earlier tuned
 gains of every family it landed at 6-9 s of a 10 s run and 15-18 s of a 20 s one): there the
@@ -34,15 +34,25 @@ from ipmj.params import ACTUATOR_LIMIT
 from ipmj.references import task as get_task
 
 __all__ = [
-    "TUNING_HORIZON", "NOISE_SEEDS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "ANGLE_SCALE", "NOT_SETTLED_PENALTY",
+    "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "ANGLE_SCALE", "NOT_SETTLED_PENALTY",
     "INFEASIBLE", "SECTION_CONDITIONS", "conditions_for", "tuning_runs", "run_cost", "evaluate_batch",
     "candidate_cost", "describe",
 ]
 
-#: Horizon of every tuning run, s: shorter than the tables' 30 s (VI.A) and 20 s (VI.B), for
-#: speed; 1.5 to 10 times the settling times the tuned controllers reach (the tests run the
-#: shipped gains over the tables' horizons).
-TUNING_HORIZON = 4.0
+#: Horizons of the tuning runs, s: shorter than the tables' 30 s (VI.A) and 20 s (VI.B), for
+#: speed (the tests run the shipped gains over the tables' horizons). ``cart``: VI.A's tasks
+#: with the pendulum hanging, loops on the cart alone that settle within about 0.5 s;
+#: ``pendulum``: the rest, where the pendulum is held up or regulated (about 1 to 3 s). At 4 s
+#: these stalled in regions where some run has not settled (costs 1.5 times those at 5 s).
+HORIZONS = {"cart": 4.0, "pendulum": 6.0}
+#: The longest of them (what ``ipmj tune --horizon`` replaces).
+TUNING_HORIZON = max(HORIZONS.values())
+
+
+def horizon_for(task_name: str, configuration: str) -> float:
+    """The horizon of the tuning runs of ``task_name`` on ``configuration``, s (``HORIZONS``)."""
+    get_task(task_name)
+    return HORIZONS["cart" if configuration == "hanging" and task_name != "balance" else "pendulum"]
 #: Seeds of the disturbance runs of every candidate (the same for all: common random numbers).
 NOISE_SEEDS = (1, 2, 3)
 #: Cost per percent of overshoot, s: 10% of overshoot weighs as much as 0.5 s of settling.
@@ -66,13 +76,15 @@ def conditions_for(task_name: str) -> tuple[str, ...]:
     return SECTION_CONDITIONS["VI.B" if task_name == "balance" else "VI.A"]
 
 
-def tuning_runs(family: str, configuration: str, task_name: str, *, horizon: float = TUNING_HORIZON,
+def tuning_runs(family: str, configuration: str, task_name: str, *, horizon: float | None = None,
                 seeds: tuple[int, ...] = NOISE_SEEDS) -> list[tuple[Any, float]]:
     """The runs of one candidate: ``(Scenario, weight)`` pairs, weights summing to 1 (the mean
-    over conditions, the disturbance's weight shared by its seeds); every run with the force
-    limit ``ACTUATOR_LIMIT``."""
+    over conditions, the disturbance's weight shared by its seeds); every run ``horizon`` s long
+    (default ``horizon_for``) with the force limit ``ACTUATOR_LIMIT``."""
     from ipmj.scenario import Scenario
 
+    if horizon is None:
+        horizon = horizon_for(task_name, configuration)
     out = []
     conds = conditions_for(task_name)
     for cond in conds:
@@ -139,7 +151,7 @@ def describe() -> dict[str, Any]:
             "aggregate": "mean over the task's conditions (disturbance: mean over its seeds)",
             "overshoot_weight_s_per_pct": OVERSHOOT_WEIGHT, "itae_weight_per_s": ITAE_WEIGHT,
             "angle_scale_rad": ANGLE_SCALE, "not_settled_penalty_s": NOT_SETTLED_PENALTY,
-            "infeasible": INFEASIBLE, "horizon_s": TUNING_HORIZON, "noise_seeds": list(NOISE_SEEDS),
+            "infeasible": INFEASIBLE, "horizon_s": dict(HORIZONS), "noise_seeds": list(NOISE_SEEDS),
             "conditions": {"position": list(conditions_for("position")), "velocity": list(conditions_for("velocity")),
                            "balance": list(conditions_for("balance"))},
             "actuator_limit_N": ACTUATOR_LIMIT}

@@ -116,7 +116,7 @@ def _search_seed(seed: int, family: str, configuration: str, task: str) -> np.ra
 
 
 def tune_one(family: str, configuration: str, task: str, *, evaluations: int | None = None,
-             restarts: int = MAX_RESTARTS, horizon: float = tc.TUNING_HORIZON, seed: int = 0, jobs: int = 1,
+             restarts: int = MAX_RESTARTS, horizon: float | None = None, seed: int = 0, jobs: int = 1,
              backend: str = "local", address: str | None = None, pool: Evaluations | None = None,
              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """One search (``ipmj.tuning``): the best gains, its cost and indices, and the search record.
@@ -124,7 +124,8 @@ def tune_one(family: str, configuration: str, task: str, *, evaluations: int | N
     Args:
         evaluations: cap on candidate evaluations (each ``len(tuning_runs)`` runs); None:
             ``default_evaluations`` of the problem's dimension.
-        restarts: most CMA-ES restarts. horizon: s, of every run. seed: of the search's Generator.
+        restarts: most CMA-ES restarts. horizon: s, of every run (default ``horizon_for``).
+        seed: of the search's Generator.
         jobs, backend, address: where the runs go (``Evaluations``), unless ``pool`` (an
             open ``Evaluations``) is given.
     """
@@ -138,8 +139,9 @@ def tune_one(family: str, configuration: str, task: str, *, evaluations: int | N
         best: dict[str, Any] = {}  # the initial guess first: the result if no generation fits the cap
         initial_cost = _population_cost(prob, runs, ev, best)([prob.initial()])[0]
         rng = _search_seed(seed, family, configuration, task)
+        name = f"{family}/{configuration}/{task}"
         result = search(_population_cost(prob, runs, ev, best), prob.initial(), rng, evaluations=cap,
-                        restarts=restarts, progress=progress)
+                        restarts=restarts, progress=progress and (lambda msg: progress(f"{name} {msg.strip()}")))
         workers = ev.jobs
     wall = time.perf_counter() - start
     if progress:
@@ -149,7 +151,7 @@ def tune_one(family: str, configuration: str, task: str, *, evaluations: int | N
     return {"gains": best["gains"], "cost": best["cost"], "initial_cost": initial_cost,
             "converged": result["converged"], "evaluations": result["evaluations"],
             "runs": result["evaluations"] * len(runs), "budget_evaluations": cap, "max_restarts": restarts,
-            "dimension": prob.dimension, "parameters": prob.names,
+            "horizon_s": runs[0][0].horizon, "dimension": prob.dimension, "parameters": prob.names,
             # Parameters that ended within 1% of the box's edge: their optimum may lie beyond the bounds.
             "at_bounds": [p.name for p, u in zip(prob.parameters, prob.point(best["gains"]))
                           if min(u, UNIT - u) < 0.01 * UNIT],
@@ -182,7 +184,7 @@ def order(families: Sequence[str], configurations: Sequence[str], tasks: Sequenc
 
 def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str] = ("upright", "hanging"),
              tasks: Sequence[str] = tuple(TASKS), evaluations: int | None = None, restarts: int = MAX_RESTARTS,
-             horizon: float = tc.TUNING_HORIZON, seed: int = 0, jobs: int = 1, backend: str = "local",
+             horizon: float | None = None, seed: int = 0, jobs: int = 1, backend: str = "local",
              address: str | None = None, command: str = "ipmj tune",
              progress: Callable[[str], None] | None = print) -> dict[str, Any]:
     """Tune every combination (``order``) and return the gains file's contents."""
@@ -198,8 +200,6 @@ def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str
     start, cpu0 = time.perf_counter(), _cpu_seconds()
     with Evaluations(jobs=jobs, backend=backend, address=address) as pool:
         for i, (f, c, t) in enumerate(combos):
-            if progress:
-                progress(f"[{i + 1}/{len(combos)}] {f}/{c}/{t} ...")
             results[(f, c, t)] = tune_one(f, c, t, evaluations=evaluations, restarts=restarts, horizon=horizon,
                                           seed=seed, pool=pool, backend=backend, progress=progress)
     wall, cpu = time.perf_counter() - start, _cpu_seconds() - cpu0  # the local workers have been reaped
@@ -214,7 +214,7 @@ def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str
         "description": "Tuned gain sets of ipmj, written by `ipmj tune` (ipmj/tuning): CMA-ES with restarts, the "
                        "same robust cost, actuator limit and convergence rule for every controller.",
         "command": command,
-        "cost": {**tc.describe(), "horizon_s": horizon,
+        "cost": {**tc.describe(), **({} if horizon is None else {"horizon_s": horizon}),
                  "optimizer": "CMA-ES (cma) on log parameters in a box, restarts; ipmj.tuning.search",
                  "convergence": "a restart stops when its best improved < 0.1% over its last 30% of evaluations; a "
                                 "search has converged when its best and another restart agree within 1%",
