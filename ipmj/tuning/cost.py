@@ -34,9 +34,9 @@ from ipmj.params import ACTUATOR_LIMIT
 from ipmj.references import task as get_task
 
 __all__ = [
-    "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "ANGLE_SCALE", "NOT_SETTLED_PENALTY",
-    "INFEASIBLE", "SECTION_CONDITIONS", "conditions_for", "tuning_runs", "run_cost", "evaluate_batch",
-    "candidate_cost", "describe",
+    "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "ANGLE_SCALE",
+    "NOT_SETTLED_PENALTY", "INFEASIBLE", "SECTION_CONDITIONS", "conditions_for", "tuning_runs", "run_cost",
+    "evaluate_batch", "candidate_cost", "describe",
 ]
 
 #: Horizons of the tuning runs, s: shorter than the tables' 30 s (VI.A) and 20 s (VI.B), for
