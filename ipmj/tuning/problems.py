@@ -10,8 +10,9 @@ change sign (each loop keeps the sign ``ipmj.gainsets.channels_for`` documents).
 Free parameters (the choices are the package docstring's, ``ipmj.tuning``):
 
 - ``pid``: kp, ki, kd per channel.
-- ``lqr``: the four diagonal weights of Q; R stays at the paper's 1.5 (scaling Q and R together
-  leaves K unchanged, so a free R would only add a direction the cost cannot see).
+- ``lqr``: the four diagonal weights of Q, over eight decades (K grows as their square root:
+  four decades of gain, as the loop families'); R stays at the paper's 1.5 (scaling Q and R
+  together leaves K unchanged, so a free R would only add a direction the cost cannot see).
 - ``mrac``: kp, ki, kd, gamma_p, gamma_i, gamma_d and gamma_feedback per channel, and the
   reference model (reference_damping, reference_frequency): one per controller, as equation
   (13) has one ``G_m``, set in every channel. On the angle channel (reference 0, so the
@@ -52,8 +53,8 @@ __all__ = ["Parameter", "TuningProblem", "problem", "UNIT", "GAIN_RANGE", "INITI
 
 #: Width of every search coordinate (CMA-ES's documentation suggests a box of about [0, 10]).
 UNIT = 10.0
-#: Bounds of the PID-like gains (kp, ki, kd) and of LQR's Q weights: the initial guess times
-#: 1/GAIN_RANGE to GAIN_RANGE (four decades in all).
+#: Bounds of the PID-like gains (kp, ki, kd): the initial guess times 1/GAIN_RANGE to
+#: GAIN_RANGE (four decades in all); LQR's Q weights: times 1/GAIN_RANGE^2 to GAIN_RANGE^2.
 GAIN_RANGE = 100.0
 #: Initial integral gain of every position or angle loop.
 INITIAL_KI = 0.5
@@ -211,7 +212,10 @@ def problem(family: str, configuration: str, task: str) -> TuningProblem:
     k = _lqr_k(configuration)
     if family == "lqr":
         template = GainSet("lqr", lqr=LQRGains(Q_diag=paper.LQR_Q_DIAG, R=paper.LQR_R)).as_dict()
-        params = [Parameter(("Q_diag", i), q / GAIN_RANGE, q * GAIN_RANGE) for i, q in enumerate(paper.LQR_Q_DIAG)]
+        # K grows as the square root of Q: Q's range is GAIN_RANGE squared, so that K spans the
+        # loop families' four decades of gain.
+        params = [Parameter(("Q_diag", i), q / GAIN_RANGE**2, q * GAIN_RANGE**2)
+                  for i, q in enumerate(paper.LQR_Q_DIAG)]
         return TuningProblem(family, configuration, task, template, tuple(params))
     channels: dict[str, Any] = {}
     params = []
