@@ -38,6 +38,26 @@ def quick(tmp_path_factory) -> tuple[Path, dict]:
     return out, json.loads((out / "results.json").read_text())
 
 
+def test_the_report_says_how_the_tuned_gains_were_found_and_draws_their_convergence(quick):
+    from ipmj import gainsets
+    from ipmj.experiments.convergence import searches
+
+    out, _doc = quick
+    report = (out / "REPORT.md").read_text()
+    section = report[report.index("## Tuning"):]
+    section = section[:section.index("\n## ", 3)]
+    found = searches(gainsets.tuned_gains())
+    if not found:  # a gains file not written by ipmj tune (no search records) is said to be one
+        assert "record no search" in section
+        return
+    converged = sum(1 for _, r in found if r.get("converged"))
+    assert f"{converged} of {len(found)} searches converged" in section
+    for name, record in found:  # one row per search, its convergence said as the file says it
+        assert f"| {name} | {'yes' if record.get('converged') else '**no**'} | {record['evaluations']} |" in section
+    assert (out / "figures" / "tuning_convergence.png").stat().st_size > 10_000
+    assert report.index("## Conclusion") < report.index("## Tuning")
+
+
 def test_every_table_has_three_controllers_with_numbers_or_a_status(quick):
     out, doc = quick
     assert list(doc["tables"]) == list(TABLES)

@@ -49,3 +49,14 @@ def test_the_reproduction_executor_runs_follow_ups_on_ray():
         ex.run_dynamic([(operator.neg, i) for i in range(1, 6)], then)
         assert sorted(ex.imap(abs, [-1, -2, 3])) == [1, 2, 3]
     assert sorted(seen) == [-5, -4, -3, -2, -1, 1, 2, 3, 4, 5]
+
+
+def test_a_tune_on_ray_is_the_tune_on_the_local_pool():
+    # The tuner's batches come back from Ray in completion order; the search must see them in
+    # its own order (a mix-up would pair one candidate with another's cost).
+    from ipmj.tuning import tune_one
+
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_s", "workers", "backend")}  # noqa: E731
+    local = tune_one("pid", "hanging", "position", evaluations=30, horizon=0.25, seed=3, jobs=2)
+    on_ray = tune_one("pid", "hanging", "position", evaluations=30, horizon=0.25, seed=3, jobs=2, backend="ray")
+    assert on_ray["backend"] == "ray" and strip(on_ray) == strip(local)

@@ -25,6 +25,7 @@ from ipmj import files
 from ipmj.experiments import analysis, readings, report
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
+from ipmj.experiments.tuning_report import tuning_section
 from ipmj.experiments.tables import (
     BASELINES, CONFIGURATIONS, DEFAULT_SEEDS, FORCE_LIMIT, GAINS, INDEX_KEYS, LOG_CHOICES, LOG_RULES, QUICK_HORIZON,
     QUICK_SEEDS, SUMMARIES, TABLES, TableDef, other_configuration, table,
@@ -38,7 +39,7 @@ __all__ = ["reproduce", "plan", "command_line", "with_all_logs", "DEFAULT_SEEDS"
 
 #: Sections of REPORT.md that other parts of ipmj add (``report.ReportSection``: ``(doc, out)
 #: -> markdown lines | None``), placed after the claims in this order.
-REPORT_SECTIONS: tuple[report.ReportSection, ...] = ()
+REPORT_SECTIONS: tuple[report.ReportSection, ...] = (tuning_section,)
 
 #: The gain sets the response figures show.
 FIGURE_GAINS = ("paper", "tuned")

@@ -63,7 +63,12 @@ class Evaluations:
         self._pool = None
 
     def __enter__(self) -> "Evaluations":
-        if self.backend == "local" and self.jobs > 1:
+        if self.backend == "ray":
+            from ipmj import backends  # the sweeps' backends (Ray), imported only when asked for
+
+            # One Ray pool for the whole tune: starting or joining an instance costs seconds.
+            self._pool = backends.open_pool("ray", jobs=self.jobs, address=self.address)
+        elif self.jobs > 1:
             import multiprocessing as mp
 
             self._pool = mp.get_context("spawn").Pool(self.jobs, initializer=_ignore_sigint)
@@ -72,17 +77,22 @@ class Evaluations:
     def __exit__(self, *exc) -> None:
         if self._pool is not None:
             self._pool.terminate()
-            self._pool.join()
+            if self.backend == "local":
+                self._pool.join()
             self._pool = None
 
     def map(self, fn: Callable[[list], list], batches: list[list]) -> list[list]:
         """``[fn(batch) for batch in batches]``, in order, wherever the runs go."""
-        if self.backend == "ray":
-            from ipmj import backends  # the sweeps' backends (Ray), imported only when asked for
-
-            return list(backends.map_batches(fn, batches, backend="ray", jobs=self.jobs, address=self.address))
         if self._pool is None:
             return [fn(b) for b in batches]
+        if self.backend == "ray":
+            # Ray hands results back as they finish: put them back in the batches' order.
+            order = {self._pool.submit(fn, b): i for i, b in enumerate(batches)}
+            out: list[Any] = [None] * len(batches)
+            while self._pool.pending:
+                ticket, result = self._pool.next_done()
+                out[order[ticket]] = result
+            return out
         return self._pool.map(fn, batches, chunksize=1)
 
 

@@ -25,7 +25,6 @@ Convergence, as the issue states it:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from typing import Any

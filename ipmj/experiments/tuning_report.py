@@ -1,0 +1,58 @@
+"""REPORT.md's "Tuning" section: how the `tuned` gain sets were found, and whether each search
+converged, with the convergence curves (``ipmj.experiments.convergence``).
+
+It reads the gains file the reproduction used (``ipmj.gainsets.tuned_gains``: the shipped
+``ipmj/tuned_gains.json`` or ``IPMJ_TUNED_GAINS``), draws every search's best-so-far cost
+against evaluations to ``figures/tuning_convergence.png`` and lists, per search, whether it
+converged (``ipmj.tuning``'s rule), its evaluations, restarts and best cost. A file without
+search records (written by hand) gets a one-line section saying so.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ipmj import gainsets
+from ipmj.experiments.convergence import plot_all_convergence, searches
+
+__all__ = ["tuning_section", "FIGURE"]
+
+#: The convergence curves, relative to the reproduction's folder.
+FIGURE = "figures/tuning_convergence.png"
+
+
+def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
+    """The section's markdown lines (with its ``##`` heading); draws ``out/FIGURE``.
+
+    ``doc``: the reproduction's results document (unused but for the report hook's signature);
+    ``out``: the folder REPORT.md is written to."""
+    source = gainsets.tuned_gains_path() or f"the shipped ipmj/{gainsets.TUNED_GAINS_FILE}"
+    try:
+        data = gainsets.tuned_gains()
+    except (OSError, ValueError) as exc:
+        return ["## Tuning", "", f"The tuned gains file ({source}) could not be read: {exc}."]
+    found = searches(data)
+    lines = ["## Tuning", ""]
+    if not found:
+        return lines + [f"The tuned gains ({source}) record no search: they were not written by `ipmj tune`."]
+    conv = sum(1 for _, r in found if r.get("converged"))
+    cost = data.get("cost", {})
+    lines += [
+        f"The `tuned` gain sets ({source}) come from `{data.get('command', 'ipmj tune')}`: "
+        f"{cost.get('optimizer', 'CMA-ES')}, {data.get('workers', '?')} workers, "
+        f"{data.get('wall_s', '?')} s wall time. {conv} of {len(found)} searches converged "
+        f"({cost.get('convergence', 'ipmj.tuning')}).",
+        "",
+        "| search | converged | evaluations | restarts | best cost |",
+        "|---|---|---|---|---|",
+    ]
+    for name, r in found:
+        best = r.get("cost")
+        lines.append(f"| {name} | {'yes' if r.get('converged') else '**no**'} | {r.get('evaluations', '?')} | "
+                     f"{len(r.get('restarts', []))} | {best:.4g} |" if isinstance(best, (int, float)) else
+                     f"| {name} | {'yes' if r.get('converged') else '**no**'} | {r.get('evaluations', '?')} | "
+                     f"{len(r.get('restarts', []))} | — |")
+    plot_all_convergence(data, Path(out) / FIGURE)
+    lines += ["", f"![best cost so far against evaluations, one line per restart]({FIGURE})"]
+    return lines
