@@ -281,38 +281,25 @@ def test_sigterm_ends_a_sweep_with_one_line_and_whole_rows(tmp_path):
     assert not [p for p in out.iterdir() if p.name.endswith(".partial")]
 
 
-class _Recorder:
-    def __init__(self, with_backend: bool):
-        self.calls = []
-
-        def tune_all(*, families, configurations, tasks, budget, jobs, progress, backend="local", address=None):
-            self.calls.append({"backend": backend, "address": address, "jobs": jobs})
-            return {"gains": {}}
-
-        def tune_all_local(*, families, configurations, tasks, budget, jobs, progress):
-            self.calls.append({"jobs": jobs})
-            return {"gains": {}}
-
-        self.tune_all = tune_all if with_backend else tune_all_local
-
-
-@pytest.mark.parametrize("with_backend", [True, False])
-def test_tune_passes_the_backend_only_when_asked_and_refuses_what_tuning_cannot(monkeypatch, tmp_path, with_backend):
+def test_tune_passes_the_backend_to_the_tuning(monkeypatch, tmp_path):
     from ipmj import tuning
 
-    rec = _Recorder(with_backend)
-    monkeypatch.setattr(tuning, "tune_all", rec.tune_all)
+    calls = []
+
+    def tune_all(**kw):
+        calls.append({k: kw.get(k, "default") for k in ("backend", "address", "jobs")})
+        return {"gains": {}}
+
+    monkeypatch.setattr(tuning, "tune_all", tune_all)
     monkeypatch.setattr(tuning, "write", lambda data, path: Path(path).write_text("{}"))
-    base = ["tune", "--controllers", "lqr", "--out", str(tmp_path / "g.json"), "--force"]
-    assert main(base) == 0 and rec.calls[-1] == ({"backend": "local", "address": None, "jobs": 2} if with_backend
-                                                  else {"jobs": 2})
+    base = ["tune", "--controllers", "lqr", "--out", str(tmp_path / "g.json"), "--force", "--jobs", "2"]
+    assert main(base) == 0 and calls[-1] == {"backend": "default", "address": "default", "jobs": 2}
+    assert main([*base, "--backend", "ray", "--address", "auto"]) == 0
+    assert calls[-1] == {"backend": "ray", "address": "auto", "jobs": 2}
     err = io.StringIO()
-    with redirect_stderr(err):
-        status = main([*base, "--backend", "ray", "--address", "auto"])
-    if with_backend:
-        assert status == 0 and rec.calls[-1] == {"backend": "ray", "address": "auto", "jobs": 2}
-    else:
-        assert status == 2 and len(rec.calls) == 1 and "cannot use --backend ray" in err.getvalue()
+    with redirect_stderr(err):  # an address is for Ray alone: refused before any tuning
+        assert main([*base, "--address", "auto"]) == 2
+    assert len(calls) == 2 and "address" in err.getvalue()
 
 
 def test_reproduce_takes_the_backend_and_refuses_an_address_without_ray(monkeypatch, tmp_path):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import math
 import shlex
@@ -107,14 +106,11 @@ def _read_tuned_file(path: Path) -> dict[str, Any]:
 
 def _backend_of(args: argparse.Namespace) -> dict[str, Any]:
     """``backend``/``address`` for ``tuning.tune_all``, only where not the default (local)."""
-    from ipmj import tuning
     from ipmj.cli.sweep import check_backend_options
 
     check_backend_options(args)
     if args.backend == "local":
         return {}
-    if "backend" not in inspect.signature(tuning.tune_all).parameters:
-        raise CliError("ipmj tune cannot use --backend ray: this ipmj's tuning runs on the local pool only")
     return {"backend": args.backend, "address": args.address}
 
 
