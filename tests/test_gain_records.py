@@ -19,15 +19,18 @@ from ipmj.gainsets import (
 from ipmj.params import TABLE_I
 from ipmj.references import TASKS
 from ipmj.scenario import Scenario
+from ipmj.tuning import TUNED_FAMILIES
 
 CONFIGS = ("upright", "hanging")
 COMBOS = [(f, c, t) for f in FAMILIES for c in CONFIGS for t in TASKS]
+#: What the shipped file tunes: the full tune's families (ipmj.tuning.TUNED_FAMILIES).
+TUNED_COMBOS = [(f, c, t) for f in TUNED_FAMILIES for c in CONFIGS for t in TASKS]
 
 
 def test_the_data_file_round_trips_exactly():
     table = tuned_gains()["gains"]
     sets = tuned_gain_sets()
-    assert set(sets) == set(COMBOS)  # every family, configuration and task is tuned
+    assert set(sets) == set(TUNED_COMBOS)  # every family of the full tune, configuration and task is tuned
     for (f, c, t), gain_set in sets.items():
         data = table[f][c][t]
         assert gain_set.family == f
@@ -76,14 +79,16 @@ def test_records_are_frozen_and_hashable():
 
 
 def test_resolution_is_parsed_once_and_matches_the_file():
-    a = resolve("mrac", "tuned", "velocity", "upright")
-    assert resolve("mrac", "tuned", "velocity", "upright") is a  # the same frozen record, not a re-parse
-    assert a.as_dict() == tuned_gains()["gains"]["mrac"]["upright"]["velocity"]
+    a = resolve("hybrid", "tuned", "velocity", "upright")
+    assert resolve("hybrid", "tuned", "velocity", "upright") is a  # the same frozen record, not a re-parse
+    assert a.as_dict() == tuned_gains()["gains"]["hybrid"]["upright"]["velocity"]
     assert resolve("pid", "paper", "balance", "hanging") is paper_gain_set("pid", "balance", "hanging")
     for f, c, t in COMBOS:
         assert resolve_gains(Scenario(f, t, configuration=c, gains="paper")) == gainsets.paper_gains(f, t, c)
-        if f != "lqr":
+        if f != "lqr" and f in TUNED_FAMILIES:
             assert tuple(resolve(f, "tuned", t, c).channels) == channels_for(t, c)
+    with pytest.raises(ValueError, match="no tuned gains for mrac / upright / balance in .*; run `ipmj tune`"):
+        resolve("mrac", "tuned", "balance", "upright")  # tuned on asking only (ipmj tune --controllers mrac)
     with pytest.raises(ValueError, match="gains must be one of paper, tuned; got 'design'"):
         resolve("pid", "design", "position", "upright")
 
@@ -143,7 +148,7 @@ def _outputs(controller, n=400):
     return [controller(k * 0.001, s, 0.3) for k, s in enumerate(states)]
 
 
-@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("family", TUNED_FAMILIES)
 @pytest.mark.parametrize("task", tuple(TASKS))
 def test_a_gain_set_and_its_json_form_build_the_same_controller(family, task):
     g = resolve(family, "tuned", task, "upright")

@@ -9,6 +9,7 @@ from ipmj.gainsets import FAMILIES
 from ipmj.evaluation import evaluate, measures_for
 from ipmj.references import TASKS
 from ipmj.scenario import Scenario, run_scenario
+from ipmj.tuning import TUNED_FAMILIES
 
 CONFIGS = ("upright", "hanging")
 
@@ -20,7 +21,7 @@ def measure_of(task):
 
 @pytest.mark.parametrize("configuration", CONFIGS)
 @pytest.mark.parametrize("task", tuple(TASKS))
-@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("family", TUNED_FAMILIES)
 def test_tuned_gains_do_the_task(family, task, configuration):
     run = run_scenario(Scenario(controller=family, task=task, configuration=configuration, gains="tuned"))
     assert run.status == "completed", run.reason
@@ -71,8 +72,7 @@ def test_paper_gains_run_verbatim(family, task, configuration):
     assert (settling is not None) == (expected == "settles")
 
 
-@pytest.mark.parametrize("family", FAMILIES)
-@pytest.mark.parametrize("gains", ("paper", "tuned"))
+@pytest.mark.parametrize("family,gains", [(f, "paper") for f in FAMILIES] + [(f, "tuned") for f in TUNED_FAMILIES])
 def test_cli_run_accepts_every_controller_and_gain_set(family, gains, tmp_path, capsys):
     code = main(["run", "--controller", family, "--gains", gains, "--task", "balance",
                  "--configuration", "hanging", "--duration", "1", "--out", str(tmp_path)])

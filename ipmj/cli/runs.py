@@ -168,10 +168,11 @@ def register(sub: Any) -> None:
                    help="the tuned gain sets from FILE (as ipmj tune writes) instead of ipmj's own")
     p.set_defaults(func=cmd_run)
 
-    from ipmj.tuning import HORIZONS, MAX_RESTARTS
+    from ipmj.tuning import HORIZONS, MAX_RESTARTS, TUNED_FAMILIES
 
     p = sub.add_parser("tune", help="regenerate the tuned gain sets (CMA-ES, the same cost and rule for all)")
-    p.add_argument("--controllers", nargs="+", choices=FAMILIES, default=list(FAMILIES))
+    p.add_argument("--controllers", nargs="+", choices=FAMILIES, default=list(TUNED_FAMILIES),
+                   help=f"families to tune (default {' '.join(TUNED_FAMILIES)}: the full tune, what ipmj ships)")
     p.add_argument("--configurations", nargs="+", choices=("upright", "hanging"), default=["upright", "hanging"])
     p.add_argument("--tasks", nargs="+", choices=tuple(TASKS), default=list(TASKS))
     p.add_argument("--budget", type=BUDGET, default=None,

@@ -48,13 +48,15 @@ from ipmj.tuning.cost import (
     HORIZONS, INFEASIBLE, ITAE_WEIGHT, NOISE_SEEDS, NOT_SETTLED_PENALTY, OVERSHOOT_WEIGHT, TUNING_HORIZON,
     conditions_for, horizon_for, run_cost, tuning_runs,
 )
-from ipmj.tuning.driver import BACKENDS, PRIMARY, Evaluations, merge, order, tune_all, tune_one, write
+from ipmj.tuning.driver import (
+    BACKENDS, PRIMARY, TUNED_FAMILIES, Evaluations, merge, order, tune_all, tune_one, write,
+)
 from ipmj.tuning.problems import Parameter, TuningProblem, problem
 from ipmj.tuning.search import MAX_RESTARTS, agreeing, default_evaluations, search, stalled
 
 __all__ = [
     "TuningProblem", "Parameter", "problem", "run_cost", "tuning_runs", "conditions_for", "tune_one", "tune_all",
-    "merge", "write", "order", "Evaluations", "BACKENDS", "PRIMARY", "search", "stalled", "agreeing",
-    "default_evaluations", "MAX_RESTARTS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "NOT_SETTLED_PENALTY", "INFEASIBLE",
-    "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS",
+    "merge", "write", "order", "Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "search", "stalled",
+    "agreeing", "default_evaluations", "MAX_RESTARTS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "NOT_SETTLED_PENALTY",
+    "INFEASIBLE", "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS",
 ]

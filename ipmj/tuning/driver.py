@@ -28,13 +28,18 @@ from ipmj.tuning import cost as tc
 from ipmj.tuning.problems import UNIT, problem
 from ipmj.tuning.search import MAX_RESTARTS, default_evaluations, search
 
-__all__ = ["Evaluations", "BACKENDS", "PRIMARY", "order", "tune_one", "tune_all", "merge", "write"]
+__all__ = ["Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "order", "tune_one", "tune_all", "merge", "write"]
 
 #: Where the evaluations run.
 BACKENDS = ("local", "ray")
 #: The primary tables' families and (configuration, task): tuned first.
 PRIMARY = {"families": ("hybrid", "lqr", "pid"),
            "problems": (("hanging", "position"), ("hanging", "velocity"), ("upright", "balance"))}
+#: The families of the full tune (``ipmj tune`` without ``--controllers``), those the shipped
+#: gains file holds: the primary tables'. MRAC and fuzzy are tuned on asking
+#: (``ipmj tune --controllers mrac fuzzy --merge``): the full tune of all five does not fit in
+#: an hour on two cores (the package docstring, ``ipmj.tuning``).
+TUNED_FAMILIES = PRIMARY["families"]
 #: Runs per batch sent to a worker: a few, so that two workers share a population evenly.
 BATCH_RUNS = 4
 
@@ -182,7 +187,7 @@ def order(families: Sequence[str], configurations: Sequence[str], tasks: Sequenc
     return sorted(combos, key=rank)
 
 
-def tune_all(*, families: Sequence[str] = FAMILIES, configurations: Sequence[str] = ("upright", "hanging"),
+def tune_all(*, families: Sequence[str] = TUNED_FAMILIES, configurations: Sequence[str] = ("upright", "hanging"),
              tasks: Sequence[str] = tuple(TASKS), evaluations: int | None = None, restarts: int = MAX_RESTARTS,
              horizon: float | None = None, seed: int = 0, jobs: int = 1, backend: str = "local",
              address: str | None = None, command: str = "ipmj tune",
@@ -232,7 +237,8 @@ def merge(old: dict[str, Any], new: dict[str, Any], *, command: str) -> dict[str
 
     Every other entry of ``old`` is kept as it was, its top-level records (description, cost,
     command) included; each new search record carries its own caps and convergence, and the
-    merge is listed under ``merges`` (``command`` and the combinations). Returns a new dict."""
+    merge is listed under ``merges`` (``command``, the combinations and, where ``new`` has them, its
+    ``wall_s``, ``cpu_s`` and ``workers``). Returns a new dict."""
     out = copy.deepcopy(old)
     tuned = []
     for f, per_conf in new.get("gains", {}).items():
@@ -245,7 +251,9 @@ def merge(old: dict[str, Any], new: dict[str, Any], *, command: str) -> dict[str
                 tuned.append(f"{f}/{c}/{t}")
     for key in ("description", "cost", "command"):
         out.setdefault(key, copy.deepcopy(new.get(key)))
-    out.setdefault("merges", []).append({"command": command, "combinations": tuned})
+    # The merge's own time and workers, where ``new`` records them (tune_all does).
+    out.setdefault("merges", []).append({"command": command, "combinations": tuned,
+                                         **{k: new[k] for k in ("wall_s", "cpu_s", "workers") if k in new}})
     return out
 
 
