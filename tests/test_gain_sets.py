@@ -4,6 +4,8 @@ import json
 
 import pytest
 
+from ipmj.params import ACTUATOR_LIMIT
+
 from ipmj.cli import main
 from ipmj.gainsets import FAMILIES
 from ipmj.evaluation import evaluate, measures_for
@@ -23,7 +25,10 @@ def measure_of(task):
 @pytest.mark.parametrize("task", tuple(TASKS))
 @pytest.mark.parametrize("family", TUNED_FAMILIES)
 def test_tuned_gains_do_the_task(family, task, configuration):
-    run = run_scenario(Scenario(controller=family, task=task, configuration=configuration, gains="tuned"))
+    # Under the actuator limit they were tuned with (ipmj.tuning): the tuned upright hybrid's
+    # velocity loop, unsaturated, flips the pendulum in its first 0.1 s.
+    run = run_scenario(Scenario(controller=family, task=task, configuration=configuration, gains="tuned",
+                                force_limit=ACTUATOR_LIMIT))
     assert run.status == "completed", run.reason
     result = evaluate(run, TASKS[task], measure_of(task))["indices"]
     assert result["settling_time"] is not None, "the tracked output did not settle in the 2% band"

@@ -335,7 +335,8 @@ def test_faults_end_native_runs_with_the_python_engines_status_reason_and_time(f
     kw = dict(kw)
     configuration = kw.pop("configuration", "hanging")
     if controller is None:
-        s = Scenario("lqr", "balance", configuration=configuration)
+        # The design LQR (the paper's procedure: fixed, whatever a re-tuning ships).
+        s = Scenario("lqr", "balance", configuration=configuration, gains="design")
         controller = build_controller("lqr", resolve_gains(s), task_name="balance", configuration=configuration)
     plants = [CartPolePlant(configuration=configuration) for _ in range(2)]
     if fault == "nan_state":
@@ -461,5 +462,5 @@ def test_one_shared_plant_per_configuration_and_thread():
     with pytest.raises(ValueError, match="configuration must be one of"):
         shared_plant("sideways")
     # run_scenario's default plant is the shared one: a run there equals one on a fresh plant.
-    s = Scenario("mrac", "position", condition="mass_variation", configuration="hanging", duration=0.5)
+    s = Scenario("mrac", "position", condition="mass_variation", configuration="hanging", gains="paper", duration=0.5)
     assert_same_run(run_scenario(s), run_scenario(s, plant=CartPolePlant(configuration="hanging")))

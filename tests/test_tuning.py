@@ -269,7 +269,8 @@ def test_a_partial_tune_merged_into_a_file_keeps_every_other_entry(tmp_path):
     record = after["search"]["pid"]["hanging"]["position"]
     assert record["budget_evaluations"] == 7 and record["evaluations"] <= 7
     assert {k: after[k] for k in ("description", "cost", "command")} == {k: before[k] for k in ("description", "cost", "command")}
-    (merged,) = after["merges"]
+    assert len(after["merges"]) == len(before.get("merges", [])) + 1
+    merged = after["merges"][-1]
     assert {k: merged[k] for k in ("command", "combinations", "workers")} == \
         {"command": "ipmj " + " ".join(argv), "combinations": ["pid/hanging/position"], "workers": 1}
     assert merged["wall_s"] > 0 and merged["cpu_s"] > 0
