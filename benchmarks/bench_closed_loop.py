@@ -1,7 +1,8 @@
 """Closed-loop cost of every controller family against bare ``mj_step``, both engines.
 
 One process, one plant (Table I, upright, RK4), the balance task under the paper's noise
-with the tuned gains (every family holds it). For each family the whole ``simulate`` call is
+with the tuned gains (``bench_gains``: MRAC and fuzzy, tuned only on asking, take the tuned
+hybrid's adaptive part and the tuned PID's gains as a unit-slope fuzzy PI+D; each holds it). For each family the whole ``simulate`` call is
 timed, on the native engine (compiled law in MuJoCo's native callback, stepped in C) and on
 the Python engine, against the bare C loop ``mj_step(model, data, nstep=N)`` over the same
 number of steps, measured just before and just after it: each ratio is that of one run to
@@ -37,7 +38,7 @@ from ipmj.gainsets import FAMILIES
 from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
 from ipmj.references import task
-from ipmj.gainsets import resolve_gains
+from ipmj.gainsets import tuned_gain_sets
 from ipmj.scenario import Scenario, run_scenario
 from ipmj.sim import simulate
 
@@ -56,11 +57,31 @@ def bare(plant: CartPolePlant, steps: int) -> float:
     return (clock() - t0) / steps
 
 
+#: Output scale of the fuzzy PI+D built from the tuned PID (N; inputs 1/that: unit slope, wide
+#: enough not to saturate under the noise).
+FUZZY_OUTPUT_SCALE = 300.0
+
+
+def bench_gains(family: str) -> dict:
+    """The gains of ``family`` for the upright balance task (module docstring), JSON form."""
+    from ipmj.gainsets import FuzzyGains, GainSet, resolve
+
+    if (family, "upright", "balance") in tuned_gain_sets():
+        return resolve(family, "tuned", "balance", "upright").as_dict()
+    if family == "mrac":
+        hybrid = resolve("hybrid", "tuned", "balance", "upright")
+        return GainSet("mrac", {r: c.adaptive for r, c in hybrid.channels.items()}).as_dict()
+    pid = resolve("pid", "tuned", "balance", "upright")
+    k = FUZZY_OUTPUT_SCALE
+    return GainSet("fuzzy", {r: FuzzyGains(c.kp, c.ki, c.kd, 1.0 / k, 1.0 / k, k)
+                             for r, c in pid.channels.items()}).as_dict()
+
+
 def closed(plant: CartPolePlant, family: str, duration: float, engine: str) -> float:
     """Seconds per step of a whole closed-loop run of ``family`` on ``engine``."""
     s = Scenario(controller=family, task="balance", condition="disturbance", configuration="upright", gains="tuned")
     t, cond = task(s.task), condition(s.condition)
-    controller = build_controller(family, resolve_gains(s), task_name=s.task, configuration=s.configuration)
+    controller = build_controller(family, bench_gains(family), task_name=s.task, configuration=s.configuration)
     gc.collect()
     gc.disable()  # as timeit does: a collection of the previous runs' garbage is not this run's cost
     try:
@@ -78,8 +99,8 @@ def setup_cost(family: str, plant: CartPolePlant) -> float:
     """Seconds of ``run_scenario`` beyond its physics, for a one-tick run (median over conditions)."""
     costs = []
     for name in CONDITIONS:
-        s = Scenario(controller=family, task="balance", condition=name, configuration="upright", gains="tuned",
-                     duration=0.001)
+        s = Scenario(controller=family, task="balance", condition=name, configuration="upright",
+                     gains="tuned" if (family, "upright", "balance") in tuned_gain_sets() else "paper", duration=0.001)
         t0 = clock()
         run_scenario(s)
         costs.append(clock() - t0)
@@ -96,7 +117,8 @@ def main(argv=None) -> dict:
     t0 = time.perf_counter()
     for family in FAMILIES:  # compile or load the callback, warm every path
         closed(plant, family, 0.01, "native")
-        run_scenario(Scenario(controller=family, task="balance", configuration="upright", duration=0.001))
+        run_scenario(Scenario(controller=family, task="balance", configuration="upright", duration=0.001,
+                              gains="tuned" if (family, "upright", "balance") in tuned_gain_sets() else "paper"))
     warm = time.perf_counter() - t0
     times: dict[tuple[str, str], list[float]] = {}
     ratios: dict[tuple[str, str], list[float]] = {}

@@ -103,7 +103,8 @@ def test_figures_are_pngs_and_report_links_resolve(quick):
 
     out, doc = quick
     figures = sorted((out / "figures").glob("*.png"))
-    assert len(figures) == 2 * len(TABLES) + 4  # both configurations per table, four summaries
+    # both configurations per table, four summaries, the tuning's convergence curves
+    assert len(figures) == 2 * len(TABLES) + 4 + 1
     for f in figures:
         assert f.read_bytes()[:8] == PNG_SIGNATURE, f
         img = matplotlib.image.imread(f)
@@ -349,7 +350,7 @@ def test_a_completed_rerun_replaces_everything_consistently(quick, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["REPORT.md", "figures", "notes.txt", "results.json", "tables"]
     assert sorted(p.name for p in (out / "tables").iterdir()) == ["table_04.csv", "table_04.json"]
     assert sorted(p.name for p in (out / "figures").iterdir()) == [
-        "summary_A_position.png", "table_04_hanging.png", "table_04_upright.png"]
+        "summary_A_position.png", "table_04_hanging.png", "table_04_upright.png", "tuning_convergence.png"]
     doc = json.loads((out / "results.json").read_text())
     assert list(doc["tables"]) == ["IV"] and doc["logs"]["dir"] is None and all(not r["log"] for r in doc["runs"])
     assert " --logs none" in doc["meta"]["command"]  # the options as given, for the report
