@@ -41,7 +41,13 @@ searched once and share the result (``same_problem_as``).
 
 Order and size: the primary tables' families (hybrid, LQR, PID) on their primary
 configurations (VI.A hanging: position and velocity; VI.B upright: balance) come first, then
-their other combinations, then MRAC and fuzzy.
+their other combinations; MRAC and fuzzy only when asked (``--controllers mrac fuzzy``).
+
+How long it takes (the shipped file, measured on this project's 2-core machine while other
+jobs shared it): ``ipmj tune --controllers hybrid lqr pid --jobs 2``, 18 searches, 3808 s wall
+(7107 s CPU) with 2 workers, then ``ipmj tune --controllers lqr --jobs 2 --merge`` 591 s after
+LQR's Q range was widened: 73 minutes in all. 12 of the 18 searches converged; the hybrid's and
+PID's three upright searches stopped at their caps (``"converged": false`` in the file).
 """
 
 from ipmj.tuning.cost import (
