@@ -262,7 +262,7 @@ def write_report(out: Path, doc: dict[str, Any], *, sections: Sequence[ReportSec
         "paper's LQR design procedure carried out on the correct model, equations (8)-(11) with its "
         "Q = diag(1, 9, 230, 180) and R = 1.5 on the linearisation of the run's configuration, N from "
         "equation (11) (only LQR has one: the paper gives only numbers for the others); `tuned`: the "
-        f"testbed's own tuning, the same cost and budget for every controller (`ipmj/tuned_gains.json`: "
+        f"testbed's own tuning, the same robust cost, actuator limit and convergence rule for every controller (the Tuning section) (`ipmj/tuned_gains.json`: "
         f"{meta['tuned_gains']}). Every run has the actuator limit {limit_text}, the limit the tuning works under.",
         "- **Baselines.** Each claim is judged three times: every controller tuned (the fair comparison); the "
         "tuned hybrid and PID against the `design` LQR (the paper's own procedure, done right); and every "
