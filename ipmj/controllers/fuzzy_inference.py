@@ -197,28 +197,14 @@ class CompiledFuzzyInference:
                 s1 += 2.0 * d * A
                 s6 += 3.0 * d * A * (L + xa)
                 x1 = xa
-            if a > x1:
-                d = a - x1
-                s1 += d * (y1 + fa)
-                s6 += d * (y1 * (2.0 * x1 + a) + fa * (x1 + 2.0 * a))
-                x1 = a
-                y1 = fa
-            if b > x1:
-                d = b - x1
-                s1 += d * (y1 + fb)
-                s6 += d * (y1 * (2.0 * x1 + b) + fb * (x1 + 2.0 * b))
-                x1 = b
-                y1 = fb
-            if x1 < xb < R:
-                d = xb - x1
-                s1 += d * (y1 + B)
-                s6 += d * (y1 * (2.0 * x1 + xb) + B * (x1 + 2.0 * xb))
-                x1 = xb
-                y1 = B
-            if R > x1:
-                d = R - x1
-                s1 += d * (y1 + B)
-                s6 += d * (y1 * (2.0 * x1 + R) + B * (x1 + 2.0 * R))
+            # The pieces to a, b, xb (if inside) and R, each where it goes right of the last.
+            for x2, y2 in ((a, fa), (b, fb), (xb if xb < R else x1, B), (R, B)):
+                if x2 > x1:
+                    d = x2 - x1
+                    s1 += d * (y1 + y2)
+                    s6 += d * (y1 * (2.0 * x1 + x2) + y2 * (x1 + 2.0 * x2))
+                    x1 = x2
+                    y1 = y2
         if s1 <= 0.0:
             return 0.0  # unreachable for Ruspini partitions, see the class docstring
         return s6 / (3.0 * s1)
