@@ -22,6 +22,7 @@ Work should go in batches of runs (a task per batch): a task costs more than a s
 from __future__ import annotations
 
 import collections
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -31,8 +32,8 @@ import socket
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-__all__ = ["BACKENDS", "RAY_MISSING", "BackendUnavailable", "Pool", "LocalPool", "RayPool", "open_pool",
-           "map_batches", "WORKER_ENV"]
+__all__ = ["BACKENDS", "RAY_MISSING", "BackendUnavailable", "worker_environment", "Pool", "LocalPool", "RayPool",
+           "open_pool", "map_batches", "WORKER_ENV"]
 
 #: The backends by name.
 BACKENDS = ("local", "ray")
@@ -41,6 +42,22 @@ RAY_MISSING = "--backend ray needs the ray extra: pip install 'ipmj[ray]'"
 #: Set in the workers' environment (they read it at start-up): headless figures, and one BLAS
 #: thread each, since N workers already use the N cores.
 WORKER_ENV = {"MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def worker_environment() -> Iterator[None]:
+    """``WORKER_ENV`` (where not set already) in ``os.environ`` while worker processes are
+    started inside the block; the parent's own environment is restored afterwards. Without
+    it, on this project's 2-core machine, SciPy's OpenBLAS made the 3 x 3 ``expm`` of the
+    reference model's discretisation 30 times slower (316 us against 11 us a call)."""
+    saved = {k: os.environ.get(k) for k in WORKER_ENV}
+    os.environ.update({k: v for k, v in WORKER_ENV.items() if saved[k] is None})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
 
 
 class BackendUnavailable(RuntimeError):
@@ -105,15 +122,9 @@ class LocalPool(Pool):
         self._inflight = 0
         self._pool = None
         if jobs > 1:
-            saved = {k: os.environ.get(k) for k in WORKER_ENV}
-            os.environ.update({k: v for k, v in WORKER_ENV.items() if saved[k] is None})
-            try:
+            with worker_environment():
                 self._pool = multiprocessing.get_context("spawn").Pool(
                     jobs, initializer=signal.signal, initargs=(signal.SIGINT, signal.SIG_IGN))
-            finally:  # the parent's own environment is left as it was
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
 
     def submit(self, fn: Callable[[Any], Any], arg: Any) -> int:
         self._tickets += 1

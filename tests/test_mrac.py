@@ -336,3 +336,11 @@ def test_zero_order_hold_is_scipy_signals_bit_for_bit(damping, natural_frequency
     ad, bd, _, _, _ = cont2discrete(ss, dt, method="zoh")
     ad2, bd2 = zero_order_hold(ss[0], ss[1], dt)
     assert np.array_equal(ad, ad2) and np.array_equal(bd, bd2)
+    # The discretised model a controller holds is that result too, remembered or not, and its
+    # own copy (one controller's arrays are never another's).
+    first, again = (ReferenceModel(damping=damping, natural_frequency=natural_frequency).discretise(dt)
+                    for _ in range(2))
+    assert np.array_equal(first.Ad, ad) and np.array_equal(first.Bd, bd) and np.array_equal(again.Ad, ad)
+    first.Ad[0, 0] = 7.0
+    assert np.array_equal(again.Ad, ad) and np.array_equal(
+        ReferenceModel(damping=damping, natural_frequency=natural_frequency).discretise(dt).Ad, ad)

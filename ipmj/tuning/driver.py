@@ -76,7 +76,10 @@ class Evaluations:
         elif self.jobs > 1:
             import multiprocessing as mp
 
-            self._pool = mp.get_context("spawn").Pool(self.jobs, initializer=_ignore_sigint)
+            from ipmj.backends import worker_environment
+
+            with worker_environment():  # one BLAS thread per worker, as the sweeps' pools
+                self._pool = mp.get_context("spawn").Pool(self.jobs, initializer=_ignore_sigint)
         return self
 
     def __exit__(self, *exc) -> None:
