@@ -17,7 +17,8 @@ from ipmj.gainsets import TUNED_GAINS_ENV, TUNED_GAINS_FILE, GainSet
 from ipmj.params import ACTUATOR_LIMIT
 from ipmj.scenario import Scenario, run_scenario
 from ipmj.tuning import (
-    INFEASIBLE, NOISE_SEEDS, agreeing, merge, order, problem, run_cost, search, stalled, tune_one, tuning_runs,
+    INFEASIBLE, NOISE_SEEDS, agreeing, has_converged, merge, order, problem, run_cost, search, stalled, tune_one,
+    tuning_runs,
 )
 from ipmj.tuning.cost import evaluate_batch
 from ipmj.tuning.driver import problem_key
@@ -43,15 +44,26 @@ def test_a_history_still_improving_has_not_stalled():
     assert not stalled([1.0])  # one evaluation says nothing
 
 
-def test_two_restarts_must_stall_and_agree_within_one_percent():
+def test_a_stalled_restart_must_agree_with_the_best_within_one_percent():
     rec = lambda best, st=True: {"best": best, "stalled": st}  # noqa: E731
     assert agreeing([rec(1.000), rec(1.009)])
     assert not agreeing([rec(1.000), rec(1.02)])  # disagreeing restarts
-    assert not agreeing([rec(1.000, st=False), rec(1.005)])  # the best has not stalled
-    assert not agreeing([rec(1.000), rec(1.005, st=False)])
+    # The best cut off at a cap: the search's own best-so-far decides (has_converged).
+    assert agreeing([rec(1.000, st=False), rec(1.005)])
+    assert not agreeing([rec(1.000), rec(1.005, st=False)])  # the other was cut off
+    assert not agreeing([rec(1.000, st=False), rec(1.005, st=False)])
     assert agreeing([rec(1.3), rec(1.000), rec(1.004)])  # the best and one other
     assert not agreeing([rec(1.000), rec(1.3), rec(1.3)])  # two agree, but not with the best
     assert not agreeing([rec(1.0)])
+
+
+def test_a_search_converges_only_when_its_own_best_has_stalled_too():
+    rec = lambda best: {"best": best, "stalled": True}  # noqa: E731
+    agree = [rec(1.000), rec(1.005)]
+    assert has_converged(agree, [2.0] * 60 + [1.0] * 40)  # flat over the search's last 30%
+    # Two restarts agree, but the search's best still fell 0.5% in its last 30%: go on.
+    assert not has_converged(agree, [2.0] * 60 + [1.005] * 20 + [1.0] * 20)
+    assert not has_converged([rec(1.0), rec(1.05)], [1.0] * 100)  # stalled, but disagreeing
 
 
 def test_search_converges_on_a_smooth_cost_and_stops():
@@ -175,6 +187,17 @@ def test_a_small_tune_converges():
     assert bests[1] - bests[0] <= 0.01 * bests[0] and a["cost"] == bests[0]
     for r in a["restarts"]:
         assert r["stalled"] == stalled([p for p in _expand(r["history"])])
+
+
+def test_the_tunes_workers_run_one_blas_thread_each(monkeypatch):
+    # Without it SciPy's OpenBLAS made the reference model's expm 30 times slower in a worker.
+    from ipmj.tuning import Evaluations
+
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        monkeypatch.delenv(name, raising=False)
+    with Evaluations(jobs=2) as ev:
+        assert ev.map(os.getenv, ["OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"]) == ["1", "1"]
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and "OMP_NUM_THREADS" not in os.environ
 
 
 def test_the_same_seed_gives_the_same_search_in_one_process_or_two():

@@ -21,14 +21,16 @@ file. The parts, one module each:
   ``ipmj.params.ACTUATOR_LIMIT`` (20 N, saturated in the plant, the same for every family),
   and is 4 s (VI.A's loops on the hanging cart) or 6 s (the rest) long (``horizon_for``).
 - ``ipmj.tuning.search``: CMA-ES (``cma``) with its default population ``4 + 3 ln n``; the
-  first restart from the initial guess, every later one from the best point so far moved by a
-  random step, with a smaller step size (a fresh search from a different start: it checks that
-  searching on would not improve the best, a local optimum, not a global one); and the
-  convergence rule: a restart stops when its best improved by less than 0.1% over its last 30%
-  of evaluations (after at least 30 generations); a search has converged when two restarts
-  (the best one among them) agree within 1%. Caps: ``--restarts`` (8) and ``--budget``
-  evaluations per search (default ``default_evaluations(n)``: 200 generations of the default
-  population, scaled so to the dimension n).
+  first restart from the initial guess with a step of a fifth of the box, every later one from
+  the best point so far moved by a small random step, with a small step size (a local search
+  from a different start: it checks that searching on around the best would not improve it,
+  a local optimum, not a global one); and the convergence rule: a restart stops when its best
+  improved by less than 0.1% over its last 30% of evaluations (after at least 60
+  generations); a search has converged when its own best improved by less than 0.1% over its
+  last 30% of evaluations and another restart that stalled agrees with the best within 1%.
+  Caps: ``--restarts`` (8) and ``--budget`` evaluations per search (default
+  ``default_evaluations(n)``: 500 generations of the default population, scaled so to the
+  dimension n).
 - ``ipmj.tuning.driver``: the searches, their evaluations in parallel (a CMA-ES population's
   runs over ``--jobs`` processes, or the Ray backend), the gains file and ``merge``.
 
@@ -43,11 +45,19 @@ Order and size: the primary tables' families (hybrid, LQR, PID) on their primary
 configurations (VI.A hanging: position and velocity; VI.B upright: balance) come first, then
 their other combinations; MRAC and fuzzy only when asked (``--controllers mrac fuzzy``).
 
-How long it takes (the shipped file, measured on this project's 2-core machine while other
-jobs shared it): ``ipmj tune --controllers hybrid lqr pid --jobs 2``, 18 searches, 3808 s wall
-(7107 s CPU) with 2 workers, then ``ipmj tune --controllers lqr --jobs 2 --merge`` 591 s after
-LQR's Q range was widened: 73 minutes in all. 12 of the 18 searches converged; the hybrid's and
-PID's three upright searches stopped at their caps (``"converged": false`` in the file).
+How long it takes (the shipped file, on this project's 2-core machine): ``ipmj tune
+--controllers hybrid lqr pid --jobs 2``, 18 searches, 4765 s wall (79 minutes; 9027 s CPU)
+with 2 workers: over the issue's hour, since the hybrid's four searches that ran to their
+6000-evaluation caps took 2270 s of it. Three searches whose best restart had been cut off at
+a cap were then rerun one by one with ``--merge`` (hybrid/upright/velocity 589 s beside a
+reproduction, hybrid/hanging/balance 382 s, pid/upright/velocity 285 s) once the agreement
+rule stopped requiring that restart to have stalled: being deterministic, each repeated its
+first restarts and stopped where the rule now holds. 16 of the 18 searches converged; the
+hybrid's upright balance and position searches did not (their second restarts still lowered
+the best by 9% and 30%). The file's hybrid/upright/position entry is the previous tune's
+(cost 1.49, not converged either), put back by hand: the new search's best (0.98) drifts off
+the reference after the 6 s tuning horizon (the cart at 0.274 m of 0.3 m after the table's
+30 s); the file's ``merges`` say so.
 """
 
 from ipmj.tuning.cost import (
@@ -58,11 +68,12 @@ from ipmj.tuning.driver import (
     BACKENDS, PRIMARY, TUNED_FAMILIES, Evaluations, merge, order, tune_all, tune_one, write,
 )
 from ipmj.tuning.problems import Parameter, TuningProblem, problem
-from ipmj.tuning.search import MAX_RESTARTS, agreeing, default_evaluations, search, stalled
+from ipmj.tuning.search import MAX_RESTARTS, agreeing, default_evaluations, has_converged, search, stalled
 
 __all__ = [
     "TuningProblem", "Parameter", "problem", "run_cost", "tuning_runs", "conditions_for", "tune_one", "tune_all",
     "merge", "write", "order", "Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "search", "stalled",
+    "has_converged",
     "agreeing", "default_evaluations", "MAX_RESTARTS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "NOT_SETTLED_PENALTY",
     "INFEASIBLE", "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS",
 ]

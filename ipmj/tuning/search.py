@@ -2,25 +2,34 @@
 
 ``search`` minimises a cost over the box ``[0, UNIT]^n`` (``ipmj.tuning.problems``) with
 CMA-ES (the ``cma`` package, ask/tell, its default population ``4 + 3 ln n``, bounds by its
-boundary transformation). The first restart starts from the documented initial guess; every
-later one from the best point found so far moved by a normal step of ``START_SPREAD`` in every
-coordinate (from the search's seeded ``numpy.random.Generator``, which also seeds each
-restart's CMA-ES), with the step size ``RESTART_SIGMA``: a fresh search from a different start,
-which tests whether searching on around the best would still improve it (what made the earlier
-tunes' comparisons unfair). It checks a local optimum, not a global one: restarts from random
-starts, or from the best with the full step size, were tried first, and in 10 to 15
-dimensions they stall in far worse regions (costs 1.2 to 3 times the best) and never agree.
+boundary transformation). The first restart starts from the documented initial guess with the
+step size ``SIGMA0`` (a fifth of the box: a global search); every later one from the best point
+found so far moved by a normal step of ``START_SPREAD`` in every coordinate (from the search's
+seeded ``numpy.random.Generator``, which also seeds each restart's CMA-ES), with the small step
+size ``RESTART_SIGMA``: a local search from a different start, which tests whether searching
+on around the best would still improve it (what made the earlier tunes' comparisons unfair).
+It checks a local optimum, not a global one. Why these steps (measured on the upright
+searches): along random lines through the best the cost is smooth at 0.1 box units for the
+hybrid's balance and a sharp cusp for PID's velocity loop (+15% at 0.05 units: a settling time
+trading one peak for another); restarts from random starts stalled 1.2 to 3 times above the
+best, and restarts moved by 0.3 with a step of 0.4 (whose first generations lie about
+``0.4 sqrt(n)`` = 1.5 box units away) stalled 9-29% above the best of the hybrid's balance.
 
 Convergence, as the issue states it:
 
 - a restart has *stalled* when its best cost improved by less than ``STALL_TOLERANCE``
   (0.1%) over its last ``STALL_WINDOW`` (30%) of its evaluations (checked after each
-  generation, from ``MIN_GENERATIONS`` generations on); it then stops;
-- a search has *converged* when its best restart and another restart have both stalled and
-  their best costs agree within ``AGREEMENT`` (1%) of the best. It then stops; else another
-  restart runs, until ``restarts`` restarts or ``evaluations`` cost evaluations (the caps:
-  then ``converged`` is false). The first restart may use at most half of the evaluations,
-  so that a second always has room.
+  generation, from ``MIN_GENERATIONS`` generations on: tested from 30 on, PID's upright
+  velocity search stalled at 0.741 and its next restart went on to 0.667); it then stops;
+- a search has *converged* (``has_converged``) when its own best improved by less than 0.1%
+  over its last 30% of evaluations (all restarts together: what its convergence curve shows)
+  and another restart that has stalled agrees with the best restart within ``AGREEMENT`` (1%)
+  of the best. (The best restart itself may have been cut off at a cap: whether the best still
+  moves is the first clause's question. Requiring it to have stalled too left searches whose
+  four later restarts all stalled within 0.3% of a best that had not moved for half the
+  search "not converged".) It then stops; else another restart runs, until ``restarts``
+  restarts or ``evaluations`` cost evaluations (the caps: then ``converged`` is false). The
+  first restart may use at most half of the evaluations, so that a second always has room.
 """
 
 from __future__ import annotations
@@ -36,7 +45,7 @@ from ipmj.tuning.problems import UNIT
 __all__ = [
     "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "SIGMA0", "RESTART_SIGMA",
     "START_SPREAD", "MAX_RESTARTS",
-    "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "search", "decimate",
+    "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "has_converged", "search", "decimate",
 ]
 
 #: Fraction of a restart's evaluations over which its best must still improve.
@@ -45,15 +54,15 @@ STALL_WINDOW = 0.3
 STALL_TOLERANCE = 1e-3
 #: Relative difference of two restarts' bests within which they agree.
 AGREEMENT = 0.01
-#: Generations a restart runs before its stall is tested (the window then spans >= 9).
-MIN_GENERATIONS = 30
+#: Generations a restart runs before its stall is tested (the window then spans >= 18).
+MIN_GENERATIONS = 60
 #: Initial step size of CMA-ES in box units (the box is UNIT = 10 wide: a fifth of it).
 SIGMA0 = 2.0
 #: Standard deviation of the move of a later restart's start from the best so far, box units
-#: (3% of the box: a factor of 1.3 on a gain of four decades' range).
-START_SPREAD = 0.3
+#: (0.5% of the box: a factor of 1.05 on a gain of four decades' range).
+START_SPREAD = 0.05
 #: Initial step size of the later restarts, box units.
-RESTART_SIGMA = 0.4
+RESTART_SIGMA = 0.05
 #: Most restarts of a search.
 MAX_RESTARTS = 8
 #: Most points of a recorded best-so-far history.
@@ -66,7 +75,7 @@ def popsize(dimension: int) -> int:
 
 
 #: Generations of the default cap of a search (``default_evaluations``).
-CAP_GENERATIONS = 200
+CAP_GENERATIONS = 500
 
 
 def default_evaluations(dimension: int) -> int:
@@ -88,16 +97,21 @@ def stalled(history: Sequence[float], *, window: float = STALL_WINDOW, tolerance
 
 
 def agreeing(restarts: Sequence[dict[str, Any]], *, tolerance: float = AGREEMENT) -> bool:
-    """Whether the best restart (``{"best", "stalled"}`` records) has stalled and another
-    stalled restart's best lies within ``tolerance`` (relative) of it."""
+    """Whether another restart that has stalled (``{"best", "stalled"}`` records) has a best
+    within ``tolerance`` (relative) of the best restart's (module docstring)."""
     if len(restarts) < 2:
         return False
     order = sorted(range(len(restarts)), key=lambda i: restarts[i]["best"])
     best = restarts[order[0]]
-    if not best["stalled"]:
-        return False
     return any(restarts[i]["stalled"] and abs(restarts[i]["best"] - best["best"]) <= tolerance * abs(best["best"])
                for i in order[1:])
+
+
+def has_converged(restarts: Sequence[dict[str, Any]], history: Sequence[float]) -> bool:
+    """The issue's rule for a search: its own best-so-far ``history`` (one entry per evaluation,
+    over all its restarts) improved by less than ``STALL_TOLERANCE`` over its last
+    ``STALL_WINDOW`` of evaluations, and two of its ``restarts`` agree (``agreeing``)."""
+    return agreeing(restarts) and stalled(history)
 
 
 def decimate(history: Sequence[float], offset: int = 0, points: int = HISTORY_POINTS) -> list[list[float]]:
@@ -171,7 +185,7 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
         if progress:
             progress(f"  restart {r + 1}: best {record['best']:.6g} after {record['evaluations']} evaluations "
                      f"({why})")
-        if agreeing(records):
+        if has_converged(records, history):
             converged = True
             break
     return {"x": best_x, "best": best, "converged": converged, "evaluations": len(history), "restarts": records,
