@@ -206,19 +206,20 @@ def test_log_keeps_true_and_measured_state_apart(tmp_path):
 def test_cli_run_with_every_plant_and_sensor_option_replays_exactly(tmp_path, capsys):
     # Issue 12's "replay of a run with every option reports a difference of 0": the plant's
     # friction, damping and actuator limit and the sensors' noise, resolution and delay at once,
-    # on a run that saturates (the hybrid's tuned balance, a 12 N limit).
+    # on a run that saturates (the hybrid's tuned balance, a 15 N limit: it saturates on 65% of
+    # the ticks; at 12 N the gains tuned for 20 N drop the pendulum).
     from ipmj import log
     from ipmj.cli import main
 
-    flags = ["--cart-damping", "0.3", "--pivot-damping", "0.002", "--cart-coulomb", "0.5", "--force-limit", "12",
+    flags = ["--cart-damping", "0.3", "--pivot-damping", "0.002", "--cart-coulomb", "0.5", "--force-limit", "15",
              *SENSOR_FLAGS]
     assert main(["run", "--controller", "hybrid", "--task", "balance", "--configuration", "upright",
                  "--condition", "disturbance", "--seed", "3", "--out", str(tmp_path), "--duration", "2",
                  *flags]) == 0
     (path,) = tmp_path.glob("*.mcap")
-    assert "_cd0.3_pd0.002_cc0.5_fl12_sn" in path.name
+    assert "_cd0.3_pd0.002_cc0.5_fl15_sn" in path.name
     run = log.read(path)
-    assert run.status == "completed" and np.max(np.abs(run.force_applied)) <= 12.0
+    assert run.status == "completed" and np.max(np.abs(run.force_applied)) == 15.0
     assert not np.array_equal(run.measured_state, run.state)  # the controller saw the sensors
     capsys.readouterr()
     assert main(["replay", str(path)]) == 0
