@@ -199,11 +199,11 @@ def zero_order_hold(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray
 
 
 @functools.lru_cache(maxsize=1024)
-def _zero_order_hold_of(a: tuple, b: tuple, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """``zero_order_hold`` of matrices given as nested tuples, remembered: a tuning search
-    builds the same reference model for every run of a candidate (the same floats, so the
-    same bits). Callers copy the arrays."""
-    return zero_order_hold(np.array(a, dtype=float), np.array(b, dtype=float), dt)
+def _zero_order_hold_of(model: "ReferenceModel", dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``zero_order_hold`` of a (frozen, hashable) reference model, remembered: a tuning search
+    builds the same reference model for every run of a candidate (equal fields, so the same
+    bits). Callers copy the arrays."""
+    return zero_order_hold(*model.state_space()[:2], dt)
 
 
 class DiscreteReferenceModel:
@@ -218,8 +218,7 @@ class DiscreteReferenceModel:
     def __init__(self, model: ReferenceModel, sample_time: float) -> None:
         self.model = model
         self.sample_time = check_positive("sample_time", sample_time)
-        a, b = model.state_space()[:2]
-        ad, bd = _zero_order_hold_of(tuple(map(tuple, a.tolist())), tuple(map(tuple, b.tolist())), self.sample_time)
+        ad, bd = _zero_order_hold_of(model, self.sample_time)
         self.Ad, self.Bd = np.array(ad, dtype=float), np.array(bd, dtype=float)
         (self._a11, self._a12), (self._a21, self._a22) = (tuple(float(v) for v in row) for row in self.Ad)
         self._b1, self._b2 = float(self.Bd[0, 0]), float(self.Bd[1, 0])
