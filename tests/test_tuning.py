@@ -20,7 +20,7 @@ from ipmj.tuning import (
     INFEASIBLE, NOISE_SEEDS, agreeing, has_converged, merge, order, problem, run_cost, search, stalled, tune_one,
     tuning_runs,
 )
-from ipmj.tuning.cost import evaluate_batch
+from ipmj.tuning.cost import evaluate_batch, horizon_for
 from ipmj.tuning.driver import problem_key
 from ipmj.tuning.problems import UNIT
 
@@ -115,10 +115,10 @@ def test_every_free_parameter_is_searched(family, configuration, task, n):
     if family in ("mrac", "hybrid"):
         assert {"channels.position." + ("adaptive." if family == "hybrid" else "") + k
                 for k in ("gamma_p", "gamma_i", "gamma_d", "gamma_feedback", "reference_damping",
-                          "reference_frequency")} <= set(names)
+                          "reference_settling_time")} <= set(names)
     low, high = prob.gains(np.zeros(n)), prob.gains(np.full(n, UNIT))
     for p in prob.parameters:  # the box's corners are the bounds
-        assert _get(low, p.path) == pytest.approx(p.lower) and _get(high, p.path) == pytest.approx(p.upper)
+        assert _value(low, p.path) == pytest.approx(p.lower) and _value(high, p.path) == pytest.approx(p.upper)
     g = GainSet.from_dict(prob.gains(prob.initial()))  # a valid gain set at the initial guess
     if family == "hybrid":
         for ch in g.channels.values():  # eq. (20): one set of PID gains, input scales tied
@@ -130,6 +130,41 @@ def _get(d, path):
     for k in path:
         d = d[k]
     return d
+
+
+def _value(gains, path):
+    """The value of a search coordinate in gain data: the reference model's settling time from
+    the closed form of its slowest pole (the data hold its natural frequency)."""
+    if path[-1] == "reference_settling_time":
+        model = _get(gains, path[:-1])
+        z, w = model["reference_damping"], model["reference_frequency"]
+        return 4.0 / (w * (z if z <= 1 else z - math.sqrt(z * z - 1)))
+    return _get(gains, path)
+
+
+@pytest.mark.parametrize("configuration,task", [("upright", "position"), ("hanging", "velocity"),
+                                                ("upright", "balance")])
+@pytest.mark.parametrize("family", ("mrac", "hybrid"))
+def test_the_reference_model_settles_within_half_the_tuning_horizon(family, configuration, task):
+    # Everywhere in the box: its slowest pole, from the model's own poles (np.roots), decays
+    # to 2% (4 time constants) by mid-run, in every channel alike (one G_m per controller).
+    horizon = horizon_for(task, configuration)
+    prob = problem(family, configuration, task)
+    rng = np.random.default_rng(3)
+    corners = [np.zeros(prob.dimension), np.full(prob.dimension, UNIT)]
+    for u in corners + [rng.uniform(0, UNIT, prob.dimension) for _ in range(50)]:
+        models = {(ch.get("adaptive", ch)["reference_damping"], ch.get("adaptive", ch)["reference_frequency"])
+                  for ch in prob.gains(u)["channels"].values()}
+        assert len(models) == 1
+        (z, w), = models
+        slowest = max(np.roots([1.0, 2 * z * w, w * w]).real)
+        assert 0.1 - 1e-9 <= 4.0 / -slowest <= horizon / 2 + 1e-9
+    # The initial guess's model maps to a point and back to the same model (to 1e-12).
+    g = prob.gains(prob.initial())
+    again = prob.gains(prob.point(g))
+    for ch, again_ch in zip(g["channels"].values(), again["channels"].values()):
+        a, b = ch.get("adaptive", ch), again_ch.get("adaptive", again_ch)
+        assert b["reference_frequency"] == pytest.approx(a["reference_frequency"], rel=1e-12)
 
 
 # --- the cost: the paper's conditions, under the actuator limit ---

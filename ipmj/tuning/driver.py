@@ -147,9 +147,9 @@ def tune_one(family: str, configuration: str, task: str, *, evaluations: int | N
         jobs, backend, address: where the runs go (``Evaluations``), unless ``pool`` (an
             open ``Evaluations``) is given.
     """
-    prob = problem(family, configuration, task)
-    cap = default_evaluations(prob.dimension) if evaluations is None else int(evaluations)
     runs = tc.tuning_runs(family, configuration, task, horizon=horizon)
+    prob = problem(family, configuration, task, horizon=runs[0][0].horizon)
+    cap = default_evaluations(prob.dimension) if evaluations is None else int(evaluations)
     start = time.perf_counter()
     # A pool lent by tune_all stays open for the next search.
     with contextlib.nullcontext(pool) if pool is not None else Evaluations(jobs=jobs, backend=backend,

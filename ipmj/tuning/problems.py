@@ -14,8 +14,15 @@ Free parameters (the choices are the package docstring's, ``ipmj.tuning``):
   four decades of gain, as the loop families'); R stays at the paper's 1.5 (scaling Q and R
   together leaves K unchanged, so a free R would only add a direction the cost cannot see).
 - ``mrac``: kp, ki, kd, gamma_p, gamma_i, gamma_d and gamma_feedback per channel, and the
-  reference model (reference_damping, reference_frequency): one per controller, as equation
-  (13) has one ``G_m``, set in every channel. On the angle channel (reference 0, so the
+  reference model: one per controller, as equation (13) has one ``G_m``, set in every channel.
+  It is searched as its damping and its settling time (``reference_settling_time``, ``4 /``
+  the decay rate of its slowest pole, s; the natural frequency follows from the two), the
+  settling time at most half the tuning horizon (``reference_settling_bounds``): the MIT rule
+  drives the loop toward ``y_m``, so a reference model still moving at the end of the runs
+  moves the loop after them where the cost cannot see it. (Searched as a natural frequency
+  down to 0.1 rad/s, the hybrid's upright position search found a reference model settling in
+  about 90 s: its cart looked settled at 6 s and was 26 mm off at the table's 30 s. With its
+  position channel's adaptation off the cart held 0.3 m.) On the angle channel (reference 0, so the
   reference model stays at rest, ``y_m = 0``, and the feed-forward updates
   ``-gamma_i e_m y_m`` are zero) the three feed-forward gammas act on nothing and stay at the
   ``paper`` set's values; its reference model still filters the output for the feedback
@@ -48,8 +55,11 @@ from ipmj.gainsets import (
 )
 from ipmj.params import TABLE_I, check_configuration
 from ipmj.references import task as get_task
+from ipmj.tuning.cost import horizon_for
 
-__all__ = ["Parameter", "TuningProblem", "problem", "UNIT", "GAIN_RANGE", "INITIAL_KI", "BOUNDS"]
+__all__ = ["Parameter", "TuningProblem", "problem", "UNIT", "GAIN_RANGE", "INITIAL_KI", "BOUNDS",
+           "REFERENCE_SETTLING_MIN", "REFERENCE_SETTLING_FRACTION", "slowest_decay", "reference_settling_time",
+           "reference_frequency", "reference_settling_bounds"]
 
 #: Width of every search coordinate (CMA-ES's documentation suggests a box of about [0, 10]).
 UNIT = 10.0
@@ -61,15 +71,45 @@ INITIAL_KI = 0.5
 #: Bounds of the other free parameters, (lower, upper), in their units: the fuzzy output scale
 #: (N; 1 N to 20 times the 20 N actuator limit), the adaptation gains (1/s; 1e-4 is the
 #: adaptation all but off, 20 well past where the MIT rule oscillates on the tests' plant), the
-#: reference model's damping (0.3 to 3) and natural frequency (rad/s; settling times of
-#: about 0.2 s to 90 s).
+#: reference model's damping (0.3 to 3); its settling time's are ``reference_settling_bounds``.
 BOUNDS: dict[str, tuple[float, float]] = {
     "output_scale": (1.0, 400.0),
     "gamma_p": (1e-4, 20.0), "gamma_i": (1e-4, 20.0), "gamma_d": (1e-4, 20.0), "gamma_feedback": (1e-4, 20.0),
     "reference_damping": (0.3, 3.0),
-    "reference_frequency": (0.1, 30.0),
 }
+#: Shortest settling time of the reference model, s (100 control ticks).
+REFERENCE_SETTLING_MIN = 0.1
+#: Longest settling time of the reference model, as a fraction of the tuning horizon: it has
+#: settled by mid-run, and the second half of every run shows where the adaptation holds the loop.
+REFERENCE_SETTLING_FRACTION = 0.5
 _FEEDFORWARD = ("gamma_p", "gamma_i", "gamma_d")
+#: The search coordinate of the reference model's speed; the gain data hold its natural frequency.
+_SETTLING = "reference_settling_time"
+
+
+def slowest_decay(damping: float) -> float:
+    """The decay rate of the slowest pole of ``omega_n^2 / (s^2 + 2 zeta omega_n s + omega_n^2)``
+    per unit ``omega_n``: ``zeta`` up to critical damping, ``zeta - sqrt(zeta^2 - 1)`` beyond
+    (an overdamped model is as slow as its slower real pole)."""
+    return damping if damping <= 1.0 else damping - math.sqrt(damping * damping - 1.0)
+
+
+def reference_settling_time(damping: float, frequency: float) -> float:
+    """The reference model's 2% settling time from its slowest pole, ``4 / (omega_n
+    slowest_decay(zeta))``, s (``frequency``: omega_n, rad/s)."""
+    return 4.0 / (frequency * slowest_decay(damping))
+
+
+def reference_frequency(damping: float, settling_time: float) -> float:
+    """The natural frequency, rad/s, of the reference model of ``damping`` that settles in
+    ``settling_time`` s (the inverse of ``reference_settling_time``)."""
+    return 4.0 / (settling_time * slowest_decay(damping))
+
+
+def reference_settling_bounds(horizon: float) -> tuple[float, float]:
+    """Bounds of the reference model's settling time in a search whose runs last ``horizon`` s:
+    ``REFERENCE_SETTLING_MIN`` to ``REFERENCE_SETTLING_FRACTION * horizon``."""
+    return REFERENCE_SETTLING_MIN, REFERENCE_SETTLING_FRACTION * float(horizon)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,7 +178,7 @@ class TuningProblem:
 
     def point(self, gains: dict[str, Any]) -> np.ndarray:
         """The point of [0, UNIT]^n (shape (n,)) of gain data ``gains`` (values clipped to the bounds)."""
-        return np.array([p.to_unit(_get(gains, p.path)) for p in self.parameters])
+        return np.array([p.to_unit(_value(gains, p.path)) for p in self.parameters])
 
     def gains(self, u: Sequence[float]) -> dict[str, Any]:
         """The gain data at the point ``u`` (shape (n,)), ties applied (module docstring)."""
@@ -148,6 +188,11 @@ class TuningProblem:
         for p, value in zip(self.parameters, u):
             for path in (p.path, *p.tied):
                 _set(g, path, p.from_unit(value))
+        for ch in g.get("channels", {}).values():  # the reference model's settling time as its frequency
+            adaptive = ch.get("adaptive", ch)
+            if _SETTLING in adaptive:
+                adaptive["reference_frequency"] = reference_frequency(adaptive["reference_damping"],
+                                                                      adaptive.pop(_SETTLING))
         if self.family in ("fuzzy", "hybrid"):
             for ch in g["channels"].values():
                 fz = ch["fuzzy"] if self.family == "hybrid" else ch
@@ -162,6 +207,14 @@ def _get(d, path):
     for key in path:
         d = d[key]
     return d
+
+
+def _value(gains, path):
+    """The value at ``path``; the reference model's settling time from its damping and frequency."""
+    if path[-1] == _SETTLING:
+        model = _get(gains, path[:-1])
+        return reference_settling_time(model["reference_damping"], model["reference_frequency"])
+    return _get(gains, path)
 
 
 def _set(d, path, value):
@@ -190,25 +243,30 @@ def _gain_parameters(prefix: tuple, pid: PIDGains) -> list[Parameter]:
             for name, v in (("kp", pid.kp), ("ki", pid.ki), ("kd", pid.kd))]
 
 
-def _adaptive_parameters(prefix: tuple, role: str, roles: tuple[str, ...]) -> list[Parameter]:
+def _adaptive_parameters(prefix: tuple, role: str, roles: tuple[str, ...], horizon: float) -> list[Parameter]:
     """The adaptation gains of channel ``role`` (its feed-forward ones unless it is the angle
-    channel) and, on the tracked channel, the controller's one reference model, tied into the
-    angle channel's (equation 13 has one ``G_m``)."""
+    channel) and, on the tracked channel, the controller's one reference model (damping and
+    settling time, within ``reference_settling_bounds(horizon)``), tied into the angle
+    channel's (equation 13 has one ``G_m``)."""
     names = [n for n in (*_FEEDFORWARD, "gamma_feedback") if role != "angle" or n not in _FEEDFORWARD]
     out = [Parameter(prefix + (n,), *BOUNDS[n]) for n in names]
     if role != "angle":
         others = [prefix[:1] + (r,) + prefix[2:] for r in roles if r != role]
-        out += [Parameter(prefix + (n,), *BOUNDS[n], tied=tuple(o + (n,) for o in others))
-                for n in ("reference_damping", "reference_frequency")]
+        bounds = {"reference_damping": BOUNDS["reference_damping"], _SETTLING: reference_settling_bounds(horizon)}
+        out += [Parameter(prefix + (n,), *bounds[n], tied=tuple(o + (n,) for o in others)) for n in bounds]
     return out
 
 
-def problem(family: str, configuration: str, task: str) -> TuningProblem:
-    """The tuning problem of one family, configuration and task (module docstring)."""
+def problem(family: str, configuration: str, task: str, *, horizon: float | None = None) -> TuningProblem:
+    """The tuning problem of one family, configuration and task (module docstring); ``horizon``:
+    s, of the search's runs (default ``ipmj.tuning.cost.horizon_for``), which bounds the
+    reference model's settling time."""
     if family not in FAMILIES:
         raise ValueError(f"family must be one of {', '.join(FAMILIES)}; got {family!r}")
     check_configuration(configuration)
     get_task(task)
+    if horizon is None:
+        horizon = horizon_for(task, configuration)
     k = _lqr_k(configuration)
     if family == "lqr":
         template = GainSet("lqr", lqr=LQRGains(Q_diag=paper.LQR_Q_DIAG, R=paper.LQR_R)).as_dict()
@@ -228,7 +286,7 @@ def problem(family: str, configuration: str, task: str) -> TuningProblem:
             params += _gain_parameters(("channels", role), pid)
         elif family == "mrac":
             channels[role] = adaptive
-            params += _gain_parameters(("channels", role), pid) + _adaptive_parameters(("channels", role), role, roles)
+            params += _gain_parameters(("channels", role), pid) + _adaptive_parameters(("channels", role), role, roles, horizon)
         elif family == "fuzzy":
             channels[role] = FuzzyGains.from_pid(pid)
             params += _gain_parameters(("channels", role), pid)
@@ -237,6 +295,6 @@ def problem(family: str, configuration: str, task: str) -> TuningProblem:
             channels[role] = HybridGains(FuzzyGains.from_pid(pid), adaptive)
             params += _gain_parameters(("channels", role, "fuzzy"), pid)
             params.append(Parameter(("channels", role, "fuzzy", "output_scale"), *BOUNDS["output_scale"]))
-            params += _adaptive_parameters(("channels", role, "adaptive"), role, roles)
+            params += _adaptive_parameters(("channels", role, "adaptive"), role, roles, horizon)
     template = GainSet(family, channels).as_dict()
     return TuningProblem(family, configuration, task, template, tuple(params))

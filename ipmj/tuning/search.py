@@ -43,7 +43,7 @@ import numpy as np
 from ipmj.tuning.problems import UNIT
 
 __all__ = [
-    "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "SIGMA0", "RESTART_SIGMA",
+    "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "CAP_DIMENSION", "SIGMA0", "RESTART_SIGMA",
     "START_SPREAD", "MAX_RESTARTS",
     "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "has_converged", "search", "decimate",
 ]
@@ -74,15 +74,21 @@ def popsize(dimension: int) -> int:
     return 4 + int(3 * math.log(dimension))
 
 
-#: Generations of the default cap of a search (``default_evaluations``).
+#: Generations of the default cap of a search of up to ``CAP_DIMENSION`` parameters
+#: (``default_evaluations``).
 CAP_GENERATIONS = 500
+#: Dimension beyond which the cap's generations grow in proportion to it.
+CAP_DIMENSION = 6
 
 
 def default_evaluations(dimension: int) -> int:
     """The default cap of cost evaluations of a search of ``dimension`` parameters:
-    ``CAP_GENERATIONS`` generations of the default population, room for four restarts that
-    stall at ``MIN_GENERATIONS`` (``ipmj.tuning``: how this was sized)."""
-    return popsize(dimension) * CAP_GENERATIONS
+    ``CAP_GENERATIONS`` generations of the default population, times ``dimension /
+    CAP_DIMENSION`` beyond ``CAP_DIMENSION`` parameters (CMA-ES learns its covariance in about
+    ``n^2 / ln n`` generations: at 500 generations the hybrid's 15-parameter upright balance
+    search was still lowering its best by 9% a restart); room for four restarts that stall at
+    ``MIN_GENERATIONS`` (``ipmj.tuning``: how this was sized)."""
+    return int(popsize(dimension) * CAP_GENERATIONS * max(1.0, dimension / CAP_DIMENSION))
 
 
 def stalled(history: Sequence[float], *, window: float = STALL_WINDOW, tolerance: float = STALL_TOLERANCE) -> bool:
