@@ -17,7 +17,7 @@ from ipmj.gainsets import TUNED_GAINS_ENV, TUNED_GAINS_FILE, GainSet
 from ipmj.params import ACTUATOR_LIMIT
 from ipmj.scenario import Scenario, run_scenario
 from ipmj.tuning import (
-    INFEASIBLE, NOISE_SEEDS, agreeing, has_converged, merge, order, problem, run_cost, search, stalled, tune_one,
+    INFEASIBLE, NOISE_SEEDS, agreeing, default_evaluations, has_converged, merge, order, problem, run_cost, search, stalled, tune_one,
     tuning_runs,
 )
 from ipmj.tuning.cost import evaluate_batch, horizon_for
@@ -100,6 +100,13 @@ def test_restarts_that_disagree_run_to_the_cap_and_say_so():
     capped = search(cost, np.full(2, 5.0), np.random.default_rng(0), evaluations=60)
     assert not capped["converged"] and capped["evaluations"] <= 60
     assert capped["restarts"][0]["stop"] == "cap" and not capped["restarts"][0]["stalled"]
+
+
+def test_the_cap_grows_with_the_dimension_beyond_six_parameters():
+    # 500 generations of CMA-ES's default population up to six parameters (LQR's 4, PID's 3
+    # or 6), then in proportion to the dimension: the hybrid's 10 and 15 get 5/3 and 5/2 times.
+    assert [default_evaluations(n) for n in (3, 4, 6)] == [7 * 500, 8 * 500, 9 * 500]
+    assert default_evaluations(10) == int(10 * 500 * 10 / 6) and default_evaluations(15) == 12 * 500 * 15 // 6
 
 
 # --- the problems: every free parameter, in a box ---

@@ -8,7 +8,9 @@ file. The parts, one module each:
   guess (from the LQR gain of the configuration's linearisation). Every free parameter is
   searched, in log space within bounds: PID kp, ki, kd per channel; LQR the four weights of Q
   (R fixed at 1.5: only Q/R matters); MRAC the PID gains, the four adaptation gains and the
-  reference model (zeta, omega_n) per channel; fuzzy kp, ki, kd and the output scale (the input
+  reference model (its damping and its settling time, at most half the tuning horizon: the MIT
+  rule drives the loop toward the reference model, which must have settled where the cost
+  still looks) per channel; fuzzy kp, ki, kd and the output scale (the input
   scales tied as 1/output scale: they are redundant with the gains); hybrid the fuzzy part's,
   and the adaptive part's adaptation gains and reference model, its kp, ki, kd being the fuzzy
   part's (equation 20). On an angle channel (reference 0) the three feed-forward adaptation
@@ -29,8 +31,8 @@ file. The parts, one module each:
   generations); a search has converged when its own best improved by less than 0.1% over its
   last 30% of evaluations and another restart that stalled agrees with the best within 1%.
   Caps: ``--restarts`` (8) and ``--budget`` evaluations per search (default
-  ``default_evaluations(n)``: 500 generations of the default population, scaled so to the
-  dimension n).
+  ``default_evaluations(n)``: 500 generations of the default population, times n / 6 beyond
+  six parameters: 15000 evaluations for the hybrid's 15).
 - ``ipmj.tuning.driver``: the searches, their evaluations in parallel (a CMA-ES population's
   runs over ``--jobs`` processes, or the Ray backend), the gains file and ``merge``.
 
