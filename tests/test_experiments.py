@@ -54,6 +54,8 @@ def test_the_report_says_how_the_tuned_gains_were_found_and_draws_their_converge
     assert f"{converged} of {len(found)} searches converged" in section
     for name, record in found:  # one row per search, its convergence said as the file says it
         assert f"| {name} | {'yes' if record.get('converged') else '**no**'} | {record['evaluations']} |" in section
+    for merge in gainsets.tuned_gains().get("merges", []):  # every later merge, with its command
+        assert f": `{merge['command']}`" in section
     assert (out / "figures" / "tuning_convergence.png").stat().st_size > 10_000
     assert report.index("## Conclusion") < report.index("## Tuning")
 

@@ -102,6 +102,24 @@ def test_restarts_that_disagree_run_to_the_cap_and_say_so():
     assert capped["restarts"][0]["stop"] == "cap" and not capped["restarts"][0]["stalled"]
 
 
+def test_every_shipped_search_converged_within_its_box():
+    # Done-when 2 of issue 14, on the file ipmj ships: every search converged, and every
+    # adaptive gain set's reference model settles within half its search's horizon (the box
+    # of ipmj.tuning.problems: a model still moving after the runs let the loop drift unseen).
+    data = json.loads((Path(ipmj.__file__).with_name(TUNED_GAINS_FILE)).read_text())
+    records = [(f, c, t, rec) for f, per_c in data["search"].items() for c, per_t in per_c.items()
+               for t, rec in per_t.items()]
+    assert len(records) == 18
+    assert [f"{f}/{c}/{t}" for f, c, t, rec in records if not rec["converged"]] == []
+    for f, c, t, rec in records:
+        if f not in ("mrac", "hybrid"):
+            continue
+        for ch in data["gains"][f][c][t]["channels"].values():
+            model = ch.get("adaptive", ch)
+            settling = _value({"m": model}, ("m", "reference_settling_time"))
+            assert settling <= rec["horizon_s"] / 2 + 1e-9, (f, c, t, settling)
+
+
 def test_the_cap_grows_with_the_dimension_beyond_six_parameters():
     # 500 generations of CMA-ES's default population up to six parameters (LQR's 4, PID's 3
     # or 6), then in proportion to the dimension: the hybrid's 10 and 15 get 5/3 and 5/2 times.

@@ -43,16 +43,35 @@ def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
         f"{cost.get('optimizer', 'CMA-ES')}, {data.get('workers', '?')} workers, "
         f"{data.get('wall_s', '?')} s wall time. {conv} of {len(found)} searches converged "
         f"({cost.get('convergence', 'ipmj.tuning')}).",
+        *_merges(data),
         "",
-        "| search | converged | evaluations | restarts | best cost |",
-        "|---|---|---|---|---|",
+        "| search | converged | evaluations | restarts | best cost | wall time (s) |",
+        "|---|---|---|---|---|---|",
     ]
     for name, r in found:
         best = r.get("cost")
         lines.append(f"| {name} | {'yes' if r.get('converged') else '**no**'} | {r.get('evaluations', '?')} | "
-                     f"{len(r.get('restarts', []))} | {best:.4g} |" if isinstance(best, (int, float)) else
-                     f"| {name} | {'yes' if r.get('converged') else '**no**'} | {r.get('evaluations', '?')} | "
-                     f"{len(r.get('restarts', []))} | — |")
+                     f"{len(r.get('restarts', []))} | "
+                     f"{f'{best:.4g}' if isinstance(best, (int, float)) else '—'} | {r.get('wall_s', '—')} |")
     plot_all_convergence(data, Path(out) / FIGURE)
     lines += ["", f"![best cost so far against evaluations, one line per restart]({FIGURE})"]
     return lines
+
+
+def _merges(data: dict[str, Any]) -> list[str]:
+    """A paragraph on the file's later merges (``ipmj tune --merge``: the searches they replaced,
+    each merge's command and time, and its reason where the file gives one); none if it has none."""
+    merges = data.get("merges") or []
+    if not merges:
+        return []
+    items, last_why = [], None
+    for m in merges:
+        what = ", ".join(m.get("combinations", [])) or "nothing"
+        took = f", {m['wall_s']} s" if "wall_s" in m else ""
+        # A reason is written out once, where it first appears (a batch of merges shares one).
+        why = "" if not m.get("why") else "; why: as above" if m["why"] == last_why else f"; why: {m['why']}"
+        last_why = m.get("why")
+        outcome = f"; {m['outcome']}" if m.get("outcome") else ""
+        items.append(f"- {what}: `{m.get('command', '?')}`{took}{why}{outcome}")
+    return ["", f"{len(merges)} later runs replaced searches of that file, the last one of each search counting "
+                "(the file's `merges`, in order):", "", *items]

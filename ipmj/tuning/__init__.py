@@ -47,19 +47,21 @@ Order and size: the primary tables' families (hybrid, LQR, PID) on their primary
 configurations (VI.A hanging: position and velocity; VI.B upright: balance) come first, then
 their other combinations; MRAC and fuzzy only when asked (``--controllers mrac fuzzy``).
 
-How long it takes (the shipped file, on this project's 2-core machine): ``ipmj tune
---controllers hybrid lqr pid --jobs 2``, 18 searches, 4765 s wall (79 minutes; 9027 s CPU)
-with 2 workers: over the issue's hour, since the hybrid's four searches that ran to their
-6000-evaluation caps took 2270 s of it. Three searches whose best restart had been cut off at
-a cap were then rerun one by one with ``--merge`` (hybrid/upright/velocity 589 s beside a
-reproduction, hybrid/hanging/balance 382 s, pid/upright/velocity 285 s) once the agreement
-rule stopped requiring that restart to have stalled: being deterministic, each repeated its
-first restarts and stopped where the rule now holds. 16 of the 18 searches converged; the
-hybrid's upright balance and position searches did not (their second restarts still lowered
-the best by 9% and 30%). The file's hybrid/upright/position entry is the previous tune's
-(cost 1.49, not converged either), put back by hand: the new search's best (0.98) drifts off
-the reference after the 6 s tuning horizon (the cart at 0.274 m of 0.3 m after the table's
-30 s); the file's ``merges`` say so.
+How long it takes (the shipped file, on this project's 2-core machine, 2 workers): its LQR and
+PID searches are those of ``ipmj tune --controllers hybrid lqr pid --jobs 2`` (all 18 then took
+4765 s wall, 79 minutes; the LQR searches 708 s together, PID's 1380 s). The six hybrid
+searches were rerun one per invocation with ``--merge`` once the reference model became a
+settling time of at most half the horizon (the drift the box now rules out is in
+``ipmj.tuning.problems``): hanging position 305 s, velocity 130 s, balance 453 s; upright
+balance 894 s, position 524 s, and velocity 1482 s at the default caps without converging (its
+8 restarts did not agree: restart 7 went on from 0.530 to 0.485 over 7896 evaluations, restart 8
+stalled 5% above), then 2581 s with ``--restarts 16 --budget 40000`` (deterministic, so its
+first 8 restarts repeated; restart 15 agreed within 0.05%). All 18 searches converged. Their
+times add up to 6975 s (116 minutes) on 2 workers, over the issue's hour; at the default caps,
+where a plain ``ipmj tune`` stops the upright velocity search unconverged, 5876 s. The upright
+velocity landscape is rugged (restarts moved by 0.05 box units from the best stalled 1-18%
+above it); the first restart of several searches stalled at 60 generations well above what
+the next reached (upright position: 2.60, then 0.80).
 """
 
 from ipmj.tuning.cost import (
