@@ -17,8 +17,8 @@ from ipmj.gainsets import TUNED_GAINS_ENV, TUNED_GAINS_FILE, GainSet
 from ipmj.params import ACTUATOR_LIMIT
 from ipmj.scenario import Scenario, run_scenario
 from ipmj.tuning import (
-    INFEASIBLE, NOISE_SEEDS, agreeing, default_evaluations, has_converged, merge, order, problem, run_cost, search, stalled, tune_one,
-    tuning_runs,
+    INFEASIBLE, NOISE_SEEDS, agreeing, default_evaluations, has_converged, merge, order, problem, run_cost, search,
+    stalled, tune_one, tuning_runs,
 )
 from ipmj.tuning.cost import evaluate_batch, horizon_for
 from ipmj.tuning.driver import problem_key

@@ -71,7 +71,7 @@ INITIAL_KI = 0.5
 #: Bounds of the other free parameters, (lower, upper), in their units: the fuzzy output scale
 #: (N; 1 N to 20 times the 20 N actuator limit), the adaptation gains (1/s; 1e-4 is the
 #: adaptation all but off, 20 well past where the MIT rule oscillates on the tests' plant), the
-#: reference model's damping (0.3 to 3); its settling time's are ``reference_settling_bounds``.
+#: reference model's damping (0.3 to 3); its settling time's bounds are ``reference_settling_bounds``.
 BOUNDS: dict[str, tuple[float, float]] = {
     "output_scale": (1.0, 400.0),
     "gamma_p": (1e-4, 20.0), "gamma_i": (1e-4, 20.0), "gamma_d": (1e-4, 20.0), "gamma_feedback": (1e-4, 20.0),
@@ -286,7 +286,8 @@ def problem(family: str, configuration: str, task: str, *, horizon: float | None
             params += _gain_parameters(("channels", role), pid)
         elif family == "mrac":
             channels[role] = adaptive
-            params += _gain_parameters(("channels", role), pid) + _adaptive_parameters(("channels", role), role, roles, horizon)
+            params += _gain_parameters(("channels", role), pid)
+            params += _adaptive_parameters(("channels", role), role, roles, horizon)
         elif family == "fuzzy":
             channels[role] = FuzzyGains.from_pid(pid)
             params += _gain_parameters(("channels", role), pid)

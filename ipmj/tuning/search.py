@@ -43,8 +43,8 @@ import numpy as np
 from ipmj.tuning.problems import UNIT
 
 __all__ = [
-    "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "CAP_DIMENSION", "SIGMA0", "RESTART_SIGMA",
-    "START_SPREAD", "MAX_RESTARTS",
+    "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "CAP_DIMENSION", "SIGMA0",
+    "RESTART_SIGMA", "START_SPREAD", "MAX_RESTARTS",
     "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "has_converged", "search", "decimate",
 ]
 
