@@ -22,7 +22,7 @@ import numpy as np
 from ipmj.dynamics import controller_angle, hinge_offset
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 
-__all__ = ["model_path", "build_xml", "compile_xml", "CartPolePlant", "shared_plant", "ROD_RADIUS", "INTEGRATORS"]
+__all__ = ["model_path", "build_xml", "compile_xml", "element_ids", "write_params", "CartPolePlant", "shared_plant", "ROD_RADIUS", "INTEGRATORS"]
 
 #: Radius of the rod's visual capsule, m (it has no mass).
 ROD_RADIUS = 0.008
@@ -102,6 +102,51 @@ def compile_xml(xml: str) -> mujoco.MjModel:
         mujoco.set_mjcb_control(previous)
 
 
+def element_ids(model: mujoco.MjModel, prefix: str = "") -> dict[str, int]:
+    """The indices of one cart-pole's named elements in ``model`` (names ``prefix`` + the
+    MJCF's: a batch model holds several, ``ipmj.native.batch``), and its joints' qpos and dof
+    addresses (``qpos_x``, ``qpos_theta``, ``dof_x``, ``dof_theta``)."""
+    def find(kind: mujoco.mjtObj, name: str) -> int:
+        index = mujoco.mj_name2id(model, kind, prefix + name)
+        if index < 0:
+            raise ValueError(f"the MJCF has no {kind.name[6:].lower()} named {prefix + name!r}")
+        return index
+
+    ids = {"cart": find(mujoco.mjtObj.mjOBJ_BODY, "cart"), "pole": find(mujoco.mjtObj.mjOBJ_BODY, "pole"),
+           "rod": find(mujoco.mjtObj.mjOBJ_GEOM, "rod"), "bob": find(mujoco.mjtObj.mjOBJ_GEOM, "bob"),
+           "bob_site": find(mujoco.mjtObj.mjOBJ_SITE, "bob_site"),
+           "slide": find(mujoco.mjtObj.mjOBJ_JOINT, "cart_slide"),
+           "hinge": find(mujoco.mjtObj.mjOBJ_JOINT, "pole_hinge"),
+           "motor": find(mujoco.mjtObj.mjOBJ_ACTUATOR, "cart_force")}
+    ids.update(qpos_x=int(model.jnt_qposadr[ids["slide"]]), qpos_theta=int(model.jnt_qposadr[ids["hinge"]]),
+               dof_x=int(model.jnt_dofadr[ids["slide"]]), dof_theta=int(model.jnt_dofadr[ids["hinge"]]))
+    return ids
+
+
+def write_params(model: mujoco.MjModel, ids: dict[str, int], params: CartPoleParams) -> None:
+    """Write one cart-pole's ``params`` into ``model`` in place (the elements ``ids``, from
+    ``element_ids``): everything ``CartPolePlant.set_params`` edits but gravity, which belongs
+    to the whole model. The caller then runs ``mj_setConst``."""
+    model.body_mass[ids["cart"]] = params.M
+    model.body_mass[ids["pole"]] = params.m
+    model.body_inertia[ids["pole"]] = params.bob_inertia
+    model.body_ipos[ids["pole"]] = (0.0, 0.0, params.l)
+    half = params.l / 2
+    model.geom_pos[ids["rod"]] = (0.0, 0.0, half)
+    model.geom_size[ids["rod"], 1] = half
+    model.geom_rbound[ids["rod"]] = ROD_RADIUS + half
+    model.geom_aabb[ids["rod"], 5] = ROD_RADIUS + half
+    model.geom_pos[ids["bob"]] = (0.0, 0.0, params.l)
+    model.site_pos[ids["bob_site"]] = (0.0, 0.0, params.l)
+    model.dof_damping[ids["dof_x"]] = params.cart_damping
+    model.dof_damping[ids["dof_theta"]] = params.pivot_damping
+    model.dof_frictionloss[ids["dof_x"]] = params.cart_coulomb
+    act = ids["motor"]
+    limited = math.isfinite(params.force_limit)
+    model.actuator_ctrllimited[act] = limited
+    model.actuator_ctrlrange[act] = (-params.force_limit, params.force_limit) if limited else (0.0, 0.0)
+
+
 def _update_statistics(model: mujoco.MjModel, scratch: mujoco.MjData) -> None:
     """Recompute ``model.stat``'s meanmass, meaninertia and meansize after an in-place edit.
 
@@ -179,20 +224,9 @@ class CartPolePlant:
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)  # for quantities at qpos0 (set_params)
         self.integrator = integrator
-        self._ids = {
-            "cart": self._id(mujoco.mjtObj.mjOBJ_BODY, "cart"),
-            "pole": self._id(mujoco.mjtObj.mjOBJ_BODY, "pole"),
-            "rod": self._id(mujoco.mjtObj.mjOBJ_GEOM, "rod"),
-            "bob": self._id(mujoco.mjtObj.mjOBJ_GEOM, "bob"),
-            "bob_site": self._id(mujoco.mjtObj.mjOBJ_SITE, "bob_site"),
-            "slide": self._id(mujoco.mjtObj.mjOBJ_JOINT, "cart_slide"),
-            "hinge": self._id(mujoco.mjtObj.mjOBJ_JOINT, "pole_hinge"),
-            "motor": self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, "cart_force"),
-        }
-        self.qpos_x = int(self.model.jnt_qposadr[self._ids["slide"]])
-        self.qpos_theta = int(self.model.jnt_qposadr[self._ids["hinge"]])
-        self.dof_x = int(self.model.jnt_dofadr[self._ids["slide"]])
-        self.dof_theta = int(self.model.jnt_dofadr[self._ids["hinge"]])
+        self._ids = element_ids(self.model)
+        self.qpos_x, self.qpos_theta = self._ids["qpos_x"], self._ids["qpos_theta"]
+        self.dof_x, self.dof_theta = self._ids["dof_x"], self._ids["dof_theta"]
         self.offset = hinge_offset(configuration)
         self.params = params if xml is None else self.params_in_model()
         # Derive constants once through the same routine that set_params uses, so that an
@@ -223,26 +257,9 @@ class CartPolePlant:
         """
         if not isinstance(params, CartPoleParams):
             raise TypeError(f"params must be a CartPoleParams, got {type(params).__name__}")
-        model, ids = self.model, self._ids
-        model.body_mass[ids["cart"]] = params.M
-        model.body_mass[ids["pole"]] = params.m
-        model.body_inertia[ids["pole"]] = params.bob_inertia
-        model.body_ipos[ids["pole"]] = (0.0, 0.0, params.l)
-        half = params.l / 2
-        model.geom_pos[ids["rod"]] = (0.0, 0.0, half)
-        model.geom_size[ids["rod"], 1] = half
-        model.geom_rbound[ids["rod"]] = ROD_RADIUS + half
-        model.geom_aabb[ids["rod"], 5] = ROD_RADIUS + half
-        model.geom_pos[ids["bob"]] = (0.0, 0.0, params.l)
-        model.site_pos[ids["bob_site"]] = (0.0, 0.0, params.l)
+        model = self.model
+        write_params(model, self._ids, params)
         model.opt.gravity = (0.0, 0.0, -params.g)
-        model.dof_damping[self.dof_x] = params.cart_damping
-        model.dof_damping[self.dof_theta] = params.pivot_damping
-        model.dof_frictionloss[self.dof_x] = params.cart_coulomb
-        act = ids["motor"]
-        limited = math.isfinite(params.force_limit)
-        model.actuator_ctrllimited[act] = limited
-        model.actuator_ctrlrange[act] = (-params.force_limit, params.force_limit) if limited else (0.0, 0.0)
         mujoco.mj_setConst(model, self.data)
         _update_statistics(model, self._scratch)
         self.params = params

@@ -18,8 +18,8 @@ import copy
 import dataclasses
 import math
 import threading
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 from ipmj.build import build_controller
 from ipmj.conditions import condition as get_condition
@@ -32,7 +32,10 @@ from ipmj.references import task as get_task
 from ipmj.sensors import SensorModel, delay_ticks
 from ipmj.sim import ENGINES, Run, simulate
 
-__all__ = ["Scenario", "run_scenario", "replay", "ENGINES", "PLANT_OPTIONS", "SENSOR_OPTIONS"]
+if TYPE_CHECKING:
+    from ipmj.sim import RunSpec
+
+__all__ = ["Scenario", "run_scenario", "scenario_run", "run_scenarios", "replay", "ENGINES", "PLANT_OPTIONS", "SENSOR_OPTIONS"]
 
 
 
@@ -250,12 +253,29 @@ def run_scenario(
             (``ipmj.sweep``) varies the plant, not the design. Recorded in the metadata as
             ``plant_params`` (``replay`` reads it). None: Table I.
     """
-    cond = get_condition(scenario.condition)
-    t = get_task(scenario.task)
     if plant is None:
         plant = shared_plant(scenario.configuration)
     elif plant.configuration != scenario.configuration:
         raise ValueError(f"plant is {plant.configuration}, scenario is {scenario.configuration}")
+    spec = scenario_run(scenario, gains=gains, design_params=design_params, params=params)
+    plant.set_params(spec.params)
+    return simulate(
+        plant, spec.controller, reference=spec.reference, duration=spec.duration,
+        disturbance=spec.disturbance, seed=spec.seed, angle_limit=spec.angle_limit,
+        track_limit=spec.track_limit, engine=engine, sensors=spec.sensors, metadata=spec.metadata,
+    )
+
+
+def scenario_run(scenario: Scenario, *, gains: dict[str, Any] | None = None,
+                 design_params: CartPoleParams = TABLE_I, params: Mapping[str, float] | None = None) -> RunSpec:
+    """What ``run_scenario`` simulates, as an ``ipmj.sim.RunSpec`` (the plant's
+    parameters, the controller, the reference, the condition's disturbance, the limits and
+    the metadata): the arguments are ``run_scenario``'s. Raises what building the controller
+    raises (``ValueError`` for gains its law refuses)."""
+    from ipmj.sim import RunSpec
+
+    cond = get_condition(scenario.condition)
+    t = get_task(scenario.task)
     if gains is None:
         g, controller = _gains_and_controller(scenario, design_params)
     else:
@@ -267,14 +287,32 @@ def run_scenario(
     if set(extra.get("plant_params", {})) & set(PLANT_OPTIONS):
         raise ValueError(f"params must not set the plant options {sorted(PLANT_OPTIONS)} (the scenario's own), "
                          f"got {sorted(params)}")
-    plant.set_params(cond.params(TABLE_I.replace(**extra.get("plant_params", {}), **scenario.plant_options)))
-    return simulate(
-        plant, controller, reference=t.reference, duration=scenario.horizon,
-        disturbance=cond.disturbance, seed=scenario.seed, angle_limit=t.angle_limit,
-        track_limit=t.track_limit, engine=engine, sensors=scenario.sensor_model,
+    return RunSpec(
+        params=cond.params(TABLE_I.replace(**extra.get("plant_params", {}), **scenario.plant_options)),
+        controller=controller, reference=t.reference, duration=scenario.horizon, disturbance=cond.disturbance,
+        seed=scenario.seed, angle_limit=t.angle_limit, track_limit=t.track_limit, sensors=scenario.sensor_model,
         metadata={"scenario": scenario.as_dict(), "gains": g, "condition": cond.describe(),
                   "task": t.describe(), "design_params": design_params.as_dict(), **extra},
     )
+
+
+def run_scenarios(scenarios: Sequence[Scenario], *, gains: Sequence[dict[str, Any] | None] | None = None,
+                  design_params: CartPoleParams = TABLE_I) -> list[Run]:
+    """``run_scenario`` of each scenario (with ``gains[i]`` where given), the runs of each
+    configuration stepped together in one model (``ipmj.sim.simulate_batch``): the same
+    ``Run``s, in order, at a fraction of the cost."""
+    from ipmj.sim import simulate_batch
+
+    if gains is not None and len(gains) != len(scenarios):
+        raise ValueError(f"gains must have one entry per scenario ({len(scenarios)}), got {len(gains)}")
+    specs = [scenario_run(s, gains=None if gains is None else gains[i], design_params=design_params)
+             for i, s in enumerate(scenarios)]
+    out: list[Run | None] = [None] * len(scenarios)
+    for configuration in dict.fromkeys(s.configuration for s in scenarios):
+        members = [i for i, s in enumerate(scenarios) if s.configuration == configuration]
+        for i, run in zip(members, simulate_batch([specs[i] for i in members], configuration=configuration)):
+            out[i] = run
+    return out  # type: ignore[return-value]
 
 
 def replay(run: Run) -> Run:

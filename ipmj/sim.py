@@ -30,12 +30,27 @@ How the callback behaves (docs/design.md), in both engines:
   as ``diverged``, a non-finite force or a controller exception as ``error``, a pendulum past
   the angle limit or a cart past the track limit as ``fell``. Every sample up to the end is
   kept.
+
+``simulate_batch`` runs many runs stepped together in one MuJoCo model: each is what
+``simulate`` returns for it on a plant of its parameters (the same ``Run``, bit for bit:
+``tests/test_batch.py``), but the runs that can share a model go on the copies of one
+``ipmj.native.batch.BatchPlant`` and are stepped by one ``mj_step`` per physics step. MuJoCo's
+per-step cost of this small model is mostly fixed, so a batch of 60 runs costs about a quarter
+of 60 single runs (``benchmarks/bench_batch.py``); the tuner's candidates run this way
+(``ipmj.tuning.cost.evaluate_batch``). Runs share a batch when they run natively (a compiled
+twin, a finite reference) with the same number of ticks, steps per tick and gravity, and
+without dry friction (a constraint: MuJoCo's solver iterates on a model's constraints
+together, so a batch would change its iterations); any other run, and every run of a batch in which MuJoCo raised a warning (warnings are per ``mjData``: a
+warning of one copy would be seen by all), runs alone through ``simulate``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
+from collections.abc import Sequence
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -45,7 +60,7 @@ from ipmj.controllers.base import Controller
 from ipmj.disturbances import NoDisturbance
 from ipmj.dynamics import rk4_step, wrap_angle
 from ipmj.params import CartPoleParams, check_configuration
-from ipmj.plant import CartPolePlant
+from ipmj.plant import CartPolePlant, shared_plant
 from ipmj.sensors import SensorModel
 from ipmj.stops import angle_beyond, cart_beyond, nonfinite_force, nonfinite_state
 from ipmj.recorder import Recorder, assemble_run, check_limits
@@ -62,6 +77,8 @@ __all__ = [
     "PythonEngineFallback",
     "simulate",
     "simulate_analytic",
+    "RunSpec",
+    "simulate_batch",
     "control_callback",
     "ticks_per_step",
 ]
@@ -189,7 +206,6 @@ def _run_python(plant, rec: Recorder, steps: int) -> None:
 def _run_native(plant, controller, times, ref, dist, steps, *, angle_limit, track_limit, force_limit, sensors,
                 noise):
     """The native engine: ``(stop or None, (state, commanded, applied, internals), measured)``."""
-    from ipmj.native import layout
     from ipmj.native.engine import NativeLoop, compile_note
     from ipmj.native.lower import lower
 
@@ -198,6 +214,13 @@ def _run_native(plant, controller, times, ref, dist, steps, *, angle_limit, trac
                       track_limit=track_limit, force_limit=force_limit, sensors=sensors, noise=noise)
     with loop:
         res = loop.run()
+    return _native_outcome(res, times, angle_limit, track_limit)
+
+
+def _native_outcome(res, times, angle_limit, track_limit):
+    """A ``NativeResult`` as ``(stop or None, (state, commanded, applied, internals), measured)``."""
+    from ipmj.native import layout
+
     stop = None
     if res.stop != layout.STOP_NONE:
         k = res.count - 1
@@ -282,24 +305,33 @@ def simulate(
         _run_python(plant, rec, steps)
         stop, arrays, error, measured = rec.stop, rec.arrays(), rec.error, rec.measured_state()
         at_tick = stop is not None and rec.k < rec.count
+    warned = {k: v - warnings_before.get(k, 0) for k, v in plant.warning_counts().items()}
+    warned = {k: v for k, v in warned.items() if v}
+    return _finish(controller, reference, disturbance, duration, control_period, seed, metadata, sensors,
+                   plant.params, plant.configuration, plant.integrator, plant.timestep, plant.state, float(plant.data.time),
+                   warned, times, ref, dist, arrays, names, stop, at_tick, error, measured)
+
+
+def _finish(controller, reference, disturbance, duration, control_period, seed, metadata, sensors, params,
+            configuration, integrator, timestep, read_state, data_time, warned, times, ref, dist, arrays, names, stop,
+            at_tick, error, measured) -> Run:
+    """The ``Run`` of a MuJoCo run once stepped: the final checks, the metadata, the records
+    (``read_state()``: the plant's state now, paper order)."""
     n = len(times)
     if stop is None:
         # The state after the last tick: check it like any other.
-        state = plant.state()
+        state = read_state()
         if not np.all(np.isfinite(state)):
             stop = ("diverged", nonfinite_state(state.tolist()), n * control_period)
-    warned = {k: v - warnings_before.get(k, 0) for k, v in plant.warning_counts().items()}
-    warned = {k: v for k, v in warned.items() if v}
     if warned and stop is None:
-        stop = ("diverged", f"MuJoCo warnings {warned}", float(plant.data.time))
-    md = _metadata(controller, reference, disturbance, duration, control_period, seed, plant.params,
-                   plant.configuration, {"plant": "mujoco", "integrator": plant.integrator,
-                                         "timestep_s": plant.timestep, "mujoco_warnings": warned,
-                                         **({"sensors": sensors.describe()} if sensors else {}), **(metadata or {})})
-    state = arrays[0]
-    final_state = state[-1] if at_tick else plant.state()
-    return assemble_run(times, ref, dist, *arrays, names, stop, n * control_period, final_state, md, plant.params, error,
-                     measured)
+        stop = ("diverged", f"MuJoCo warnings {warned}", data_time)
+    md = _metadata(controller, reference, disturbance, duration, control_period, seed, params,
+                   configuration, {"plant": "mujoco", "integrator": integrator,
+                                   "timestep_s": timestep, "mujoco_warnings": warned,
+                                   **({"sensors": sensors.describe()} if sensors else {}), **(metadata or {})})
+    final_state = arrays[0][-1] if at_tick else read_state()
+    return assemble_run(times, ref, dist, *arrays, names, stop, n * control_period, final_state, md, params, error,
+                        measured)
 
 
 def simulate_analytic(
@@ -351,3 +383,106 @@ def simulate_analytic(
                    configuration, {"plant": "analytic", "integrator": "RK4", "timestep_s": timestep,
                                    **({"sensors": sensors.describe()} if sensors else {}), **(metadata or {})})
     return rec.finish(final, len(times) * control_period, md, None)
+
+
+#: Fewest runs worth a batch model.
+MIN_BATCH = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """One run of ``simulate_batch``: the plant's parameters and ``simulate``'s arguments
+    (same meanings and units; the plant's configuration is the batch's)."""
+
+    params: CartPoleParams
+    controller: Controller
+    reference: Any
+    duration: float
+    disturbance: Any = None
+    seed: int | None = None
+    control_period: float = 0.001
+    initial_state: np.ndarray | None = None
+    angle_limit: float = math.pi / 2
+    track_limit: float = math.inf
+    force_limit: float = math.inf
+    metadata: dict | None = None
+    sensors: SensorModel | None = None
+
+
+def _alone(spec: RunSpec, configuration: str) -> Run:
+    plant = shared_plant(configuration)
+    plant.set_params(spec.params)
+    return simulate(plant, spec.controller, reference=spec.reference, duration=spec.duration,
+                    disturbance=spec.disturbance, seed=spec.seed, control_period=spec.control_period,
+                    initial_state=spec.initial_state, angle_limit=spec.angle_limit, track_limit=spec.track_limit,
+                    force_limit=spec.force_limit, metadata=spec.metadata, sensors=spec.sensors)
+
+
+def simulate_batch(runs: Sequence[RunSpec], *, configuration: str) -> list[Run]:
+    """Every run of ``runs`` on the MuJoCo cart-pole of ``configuration`` (``upright`` or
+    ``hanging``), in order: the ``Run`` that ``simulate`` gives for it (module docstring)."""
+    check_configuration(configuration)
+    out: list[Run | None] = [None] * len(runs)
+    groups: dict[tuple, list[int]] = {}
+    timestep = shared_plant(configuration).timestep
+    for i, spec in enumerate(runs):
+        if not isinstance(spec, RunSpec):
+            raise TypeError(f"runs[{i}] must be a RunSpec, got {type(spec).__name__}")
+        # Dry friction is a constraint, and MuJoCo's solver iterates on all of a model's
+        # constraints together: a run with it would not be its own run in a batch.
+        if spec.params.cart_coulomb == 0.0 and _has_twin(spec.controller):
+            n = int(round(spec.duration / spec.control_period))
+            key = (n, ticks_per_step(spec.control_period, timestep), spec.params.g)
+            groups.setdefault(key, []).append(i)
+    for (_n, steps, _g), members in groups.items():
+        if len(members) >= MIN_BATCH:
+            runs_out = _batch([runs[i] for i in members], configuration, steps)
+            if runs_out is not None:
+                for i, run in zip(members, runs_out):
+                    out[i] = run
+    for i, spec in enumerate(runs):
+        if out[i] is None:
+            out[i] = _alone(spec, configuration)
+    return out  # type: ignore[return-value]
+
+
+def _batch(specs: list[RunSpec], configuration: str, steps: int) -> list[Run] | None:
+    """The runs of ``specs`` on one batch plant, or None where they must run alone."""
+    from ipmj.native.batch import NativeBatch, batch_plant
+    from ipmj.native.engine import RunContext, compile_note
+    from ipmj.native.lower import lower
+
+    prepared = []
+    for spec in specs:
+        check_limits(angle_limit=spec.angle_limit, track_limit=spec.track_limit, force_limit=spec.force_limit)
+        sensors = spec.sensors if spec.sensors is not None and spec.sensors.active else None
+        times, ref, dist, noise = _prepare(spec.controller, spec.reference, spec.disturbance, spec.duration,
+                                           spec.control_period, spec.seed, None, known=True, sensors=sensors)
+        if not np.all(np.isfinite(ref)):
+            return None  # the adaptive PID's check of the reference stays in Python: simulate's path
+        prepared.append((spec, sensors, times, ref, dist, noise))
+    compile_note()
+    plant = batch_plant(len(specs), configuration)
+    plant.set_params([spec.params for spec in specs])
+    plant.reset([spec.initial_state for spec in specs])
+    contexts = []
+    for j, (spec, sensors, times, ref, dist, noise) in enumerate(prepared):
+        spec.controller.reset()
+        ids = plant.ids[j]
+        contexts.append(RunContext(plant.data, (ids["qpos_theta"], ids["qpos_x"], ids["dof_theta"], ids["dof_x"]),
+                                   plant.offset, ids["motor"], lower(spec.controller), ref, dist,
+                                   steps_per_tick=steps, angle_limit=spec.angle_limit, track_limit=spec.track_limit,
+                                   force_limit=min(spec.force_limit, spec.params.force_limit), sensors=sensors,
+                                   noise=noise))
+    with NativeBatch(plant, contexts, steps_per_tick=steps) as batch:
+        results = batch.run()
+    if plant.warning_counts():
+        return None
+    out = []
+    for j, ((spec, sensors, times, ref, dist, _noise), res) in enumerate(zip(prepared, results)):
+        stop, arrays, measured = _native_outcome(res, times, spec.angle_limit, spec.track_limit)
+        out.append(_finish(spec.controller, spec.reference, spec.disturbance, spec.duration, spec.control_period,
+                           spec.seed, spec.metadata, sensors, spec.params, configuration, plant.integrator,
+                           plant.timestep, lambda j=j: plant.state(j), float(plant.data.time), {}, times, ref, dist,
+                           arrays, tuple(spec.controller.signal_names), stop, stop is not None, None, measured))
+    return out

@@ -120,11 +120,14 @@ def test_every_shipped_search_converged_within_its_box():
             assert settling <= rec["horizon_s"] / 2 + 1e-9, (f, c, t, settling)
 
 
-def test_the_cap_grows_with_the_dimension_beyond_six_parameters():
+def test_the_cap_grows_with_the_dimension_squared_beyond_six_parameters():
     # 500 generations of CMA-ES's default population up to six parameters (LQR's 4, PID's 3
-    # or 6), then in proportion to the dimension: the hybrid's 10 and 15 get 5/3 and 5/2 times.
+    # or 6), then as the dimension squared (CMA-ES's covariance learning): the hybrid's 10 and
+    # 15 get (10/6)^2 and (15/6)^2 times, room for the 24504 evaluations its upright velocity
+    # search took to converge.
     assert [default_evaluations(n) for n in (3, 4, 6)] == [7 * 500, 8 * 500, 9 * 500]
-    assert default_evaluations(10) == int(10 * 500 * 10 / 6) and default_evaluations(15) == 12 * 500 * 15 // 6
+    assert default_evaluations(10) == int(10 * 500 * 100 / 36) == 13888
+    assert default_evaluations(15) == 12 * 500 * 225 // 36 == 37500 > 24504
 
 
 # --- the problems: every free parameter, in a box ---

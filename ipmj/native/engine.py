@@ -35,7 +35,7 @@ from ipmj.native.lower import Program
 from ipmj.plant import CartPolePlant
 from ipmj.sensors import SensorModel
 
-__all__ = ["NativeLoop", "NativeResult", "BATCH_TICKS", "FIRST_BATCH_TICKS", "compile_note"]
+__all__ = ["NativeLoop", "RunContext", "NativeResult", "take_trampoline", "give_back_trampoline", "BATCH_TICKS", "FIRST_BATCH_TICKS", "compile_note"]
 
 #: Ticks stepped per ``mj_step(..., nstep)`` call at most: large enough that the Python
 #: between two batches (a copy of mjData, ~5 us, ~10 us in all) is lost in the physics.
@@ -50,21 +50,23 @@ _KERNEL = _CALLBACK_TYPE(kernel.callback.address)
 
 
 class _Trampoline:
-    """``void ipmj_control(const mjModel*, mjData*)`` calling ``callback(slot, d)``: the
-    address of its own ``slot`` (int64[1], the run's context address) is baked in. Built by
+    """``void ipmj_control(const mjModel*, mjData*)`` calling the compiled callback at
+    ``target`` as ``callback(slot, d)``: the address of its own ``slot`` (int64[1], the run's
+    context address) is baked in. Built by
     llvmlite in a few milliseconds (numba's cached callback cannot hold a per-process address)."""
 
-    def __init__(self) -> None:
+    def __init__(self, target: int) -> None:
         import llvmlite.binding as llvm
         from llvmlite import ir
 
         self.slot = np.zeros(1, dtype=np.int64)
+        self.target = int(target)
         i8p = ir.IntType(8).as_pointer()
         fnty = ir.FunctionType(ir.VoidType(), [i8p, i8p])
         module = ir.Module(name="ipmj_native_trampoline")
         fn = ir.Function(module, fnty, name="ipmj_control")
         b = ir.IRBuilder(fn.append_basic_block())
-        target = b.inttoptr(ir.Constant(ir.IntType(64), kernel.callback.address), fnty.as_pointer())
+        target = b.inttoptr(ir.Constant(ir.IntType(64), target), fnty.as_pointer())
         slot = b.inttoptr(ir.Constant(ir.IntType(64), self.slot.ctypes.data), i8p)
         b.call(target, [slot, fn.args[1]])
         b.ret_void()
@@ -78,8 +80,22 @@ class _Trampoline:
         self.pointer = _CALLBACK_TYPE(self._engine.get_function_address("ipmj_control"))
 
 
-_free: list[_Trampoline] = []
+_free: dict[int, list[_Trampoline]] = {}
 _lock = threading.Lock()
+
+
+def take_trampoline(target: int) -> _Trampoline:
+    """A free trampoline to the compiled callback at ``target`` (built on first need)."""
+    with _lock:
+        free = _free.setdefault(target, [])
+        return free.pop() if free else _Trampoline(target)
+
+
+def give_back_trampoline(trampoline: _Trampoline) -> None:
+    """Return ``trampoline`` (its slot cleared) to the free list of its target."""
+    trampoline.slot[0] = 0
+    with _lock:
+        _free.setdefault(trampoline.target, []).append(trampoline)
 _noted = False
 
 
@@ -132,6 +148,90 @@ class NativeResult:
     measured: np.ndarray | None = None
 
 
+class RunContext:
+    """One run's context (``ipmj.native.layout``): the ``CTX_*``/``CTXF_*`` arrays the compiled
+    tick reads, and the records and controller memory they point to.
+
+    Args:
+        data: the ``MjData`` the run steps in.
+        indices: ``(qpos theta, qpos x, dof theta, dof x)`` of the run's cart-pole in ``data``.
+        offset: the hinge angle of the configuration's equilibrium, rad.
+        actuator: the index of the run's motor in ``data.ctrl``.
+        program, reference, disturbance, steps_per_tick, angle_limit, track_limit,
+        force_limit, sensors, noise: as ``NativeLoop`` (``force_limit`` already the smaller
+        of the run's and the plant's).
+    """
+
+    def __init__(self, data: mujoco.MjData, indices: tuple[int, int, int, int], offset: float, actuator: int,
+                 program: Program, reference: np.ndarray, disturbance: np.ndarray, *, steps_per_tick: int,
+                 angle_limit: float, track_limit: float, force_limit: float, sensors: SensorModel | None = None,
+                 noise: np.ndarray | None = None) -> None:
+        n = len(reference)
+        self.ticks = n
+        self.keep = keep = {
+            "reference": np.ascontiguousarray(reference, dtype=np.float64),
+            "disturbance": np.ascontiguousarray(disturbance, dtype=np.float64),
+            "state": np.empty((n, 4)), "commanded": np.empty(n), "applied": np.empty(n),
+            "internals": np.empty((n, program.width)), "program": program.program,
+            "parameters": program.parameters, "memory": program.memory.copy(), "fuzzy": program.fuzzy,
+            "measured": np.empty((n, 4)),
+            "noise": None if noise is None else np.ascontiguousarray(noise, dtype=np.float64).reshape(n, 4),
+        }
+        self.sensing = sensors is not None and sensors.active
+        self.memory = keep["memory"]
+        counter = data.timer.number
+        ci = np.zeros(L.CTX_SIZE, dtype=np.int64)
+        cf = np.zeros(L.CTXF_SIZE, dtype=np.float64)
+        ci[L.CTX_DATA] = data._address
+        ci[L.CTX_QPOS], ci[L.CTX_QVEL] = data.qpos.ctypes.data, data.qvel.ctypes.data
+        ci[L.CTX_CTRL] = data.ctrl.ctypes.data + data.ctrl.strides[0] * int(actuator)
+        ci[L.CTX_STEP_COUNTER] = counter.ctypes.data + counter.strides[0] * int(mujoco.mjtTimer.mjTIMER_STEP)
+        ci[L.CTX_START] = int(counter[int(mujoco.mjtTimer.mjTIMER_STEP)])
+        ci[L.CTX_STEPS], ci[L.CTX_TICKS] = int(steps_per_tick), n
+        ci[L.CTX_IQ], ci[L.CTX_IX], ci[L.CTX_DQ], ci[L.CTX_DX] = indices
+        for field, name in ((L.CTX_REFERENCE, "reference"), (L.CTX_DISTURBANCE, "disturbance"),
+                            (L.CTX_STATE, "state"), (L.CTX_COMMANDED, "commanded"), (L.CTX_APPLIED, "applied"),
+                            (L.CTX_INTERNALS, "internals"), (L.CTX_PROGRAM, "program"),
+                            (L.CTX_PARAMETERS, "parameters"), (L.CTX_MEMORY, "memory"), (L.CTX_FUZZY, "fuzzy")):
+            ci[field] = keep[name].ctypes.data
+        ci[L.CTX_WIDTH] = program.width
+        ci[L.CTX_PROGRAM_SIZE], ci[L.CTX_PARAMETERS_SIZE] = len(program.program), len(program.parameters)
+        ci[L.CTX_MEMORY_SIZE], ci[L.CTX_FUZZY_SIZE] = len(program.memory), len(program.fuzzy)
+        ci[L.CTX_FLOATS] = cf.ctypes.data
+        ci[L.CTX_SATURATES] = int(np.isfinite(force_limit))
+        cf[L.CTXF_OFFSET] = offset
+        if self.sensing:
+            ci[L.CTX_SENSING], ci[L.CTX_DELAY] = 1, sensors.delay_ticks
+            ci[L.CTX_MEASURED] = keep["measured"].ctypes.data
+            ci[L.CTX_NOISE] = 0 if keep["noise"] is None else keep["noise"].ctypes.data
+            cf[L.CTXF_QUANTIZATION:L.CTXF_QUANTIZATION + 4] = sensors.quantization
+        cf[L.CTXF_ANGLE_LIMIT], cf[L.CTXF_TRACK_LIMIT], cf[L.CTXF_FORCE_LIMIT] = angle_limit, track_limit, force_limit
+        self.ci, self.cf = ci, cf
+
+    @property
+    def stopped(self) -> bool:
+        return bool(self.ci[L.CTX_STOP] != L.STOP_NONE)
+
+    def result(self) -> NativeResult:
+        """The records so far (copies where the run ended early)."""
+        ci, keep = self.ci, self.keep
+        stop, k = int(ci[L.CTX_STOP]), int(ci[L.CTX_NEXT])
+        count = k + 1 if stop != L.STOP_NONE else k
+        arrays = [keep[name] for name in ("state", "commanded", "applied", "internals", "measured")]
+        if count < self.ticks:
+            arrays = [a[:count].copy() for a in arrays]
+        state, commanded, applied, internals, measured = arrays
+        if stop != L.STOP_NONE:
+            # The tick that ended the run has no force (NaN, as the Python engine records it),
+            # and no signals unless the controller was evaluated there.
+            commanded[k] = applied[k] = np.nan
+            if stop != L.STOP_NONFINITE_FORCE:
+                internals[k] = np.nan
+        return NativeResult(count=count, state=state, commanded=commanded, applied=applied, internals=internals,
+                            stop=stop, stop_force=float(self.cf[L.CTXF_STOP_FORCE]),
+                            evaluations=int(ci[L.CTX_EVALUATIONS]), measured=measured if self.sensing else None)
+
+
 class NativeLoop:
     """One native run of ``program`` on ``plant`` (its data already reset), as a context manager.
 
@@ -150,52 +250,15 @@ class NativeLoop:
     def __init__(self, plant: CartPolePlant, program: Program, reference: np.ndarray, disturbance: np.ndarray,
                  *, steps_per_tick: int, angle_limit: float, track_limit: float, force_limit: float,
                  sensors: SensorModel | None = None, noise: np.ndarray | None = None) -> None:
-        n = len(reference)
-        force_limit = min(force_limit, plant.params.force_limit)
-        self.plant, self.ticks, self.steps = plant, n, int(steps_per_tick)
-        d = plant.data
-        self._keep = keep = {
-            "reference": np.ascontiguousarray(reference, dtype=np.float64),
-            "disturbance": np.ascontiguousarray(disturbance, dtype=np.float64),
-            "state": np.empty((n, 4)), "commanded": np.empty(n), "applied": np.empty(n),
-            "internals": np.empty((n, program.width)), "program": program.program,
-            "parameters": program.parameters, "memory": program.memory.copy(), "fuzzy": program.fuzzy,
-            "measured": np.empty((n, 4)),
-            "noise": None if noise is None else np.ascontiguousarray(noise, dtype=np.float64).reshape(n, 4),
-        }
-        self.sensing = sensors is not None and sensors.active
-        self.memory = keep["memory"]
-        counter = d.timer.number
-        ci = np.zeros(L.CTX_SIZE, dtype=np.int64)
-        cf = np.zeros(L.CTXF_SIZE, dtype=np.float64)
-        ci[L.CTX_DATA] = d._address
-        ci[L.CTX_QPOS], ci[L.CTX_QVEL], ci[L.CTX_CTRL] = d.qpos.ctypes.data, d.qvel.ctypes.data, d.ctrl.ctypes.data
-        ci[L.CTX_STEP_COUNTER] = counter.ctypes.data + counter.strides[0] * int(mujoco.mjtTimer.mjTIMER_STEP)
-        ci[L.CTX_START] = int(counter[int(mujoco.mjtTimer.mjTIMER_STEP)])
-        ci[L.CTX_STEPS], ci[L.CTX_TICKS] = self.steps, n
-        ci[L.CTX_IQ], ci[L.CTX_IX], ci[L.CTX_DQ], ci[L.CTX_DX] = (plant.qpos_theta, plant.qpos_x,
-                                                                  plant.dof_theta, plant.dof_x)
-        for field, name in ((L.CTX_REFERENCE, "reference"), (L.CTX_DISTURBANCE, "disturbance"),
-                            (L.CTX_STATE, "state"), (L.CTX_COMMANDED, "commanded"), (L.CTX_APPLIED, "applied"),
-                            (L.CTX_INTERNALS, "internals"), (L.CTX_PROGRAM, "program"),
-                            (L.CTX_PARAMETERS, "parameters"), (L.CTX_MEMORY, "memory"), (L.CTX_FUZZY, "fuzzy")):
-            ci[field] = keep[name].ctypes.data
-        ci[L.CTX_WIDTH] = program.width
-        ci[L.CTX_PROGRAM_SIZE], ci[L.CTX_PARAMETERS_SIZE] = len(program.program), len(program.parameters)
-        ci[L.CTX_MEMORY_SIZE], ci[L.CTX_FUZZY_SIZE] = len(program.memory), len(program.fuzzy)
-        ci[L.CTX_FLOATS] = cf.ctypes.data
-        ci[L.CTX_SATURATES] = int(np.isfinite(force_limit))
-        cf[L.CTXF_OFFSET] = plant.offset
-        if self.sensing:
-            ci[L.CTX_SENSING], ci[L.CTX_DELAY] = 1, sensors.delay_ticks
-            ci[L.CTX_MEASURED] = keep["measured"].ctypes.data
-            ci[L.CTX_NOISE] = 0 if keep["noise"] is None else keep["noise"].ctypes.data
-            cf[L.CTXF_QUANTIZATION:L.CTXF_QUANTIZATION + 4] = sensors.quantization
-        cf[L.CTXF_ANGLE_LIMIT], cf[L.CTXF_TRACK_LIMIT], cf[L.CTXF_FORCE_LIMIT] = angle_limit, track_limit, force_limit
-        self.ci, self.cf = ci, cf
-        self._slot = np.array([ci.ctypes.data], dtype=np.int64)  # for the Python handler
+        self.plant, self.ticks, self.steps = plant, len(reference), int(steps_per_tick)
+        self.context = RunContext(plant.data, (plant.qpos_theta, plant.qpos_x, plant.dof_theta, plant.dof_x),
+                                  plant.offset, 0, program, reference, disturbance, steps_per_tick=steps_per_tick,
+                                  angle_limit=angle_limit, track_limit=track_limit,
+                                  force_limit=min(force_limit, plant.params.force_limit), sensors=sensors, noise=noise)
+        self.ci, self.cf, self.memory = self.context.ci, self.context.cf, self.context.memory
+        self._slot = np.array([self.ci.ctypes.data], dtype=np.int64)  # for the Python handler
         self._slot_address = self._slot.ctypes.data
-        self._data_address = d._address
+        self._data_address = plant.data._address
         self._trampoline: _Trampoline | None = None
         self._context = None
 
@@ -205,8 +268,7 @@ class NativeLoop:
         _KERNEL(self._slot_address, self._data_address)  # the dispatcher routes only our data here
 
     def __enter__(self) -> "NativeLoop":
-        with _lock:
-            self._trampoline = _free.pop() if _free else _Trampoline()
+        self._trampoline = take_trampoline(kernel.callback.address)
         self._trampoline.slot[0] = self.ci.ctypes.data
         self._context = control_callback(self.plant.data, self._handler, handler_checks_data=True,
                                           native=self._trampoline.pointer)
@@ -226,9 +288,7 @@ class NativeLoop:
     def _release(self) -> None:
         t, self._trampoline = self._trampoline, None
         if t is not None:
-            t.slot[0] = 0
-            with _lock:
-                _free.append(t)
+            give_back_trampoline(t)
 
     # --- stepping ------------------------------------------------------------------------
 
@@ -280,19 +340,4 @@ class NativeLoop:
 
     def result(self) -> NativeResult:
         """The records so far (copies where the run ended early)."""
-        ci, keep = self.ci, self._keep
-        stop, k = int(ci[L.CTX_STOP]), int(ci[L.CTX_NEXT])
-        count = k + 1 if stop != L.STOP_NONE else k
-        arrays = [keep[name] for name in ("state", "commanded", "applied", "internals", "measured")]
-        if count < self.ticks:
-            arrays = [a[:count].copy() for a in arrays]
-        state, commanded, applied, internals, measured = arrays
-        if stop != L.STOP_NONE:
-            # The tick that ended the run has no force (NaN, as the Python engine records it),
-            # and no signals unless the controller was evaluated there.
-            commanded[k] = applied[k] = np.nan
-            if stop != L.STOP_NONFINITE_FORCE:
-                internals[k] = np.nan
-        return NativeResult(count=count, state=state, commanded=commanded, applied=applied, internals=internals,
-                            stop=stop, stop_force=float(self.cf[L.CTXF_STOP_FORCE]),
-                            evaluations=int(ci[L.CTX_EVALUATIONS]), measured=measured if self.sensing else None)
+        return self.context.result()

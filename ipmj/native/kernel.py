@@ -1,4 +1,6 @@
-"""The native control callback: ``void callback(int64_t *slot, mjData *d)``.
+"""The native control callbacks: ``void callback(int64_t *slot, mjData *d)`` (one run) and
+``batch_callback`` (the runs of a batch, each on its own copy of the cart-pole in one model:
+``ipmj.native.batch``; it calls the same tick for each run's context).
 
 ``slot[0]`` holds the address of the run's context (``ipmj.native.layout``, ``CTX_*``); a
 per-process trampoline (``ipmj.native.engine``) with the slot's address baked in gives
@@ -33,7 +35,7 @@ from ipmj.native.fuzzy import fuzzy_update
 from ipmj.native.laws import adaptive_step, lqr_position, lqr_velocity, pid_update
 from ipmj.native.pointers import address_of, f64_ptr, i32_ptr, i64_ptr, void_to_i64_ptr
 
-__all__ = ["callback", "evaluate", "evaluate_arrays", "COMPILE_SECONDS", "COMPILED_NOW"]
+__all__ = ["callback", "batch_callback", "evaluate", "evaluate_arrays", "COMPILE_SECONDS", "COMPILED_NOW"]
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -147,12 +149,12 @@ def _measure(ci, cf, k):
     return out
 
 
-def _callback(slot, dp):
-    address = void_to_i64_ptr(slot)[0]
-    if address == 0:
-        return
+@njit
+def _tick(address, data):
+    """One call of MuJoCo's callback for the run whose context is at ``address`` (the module
+    docstring); ``data`` is the integer address of the ``mjData`` MuJoCo calls with."""
     ci = i64_ptr(address)
-    if ci[L.CTX_DATA] != address_of(dp) or ci[L.CTX_STOP] != L.STOP_NONE:
+    if ci[L.CTX_DATA] != data or ci[L.CTX_STOP] != L.STOP_NONE:
         return
     k = ci[L.CTX_NEXT]
     if k >= ci[L.CTX_TICKS]:
@@ -204,6 +206,30 @@ def _callback(slot, dp):
     f64_ptr(ci[L.CTX_CTRL])[0] = applied
 
 
+def _callback(slot, dp):
+    address = void_to_i64_ptr(slot)[0]
+    if address != 0:
+        _tick(address, address_of(dp))
+
+
+def _batch_callback(slot, dp):
+    # slot[0]: the address of an int64 table [count, context address, ...] (ipmj.native.batch):
+    # the runs of one batch, each on its own copy of the cart-pole in the same mjData.
+    table = void_to_i64_ptr(slot)[0]
+    if table == 0:
+        return
+    t = i64_ptr(table)
+    data = address_of(dp)
+    for i in range(1, t[0] + 1):
+        ci = i64_ptr(t[i])
+        if ci[L.CTX_STOP] == L.STOP_NONE:
+            _tick(t[i], data)
+            if ci[L.CTX_STOP] != L.STOP_NONE and ci[L.CTX_DATA] == data:
+                # A run that stopped leaves its copy unforced: the records end at its stop tick,
+                # and the copy only has to stay quiet while the others go on.
+                f64_ptr(ci[L.CTX_CTRL])[0] = 0.0
+
+
 @njit
 def evaluate_arrays(program, parameters, memory, fuzzy, signals, state, reference):
     """``evaluate`` on numpy arrays (for tests): ``memory`` advances, ``signals`` is written."""
@@ -216,7 +242,9 @@ _SIGNATURE = types.void(types.voidptr, types.voidptr)
 _start = time.perf_counter()
 with cached():
     callback = numba.cfunc(_SIGNATURE, cache=True, nopython=True, **OPTIONS)(_callback)
+    #: The callback of a batch of runs in one model (``ipmj.native.batch``).
+    batch_callback = numba.cfunc(_SIGNATURE, cache=True, nopython=True, **OPTIONS)(_batch_callback)
 #: Seconds this process spent compiling (or loading from the cache) the callback.
 COMPILE_SECONDS = time.perf_counter() - _start
 #: Whether it was compiled now (False: loaded from the on-disk cache).
-COMPILED_NOW = callback.cache_hits == 0
+COMPILED_NOW = callback.cache_hits == 0 or batch_callback.cache_hits == 0

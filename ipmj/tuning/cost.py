@@ -129,14 +129,43 @@ def _one(item) -> tuple[float, dict[str, Any]]:
     try:
         run = run_scenario(scenario, gains=gains)
     except ValueError as exc:  # a gain set the laws refuse (numpy's LinAlgError included): infeasible
-        return INFEASIBLE + scenario.horizon, {"status": "error", "reason": str(exc)[:200]}
+        return _refused(scenario, exc)
     return run_cost(run, scenario.task, angle_settling=scenario.condition != "disturbance")
+
+
+def _refused(scenario, exc: Exception) -> tuple[float, dict[str, Any]]:
+    return INFEASIBLE + scenario.horizon, {"status": "error", "reason": str(exc)[:200]}
 
 
 def evaluate_batch(batch: list) -> list[tuple[float, dict[str, Any]]]:
     """Run each ``(Scenario, gain data)`` of ``batch`` and return its ``(cost, indices)``: the
-    one function the workers run (a module-level function, so that any backend can ship it)."""
-    return [_one(item) for item in batch]
+    one function the workers run (a module-level function, so that any backend can ship it).
+
+    The runs of each configuration are stepped together in one model
+    (``ipmj.sim.simulate_batch``: the same runs, about three times faster); a gain set
+    whose law refuses it costs as a run that erred."""
+    from ipmj.scenario import scenario_run
+    from ipmj.sim import simulate_batch
+
+    out: list[tuple[float, dict[str, Any]] | None] = [None] * len(batch)
+    specs = {}
+    for i, (scenario, gains) in enumerate(batch):
+        try:
+            specs[i] = scenario_run(scenario, gains=gains)
+        except ValueError as exc:  # numpy's LinAlgError included
+            out[i] = _refused(scenario, exc)
+    for configuration in dict.fromkeys(batch[i][0].configuration for i in specs):
+        members = [i for i in specs if batch[i][0].configuration == configuration]
+        try:
+            runs = simulate_batch([specs[i] for i in members], configuration=configuration)
+        except ValueError:  # a law that refuses its gains only once running: one run at a time
+            for i in members:
+                out[i] = _one(batch[i])
+            continue
+        for i, run in zip(members, runs):
+            scenario = batch[i][0]
+            out[i] = run_cost(run, scenario.task, angle_settling=scenario.condition != "disturbance")
+    return out  # type: ignore[return-value]
 
 
 def candidate_cost(results: list[tuple[float, dict[str, Any]]], weights: list[float]) -> float:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import json
+import math
 import os
 import signal
 import time
@@ -40,8 +41,28 @@ PRIMARY = {"families": ("hybrid", "lqr", "pid"),
 #: (``ipmj tune --controllers mrac fuzzy --merge``): the full tune of all five does not fit in
 #: an hour on two cores (the package docstring, ``ipmj.tuning``).
 TUNED_FAMILIES = PRIMARY["families"]
-#: Runs per batch sent to a worker: a few, so that two workers share a population evenly.
-BATCH_RUNS = 4
+#: Most runs per batch sent to a worker (one model holds a batch's runs: ``ipmj.sim.simulate_batch``).
+BATCH_RUNS = 64
+#: Batches per worker of a generation's runs: two, so that workers share a population evenly
+#: when some candidates fall early.
+BATCHES_PER_WORKER = 2
+
+
+def split(items: list, workers: int) -> list[list]:
+    """``items`` in consecutive batches of nearly equal size: ``BATCHES_PER_WORKER`` per
+    worker (one batch with one worker), none larger than ``BATCH_RUNS``."""
+    if not items:
+        return []
+    parts = 1 if workers <= 1 else BATCHES_PER_WORKER * workers
+    parts = max(parts, math.ceil(len(items) / BATCH_RUNS))
+    parts = min(parts, len(items))
+    size, extra = divmod(len(items), parts)
+    out, start = [], 0
+    for p in range(parts):
+        end = start + size + (1 if p < extra else 0)
+        out.append(items[start:end])
+        start = end
+    return out
 
 
 def _cpu_seconds() -> float:
@@ -110,8 +131,7 @@ def _population_cost(prob, runs, evaluations: Evaluations, best: dict[str, Any])
     def cost(points: list[np.ndarray]) -> list[float]:
         gains = [prob.gains(u) for u in points]
         items = [(s, g) for g in gains for s, _ in runs]
-        batches = [items[i:i + BATCH_RUNS] for i in range(0, len(items), BATCH_RUNS)]
-        results = [r for batch in evaluations.map(tc.evaluate_batch, batches) for r in batch]
+        results = [r for batch in evaluations.map(tc.evaluate_batch, split(items, evaluations.jobs)) for r in batch]
         out = []
         for k, g in enumerate(gains):
             mine = results[k * len(runs):(k + 1) * len(runs)]
@@ -175,7 +195,7 @@ def tune_one(family: str, configuration: str, task: str, *, evaluations: int | N
                           if min(u, UNIT - u) < 0.01 * UNIT],
             "indices": best["indices"],
             "restarts": result["restarts"], "history": result["history"],
-            "wall_s": round(wall, 1), "workers": workers, "backend": backend}
+            "wall_s": round(wall, 3), "workers": workers, "backend": backend}
 
 
 def problem_key(family: str, configuration: str, task: str) -> tuple:
@@ -239,7 +259,7 @@ def tune_all(*, families: Sequence[str] = TUNED_FAMILIES, configurations: Sequen
                  "budget_evaluations": evaluations or "default_evaluations(dimension)", "max_restarts": restarts,
                  "seed": seed},
         # cpu_s: this process and its (local) workers: what an idle machine would need, spread over the workers.
-        "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "workers": jobs, "backend": backend,
+        "wall_s": round(wall, 3), "cpu_s": round(cpu, 3), "workers": jobs, "backend": backend,
         "gains": gains,
         "search": record,
     }

@@ -63,8 +63,9 @@ SIGMA0 = 2.0
 START_SPREAD = 0.05
 #: Initial step size of the later restarts, box units.
 RESTART_SIGMA = 0.05
-#: Most restarts of a search.
-MAX_RESTARTS = 8
+#: Most restarts of a search (the hybrid's upright velocity search agreed at its 15th: its
+#: landscape is rugged, ``ipmj.tuning``).
+MAX_RESTARTS = 16
 #: Most points of a recorded best-so-far history.
 HISTORY_POINTS = 300
 
@@ -77,18 +78,20 @@ def popsize(dimension: int) -> int:
 #: Generations of the default cap of a search of up to ``CAP_DIMENSION`` parameters
 #: (``default_evaluations``).
 CAP_GENERATIONS = 500
-#: Dimension beyond which the cap's generations grow in proportion to it.
+#: Dimension beyond which the cap grows as the dimension squared.
 CAP_DIMENSION = 6
 
 
 def default_evaluations(dimension: int) -> int:
     """The default cap of cost evaluations of a search of ``dimension`` parameters:
-    ``CAP_GENERATIONS`` generations of the default population, times ``dimension /
-    CAP_DIMENSION`` beyond ``CAP_DIMENSION`` parameters (CMA-ES learns its covariance in about
-    ``n^2 / ln n`` generations: at 500 generations the hybrid's 15-parameter upright balance
-    search was still lowering its best by 9% a restart); room for four restarts that stall at
-    ``MIN_GENERATIONS`` (``ipmj.tuning``: how this was sized)."""
-    return int(popsize(dimension) * CAP_GENERATIONS * max(1.0, dimension / CAP_DIMENSION))
+    ``CAP_GENERATIONS`` generations of the default population, times ``(dimension /
+    CAP_DIMENSION)^2`` beyond ``CAP_DIMENSION`` parameters. CMA-ES learns its covariance in
+    about ``n^2 / ln n`` generations of its ``~3 ln n`` population: in evaluations, as ``n^2``
+    (at 500 generations the hybrid's 15-parameter upright balance search was still lowering
+    its best by 9% a restart; its upright velocity search agreed after 24504 evaluations).
+    The hybrid's 15 parameters get 37500, its 10 get 13888; up to 6, room for four restarts
+    that stall at ``MIN_GENERATIONS`` (``ipmj.tuning``: how this was sized)."""
+    return int(popsize(dimension) * CAP_GENERATIONS * max(1.0, (dimension / CAP_DIMENSION) ** 2))
 
 
 def stalled(history: Sequence[float], *, window: float = STALL_WINDOW, tolerance: float = STALL_TOLERANCE) -> bool:

@@ -1,0 +1,113 @@
+"""Batched runs (``ipmj.sim``) against one run at a time, all from one run of this script.
+
+1. In one process: the runs of a tuning generation (every candidate's runs over the task's
+   conditions, ``ipmj.tuning.cost.tuning_runs``) one at a time (``run_scenario``, the native
+   engine) and as one batch (``simulate_batch``); runs per second of each and their ratio,
+   and a check that both gave the same runs (every array equal, bit for bit).
+2. The tuner's throughput on 2 local workers: candidate evaluations per second of whole
+   generations, each worker running its runs one at a time in batches of 4 (the tuner before
+   ``ipmj.sim``) or batched (``ipmj.tuning.driver.split``, the tuner now); the ratio.
+
+Every rate is the best of three turns, the two ways measured in turn (the machine is shared:
+the best is the least disturbed).
+
+Usage: python benchmarks/bench_batch.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+#: (family, configuration, task) of the generations measured: the slowest search of the full
+#: tune (the hybrid's 15 parameters, 6 s runs) and LQR's balance.
+PROBLEMS = (("hybrid", "upright", "velocity"), ("lqr", "upright", "balance"))
+
+
+def _generation(family: str, configuration: str, task: str, seed: int = 0):
+    """A generation of candidates around the initial guess: ``(items, runs per candidate)``."""
+    from ipmj.tuning import cost as tc
+    from ipmj.tuning.problems import problem
+    from ipmj.tuning.search import popsize
+
+    runs = tc.tuning_runs(family, configuration, task)
+    prob = problem(family, configuration, task, horizon=runs[0][0].horizon)
+    rng = np.random.default_rng(seed)
+    points = [np.clip(prob.initial() + 0.3 * rng.standard_normal(prob.dimension), 0.0, 10.0)
+              for _ in range(popsize(prob.dimension))]
+    return [(s, prob.gains(u)) for u in points for s, _ in runs], len(runs)
+
+
+def one_at_a_time(batch: list) -> list:
+    """The tuner's worker function before batching: each run alone (``cost._one``)."""
+    from ipmj.tuning import cost as tc
+
+    return [tc._one(item) for item in batch]
+
+
+def in_process(repeats: int) -> None:
+    from ipmj.scenario import run_scenario, run_scenarios
+
+    for family, configuration, task in PROBLEMS:
+        items, _ = _generation(family, configuration, task)
+        scenarios, gains = [s for s, _ in items], [g for _, g in items]
+        run_scenarios(scenarios[:2], gains=gains[:2])  # compile / load the engine, build the batch model
+        run_scenarios(scenarios, gains=gains)
+        single, batched = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            alone = [run_scenario(s, gains=g) for s, g in items]
+            single.append(len(items) / (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            together = run_scenarios(scenarios, gains=gains)
+            batched.append(len(items) / (time.perf_counter() - t0))
+        same = all(np.array_equal(a.state, b.state) and np.array_equal(a.force_applied, b.force_applied, equal_nan=True)
+                   and np.array_equal(a.internals, b.internals, equal_nan=True) and a.status == b.status
+                   for a, b in zip(alone, together))
+        print(f"{family}/{configuration}/{task}: {len(items)} runs of {items[0][0].horizon:g} s; one at a time "
+              f"{max(single):.1f} runs/s, batched {max(batched):.1f} runs/s: ratio {max(batched) / max(single):.2f}; "
+              f"the same runs bit for bit: {same}")
+
+
+def on_workers(repeats: int, generations: int) -> None:
+    from ipmj.tuning import cost as tc
+    from ipmj.tuning.driver import Evaluations, split
+
+    with Evaluations(jobs=2) as ev:
+        for family, configuration, task in PROBLEMS:
+            gens = [_generation(family, configuration, task, seed=k)[0] for k in range(generations)]
+            per = len(gens[0]) // _generation(family, configuration, task)[1]
+            ways = {"one at a time (batches of 4)": (one_at_a_time, lambda items: [items[i:i + 4] for i in
+                                                                                  range(0, len(items), 4)]),
+                    "batched (split)": (tc.evaluate_batch, lambda items: split(items, 2))}
+            for fn, cut in ways.values():  # warm both up: imports, engine, batch models in every worker
+                for items in gens[:2]:
+                    ev.map(fn, cut(items))
+            rates: dict[str, list[float]] = {name: [] for name in ways}
+            results = {}
+            for _ in range(repeats):
+                for name, (fn, cut) in ways.items():
+                    t0 = time.perf_counter()
+                    out = [r for items in gens for batch in ev.map(fn, cut(items)) for r in batch]
+                    rates[name].append(generations * per / (time.perf_counter() - t0))
+                    results[name] = [c for c, _ in out]
+            a, b = (max(r) for r in rates.values())
+            same = results["one at a time (batches of 4)"] == results["batched (split)"]
+            print(f"{family}/{configuration}/{task} on 2 workers, {generations} generations of {per}: "
+                  + ", ".join(f"{name} {max(r):.1f} evaluations/s" for name, r in rates.items())
+                  + f": ratio {b / a:.2f}; the same costs: {same}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="one turn, fewer generations")
+    args = parser.parse_args()
+    repeats = 1 if args.quick else 3
+    in_process(repeats)
+    on_workers(repeats, 2 if args.quick else 6)
+
+
+if __name__ == "__main__":
+    main()
