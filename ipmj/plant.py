@@ -22,7 +22,8 @@ import numpy as np
 from ipmj.dynamics import controller_angle, hinge_offset
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 
-__all__ = ["model_path", "build_xml", "compile_xml", "element_ids", "write_params", "CartPolePlant", "shared_plant", "ROD_RADIUS", "INTEGRATORS"]
+__all__ = ["model_path", "build_xml", "compile_xml", "element_ids", "write_params", "CartPolePlant", "shared_plant",
+           "ROD_RADIUS", "INTEGRATORS"]
 
 #: Radius of the rod's visual capsule, m (it has no mass).
 ROD_RADIUS = 0.008

@@ -35,7 +35,8 @@ from ipmj.sim import ENGINES, Run, simulate
 if TYPE_CHECKING:
     from ipmj.sim import RunSpec
 
-__all__ = ["Scenario", "run_scenario", "scenario_run", "run_scenarios", "replay", "ENGINES", "PLANT_OPTIONS", "SENSOR_OPTIONS"]
+__all__ = ["Scenario", "run_scenario", "scenario_run", "run_scenarios", "replay", "ENGINES", "PLANT_OPTIONS",
+           "SENSOR_OPTIONS"]
 
 
 

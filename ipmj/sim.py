@@ -40,8 +40,9 @@ of 60 single runs (``benchmarks/bench_batch.py``); the tuner's candidates run th
 (``ipmj.tuning.cost.evaluate_batch``). Runs share a batch when they run natively (a compiled
 twin, a finite reference) with the same number of ticks, steps per tick and gravity, and
 without dry friction (a constraint: MuJoCo's solver iterates on a model's constraints
-together, so a batch would change its iterations); any other run, and every run of a batch in which MuJoCo raised a warning (warnings are per ``mjData``: a
-warning of one copy would be seen by all), runs alone through ``simulate``.
+together, so a batch would change its iterations); any other run, and every run of a batch
+in which MuJoCo raised a warning (warnings are per ``mjData``: a warning of one copy would be
+seen by all), runs alone through ``simulate``.
 """
 
 from __future__ import annotations
@@ -308,8 +309,8 @@ def simulate(
     warned = {k: v - warnings_before.get(k, 0) for k, v in plant.warning_counts().items()}
     warned = {k: v for k, v in warned.items() if v}
     return _finish(controller, reference, disturbance, duration, control_period, seed, metadata, sensors,
-                   plant.params, plant.configuration, plant.integrator, plant.timestep, plant.state, float(plant.data.time),
-                   warned, times, ref, dist, arrays, names, stop, at_tick, error, measured)
+                   plant.params, plant.configuration, plant.integrator, plant.timestep, plant.state,
+                   float(plant.data.time), warned, times, ref, dist, arrays, names, stop, at_tick, error, measured)
 
 
 def _finish(controller, reference, disturbance, duration, control_period, seed, metadata, sensors, params,

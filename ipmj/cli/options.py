@@ -79,8 +79,9 @@ MAX_DURATION = 600.0
 #: ~150 MB each).
 MAX_JOBS = 4 * (os.cpu_count() or 1)
 #: Largest tuning budget, cost evaluations per search (each a candidate's runs over the task's
-#: conditions: about 0.1 s each on two workers here, so 100000 are about three hours per search;
-#: the default cap of the hybrid's 15 parameters is 15000, ``ipmj.tuning.default_evaluations``).
+#: conditions: about 0.03-0.05 s each on two workers here, so 100000 are about an hour per
+#: search; the default cap of the hybrid's 15 parameters is 37500,
+#: ``ipmj.tuning.default_evaluations``).
 MAX_BUDGET = 100_000
 #: Most restarts of a tuning search.
 MAX_RESTARTS = 20

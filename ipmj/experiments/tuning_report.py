@@ -41,7 +41,7 @@ def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
     lines += [
         f"The `tuned` gain sets ({source}) come from `{data.get('command', 'ipmj tune')}`: "
         f"{cost.get('optimizer', 'CMA-ES')}, {data.get('workers', '?')} workers, "
-        f"{data.get('wall_s', '?')} s wall time. {conv} of {len(found)} searches converged "
+        f"{_seconds(data.get('wall_s'))} s wall time. {conv} of {len(found)} searches converged "
         f"({cost.get('convergence', 'ipmj.tuning')}).",
         *_merges(data),
         "",
@@ -52,10 +52,17 @@ def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
         best = r.get("cost")
         lines.append(f"| {name} | {'yes' if r.get('converged') else '**no**'} | {r.get('evaluations', '?')} | "
                      f"{len(r.get('restarts', []))} | "
-                     f"{f'{best:.4g}' if isinstance(best, (int, float)) else '—'} | {r.get('wall_s', '—')} |")
+                     f"{f'{best:.4g}' if isinstance(best, (int, float)) else '—'} | {_seconds(r.get('wall_s'), '—')} |")
     plot_all_convergence(data, Path(out) / FIGURE)
     lines += ["", f"![best cost so far against evaluations, one line per restart]({FIGURE})"]
     return lines
+
+
+def _seconds(value: Any, missing: str = "?") -> str:
+    """A recorded wall time to the second (a tenth below 100 s); ``missing`` where there is none."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return missing
+    return f"{value:.1f}" if value < 100 else f"{value:.0f}"
 
 
 def _merges(data: dict[str, Any]) -> list[str]:
@@ -67,7 +74,7 @@ def _merges(data: dict[str, Any]) -> list[str]:
     items, last_why = [], None
     for m in merges:
         what = ", ".join(m.get("combinations", [])) or "nothing"
-        took = f", {m['wall_s']} s" if "wall_s" in m else ""
+        took = f", {_seconds(m['wall_s'])} s" if "wall_s" in m else ""
         # A reason is written out once, where it first appears (a batch of merges shares one).
         why = "" if not m.get("why") else "; why: as above" if m["why"] == last_why else f"; why: {m['why']}"
         last_why = m.get("why")

@@ -35,7 +35,8 @@ from ipmj.native.lower import Program
 from ipmj.plant import CartPolePlant
 from ipmj.sensors import SensorModel
 
-__all__ = ["NativeLoop", "RunContext", "NativeResult", "take_trampoline", "give_back_trampoline", "BATCH_TICKS", "FIRST_BATCH_TICKS", "compile_note"]
+__all__ = ["NativeLoop", "RunContext", "NativeResult", "take_trampoline", "give_back_trampoline",
+           "BATCH_TICKS", "FIRST_BATCH_TICKS", "compile_note"]
 
 #: Ticks stepped per ``mj_step(..., nstep)`` call at most: large enough that the Python
 #: between two batches (a copy of mjData, ~5 us, ~10 us in all) is lost in the physics.

@@ -30,11 +30,14 @@ file. The parts, one module each:
   improved by less than 0.1% over its last 30% of evaluations (after at least 60
   generations); a search has converged when its own best improved by less than 0.1% over its
   last 30% of evaluations and another restart that stalled agrees with the best within 1%.
-  Caps: ``--restarts`` (8) and ``--budget`` evaluations per search (default
-  ``default_evaluations(n)``: 500 generations of the default population, times n / 6 beyond
-  six parameters: 15000 evaluations for the hybrid's 15).
+  Caps: ``--restarts`` (16) and ``--budget`` evaluations per search (default
+  ``default_evaluations(n)``: 500 generations of the default population, times (n / 6)^2
+  beyond six parameters, as CMA-ES's covariance learning grows: 37500 evaluations for the
+  hybrid's 15, 13888 for its 10).
 - ``ipmj.tuning.driver``: the searches, their evaluations in parallel (a CMA-ES population's
-  runs over ``--jobs`` processes, or the Ray backend), the gains file and ``merge``.
+  runs over ``--jobs`` processes, or the Ray backend, each worker's share stepped together in
+  one MuJoCo model: ``ipmj.sim.simulate_batch``, the same runs bit for bit, about 3.3 times
+  the throughput of one run at a time), the gains file and ``merge``.
 
 The gains file (``ipmj tune`` writes ``./tuned_gains.json``; the shipped
 ``ipmj/tuned_gains.json`` is only ever read; ``ipmj run --tuned-gains FILE`` uses another)
@@ -47,21 +50,19 @@ Order and size: the primary tables' families (hybrid, LQR, PID) on their primary
 configurations (VI.A hanging: position and velocity; VI.B upright: balance) come first, then
 their other combinations; MRAC and fuzzy only when asked (``--controllers mrac fuzzy``).
 
-How long it takes (the shipped file, on this project's 2-core machine, 2 workers): its LQR and
-PID searches are those of ``ipmj tune --controllers hybrid lqr pid --jobs 2`` (all 18 then took
-4765 s wall, 79 minutes; the LQR searches 708 s together, PID's 1380 s). The six hybrid
-searches were rerun one per invocation with ``--merge`` once the reference model became a
-settling time of at most half the horizon (the drift the box now rules out is in
-``ipmj.tuning.problems``): hanging position 305 s, velocity 130 s, balance 453 s; upright
-balance 894 s, position 524 s, and velocity 1482 s at the default caps without converging (its
-8 restarts did not agree: restart 7 went on from 0.530 to 0.485 over 7896 evaluations, restart 8
-stalled 5% above), then 2581 s with ``--restarts 16 --budget 40000`` (deterministic, so its
-first 8 restarts repeated; restart 15 agreed within 0.05%). All 18 searches converged. Their
-times add up to 6975 s (116 minutes) on 2 workers, over the issue's hour; at the default caps,
-where a plain ``ipmj tune`` stops the upright velocity search unconverged, 5876 s. The upright
-velocity landscape is rugged (restarts moved by 0.05 box units from the best stalled 1-18%
-above it); the first restart of several searches stalled at 60 generations well above what
-the next reached (upright position: 2.60, then 0.80).
+How long it takes (the shipped file, on this project's 2-core machine): it is one plain
+``ipmj tune --jobs 2``, which took 2424 s (40 minutes) wall and 4474 s of CPU; all 18
+searches converged at the default caps. The hybrid's six searches took 1676 s of it (upright
+velocity alone 801 s: 24504 evaluations over 15 restarts; its landscape is rugged, restarts
+moved by 0.05 box units from the best stalled 1-18% above it, and restart 7 went on from
+0.530 to 0.485 over 7896 evaluations), LQR's six 277 s, PID's six 471 s. Each worker's share
+of a generation's runs is stepped together in one MuJoCo model (``ipmj.sim.simulate_batch``:
+the same runs, bit for bit, about 3.3 times the throughput of one run at a time on 2 workers,
+``benchmarks/bench_batch.py``). The file before it (116 minutes of searching, one run at a
+time, with 8 restarts and caps growing as n rather than n^2) has 17 of its 18 searches
+repeated exactly, evaluation for evaluation; the hybrid's upright balance search, whose
+first restart that file's cap of 7500 evaluations cut off, stalled at 8208 and ended 0.008%
+lower.
 """
 
 from ipmj.tuning.cost import (
