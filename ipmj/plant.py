@@ -13,6 +13,7 @@ from __future__ import annotations
 import importlib.resources
 import math
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import ipmj  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
@@ -22,7 +23,7 @@ import numpy as np
 from ipmj.dynamics import controller_angle, hinge_offset
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 
-__all__ = ["model_path", "build_xml", "compile_xml", "element_ids", "write_params", "CartPolePlant", "shared_plant",
+__all__ = ["model_path", "build_xml", "compile_xml", "compile_model", "element_ids", "write_params", "CartPolePlant", "shared_plant",
            "ROD_RADIUS", "INTEGRATORS"]
 
 #: Radius of the rod's visual capsule, m (it has no mass).
@@ -91,14 +92,20 @@ def build_xml(params: CartPoleParams = TABLE_I, *, scene: bool = True) -> str:
 
 
 def compile_xml(xml: str) -> mujoco.MjModel:
-    """Compile MJCF text. MuJoCo cannot compile while a control callback is installed, so a
-    callback present now is set aside for the compile and put back afterwards."""
+    """Compile MJCF text (``compile_model``)."""
+    return compile_model(lambda: mujoco.MjModel.from_xml_string(xml))
+
+
+def compile_model(build: Callable[[], mujoco.MjModel]) -> mujoco.MjModel:
+    """``build()`` (a compile: ``MjModel.from_xml_string``, ``MjSpec.compile``). MuJoCo cannot
+    compile while a control callback is installed, so a callback present now is set aside for
+    the compile and put back afterwards."""
     previous = mujoco.get_mjcb_control()
     if previous is None:
-        return mujoco.MjModel.from_xml_string(xml)
+        return build()
     mujoco.set_mjcb_control(None)
     try:
-        return mujoco.MjModel.from_xml_string(xml)
+        return build()
     finally:
         mujoco.set_mjcb_control(previous)
 

@@ -163,3 +163,21 @@ def test_simulate_batch_takes_only_run_specs():
     assert simulate_batch([], configuration="upright") == []
     assert isinstance(RunSpec(params=TABLE_I, controller=None, reference=Step(0.0), duration=1.0), RunSpec)
     assert math.isinf(RunSpec(params=TABLE_I, controller=None, reference=Step(0.0), duration=1.0).force_limit)
+
+
+def test_a_batch_runs_through_the_dispatcher_beside_another_plants_callback():
+    # With another plant's handler installed, the batch's compiled callback is called through
+    # ipmj.callbacks' Python dispatcher (its _handler) instead of as MuJoCo's native pointer:
+    # the same runs, and the other plant's handler never sees the batch's data.
+    from ipmj.callbacks import control_callback
+
+    scenarios = [Scenario(controller=c, task="balance", condition="disturbance", configuration="upright", seed=k,
+                          duration=1.0) for c, k in (("lqr", 1), ("hybrid", 2), ("pid", 3))]
+    alone = [run_scenario(s) for s in scenarios]
+    other = CartPolePlant(configuration="upright")
+    seen = []
+    with control_callback(other.data, lambda m, d: seen.append(d is other.data)):
+        batched = run_scenarios(scenarios)
+    for a, b in zip(alone, batched):
+        assert_same_run(a, b)
+    assert seen == []  # nothing stepped the other plant

@@ -27,14 +27,12 @@ import threading
 import mujoco
 import numpy as np
 
-from ipmj.callbacks import control_callback
-from ipmj.dynamics import hinge_offset
+from ipmj.dynamics import controller_angle, hinge_offset
 from ipmj.native import kernel
 from ipmj.native import layout as L
-from ipmj.native.engine import BATCH_TICKS, FIRST_BATCH_TICKS, NativeResult, RunContext, give_back_trampoline, \
-    take_trampoline
+from ipmj.native.engine import BATCH_TICKS, FIRST_BATCH_TICKS, CallbackScope, NativeResult, RunContext
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
-from ipmj.plant import INTEGRATORS, build_xml, element_ids, write_params
+from ipmj.plant import INTEGRATORS, build_xml, compile_model, element_ids, write_params
 
 __all__ = ["BatchPlant", "NativeBatch", "batch_plant", "prefix"]
 
@@ -68,7 +66,7 @@ class BatchPlant:
             for key in list(child.keys):
                 child.delete(key)
             world.worldbody.add_frame().attach_body(child.body("cart"), prefix(j), "")
-        self.model = world.compile()
+        self.model = compile_model(world.compile)
         self.model.opt.integrator = INTEGRATORS[integrator]
         self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)  # as CartPolePlant
         self.data = mujoco.MjData(self.model)
@@ -115,8 +113,6 @@ class BatchPlant:
 
     def state(self, j: int) -> np.ndarray:
         """Copy ``j``'s ``[theta, theta_dot, x, x_dot]`` (the controller's angle), shape (4,)."""
-        from ipmj.dynamics import controller_angle
-
         ids, d = self.ids[j], self.data
         return np.array([controller_angle(d.qpos[ids["qpos_theta"]], self.configuration), d.qvel[ids["dof_theta"]],
                          d.qpos[ids["qpos_x"]], d.qvel[ids["dof_x"]]])
@@ -143,7 +139,7 @@ def batch_plant(copies: int, configuration: str) -> BatchPlant:
     return plant
 
 
-class NativeBatch:
+class NativeBatch(CallbackScope):
     """The runs of ``contexts`` (one ``RunContext`` per copy of ``plant``, all of the same
     length and steps per tick) stepped together, as a context manager like ``NativeLoop``."""
 
@@ -157,34 +153,12 @@ class NativeBatch:
         self.table = np.array([len(contexts)] + [c.ci.ctypes.data for c in contexts], dtype=np.int64)
         self._slot = np.array([self.table.ctypes.data], dtype=np.int64)
         self._kernel = kernel_pointer()
-        self._trampoline = None
-        self._context = None
 
     def _handler(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         self._kernel(self._slot.ctypes.data, self.plant.data._address)
 
-    def __enter__(self) -> "NativeBatch":
-        self._trampoline = take_trampoline(kernel.batch_callback.address)
-        self._trampoline.slot[0] = self.table.ctypes.data
-        self._context = control_callback(self.plant.data, self._handler, handler_checks_data=True,
-                                          native=self._trampoline.pointer)
-        try:
-            self._context.__enter__()
-        except BaseException:
-            self._release()
-            raise
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        try:
-            self._context.__exit__(*exc)
-        finally:
-            self._release()
-
-    def _release(self) -> None:
-        t, self._trampoline = self._trampoline, None
-        if t is not None:
-            give_back_trampoline(t)
+    def callback_scope(self) -> tuple[mujoco.MjData, int, int]:
+        return self.plant.data, kernel.batch_callback.address, int(self.table.ctypes.data)
 
     def run(self, batch_ticks: int = BATCH_TICKS) -> list[NativeResult]:
         """Step (inside the ``with`` block) until the horizon or until every run has stopped,

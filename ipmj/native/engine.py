@@ -35,7 +35,7 @@ from ipmj.native.lower import Program
 from ipmj.plant import CartPolePlant
 from ipmj.sensors import SensorModel
 
-__all__ = ["NativeLoop", "RunContext", "NativeResult", "take_trampoline", "give_back_trampoline",
+__all__ = ["NativeLoop", "CallbackScope", "RunContext", "NativeResult", "take_trampoline", "give_back_trampoline",
            "BATCH_TICKS", "FIRST_BATCH_TICKS", "compile_note"]
 
 #: Ticks stepped per ``mj_step(..., nstep)`` call at most: large enough that the Python
@@ -233,7 +233,48 @@ class RunContext:
                             evaluations=int(ci[L.CTX_EVALUATIONS]), measured=measured if self.sensing else None)
 
 
-class NativeLoop:
+class CallbackScope:
+    """Inside its ``with`` block, a compiled callback is MuJoCo's control callback for one
+    ``MjData`` (``ipmj.callbacks.control_callback``: directly as a native pointer through a
+    trampoline, or through the subclass's Python ``_handler``), and it is removed on every exit
+    path. ``NativeLoop`` and ``ipmj.native.batch.NativeBatch`` are its two kinds."""
+
+    _trampoline: _Trampoline | None = None
+    _context = None
+
+    def callback_scope(self) -> tuple[mujoco.MjData, int, int]:
+        """``(data, address of the compiled callback, the value of its slot)``."""
+        raise NotImplementedError
+
+    def _handler(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        data, target, slot = self.callback_scope()
+        self._trampoline = take_trampoline(target)
+        self._trampoline.slot[0] = slot
+        self._context = control_callback(data, self._handler, handler_checks_data=True,
+                                          native=self._trampoline.pointer)
+        try:
+            self._context.__enter__()
+        except BaseException:
+            self._release()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self._context.__exit__(*exc)
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        t, self._trampoline = self._trampoline, None
+        if t is not None:
+            give_back_trampoline(t)
+
+
+class NativeLoop(CallbackScope):
     """One native run of ``program`` on ``plant`` (its data already reset), as a context manager.
 
     Args:
@@ -260,36 +301,14 @@ class NativeLoop:
         self._slot = np.array([self.ci.ctypes.data], dtype=np.int64)  # for the Python handler
         self._slot_address = self._slot.ctypes.data
         self._data_address = plant.data._address
-        self._trampoline: _Trampoline | None = None
-        self._context = None
 
     # --- installing the callback ---------------------------------------------------------
 
     def _handler(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         _KERNEL(self._slot_address, self._data_address)  # the dispatcher routes only our data here
 
-    def __enter__(self) -> "NativeLoop":
-        self._trampoline = take_trampoline(kernel.callback.address)
-        self._trampoline.slot[0] = self.ci.ctypes.data
-        self._context = control_callback(self.plant.data, self._handler, handler_checks_data=True,
-                                          native=self._trampoline.pointer)
-        try:
-            self._context.__enter__()
-        except BaseException:
-            self._release()
-            raise
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        try:
-            self._context.__exit__(*exc)
-        finally:
-            self._release()
-
-    def _release(self) -> None:
-        t, self._trampoline = self._trampoline, None
-        if t is not None:
-            give_back_trampoline(t)
+    def callback_scope(self) -> tuple[mujoco.MjData, int, int]:
+        return self.plant.data, kernel.callback.address, int(self.ci.ctypes.data)
 
     # --- stepping ------------------------------------------------------------------------
 
