@@ -40,16 +40,12 @@ def _generation(family: str, configuration: str, task: str, seed: int = 0):
     return [(s, prob.gains(u)) for u in points for s, _ in runs], len(runs)
 
 
-def one_at_a_time(batch: list) -> list:
-    """The tuner's worker function before batching: each run alone (``cost._one``)."""
-    from ipmj.tuning import cost as tc
-
-    return [tc._one(item) for item in batch]
-
-
-def in_process(repeats: int) -> None:
+def in_process(repeats: int) -> dict[str, dict]:
+    """Per problem: runs per second one at a time and batched, their ratio, and whether the
+    runs were the same."""
     from ipmj.scenario import run_scenario, run_scenarios
 
+    out = {}
     for family, configuration, task in PROBLEMS:
         items, _ = _generation(family, configuration, task)
         scenarios, gains = [s for s, _ in items], [g for _, g in items]
@@ -66,20 +62,27 @@ def in_process(repeats: int) -> None:
         same = all(np.array_equal(a.state, b.state) and np.array_equal(a.force_applied, b.force_applied, equal_nan=True)
                    and np.array_equal(a.internals, b.internals, equal_nan=True) and a.status == b.status
                    for a, b in zip(alone, together))
+        ratio = max(batched) / max(single)
         print(f"{family}/{configuration}/{task}: {len(items)} runs of {items[0][0].horizon:g} s; one at a time "
-              f"{max(single):.1f} runs/s, batched {max(batched):.1f} runs/s: ratio {max(batched) / max(single):.2f}; "
+              f"{max(single):.1f} runs/s, batched {max(batched):.1f} runs/s: ratio {ratio:.2f}; "
               f"the same runs bit for bit: {same}")
+        out[f"{family}/{configuration}/{task}"] = {"single": max(single), "batched": max(batched), "ratio": ratio,
+                                                   "same": same}
+    return out
 
 
-def on_workers(repeats: int, generations: int) -> None:
+def on_workers(repeats: int, generations: int) -> dict[str, dict]:
+    """Per problem: candidate evaluations per second on 2 workers each way, the ratio, and
+    whether the costs were the same."""
     from ipmj.tuning import cost as tc
     from ipmj.tuning.driver import Evaluations, split
 
+    summary = {}
     with Evaluations(jobs=2) as ev:
         for family, configuration, task in PROBLEMS:
             gens = [_generation(family, configuration, task, seed=k)[0] for k in range(generations)]
             per = len(gens[0]) // _generation(family, configuration, task)[1]
-            ways = {"one at a time (batches of 4)": (one_at_a_time, lambda items: [items[i:i + 4] for i in
+            ways = {"one at a time (batches of 4)": (tc.evaluate_singly, lambda items: [items[i:i + 4] for i in
                                                                                   range(0, len(items), 4)]),
                     "batched (split)": (tc.evaluate_batch, lambda items: split(items, 2))}
             for fn, cut in ways.values():  # warm both up: imports, engine, batch models in every worker
@@ -98,15 +101,16 @@ def on_workers(repeats: int, generations: int) -> None:
             print(f"{family}/{configuration}/{task} on 2 workers, {generations} generations of {per}: "
                   + ", ".join(f"{name} {max(r):.1f} evaluations/s" for name, r in rates.items())
                   + f": ratio {b / a:.2f}; the same costs: {same}")
+            summary[f"{family}/{configuration}/{task}"] = {"single": a, "batched": b, "ratio": b / a, "same": same}
+    return summary
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict[str, dict]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="one turn, fewer generations")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     repeats = 1 if args.quick else 3
-    in_process(repeats)
-    on_workers(repeats, 2 if args.quick else 6)
+    return {"in_process": in_process(repeats), "workers": on_workers(repeats, 2 if args.quick else 6)}
 
 
 if __name__ == "__main__":

@@ -115,7 +115,7 @@ def test_the_tuners_batched_costs_equal_its_costs_one_run_at_a_time():
     rng = np.random.default_rng(5)
     points = [prob.initial()] + [np.clip(prob.initial() + rng.standard_normal(prob.dimension), 0, 10) for _ in range(2)]
     items = [(s, prob.gains(u)) for u in points for s, _ in runs]
-    assert tc.evaluate_batch(items) == [tc._one(item) for item in items]
+    assert tc.evaluate_batch(items) == tc.evaluate_singly(items)
 
 
 def test_split_cuts_a_generation_into_even_consecutive_batches():

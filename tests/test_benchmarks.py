@@ -48,3 +48,12 @@ def test_sweep_benchmark_prints_throughput_memory_and_the_resumed_table(capsys):
     m = result["memory"]
     assert m["complete"] and 0 < m["killed_at"] < m["runs"] == 200
     assert m["resumed"]["at90_mb"] > 0
+
+
+def test_batch_benchmark_prints_ratios_of_the_same_runs(capsys):
+    result = load("bench_batch").main(["--quick"])
+    out = capsys.readouterr().out
+    assert out.count(": ratio ") == 4 and "bit for bit: True" in out and "the same costs: True" in out
+    for part in ("in_process", "workers"):
+        assert len(result[part]) == 2
+        assert all(r["same"] and r["single"] > 0 and r["batched"] > 0 for r in result[part].values())

@@ -36,7 +36,7 @@ from ipmj.references import task as get_task
 __all__ = [
     "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "ANGLE_SCALE",
     "NOT_SETTLED_PENALTY", "INFEASIBLE", "SECTION_CONDITIONS", "conditions_for", "tuning_runs", "run_cost",
-    "evaluate_batch", "candidate_cost", "describe",
+    "evaluate_batch", "evaluate_singly", "candidate_cost", "describe",
 ]
 
 #: Horizons of the tuning runs, s: shorter than the tables' 30 s (VI.A) and 20 s (VI.B), for
@@ -135,6 +135,12 @@ def _one(item) -> tuple[float, dict[str, Any]]:
 
 def _refused(scenario, exc: Exception) -> tuple[float, dict[str, Any]]:
     return INFEASIBLE + scenario.horizon, {"status": "error", "reason": str(exc)[:200]}
+
+
+def evaluate_singly(batch: list) -> list[tuple[float, dict[str, Any]]]:
+    """``evaluate_batch``'s results, each run alone (``run_scenario``): the reference the
+    batched evaluation equals (``tests/test_batch.py``, ``benchmarks/bench_batch.py``)."""
+    return [_one(item) for item in batch]
 
 
 def evaluate_batch(batch: list) -> list[tuple[float, dict[str, Any]]]:
