@@ -446,3 +446,24 @@ def test_the_report_runs_each_reading_and_says_whether_a_verdict_changes(quick):
     report = (out / "REPORT.md").read_text()
     assert "## Readings of the paper" in report and "### `table2-velocity-loop`" in report
     assert report.index("## Readings of the paper") < report.index("## Tables (primary configuration)")
+
+
+def test_jobs_run_together_give_the_results_of_jobs_run_one_by_one(monkeypatch):
+    # The reproduction's workers step their jobs together (ipmj.sim.simulate_batch): every
+    # result, indices and trajectories included, is run_job's (wall times aside), and a job
+    # that cannot be built is still an error result.
+    from ipmj.experiments.runner import run_jobs_together
+
+    jobs = _small_jobs() + [
+        Job(Scenario("lqr", "balance", "disturbance", configuration="upright", gains="design", seed=2, duration=2.0),
+            ("cart position", "pendulum angle"), trajectory=True),
+        Job(Scenario("pid", "position", duration=0.5, configuration="hanging"), ("cart position",)),
+    ]
+    import ipmj.gainsets
+
+    monkeypatch.setattr(ipmj.gainsets, "tuned_gain_sets", lambda: {})  # the last job's tuned gains: none
+    strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}  # noqa: E731
+    together = run_jobs_together(jobs)
+    assert [strip(r) for r in together] == [strip(run_job(j)) for j in jobs]
+    assert together[-1]["status"] == "error" and together[-1]["reason"].startswith("no tuned gains")
+    assert together[-2]["trajectory"] is not None and all(r["wall_s"] > 0 for r in together)

@@ -24,7 +24,7 @@ import numpy as np
 from ipmj.backends import LocalPool, Pool, map_batches, open_pool
 from ipmj.scenario import Scenario
 
-__all__ = ["Job", "run_job", "Executor", "run_jobs", "DECIMATE", "short_reason"]
+__all__ = ["Job", "run_job", "run_jobs_together", "Executor", "run_jobs", "DECIMATE", "short_reason", "BATCH_JOBS"]
 
 #: A unit of work for the pool: a picklable module-level function and its one argument.
 Task = tuple[Callable[[Any], Any], Any]
@@ -33,6 +33,8 @@ Task = tuple[Callable[[Any], Any], Any]
 DECIMATE = 20
 #: Signals of the trajectories sent back (paper-order state names and the reference).
 TRAJECTORY_SIGNALS = ("theta", "x", "x_dot", "reference")
+#: Most jobs of one configuration and horizon stepped together in a worker (``run_jobs_together``).
+BATCH_JOBS = 16
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,22 +106,28 @@ def _write_log(run: Any, log_dir: str, scenario: Scenario) -> str:
     return str(path)
 
 
+def _blank(job: Job) -> dict[str, Any]:
+    s = job.scenario
+    return {"key": s.key_text, "scenario": s.as_dict(), "horizon": s.horizon,
+            "measures": {m: None for m in job.measures}, "trajectory": None, "log": None}
+
+
+def _refused(out: dict[str, Any], exc: Exception, t0: float) -> dict[str, Any]:
+    out.update(status="error", reason=f"{exc}", end_time=0.0, wall_s=time.perf_counter() - t0)
+    return out
+
+
 def run_job(job: Job, *, reuse_plant: bool = True) -> dict[str, Any]:
     """Simulate ``job`` and return its small result (runs in a worker process).
 
     Returns ``{"key", "scenario", "status", "reason", "end_time", "horizon", "measures":
     {measure: indices | None}, "trajectory": {...} | None, "log": path | None, "wall_s"}``.
     """
-    from ipmj.evaluation import evaluate
-    from ipmj.references import task as get_task
     from ipmj.scenario import run_scenario
 
     s = job.scenario
     t0 = time.perf_counter()
-    out: dict[str, Any] = {
-        "key": s.key_text, "scenario": s.as_dict(), "horizon": s.horizon,
-        "measures": {m: None for m in job.measures}, "trajectory": None, "log": None,
-    }
+    out = _blank(job)
     try:
         if reuse_plant:
             run = run_scenario(s)
@@ -129,8 +137,46 @@ def run_job(job: Job, *, reuse_plant: bool = True) -> dict[str, Any]:
 
             run = run_scenario(s, plant=CartPolePlant(TABLE_I, configuration=s.configuration))
     except Exception as exc:  # a scenario that cannot be built is a result, not a crash
-        out.update(status="error", reason=f"{exc}", end_time=0.0, wall_s=time.perf_counter() - t0)
-        return out
+        return _refused(out, exc, t0)
+    return _result(job, run, out, t0)
+
+
+def run_jobs_together(jobs: list[Job]) -> list[dict[str, Any]]:
+    """``run_job`` of each of ``jobs``, in order, their runs stepped together in one MuJoCo
+    model per configuration (``ipmj.sim.simulate_batch``: the same runs, bit for bit, at a
+    fraction of the cost); a job's ``wall_s`` is its share of the batch's. Runs in a worker."""
+    from ipmj.scenario import scenario_run
+    from ipmj.sim import simulate_batch
+
+    t0 = time.perf_counter()
+    outs: list[dict[str, Any] | None] = [None] * len(jobs)
+    specs = {}
+    for i, job in enumerate(jobs):
+        try:
+            specs[i] = scenario_run(job.scenario)
+        except Exception as exc:  # as run_job: a scenario that cannot be built is a result
+            outs[i] = _refused(_blank(job), exc, t0)
+    runs: dict[int, Any] = {}
+    for configuration in dict.fromkeys(jobs[i].scenario.configuration for i in specs):
+        members = [i for i in specs if jobs[i].scenario.configuration == configuration]
+        try:
+            for i, run in zip(members, simulate_batch([specs[i] for i in members], configuration=configuration)):
+                runs[i] = run
+        except Exception:  # a law that refuses its gains only once running: one job at a time, as run_job
+            for i in members:
+                outs[i] = run_job(jobs[i])
+    share = (time.perf_counter() - t0) / max(1, len(jobs))
+    for i, run in runs.items():
+        outs[i] = _result(jobs[i], run, _blank(jobs[i]), time.perf_counter() - share)
+    return outs  # type: ignore[return-value]
+
+
+def _result(job: Job, run: Any, out: dict[str, Any], t0: float) -> dict[str, Any]:
+    """``out`` completed from ``run`` (``run_job``'s result; ``t0``: when its clock started)."""
+    from ipmj.evaluation import evaluate
+    from ipmj.references import task as get_task
+
+    s = job.scenario
     t = get_task(s.task)
     try:
         for m in job.measures:
@@ -269,6 +315,10 @@ def run_jobs(
         else:
             merged[k] = j
     ordered = sorted(merged.values(), key=lambda j: -j.cost)
+    groups: dict[tuple, list[Job]] = {}
+    for j in ordered:  # the longest first still; one configuration and horizon per batch
+        groups.setdefault((j.scenario.configuration, j.scenario.horizon, j.cost), []).append(j)
+    batches = [g[i:i + BATCH_JOBS] for g in groups.values() for i in range(0, len(g), BATCH_JOBS)]
     from tqdm import tqdm
 
     results: dict[tuple, dict[str, Any]] = {}
@@ -277,14 +327,18 @@ def run_jobs(
               disable=not progress, dynamic_ncols=True) as bar:
 
         def then(fn: Callable[[Any], Any], r: Any) -> list[Task]:
-            if fn is run_job:
-                results[Scenario.from_dict(r["scenario"]).key] = r
-            more = list(on_result(fn, r)) if on_result is not None else []
+            # A batch's results are handed on one by one, as run_job's would be.
+            pairs = [(run_job, x) for x in r] if fn is run_jobs_together else [(fn, r)]
+            more = []
+            for f, x in pairs:
+                if f is run_job:
+                    results[Scenario.from_dict(x["scenario"]).key] = x
+                more += list(on_result(f, x)) if on_result is not None else []
             if more:
                 bar.total += len(more)
                 bar.refresh()
-            bar.update(1)
+            bar.update(len(pairs))
             return more
 
-        executor.run_dynamic([(run_job, j) for j in ordered], then, urgent=urgent)
+        executor.run_dynamic([(run_jobs_together, b) for b in batches], then, urgent=urgent)
     return results

@@ -52,7 +52,8 @@ def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
         best = r.get("cost")
         lines.append(f"| {name} | {'yes' if r.get('converged') else '**no**'} | {r.get('evaluations', '?')} | "
                      f"{len(r.get('restarts', []))} | "
-                     f"{f'{best:.4g}' if isinstance(best, (int, float)) else '—'} | {_seconds(r.get('wall_s'), '—')} |")
+                     f"{f'{best:.4g}' if isinstance(best, (int, float)) else '—'} | "
+                     f"{_seconds(r.get('wall_s'), '—')} |")
     plot_all_convergence(data, Path(out) / FIGURE)
     lines += ["", f"![best cost so far against evaluations, one line per restart]({FIGURE})"]
     return lines
