@@ -140,6 +140,10 @@ def test_a_batch_plant_refuses_what_its_copies_cannot_share():
         plant.set_params([TABLE_I])
     with pytest.raises(ValueError, match="share gravity"):
         plant.set_params([TABLE_I, TABLE_I.replace(g=9.81)])
+    with pytest.raises(ValueError, match="4 finite numbers"):
+        plant.reset([None, np.array([0.1, np.nan, 0.0, 0.0])])
+    with pytest.raises(ValueError, match="one entry per copy"):
+        plant.reset([None])
     plant.set_params([TABLE_I, TABLE_I.replace(M=2.0, l=0.5)])
     plant.reset([None, np.array([0.1, 0.0, 0.2, 0.0])])
     # (the angle goes through the hanging offset, pi, and back: one rounding)
@@ -181,3 +185,15 @@ def test_a_batch_runs_through_the_dispatcher_beside_another_plants_callback():
     for a, b in zip(alone, batched):
         assert_same_run(a, b)
     assert seen == []  # nothing stepped the other plant
+
+
+def test_runs_from_their_own_initial_states_match_in_a_batch():
+    base = scenario_run(Scenario(controller="lqr", task="balance", condition="nominal", configuration="upright",
+                                 duration=1.0, gains="design"))
+    specs = [dataclasses.replace(base, initial_state=np.array(x)) for x in
+             ([0.05, 0.0, 0.0, 0.0], [-0.1, 0.2, 0.1, 0.0], [0.0, 0.0, -0.2, 0.3])]
+    for s, b in zip(specs, simulate_batch(specs, configuration="upright")):
+        a = simulate(CartPolePlant(s.params, configuration="upright"), s.controller, reference=s.reference,
+                     duration=s.duration, seed=s.seed, initial_state=s.initial_state, angle_limit=s.angle_limit,
+                     track_limit=s.track_limit, metadata=s.metadata)
+        assert_same_run(a, b)

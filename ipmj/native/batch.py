@@ -101,6 +101,11 @@ class BatchPlant:
         """Every copy at the configuration's equilibrium (``states[j]``, paper order, where
         given), time 0, no force; then ``mj_forward``."""
         d = self.data
+        if states is not None and len(states) != self.copies:
+            raise ValueError(f"states must have one entry per copy ({self.copies}), got {len(states)}")
+        for s in states or ():
+            if s is not None and (np.shape(s) != (4,) or not np.all(np.isfinite(s))):
+                raise ValueError(f"state must be 4 finite numbers [theta, theta_dot, x, x_dot], got {s!r}")
         mujoco.mj_resetData(self.model, d)
         for j, ids in enumerate(self.ids):
             s = None if states is None else states[j]
