@@ -136,6 +136,22 @@ def test_params_vary_the_plant_not_the_design():
         run_scenario(s, params={"force_limit": 3.0})
 
 
+def test_a_batch_of_cells_stepped_together_gives_the_rows_of_each_cell_alone():
+    # run_batch steps a batch's runs in one model (ipmj.sim.simulate_batch): its rows are
+    # run_cell's, wall times aside, with gravity and dry friction on axes (cells of another g
+    # batch apart; dry friction runs alone) and a cell that cannot be built (no tuned MRAC).
+    from ipmj.sweep.run import run_batch, run_cell
+
+    g = Grid(("lqr", "hybrid", "mrac"), "balance", "upright", "disturbance", "tuned", 2, 0.5, 20.0,
+             (parse_axis("M=0.6:2.4:2"), parse_axis("g=9.8:10.8:2"), parse_axis("cart_coulomb=0:0.2:2")))
+    spec, cells = g.spec(), [(c, g.seed_of(c)) for c in g.cells()]
+    strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}  # noqa: E731
+    together = run_batch((spec, cells))
+    assert [strip(r) for r in together] == [strip(run_cell(spec, c, seed)) for c, seed in cells]
+    statuses = {r["controller"]: r["status"] for r in together}
+    assert statuses["mrac"] == "error" and len(together) == 48
+
+
 # --- the table, resumed -----------------------------------------------------------------------
 
 def test_the_issue_command_writes_48_rows_maps_and_a_summary(reference):

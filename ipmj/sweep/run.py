@@ -26,8 +26,9 @@ __all__ = ["run_batch", "run_cell", "sweep", "batch_size", "GridChanged", "DEFIN
            "MAX_BATCH"]
 
 DEFINITION_NAME = "sweep.json"
-#: Simulated seconds per batch (a task costs ~1 ms locally and more on Ray; a 1 s run ~10 ms).
-TARGET_BATCH_SECONDS = 20.0
+#: Simulated seconds per batch (a task costs ~1 ms locally and more on Ray; a 1 s run ~10 ms
+#: alone, ~4 ms in a batch of its own kind: ``run_batch`` steps a batch's runs together).
+TARGET_BATCH_SECONDS = 50.0
 #: Most runs per batch: a killed sweep loses at most a batch per worker, and one more queued.
 MAX_BATCH = 100
 
@@ -36,33 +37,45 @@ class GridChanged(ValueError):
     """The output folder holds a sweep of another grid."""
 
 
-def run_cell(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
-    """One run of the grid and its row (in a worker): the cell's plant, its seed, its indices."""
-    from ipmj.evaluation import evaluate
-    from ipmj.references import task as get_task
-    from ipmj.scenario import Scenario, run_scenario
-
-    t0 = time.perf_counter()
+def _head(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
     axes = dict(zip(spec["axes"], cell.values))
-    row: dict[str, Any] = {**axes, "controller": cell.controller, "gains": spec["gains"], "task": spec["task"],
-                           "condition": spec["condition"], "configuration": spec["configuration"],
-                           "seed_index": cell.seed_index, "seed": seed}
+    return {**axes, "controller": cell.controller, "gains": spec["gains"], "task": spec["task"],
+            "condition": spec["condition"], "configuration": spec["configuration"], "seed_index": cell.seed_index,
+            "seed": seed}
+
+
+def _scenario(spec: dict[str, Any], cell: Cell, seed: int):
+    """The cell's ``Scenario`` and its plant parameters (``run_scenario``'s ``params``)."""
+    from ipmj.scenario import Scenario
+
+    axes = dict(zip(spec["axes"], cell.values))
     options = {k: v for k, v in axes.items() if k not in PARAM_AXES}
     for name in ("sensor_noise", "quantization"):  # one number: every channel
         if name in options:
             options[name] = (options[name],) * 4
     options.setdefault("force_limit", spec["force_limit"])
+    s = Scenario(controller=cell.controller, task=spec["task"], condition=spec["condition"],
+                 configuration=spec["configuration"], gains=spec["gains"], seed=seed, duration=spec["duration"],
+                 **options)
+    return s, {k: v for k, v in axes.items() if k in PARAM_AXES}
+
+
+def _failed(row: dict[str, Any], exc: Exception, t0: float) -> dict[str, Any]:
+    row.update(status="error", reason=f"{type(exc).__name__}: {exc}", end_time=0.0, held=False,
+               wall_s=time.perf_counter() - t0)
+    return row
+
+
+def _finish_row(row: dict[str, Any], s, run, t0: float) -> dict[str, Any]:
+    """``row`` completed from the cell's ``run``: status, indices, whether it held."""
+    from ipmj.evaluation import evaluate
+    from ipmj.references import task as get_task
+
     try:
-        s = Scenario(controller=cell.controller, task=spec["task"], condition=spec["condition"],
-                     configuration=spec["configuration"], gains=spec["gains"], seed=seed,
-                     duration=spec["duration"], **options)
-        run = run_scenario(s, params={k: v for k, v in axes.items() if k in PARAM_AXES})
         t = get_task(s.task)
         indices = {m: evaluate(run, t, m)["indices"] for m in dict.fromkeys(m for _, m, _ in index_columns(s.task))}
     except Exception as exc:  # a cell that cannot be run is a row, not a crash of the sweep
-        row.update(status="error", reason=f"{type(exc).__name__}: {exc}", end_time=0.0, held=False,
-                   wall_s=time.perf_counter() - t0)
-        return row
+        return _failed(row, exc, t0)
     row.update(status=run.status, reason=run.reason or "", end_time=float(run.end_time))
     for column, measure, name in index_columns(s.task):
         idx = indices[measure]
@@ -73,10 +86,51 @@ def run_cell(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
     return row
 
 
+def run_cell(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
+    """One run of the grid and its row, alone: the cell's plant, its seed, its indices (the
+    reference ``run_batch``'s rows equal)."""
+    from ipmj.scenario import run_scenario
+
+    t0 = time.perf_counter()
+    row = _head(spec, cell, seed)
+    try:
+        s, params = _scenario(spec, cell, seed)
+        run = run_scenario(s, params=params)
+    except Exception as exc:  # a cell that cannot be run is a row, not a crash of the sweep
+        return _failed(row, exc, t0)
+    return _finish_row(row, s, run, t0)
+
+
 def run_batch(batch: tuple[dict[str, Any], list[tuple[Cell, int]]]) -> list[dict[str, Any]]:
-    """The rows of a batch ``(spec, [(cell, seed), ...])`` (a module-level function: picklable)."""
+    """The rows of a batch ``(spec, [(cell, seed), ...])`` (a module-level function: picklable),
+    its runs stepped together in one MuJoCo model (``ipmj.sim.simulate_batch``: the rows of
+    ``run_cell``, bit for bit, wall times aside; a row's ``wall_s`` is its share of the batch's)."""
+    from ipmj.scenario import scenario_run
+    from ipmj.sim import simulate_batch
+
     spec, cells = batch
-    return [run_cell(spec, cell, seed) for cell, seed in cells]
+    t0 = time.perf_counter()
+    rows: list[dict[str, Any] | None] = [None] * len(cells)
+    prepared = {}
+    for i, (cell, seed) in enumerate(cells):
+        row = _head(spec, cell, seed)
+        try:
+            s, params = _scenario(spec, cell, seed)
+            prepared[i] = (row, s, scenario_run(s, params=params))
+        except Exception as exc:  # a cell that cannot be run is a row, not a crash of the sweep
+            rows[i] = _failed(row, exc, t0)
+    members = list(prepared)
+    try:
+        runs = simulate_batch([prepared[i][2] for i in members], configuration=spec["configuration"])
+    except Exception:  # a law that refuses its gains only once running: one cell at a time
+        for i in members:
+            rows[i] = run_cell(spec, *cells[i])
+        return rows  # type: ignore[return-value]
+    share = (time.perf_counter() - t0) / max(1, len(cells))
+    for i, run in zip(members, runs):
+        row, s, _ = prepared[i]
+        rows[i] = _finish_row(row, s, run, time.perf_counter() - share)
+    return rows  # type: ignore[return-value]
 
 
 def batch_size(grid: Grid, pending: int, workers: int) -> int:
