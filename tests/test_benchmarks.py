@@ -40,13 +40,13 @@ def test_fuzzy_benchmark_prints_speed_up(capsys, monkeypatch):
 
 
 def test_sweep_benchmark_prints_throughput_memory_and_the_resumed_table(capsys):
-    result = load("bench_sweep").main(["--quick", "--runs", "200"])
+    result = load("bench_sweep").main(["--quick", "--runs", "2000"])  # long enough to be killed part-way (0.1 s polls)
     out = capsys.readouterr().out
     assert "parallel efficiency" in out and "ray / local" in out and "resumed sweep:" in out
     t = result["throughput"]
     assert t["local1"] > 0 and t["local2"] > 0 and t["ray2"] > 0
     m = result["memory"]
-    assert m["complete"] and 0 < m["killed_at"] < m["runs"] == 200
+    assert m["complete"] and 0 < m["killed_at"] < m["runs"] == 2000
     assert m["resumed"]["at90_mb"] > 0
 
 
