@@ -298,22 +298,46 @@ def scenario_run(scenario: Scenario, *, gains: dict[str, Any] | None = None,
 
 
 def run_scenarios(scenarios: Sequence[Scenario], *, gains: Sequence[dict[str, Any] | None] | None = None,
-                  design_params: CartPoleParams = TABLE_I) -> list[Run]:
-    """``run_scenario`` of each scenario (with ``gains[i]`` where given), the runs of each
-    configuration stepped together in one model (``ipmj.sim.simulate_batch``): the same
-    ``Run``s, in order, at a fraction of the cost."""
+                  params: Sequence[Mapping[str, float] | None] | None = None, design_params: CartPoleParams = TABLE_I,
+                  return_exceptions: bool = False) -> list[Any]:
+    """``run_scenario`` of each scenario (with ``gains[i]`` and ``params[i]`` where given), the
+    runs of each configuration stepped together in one model (``ipmj.sim.simulate_batch``):
+    the same ``Run``s, in order, at a fraction of the cost.
+
+    ``return_exceptions`` (as ``asyncio.gather``'s): a scenario that cannot be built, or a
+    batch whose run raised (then each of its runs is tried alone), gives the exception in its
+    place instead of raising it: what the tuner, the reproduction and the sweeps make a result of."""
     from ipmj.sim import simulate_batch
 
-    if gains is not None and len(gains) != len(scenarios):
-        raise ValueError(f"gains must have one entry per scenario ({len(scenarios)}), got {len(gains)}")
-    specs = [scenario_run(s, gains=None if gains is None else gains[i], design_params=design_params)
-             for i, s in enumerate(scenarios)]
-    out: list[Run | None] = [None] * len(scenarios)
-    for configuration in dict.fromkeys(s.configuration for s in scenarios):
-        members = [i for i, s in enumerate(scenarios) if s.configuration == configuration]
-        for i, run in zip(members, simulate_batch([specs[i] for i in members], configuration=configuration)):
+    for name, given in (("gains", gains), ("params", params)):
+        if given is not None and len(given) != len(scenarios):
+            raise ValueError(f"{name} must have one entry per scenario ({len(scenarios)}), got {len(given)}")
+    out: list[Any] = [None] * len(scenarios)
+    specs = {}
+    for i, s in enumerate(scenarios):
+        try:
+            specs[i] = scenario_run(s, gains=None if gains is None else gains[i], design_params=design_params,
+                                    params=None if params is None else params[i])
+        except Exception as exc:
+            if not return_exceptions:
+                raise
+            out[i] = exc
+    for configuration in dict.fromkeys(scenarios[i].configuration for i in specs):
+        members = [i for i in specs if scenarios[i].configuration == configuration]
+        try:
+            runs = simulate_batch([specs[i] for i in members], configuration=configuration)
+        except Exception:
+            if not return_exceptions:
+                raise
+            runs = []
+            for i in members:  # a law that refuses its gains only once running: each run alone
+                try:
+                    runs += simulate_batch([specs[i]], configuration=configuration)
+                except Exception as exc:
+                    runs.append(exc)
+        for i, run in zip(members, runs):
             out[i] = run
-    return out  # type: ignore[return-value]
+    return out
 
 
 def replay(run: Run) -> Run:

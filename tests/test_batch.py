@@ -197,3 +197,18 @@ def test_runs_from_their_own_initial_states_match_in_a_batch():
                      duration=s.duration, seed=s.seed, initial_state=s.initial_state, angle_limit=s.angle_limit,
                      track_limit=s.track_limit, metadata=s.metadata)
         assert_same_run(a, b)
+
+
+def test_run_scenarios_raises_or_returns_what_a_scenario_cannot_run(monkeypatch):
+    import ipmj.gainsets
+
+    monkeypatch.setattr(ipmj.gainsets, "tuned_gain_sets", lambda: {})  # no tuned gains: the second cannot be built
+    good = Scenario(controller="lqr", task="balance", configuration="upright", gains="design", duration=0.5)
+    bad = Scenario(controller="pid", task="balance", configuration="upright", duration=0.5)
+    with pytest.raises(ValueError, match="no tuned gains"):
+        run_scenarios([good, bad])
+    run, exc = run_scenarios([good, bad], return_exceptions=True)
+    assert isinstance(exc, ValueError) and "no tuned gains" in str(exc)
+    assert_same_run(run_scenario(good), run)
+    with pytest.raises(ValueError, match="params must have one entry per scenario"):
+        run_scenarios([good], params=[None, None])

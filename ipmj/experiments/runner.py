@@ -145,30 +145,14 @@ def run_jobs_together(jobs: list[Job]) -> list[dict[str, Any]]:
     """``run_job`` of each of ``jobs``, in order, their runs stepped together in one MuJoCo
     model per configuration (``ipmj.sim.simulate_batch``: the same runs, bit for bit, at a
     fraction of the cost); a job's ``wall_s`` is its share of the batch's. Runs in a worker."""
-    from ipmj.scenario import scenario_run
-    from ipmj.sim import simulate_batch
+    from ipmj.scenario import run_scenarios
 
     t0 = time.perf_counter()
-    outs: list[dict[str, Any] | None] = [None] * len(jobs)
-    specs = {}
-    for i, job in enumerate(jobs):
-        try:
-            specs[i] = scenario_run(job.scenario)
-        except Exception as exc:  # as run_job: a scenario that cannot be built is a result
-            outs[i] = _refused(_blank(job), exc, t0)
-    runs: dict[int, Any] = {}
-    for configuration in dict.fromkeys(jobs[i].scenario.configuration for i in specs):
-        members = [i for i in specs if jobs[i].scenario.configuration == configuration]
-        try:
-            for i, run in zip(members, simulate_batch([specs[i] for i in members], configuration=configuration)):
-                runs[i] = run
-        except Exception:  # a law that refuses its gains only once running: one job at a time, as run_job
-            for i in members:
-                outs[i] = run_job(jobs[i])
+    runs = run_scenarios([job.scenario for job in jobs], return_exceptions=True)
     share = (time.perf_counter() - t0) / max(1, len(jobs))
-    for i, run in runs.items():
-        outs[i] = _result(jobs[i], run, _blank(jobs[i]), time.perf_counter() - share)
-    return outs  # type: ignore[return-value]
+    # As run_job: a scenario that cannot be built (or run) is a result, not a crash.
+    return [_refused(_blank(job), run, time.perf_counter() - share) if isinstance(run, Exception)
+            else _result(job, run, _blank(job), time.perf_counter() - share) for job, run in zip(jobs, runs)]
 
 
 def _result(job: Job, run: Any, out: dict[str, Any], t0: float) -> dict[str, Any]:

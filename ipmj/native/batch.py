@@ -22,6 +22,7 @@ for bit (``tests/test_batch.py``). What would differ is global: MuJoCo's warning
 
 from __future__ import annotations
 
+import ctypes
 import threading
 
 import mujoco
@@ -35,6 +36,9 @@ from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 from ipmj.plant import INTEGRATORS, build_xml, compile_model, element_ids, write_params
 
 __all__ = ["BatchPlant", "NativeBatch", "batch_plant", "prefix"]
+
+#: The compiled batch callback, callable from Python: ``(slot address, mjData address)``.
+_BATCH_KERNEL = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(kernel.batch_callback.address)
 
 
 def prefix(j: int) -> str:
@@ -157,10 +161,9 @@ class NativeBatch(CallbackScope):
         self.ticks = contexts[0].ticks
         self.table = np.array([len(contexts)] + [c.ci.ctypes.data for c in contexts], dtype=np.int64)
         self._slot = np.array([self.table.ctypes.data], dtype=np.int64)
-        self._kernel = kernel_pointer()
 
     def _handler(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        self._kernel(self._slot.ctypes.data, self.plant.data._address)
+        _BATCH_KERNEL(self._slot.ctypes.data, self.plant.data._address)
 
     def callback_scope(self) -> tuple[mujoco.MjData, int, int]:
         return self.plant.data, kernel.batch_callback.address, int(self.table.ctypes.data)
@@ -183,10 +186,3 @@ class NativeBatch(CallbackScope):
             if all(s[0] != L.STOP_NONE for s in stops):
                 break
         return [c.result() for c in self.contexts]
-
-
-def kernel_pointer():
-    """The compiled batch callback, callable from Python as ``(slot address, mjData address)``."""
-    import ctypes
-
-    return ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(kernel.batch_callback.address)

@@ -105,31 +105,25 @@ def run_batch(batch: tuple[dict[str, Any], list[tuple[Cell, int]]]) -> list[dict
     """The rows of a batch ``(spec, [(cell, seed), ...])`` (a module-level function: picklable),
     its runs stepped together in one MuJoCo model (``ipmj.sim.simulate_batch``: the rows of
     ``run_cell``, bit for bit, wall times aside; a row's ``wall_s`` is its share of the batch's)."""
-    from ipmj.scenario import scenario_run
-    from ipmj.sim import simulate_batch
+    from ipmj.scenario import run_scenarios
 
     spec, cells = batch
     t0 = time.perf_counter()
     rows: list[dict[str, Any] | None] = [None] * len(cells)
     prepared = {}
     for i, (cell, seed) in enumerate(cells):
-        row = _head(spec, cell, seed)
         try:
-            s, params = _scenario(spec, cell, seed)
-            prepared[i] = (row, s, scenario_run(s, params=params))
+            prepared[i] = _scenario(spec, cell, seed)
         except Exception as exc:  # a cell that cannot be run is a row, not a crash of the sweep
-            rows[i] = _failed(row, exc, t0)
+            rows[i] = _failed(_head(spec, cell, seed), exc, t0)
     members = list(prepared)
-    try:
-        runs = simulate_batch([prepared[i][2] for i in members], configuration=spec["configuration"])
-    except Exception:  # a law that refuses its gains only once running: one cell at a time
-        for i in members:
-            rows[i] = run_cell(spec, *cells[i])
-        return rows  # type: ignore[return-value]
+    runs = run_scenarios([prepared[i][0] for i in members], params=[prepared[i][1] for i in members],
+                         return_exceptions=True)
     share = (time.perf_counter() - t0) / max(1, len(cells))
     for i, run in zip(members, runs):
-        row, s, _ = prepared[i]
-        rows[i] = _finish_row(row, s, run, time.perf_counter() - share)
+        row, start = _head(spec, *cells[i]), time.perf_counter() - share
+        rows[i] = _failed(row, run, start) if isinstance(run, Exception) else _finish_row(row, prepared[i][0], run,
+                                                                                           start)
     return rows  # type: ignore[return-value]
 
 

@@ -150,28 +150,19 @@ def evaluate_batch(batch: list) -> list[tuple[float, dict[str, Any]]]:
     The runs of each configuration are stepped together in one model
     (``ipmj.sim.simulate_batch``: the same runs, about three times faster); a gain set
     whose law refuses it costs as a run that erred."""
-    from ipmj.scenario import scenario_run
-    from ipmj.sim import simulate_batch
+    from ipmj.scenario import run_scenarios
 
-    out: list[tuple[float, dict[str, Any]] | None] = [None] * len(batch)
-    specs = {}
-    for i, (scenario, gains) in enumerate(batch):
-        try:
-            specs[i] = scenario_run(scenario, gains=gains)
-        except ValueError as exc:  # numpy's LinAlgError included
-            out[i] = _refused(scenario, exc)
-    for configuration in dict.fromkeys(batch[i][0].configuration for i in specs):
-        members = [i for i in specs if batch[i][0].configuration == configuration]
-        try:
-            runs = simulate_batch([specs[i] for i in members], configuration=configuration)
-        except ValueError:  # a law that refuses its gains only once running: one run at a time
-            for i in members:
-                out[i] = _one(batch[i])
-            continue
-        for i, run in zip(members, runs):
-            scenario = batch[i][0]
-            out[i] = run_cost(run, scenario.task, angle_settling=scenario.condition != "disturbance")
-    return out  # type: ignore[return-value]
+    runs = run_scenarios([scenario for scenario, _ in batch], gains=[gains for _, gains in batch],
+                         return_exceptions=True)
+    out = []
+    for (scenario, _), run in zip(batch, runs):
+        if isinstance(run, ValueError):  # numpy's LinAlgError included
+            out.append(_refused(scenario, run))
+        elif isinstance(run, Exception):  # as _one: only a refused gain set is a cost
+            raise run
+        else:
+            out.append(run_cost(run, scenario.task, angle_settling=scenario.condition != "disturbance"))
+    return out
 
 
 def candidate_cost(results: list[tuple[float, dict[str, Any]]], weights: list[float]) -> float:
