@@ -17,8 +17,8 @@ import pytest
 from ipmj.experiments import analysis, readings
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tables import (
-    BASELINES, CLAIMS, CONFIGURATIONS, CONTROLLERS, GAIN_CONTROLLERS, GAINS, QUICK_HORIZON, QUICK_SEEDS, TABLES,
-    paper_data, table,
+    BASELINES, CLAIMS, CONFIGURATIONS, CONTROLLERS, GAIN_CONTROLLERS, GAINS, LOG_RULES, QUICK_HORIZON, QUICK_SEEDS,
+    TABLES, paper_data, table,
 )
 from ipmj.scenario import Scenario
 
@@ -378,41 +378,157 @@ def test_someone_elses_files_are_never_replaced(tmp_path, capsys):
 # --- Logs sized for use (issue 11) ------------------------------------------------------------
 
 
-def test_default_logs_keep_seed_0_and_every_run_that_did_not_complete(tmp_path):
-    from ipmj.experiments.reproduce import reproduce
+def _cell_of(r: dict) -> tuple:
+    from ipmj.experiments.reproduce import cell_key
 
-    doc = reproduce(tmp_path, tables=["VI"], quick=True, seeds=2, jobs=1, progress=False)
-    logged = {r["key"] for r in doc["runs"] if r["log"]}
-    expected = {r["key"] for r in doc["runs"] if r["scenario"]["seed"] == 0 or r["status"] != "completed"}
-    assert logged == expected
-    seed_1 = [r for r in doc["runs"] if r["scenario"]["seed"] == 1]
-    # Both sides of the rule occur: seed-1 runs that completed (no log) and that fell (a log).
-    assert {r["status"] == "completed" for r in seed_1} == {True, False}
-    files_ = sorted(p.relative_to(tmp_path).as_posix() for p in (tmp_path / "logs").iterdir())
-    assert files_ == sorted(r["log"] for r in doc["runs"] if r["log"])
-    from ipmj import log
+    return cell_key(Scenario.from_dict(r["scenario"]))
 
+
+def _logged_as_the_rule_says(doc: dict) -> tuple[set, set]:
+    """(the keys of the runs logged, the keys the default rule keeps): seed 0 of every cell and
+    the lowest seed of those that did not complete."""
+    cells: dict[tuple, list[dict]] = {}
     for r in doc["runs"]:
-        if r["log"] and r["status"] != "completed":  # a fallen run's log, full rate to its end
-            run = log.read(tmp_path / r["log"])
-            assert run.status == r["status"] and len(run) == round(r["end_time"] / 0.001) + 1
-            break
-    assert doc["logs"] == {"dir": "logs", "policy": "default", "rule": doc["logs"]["rule"], "logged": len(logged),
-                           "of": len(doc["runs"]), "bytes": sum((tmp_path / f).stat().st_size for f in files_),
-                           "errors": [], "all_command": "ipmj reproduce --logs all"}
-    report = (tmp_path / "REPORT.md").read_text()
-    assert "## Run logs" in report and "[logs/](logs/)" in report and "`ipmj reproduce --logs all`" in report
-    assert f"{len(logged)} of the {len(doc['runs'])} runs" in report
+        cells.setdefault(_cell_of(r), []).append(r)
+    expected = set()
+    for runs in cells.values():
+        expected |= {r["key"] for r in runs if r["scenario"]["seed"] == 0}
+        failed = [r for r in runs if r["status"] != "completed"]
+        if failed:
+            expected.add(min(failed, key=lambda r: r["scenario"]["seed"])["key"])
+    return {r["key"] for r in doc["runs"] if r["log"]}, expected
+
+
+def test_a_default_quick_reproduction_keeps_at_most_two_logs_a_table_cell(quick):
+    from ipmj.experiments.reproduce import with_all_logs
+
+    out, doc = quick
+    assert doc["logs"]["policy"] == "default"
+    logged, expected = _logged_as_the_rule_says(doc)
+    assert logged == expected
+    files_ = sorted(p.relative_to(out).as_posix() for p in (out / "logs").iterdir())
+    assert files_ == sorted(r["log"] for r in doc["runs"] if r["log"]) and all(f.endswith(".mcap") for f in files_)
+    # Counted per table cell (every table, configuration, gain set and controller, over its seeds).
+    runs = {r["key"]: r for r in doc["runs"]}
+    per_cell = []
+    for t in TABLES.values():
+        for conf in CONFIGURATIONS:
+            for g in GAINS:
+                for c in t.controllers_for(g):
+                    cell = [runs[t.scenario(c, conf, g, seed, QUICK_HORIZON).key_text]
+                            for seed in range(QUICK_SEEDS if t.noisy else 1)]
+                    per_cell.append(sum((out / r["log"]).is_file() for r in cell if r["log"]))
+    assert max(per_cell) <= 2 and min(per_cell) == 1
+    # The rule left logs out: cells (readings' included) whose seeds all fell keep seed 0's only.
+    unlogged = [r for r in doc["runs"] if r["status"] != "completed" and not r["log"]]
+    assert unlogged and {r["scenario"]["seed"] for r in unlogged} <= set(range(1, QUICK_SEEDS))
+    assert any(r["scenario"].get("reading", "as-built") != "as-built" for r in unlogged)
+    not_completed = [r for r in doc["runs"] if r["status"] != "completed"]
+    assert doc["logs"] == {"dir": "logs", "policy": "default", "rule": LOG_RULES["default"], "logged": len(logged),
+                           "of": len(doc["runs"]), "bytes": sum((out / f).stat().st_size for f in files_),
+                           "not_completed": len(not_completed),
+                           "not_completed_logged": len(not_completed) - len(unlogged),
+                           "errors": [], "all_command": with_all_logs(doc["meta"]["command"])}
+    report = (out / "REPORT.md").read_text()
+    section = report.split("## Run logs", 1)[1]
+    assert "[logs/](logs/)" in section and f"`{doc['logs']['all_command']}`" in section
+    assert f"logs of {len(logged)} of the {len(doc['runs'])} runs ({doc['logs']['bytes'] / 1e6:.1f} MB in all)" in section
+    assert LOG_RULES["default"] in section
+    assert f"{len(unlogged)} of the {len(not_completed)} runs that did not complete have no log" in section
+
+
+def _fall_from_seed_1(monkeypatch, cell: Scenario) -> None:
+    """Runs of ``cell`` from noise seed 1 on fall (a track limit of 5 cm), seed 0 completes."""
+    import dataclasses
+
+    import ipmj.scenario
+
+    real = ipmj.scenario.scenario_run
+
+    def scenario_run(s, **kw):
+        spec = real(s, **kw)
+        if s.seed >= 1 and dataclasses.replace(s, seed=0) == cell:
+            spec = dataclasses.replace(spec, track_limit=0.05)
+        return spec
+
+    monkeypatch.setattr(ipmj.scenario, "scenario_run", scenario_run)
+
+
+def test_the_extra_log_of_a_cell_is_its_lowest_seed_that_did_not_complete(tmp_path, monkeypatch):
+    import numpy as np
+
+    from ipmj import log
+    from ipmj.evaluation import evaluate
+    from ipmj.experiments.reproduce import reproduce
+    from ipmj.references import task as get_task
+    from ipmj.scenario import run_scenario
+
+    t = TABLES["VI"]
+    cell = t.scenario("hybrid", "hanging", "tuned", 0, QUICK_HORIZON)
+    _fall_from_seed_1(monkeypatch, cell)
+    doc = reproduce(tmp_path, tables=["VI"], quick=True, seeds=3, jobs=1, figures=False, progress=False)
+    runs = {r["key"]: r for r in doc["runs"]}
+    r0, r1, r2 = (runs[t.scenario("hybrid", "hanging", "tuned", seed, QUICK_HORIZON).key_text] for seed in range(3))
+    assert r0["status"] == "completed" and r1["status"] == r2["status"] == "fell"
+    made = {p.relative_to(tmp_path).as_posix() for p in (tmp_path / "logs").iterdir()}
+    assert made == {r["log"] for r in doc["runs"] if r["log"]}
+    assert r0["log"] and r1["log"] and r2["log"] is None
+    assert not (tmp_path / "logs" / f"{Scenario.from_dict(r2['scenario']).stem}.mcap").exists()
+    logged, expected = _logged_as_the_rule_says(doc)
+    assert logged == expected
+    # Seed 1's log is the very run of the results, full rate, bit for bit (the runs are deterministic).
+    kept = log.read(tmp_path / r1["log"])
+    s1 = Scenario.from_dict(r1["scenario"])
+    again = run_scenario(s1)
+    assert (kept.status, kept.reason, kept.end_time) == (r1["status"], r1["reason"], r1["end_time"]) == \
+        (again.status, again.reason, again.end_time)
+    assert len(kept) == round(r1["end_time"] / 0.001) + 1
+    for name in ("time", "state", "force_commanded", "force_applied", "disturbance", "internals"):
+        a, b = np.asarray(getattr(kept, name)), np.asarray(getattr(again, name))
+        assert a.shape == b.shape and a.tobytes() == b.tobytes(), name  # bit for bit, NaNs and all
+    assert evaluate(kept, get_task(s1.task), t.measure)["indices"] == r1["measures"][t.measure]
+
+
+def test_failure_logs_keep_the_lowest_seed_of_a_cell_whatever_the_order(tmp_path):
+    from ipmj.experiments.reproduce import FailureLogs
+
+    def result(controller: str, seed: int, status: str, logged: bool = True) -> dict:
+        s = TABLES["VI"].scenario(controller, "hanging", "paper", seed, QUICK_HORIZON)
+        r = {"scenario": s.as_dict(), "status": status, "log": f"logs/{s.stem}.mcap" if logged else None}
+        if logged:
+            (tmp_path / r["log"]).parent.mkdir(exist_ok=True)
+            (tmp_path / r["log"]).write_bytes(b"log")
+        return r
+
+    keeper = FailureLogs(tmp_path)
+    pid = {seed: result("pid", seed, status) for seed, status in
+           ((3, "fell"), (0, "completed"), (4, "diverged"), (1, "fell"), (2, "fell"))}
+    lqr = {seed: result("lqr", seed, "fell") for seed in (2, 0, 1)}
+    hybrid = {1: result("hybrid", 1, "fell", logged=False), 3: result("hybrid", 3, "fell"),
+              2: result("hybrid", 2, "error"), 0: result("hybrid", 0, "completed")}
+    for r in [*pid.values(), *lqr.values(), *hybrid.values()]:
+        keeper.see(r)
+    kept = {(c, seed) for c, rs in (("pid", pid), ("lqr", lqr), ("hybrid", hybrid)) for seed, r in rs.items()
+            if r["log"]}
+    # pid: seed 0 and seed 1 (the lowest that fell); lqr: seed 0 only (it fell itself); hybrid:
+    # seed 1's log could not be written, so seed 2's stands for the cell.
+    assert kept == {("pid", 0), ("pid", 1), ("lqr", 0), ("hybrid", 0), ("hybrid", 2)}
+    on_disk = {p.name for p in (tmp_path / "logs").iterdir()}
+    assert on_disk == {Path(r["log"]).name for rs in (pid, lqr, hybrid) for r in rs.values() if r["log"]}
 
 
 @pytest.mark.parametrize("logs", ["all", "none"])
-def test_logs_all_and_none(tmp_path, logs):
+def test_logs_all_and_none(tmp_path, monkeypatch, logs):
     from ipmj.experiments.reproduce import reproduce
 
-    doc = reproduce(tmp_path, tables=["IV"], quick=True, jobs=1, logs=logs, figures=False, progress=False)
+    # Table VI with two seeds, its tuned hybrid falling from seed 1 on: "all" keeps every log,
+    # those of the runs that did not complete at every seed too.
+    _fall_from_seed_1(monkeypatch, TABLES["VI"].scenario("hybrid", "hanging", "tuned", 0, QUICK_HORIZON))
+    doc = reproduce(tmp_path, tables=["VI"], quick=True, seeds=2, jobs=1, logs=logs, figures=False, progress=False)
     made = sorted(p.name for p in (tmp_path / "logs").iterdir()) if (tmp_path / "logs").exists() else []
     assert len(made) == (len(doc["runs"]) if logs == "all" else 0)
     assert doc["logs"]["logged"] == len(made) and doc["logs"]["policy"] == logs
+    assert any(r["status"] != "completed" and r["scenario"]["seed"] == 1 for r in doc["runs"])
 
 
 def test_the_log_options_of_the_command_line():

@@ -84,8 +84,10 @@ def scenarios(tdefs: Sequence[TableDef], *, seeds: int, duration: float | None) 
 def jobs(tdefs: Sequence[TableDef], *, seeds: int, duration: float | None, log_dir: str | None = None,
          all_logs: bool = False) -> list[Job]:
     """The extra runs as the reproduction's jobs, each with its tables' measures; with a
-    ``log_dir``, logged by the plan's rule (``tables.LOG_RULES``): noise seed 0 and every run
-    that did not complete, or every one with ``all_logs``."""
+    ``log_dir``, logged as the plan's jobs are (``reproduce.plan``): noise seed 0 and every run
+    that did not complete, or every one with ``all_logs``; each reading's cell is a cell of the
+    rule (``tables.LOG_RULES``), so the reproduction keeps seed 0's log and the lowest seed's of
+    those that did not complete."""
     measures: dict[tuple, list[str]] = {}
     for name in other_readings():
         for t in tdefs:

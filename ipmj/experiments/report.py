@@ -349,10 +349,13 @@ def _logs_section(logs: dict[str, Any]) -> list[str]:
     if logs["dir"] is None:
         return [f"No run logs were written (`--logs none`); {get_all} logs every run."]
     d = logs["dir"]
-    text = (f"Full-rate MCAP logs of {logs['logged']} of the {logs['of']} runs "
-            f"({logs['bytes'] / 1e6:.1f} MB) are in [{d}/]({d}/), one `SCENARIO.mcap` per run "
+    text = (f"Full-rate, lossless MCAP logs of {logs['logged']} of the {logs['of']} runs "
+            f"({logs['bytes'] / 1e6:.1f} MB in all) are in [{d}/]({d}/), one `SCENARIO.mcap` per run "
             f"(`ipmj log FILE`, `ipmj replay FILE`, Foxglove; results.json's `runs` name each run's `log`): "
             f"{logs['rule']}.")
+    unlogged = logs.get("not_completed", 0) - logs.get("not_completed_logged", 0)
+    if unlogged > 0:
+        text += f" {unlogged} of the {logs['not_completed']} runs that did not complete have no log."
     if logs["policy"] != "all":
         text += f" Every run's log: {get_all}."
     lines = [text]

@@ -12,6 +12,7 @@ in order, after the claims.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shlex
@@ -34,8 +35,8 @@ from ipmj.log import versions
 from ipmj.references import TASKS
 from ipmj.scenario import Scenario
 
-__all__ = ["reproduce", "plan", "command_line", "with_all_logs", "DEFAULT_SEEDS", "QUICK_SEEDS", "QUICK_HORIZON",
-           "OUTPUTS", "LOG_CHOICES", "LOG_RULES", "REPORT_SECTIONS"]
+__all__ = ["reproduce", "plan", "cell_key", "FailureLogs", "command_line", "with_all_logs", "DEFAULT_SEEDS",
+           "QUICK_SEEDS", "QUICK_HORIZON", "OUTPUTS", "LOG_CHOICES", "LOG_RULES", "REPORT_SECTIONS"]
 
 #: Sections of REPORT.md that other parts of ipmj add (``report.ReportSection``: ``(doc, out)
 #: -> markdown lines | None``), placed after the claims in this order.
@@ -52,8 +53,9 @@ def plan(tdefs: Sequence[TableDef], *, seeds: int, duration: float | None, log_d
     """Every job the tables need (duplicates are merged by ``run_jobs``).
 
     ``log_dir``: log noise seed 0 of every cell and every run that does not complete (every
-    run if ``all_logs``). ``video_dir``: also render the runs the figures show (primary
-    configuration, seed 0).
+    run if ``all_logs``); ``reproduce`` then keeps only the lowest seed's of a cell's runs that
+    did not complete (``FailureLogs``). ``video_dir``: also render the runs the figures show
+    (primary configuration, seed 0).
     """
     jobs = []
     for t in tdefs:
@@ -66,6 +68,51 @@ def plan(tdefs: Sequence[TableDef], *, seeds: int, duration: float | None, log_d
                         jobs.append(Job(s, (t.measure,), trajectory=seed == 0, log_dir=log_dir, video_dir=video,
                                         log_always=all_logs or seed == 0))
     return jobs
+
+
+def cell_key(scenario: Scenario) -> tuple:
+    """The key of ``scenario``'s table cell: what its runs share, all but the noise seed."""
+    return dataclasses.replace(scenario, seed=0).key
+
+
+class FailureLogs:
+    """The default rule's one extra log a cell: of a table cell's runs that did not complete,
+    the lowest seed's (``LOG_RULES``); ``see`` is given each result as it comes in.
+
+    Which seed of a cell is the lowest not to complete is known only once its runs are all in,
+    so every run that does not complete is logged by its worker, as it runs (``Job.log_always``
+    False): the log kept is the very run of results.json, whatever the order the runs end in,
+    the backend, or the batch they ran in. ``see`` deletes at once each such log but the lowest
+    seed's so far (so a cell never holds more than two for long) and sets that run's ``log`` to
+    None; seed 0's log is never deleted (the rule keeps it anyway). A run whose log could not
+    be written is passed over: the next lowest seed's log stands for its cell.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder  # where the results' relative ``log`` paths lie
+        self.lowest: dict[tuple, dict[str, Any]] = {}
+
+    def see(self, r: dict[str, Any]) -> None:
+        if r["status"] == "completed" or not r.get("log"):
+            return
+        s = Scenario.from_dict(r["scenario"])
+        cell = cell_key(s)
+        kept = self.lowest.get(cell)
+        if kept is not None and kept["scenario"]["seed"] < s.seed:
+            self._drop(r)
+            return
+        if kept is not None:
+            self._drop(kept)
+        self.lowest[cell] = r
+
+    def _drop(self, r: dict[str, Any]) -> None:
+        if r["scenario"]["seed"] == 0:
+            return
+        try:
+            (self.folder / r["log"]).unlink(missing_ok=True)
+        except OSError:  # still there: still the run's log, and counted as one
+            return
+        r["log"] = None
 
 
 def _errata_job(_: object) -> dict[str, Any]:
@@ -155,7 +202,9 @@ def reproduce(
         seeds: K noise seeds for the disturbance tables (default ``DEFAULT_SEEDS``, ``QUICK_SEEDS``
             if quick).
         logs: which runs' full-rate MCAP logs go into ``out/logs`` (``LOG_CHOICES``):
-            ``"default"`` noise seed 0 of every table cell and every run that did not complete;
+            ``"default"`` noise seed 0 of every table cell and, in a cell whose runs did not
+            all complete, the lowest seed that did not (at most two a cell: the failures of a
+            cell mostly repeat one another, and a log of each made the folder large);
             ``"all"`` every run; ``"none"`` none.
     Returns the results document (what ``results.json`` holds).
 
@@ -220,6 +269,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
                 figure_paths[(t.id, conf)] = f"figures/table_{t.number:02d}_{conf}.png"
     done: dict[tuple, dict[str, Any]] = {}
     extra: dict[str, Any] = {}
+    failure_logs = FailureLogs(stage) if logs == "default" else None
 
     def on_result(fn: Any, r: Any) -> list[tuple[Any, Any]]:
         if fn is _errata_job:
@@ -230,6 +280,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         for f in ("log", "video"):  # relative to the reproduction's folder: valid once swapped in
             if r.get(f):
                 r[f] = os.path.relpath(r[f], stage)
+        if failure_logs is not None:
+            failure_logs.see(r)
         key = Scenario.from_dict(r["scenario"]).key
         done[key] = r
         follow = []
@@ -314,11 +366,14 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
 
 
 def _logs_summary(policy: str, runs: list[dict[str, Any]], stage: Path, command: str) -> dict[str, Any]:
-    """What the report says of the logs: which rule, how many, their size, how to get them all."""
+    """What the report says of the logs: which rule, how many are kept and their total size, how
+    many of the runs that did not complete have one, how to get them all."""
     logged = [r["log"] for r in runs if r.get("log")]
+    not_completed = [r for r in runs if r["status"] != "completed"]
     return {
         "dir": "logs" if policy != "none" else None, "policy": policy, "rule": LOG_RULES[policy],
         "logged": len(logged), "of": len(runs), "bytes": sum((stage / p).stat().st_size for p in logged),
+        "not_completed": len(not_completed), "not_completed_logged": sum(bool(r.get("log")) for r in not_completed),
         "errors": sorted({r["log_error"] for r in runs if r.get("log_error")}),
         "all_command": with_all_logs(command),
     }

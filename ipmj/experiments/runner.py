@@ -48,7 +48,8 @@ class Job:
         log_dir: folder for the MCAP log; None: no log.
         video_dir: folder for an mp4 of the run (``ipmj.render.render_video``); None: none.
         log_always: with a ``log_dir``, log the run whatever its end; False: only a run that
-            did not complete (fell, diverged, erred).
+            did not complete (fell, diverged, erred), which a caller may delete once it knows
+            which it keeps (``reproduce.FailureLogs``).
     """
 
     scenario: Scenario
