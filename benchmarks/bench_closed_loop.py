@@ -1,8 +1,7 @@
 """Closed-loop cost of every controller family against bare ``mj_step``, both engines.
 
 One process, one plant (Table I, upright, RK4), the balance task under the paper's noise
-with the tuned gains (``bench_gains``: MRAC and fuzzy, tuned only on asking, take the tuned
-hybrid's adaptive part and the tuned PID's gains as a unit-slope fuzzy PI+D; each holds it). For each family the whole ``simulate`` call is
+with each family's own shipped tuned gains (``ipmj/tuned_gains.json``). For each family the whole ``simulate`` call is
 timed, on the native engine (compiled law in MuJoCo's native callback, stepped in C) and on
 the Python engine, against the bare C loop ``mj_step(model, data, nstep=N)`` over the same
 number of steps, measured just before and just after it: each ratio is that of one run to
@@ -11,9 +10,13 @@ quartiles of the repeats beside it (the spread of this machine's noise).
 Times are the process's CPU time (``time.process_time``): on a shared machine, wall time
 also counts the other processes. Then the per-run set-up of ``run_scenario``: the time of a
 one-tick scenario minus one bare step, per family, median over the repeats and the four
-conditions. The callback is compiled (or loaded from its cache) before anything is timed.
+conditions, printed in bare steps (a ratio, as the closed loop's: goal 100 or fewer) and in
+ms. The callback is compiled (or loaded from its cache) before anything is timed.
 
-    python benchmarks/bench_closed_loop.py [--duration 20] [--repeats 11]
+    python benchmarks/bench_closed_loop.py [--quick] [--duration 20] [--repeats 11]
+
+``--quick`` (what the tests run): the same 20 s runs of every family on both engines, to the
+end, once each, and the set-up once per condition: every path measured, no statistics.
 """
 
 from __future__ import annotations
@@ -34,16 +37,15 @@ import mujoco  # noqa: E402
 
 from ipmj.conditions import CONDITIONS, condition
 from ipmj.build import build_controller
-from ipmj.gainsets import FAMILIES
+from ipmj.gainsets import FAMILIES, resolve
 from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
 from ipmj.references import task
-from ipmj.gainsets import tuned_gain_sets
 from ipmj.scenario import Scenario, run_scenario
 from ipmj.sim import simulate
 
 GOAL_RATIO = 1.15
-GOAL_SETUP_MS = 1.0
+GOAL_SETUP_STEPS = 100.0
 
 
 clock = time.process_time
@@ -57,31 +59,12 @@ def bare(plant: CartPolePlant, steps: int) -> float:
     return (clock() - t0) / steps
 
 
-#: Output scale of the fuzzy PI+D built from the tuned PID (N; inputs 1/that: unit slope, wide
-#: enough not to saturate under the noise).
-FUZZY_OUTPUT_SCALE = 300.0
-
-
-def bench_gains(family: str) -> dict:
-    """The gains of ``family`` for the upright balance task (module docstring), JSON form."""
-    from ipmj.gainsets import FuzzyGains, GainSet, resolve
-
-    if (family, "upright", "balance") in tuned_gain_sets():
-        return resolve(family, "tuned", "balance", "upright").as_dict()
-    if family == "mrac":
-        hybrid = resolve("hybrid", "tuned", "balance", "upright")
-        return GainSet("mrac", {r: c.adaptive for r, c in hybrid.channels.items()}).as_dict()
-    pid = resolve("pid", "tuned", "balance", "upright")
-    k = FUZZY_OUTPUT_SCALE
-    return GainSet("fuzzy", {r: FuzzyGains(c.kp, c.ki, c.kd, 1.0 / k, 1.0 / k, k)
-                             for r, c in pid.channels.items()}).as_dict()
-
-
 def closed(plant: CartPolePlant, family: str, duration: float, engine: str) -> float:
     """Seconds per step of a whole closed-loop run of ``family`` on ``engine``."""
     s = Scenario(controller=family, task="balance", condition="disturbance", configuration="upright", gains="tuned")
     t, cond = task(s.task), condition(s.condition)
-    controller = build_controller(family, bench_gains(family), task_name=s.task, configuration=s.configuration)
+    gains = resolve(family, "tuned", s.task, s.configuration).as_dict()
+    controller = build_controller(family, gains, task_name=s.task, configuration=s.configuration)
     gc.collect()
     gc.disable()  # as timeit does: a collection of the previous runs' garbage is not this run's cost
     try:
@@ -95,30 +78,36 @@ def closed(plant: CartPolePlant, family: str, duration: float, engine: str) -> f
     return elapsed / (len(run) * round(0.001 / plant.timestep))
 
 
-def setup_cost(family: str, plant: CartPolePlant) -> float:
-    """Seconds of ``run_scenario`` beyond its physics, for a one-tick run (median over conditions)."""
+def one_tick_scenario(family: str) -> float:
+    """Seconds of a one-tick ``run_scenario`` (median over the conditions): its set-up and one step."""
     costs = []
     for name in CONDITIONS:
-        s = Scenario(controller=family, task="balance", condition=name, configuration="upright",
-                     gains="tuned" if (family, "upright", "balance") in tuned_gain_sets() else "paper", duration=0.001)
+        s = Scenario(controller=family, task="balance", condition=name, configuration="upright", gains="tuned",
+                     duration=0.001)
         t0 = clock()
         run_scenario(s)
         costs.append(clock() - t0)
-    return statistics.median(costs) - bare(plant, 1)
+    return statistics.median(costs)
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="every family and engine once (a smoke test, not "
+                                                                 "the measurement)")
     parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
-    parser.add_argument("--repeats", type=int, default=11)
+    parser.add_argument("--repeats", type=int, default=None, help="interleaved repeats (default 11; 1 with --quick)")
     args = parser.parse_args(argv)
+    if args.repeats is None:
+        args.repeats = 1 if args.quick else 11
+    if args.repeats < 1 or not args.duration > 0:
+        parser.error(f"--repeats must be at least 1 and --duration positive, got {args.repeats} and {args.duration}")
     plant = CartPolePlant(TABLE_I, configuration="upright")
     steps = round(args.duration / plant.timestep)
     t0 = time.perf_counter()
     for family in FAMILIES:  # compile or load the callback, warm every path
         closed(plant, family, 0.01, "native")
         run_scenario(Scenario(controller=family, task="balance", configuration="upright", duration=0.001,
-                              gains="tuned" if (family, "upright", "balance") in tuned_gain_sets() else "paper"))
+                              gains="tuned"))
     warm = time.perf_counter() - t0
     times: dict[tuple[str, str], list[float]] = {}
     ratios: dict[tuple[str, str], list[float]] = {}
@@ -133,7 +122,7 @@ def main(argv=None) -> dict:
                 bares += [before, after]
                 times.setdefault((family, engine), []).append(c)
                 ratios.setdefault((family, engine), []).append(2.0 * c / (before + after))
-            setups[family].append(setup_cost(family, plant))
+            setups[family].append(one_tick_scenario(family))
     b = statistics.median(bares)
     print(f"RK4, {steps} steps per run ({args.duration:g} s balance under noise, tuned gains), "
           f"{args.repeats} interleaved repeats, CPU time, medians; warm-up {warm:.2f} s")
@@ -149,10 +138,15 @@ def main(argv=None) -> dict:
               f"python engine: ratio {rp:.2f}, {p * 1e6:.2f} us/step)")
     worst = max(result["ratios"].values())
     print(f"worst native ratio {worst:.3f} (goal <= {GOAL_RATIO})")
-    for family in FAMILIES:
-        result["setup_ms"][family] = statistics.median(setups[family]) * 1e3
-    print("run_scenario set-up per run: " + ", ".join(f"{f} {v:.3f} ms" for f, v in result["setup_ms"].items())
-          + f" (goal <= {GOAL_SETUP_MS} ms)")
+    result["setup_steps"] = {}
+    for family in FAMILIES:  # beyond its physics: the one step, at the bare loop's median
+        setup = statistics.median(setups[family]) - b
+        result["setup_ms"][family] = setup * 1e3
+        result["setup_steps"][family] = setup / b
+    print("run_scenario set-up per run, in bare steps: "
+          + ", ".join(f"{f} {result['setup_steps'][f]:.0f}" for f in FAMILIES)
+          + f" (goal <= {GOAL_SETUP_STEPS:.0f}); in ms: "
+          + ", ".join(f"{f} {v:.3f}" for f, v in result["setup_ms"].items()))
     return result
 
 

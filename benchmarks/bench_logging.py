@@ -11,7 +11,9 @@ built on it would cost at least; why ``ipmj.log.scanner`` is hand-written), and,
 reference, what one JSON message per tick would cost in float formatting alone (the reason
 the per-tick channels are protobuf): ``repr`` of the 9 floats of a tick.
 
-    python benchmarks/bench_logging.py [--repeats 5] [--duration 10]
+    python benchmarks/bench_logging.py [--quick] [--repeats 5] [--duration 10]
+
+``--quick`` (what the tests run): one repeat of a 1 s run, every step timed and checked.
 """
 
 from __future__ import annotations
@@ -53,11 +55,15 @@ def _json_formatting(run: Run) -> float:
     return time.perf_counter() - t0
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run")
+    ap.add_argument("--quick", action="store_true", help="one repeat of a 1 s run: a smoke test")
+    ap.add_argument("--repeats", type=int, default=None, help="interleaved repeats (default 5; 1 with --quick)")
+    ap.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default 10; 1 with "
+                                                                 "--quick)")
     args = ap.parse_args(argv)
+    args.repeats = args.repeats or (1 if args.quick else 5)
+    args.duration = args.duration or (1.0 if args.quick else 10.0)
     plant, controller = _setup()
 
     def run_once() -> Run:
@@ -117,8 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"[reference] JSON float text of one tick's 9 floats: {json_fmt:.2f} us/tick")
     ok = write <= BUDGET_US
     print(f"within the {BUDGET_US:g} us/tick budget: {'yes' if ok else 'NO'}")
-    return 0
+    return {"ticks": n, "loop_us": base, "write_us": write, "ratio": logged / base, "read_us": read_us,
+            "bytes": size, "within_budget": ok}
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

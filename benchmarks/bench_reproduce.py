@@ -5,10 +5,14 @@ afterwards. Efficiency = simulated control ticks per second of the whole job, di
 (workers x bare ``mj_step`` steps per second), the bare rate measured in this process just
 before and just after the job (``mj_step(model, data, nstep=N)``, medians): 1.0 would be
 every worker doing nothing but bare physics for the whole wall time, pool start-up, figures,
-evaluation and the report included. Goals on the 2-core reference machine: the full job in
-20 s or less with an efficiency of 0.6 or more; quick in 30 s.
+evaluation and the report included. Goals on the 2-core reference machine: an efficiency of
+0.6 or more (the full job's goal is its efficiency: its first goal of 20 s wall was set for a
+job of a quarter of today's runs), quick in 30 s.
 
-Usage: python benchmarks/bench_reproduce.py [--quick-only | --full-only] [--jobs N] [--keep DIR]
+Usage: python benchmarks/bench_reproduce.py [--quick | --full-only] [--jobs N] [--keep DIR]
+
+``--quick`` (what the tests run) times the quick reproduction alone: the same command, every
+table, family and worker path, fewer seeds and shorter runs.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-GOALS_S = {"quick": 30.0, "full": 20.0}
+GOALS_S = {"quick": 30.0}
 GOAL_EFFICIENCY = 0.6
 CONTROL_PERIOD = 0.001  # s, every run of the reproduction
 
@@ -69,10 +73,11 @@ def _run(name: str, out: Path, jobs: int) -> dict:
             "job_s": meta["wall_s"]}
 
 
-def main(argv=None) -> int:
+def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     which = p.add_mutually_exclusive_group()
-    which.add_argument("--quick-only", action="store_true", help="only time the quick reproduction")
+    which.add_argument("--quick", "--quick-only", dest="quick_only", action="store_true",
+                       help="only time the quick reproduction (a smoke test of the whole job)")
     which.add_argument("--full-only", action="store_true", help="only time the full reproduction")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: the CPU count)")
     p.add_argument("--keep", default=None, help="keep the outputs under this folder instead of a temp one")
@@ -94,13 +99,13 @@ def main(argv=None) -> int:
         efficiency = r["ticks"] / r["wall_s"] / (jobs * bare)
         phases = ", ".join(f"{k} {v:.1f} s" for k, v in r["phases_s"].items())
         print(f"{name:5s}: {r['wall_s']:6.1f} s wall ({r['runs']} runs, K = {r['seeds']}; inside the job "
-              f"{r['job_s']:.1f} s: {phases}); goal {GOALS_S[name]:.0f} s")
+              f"{r['job_s']:.1f} s: {phases})" + (f"; goal {GOALS_S[name]:.0f} s" if name in GOALS_S else ""))
         print(f"       {r['ticks']:,} ticks, {r['ticks'] / r['wall_s']:,.0f} ticks/s; bare mj_step "
               f"{bare:,.0f} steps/s per worker; efficiency {efficiency:.2f} (goal >= {GOAL_EFFICIENCY}); "
               f"the runs took {r['run_s']:.1f} s of worker time ({r['ticks'] / r['run_s']:,.0f} ticks/s each)")
         results[name] = {**r, "bare_steps_per_s": bare, "efficiency": efficiency}
-    return 0
+    return results
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -1,4 +1,5 @@
-"""The benchmark scripts run and print their ratios (no timing is asserted: the machine is shared)."""
+"""Every benchmark's ``--quick`` mode runs to the end and prints its ratios (no timing is
+asserted: the machine is shared), so a benchmark that no longer runs fails here."""
 
 import importlib.util
 import pathlib
@@ -14,29 +15,47 @@ def load(name):
     return module
 
 
-def test_closed_loop_benchmark_prints_ratio(capsys):
+def test_every_benchmark_has_a_quick_mode_that_a_test_runs():
+    # A benchmark without a test of its quick mode can rot unseen (one did: it crashed on gains
+    # a tune had changed), so each script in benchmarks/ must be named by a test here.
+    scripts = sorted(p.stem for p in BENCH.glob("bench_*.py"))
+    source = pathlib.Path(__file__).read_text()
+    assert scripts and [s for s in scripts if f'load("{s}").main(["--quick"' not in source] == []
+    assert all("--quick" in (BENCH / f"{s}.py").read_text() for s in scripts)
+
+
+def test_closed_loop_benchmark_prints_a_ratio_per_family_and_the_set_up_in_bare_steps(capsys):
     from ipmj.gainsets import FAMILIES
 
-    result = load("bench_closed_loop").main(["--duration", "0.3", "--repeats", "1"])
+    # The same 20 s runs as the measurement, once: each family's own shipped gains hold the
+    # pendulum to the end on both engines (closed() asserts it), or this fails.
+    result = load("bench_closed_loop").main(["--quick"])
     out = capsys.readouterr().out
-    assert "bare mj_step(nstep=300):" in out
+    assert "bare mj_step(nstep=20000):" in out
     for family in FAMILIES:  # one line per family: native ratio, Python engine's beside it
         assert f"ratio {family}: " in out and result["ratios"][family] > 0 and result["python_ratios"][family] > 0
-    assert "run_scenario set-up per run:" in out and all(v > 0 for v in result["setup_ms"].values())
+    assert "run_scenario set-up per run, in bare steps: " in out
+    assert set(result["setup_steps"]) == set(FAMILIES) and all(v > 0 for v in result["setup_steps"].values())
 
 
 def test_logging_benchmark_prints_ratio(capsys):
-    assert load("bench_logging").main(["--repeats", "1", "--duration", "0.5"]) == 0
-    assert "ratio" in capsys.readouterr().out
+    result = load("bench_logging").main(["--quick"])
+    assert "ratio (with log / without)" in capsys.readouterr().out
+    assert result["ticks"] == 1000 and result["ratio"] > 1 and result["bytes"] > 0
 
 
-def test_fuzzy_benchmark_prints_speed_up(capsys, monkeypatch):
-    module = load("bench_fuzzy")
-    monkeypatch.setattr(module, "SKFUZZY_CALLS", 3)
-    monkeypatch.setattr(module, "COMPILED_CALLS", 500)
-    module.main()
-    out = capsys.readouterr().out.lower()
-    assert "speed-up" in out or "ratio" in out
+def test_fuzzy_benchmark_prints_speed_up(capsys):
+    result = load("bench_fuzzy").main(["--quick"])
+    out = capsys.readouterr().out
+    assert "speed-up of the native evaluator: " in out and result["speed_up"] > 1
+
+
+def test_reproduce_benchmark_times_the_quick_reproduction(capsys):
+    result = load("bench_reproduce").main(["--quick", "--jobs", "2"])
+    out = capsys.readouterr().out
+    assert set(result) == {"quick"} and "quick:" in out and "efficiency" in out
+    r = result["quick"]
+    assert r["runs"] > 0 and r["ticks"] > 0 and r["efficiency"] > 0
 
 
 def test_sweep_benchmark_prints_throughput_memory_and_the_resumed_table(capsys):
