@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from ipmj.params import field_values
+
 __all__ = [
     "NoDisturbance",
     "InputNoise",
@@ -33,8 +35,8 @@ def _finite(name: str, value: float, *, positive: bool = False, nonnegative: boo
 class NoDisturbance:
     """Zero force."""
 
-    def sample(self, times: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return np.zeros(len(times))
+    def sample(self, times: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        return np.zeros(len(times))  # draws nothing: ipmj.sim gives it no generator
 
     def describe(self) -> dict:
         return {"kind": "none"}
@@ -70,7 +72,7 @@ class InputNoise:
         return np.where(times >= self.start, out, 0.0)
 
     def describe(self) -> dict:
-        return {"kind": "input_noise", **dataclasses.asdict(self)}
+        return {"kind": "input_noise", **field_values(self)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,7 +94,7 @@ class Impulse:
         return np.where(on, self.magnitude, 0.0)
 
     def describe(self) -> dict:
-        return {"kind": "impulse", **dataclasses.asdict(self)}
+        return {"kind": "impulse", **field_values(self)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,7 +112,7 @@ class StepDisturbance:
         return np.where(np.asarray(times) >= self.start - 1e-12, self.magnitude, 0.0)
 
     def describe(self) -> dict:
-        return {"kind": "step", **dataclasses.asdict(self)}
+        return {"kind": "step", **field_values(self)}
 
 
 #: The paper's noise is unspecified. 0.5 N standard deviation (about 10% of the peak force a

@@ -12,6 +12,7 @@ default parameters are Table I's frictionless plant exactly.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -115,20 +116,18 @@ class CartPoleParams:
     force_limit: float = math.inf
 
     def __post_init__(self) -> None:
-        for field in dataclasses.fields(self):
-            check = _CHECKS.get(field.name, _check_positive_finite)
-            object.__setattr__(self, field.name, check(field.name, getattr(self, field.name)))
+        for name, check in _FIELD_CHECKS:
+            object.__setattr__(self, name, check(name, getattr(self, name)))
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> "CartPoleParams":
         """Build from a mapping (``as_dict``'s output, e.g. a run log's), refusing unknown
         fields by name. Missing fields take their defaults (logs written before a field
         existed); ``force_limit: None`` means no limit."""
-        known = {f.name for f in dataclasses.fields(cls)}
         for key, value in values.items():
-            if key not in known:
+            if key not in _FIELD_NAMES:
                 raise ValueError(
-                    f"unknown parameter {key!r} (value {value!r}); allowed: {', '.join(sorted(known))}"
+                    f"unknown parameter {key!r} (value {value!r}); allowed: {', '.join(sorted(_FIELD_NAMES))}"
                 )
         values = dict(values)
         if "force_limit" in values and values["force_limit"] is None:
@@ -137,12 +136,12 @@ class CartPoleParams:
 
     def replace(self, **changes: float) -> "CartPoleParams":
         """A copy with ``changes`` applied, validated (unknown names are refused)."""
-        return CartPoleParams.from_mapping({**dataclasses.asdict(self), **changes})
+        return CartPoleParams.from_mapping({**field_values(self), **changes})
 
     def scaled(self, **factors: float) -> "CartPoleParams":
         """A copy with fields multiplied by ``factors`` (``M=1.2`` means cart mass x1.2; a
         zero damping stays zero, an infinite force limit stays infinite)."""
-        known = dataclasses.asdict(self)
+        known = field_values(self)
         for key, factor in factors.items():
             if key not in known:
                 raise ValueError(
@@ -154,7 +153,7 @@ class CartPoleParams:
     def as_dict(self) -> dict[str, float | None]:
         """Every field by name, JSON-safe: an infinite ``force_limit`` is ``None``.
         ``from_mapping`` reads it back exactly."""
-        out: dict[str, float | None] = dataclasses.asdict(self)
+        out: dict[str, float | None] = field_values(self)
         if math.isinf(self.force_limit):
             out["force_limit"] = None
         return out
@@ -163,6 +162,24 @@ class CartPoleParams:
     def pendulum_inertia(self) -> float:
         """Moment of inertia of the pendulum about the hinge, kg m^2: m l^2 + bob_inertia."""
         return self.m * self.l**2 + self.bob_inertia
+
+
+#: The fields of ``CartPoleParams`` in order, and the check of each (``__post_init__``).
+_FIELD_NAMES = tuple(f.name for f in dataclasses.fields(CartPoleParams))
+_FIELD_CHECKS = tuple((name, _CHECKS.get(name, _check_positive_finite)) for name in _FIELD_NAMES)
+
+
+def field_values(obj: Any) -> dict[str, Any]:
+    """The fields of the dataclass instance ``obj`` by name, in order: what ``dataclasses.asdict``
+    gives for a dataclass whose fields hold immutable values (numbers, strings, tuples of them:
+    every caller's), without its recursive deep copy, which copies such values into equal ones
+    at many times the cost (a few microseconds a dataclass, in every run's metadata)."""
+    return {name: getattr(obj, name) for name in _field_names(type(obj))}
+
+
+@functools.cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls))
 
 
 #: Table I of the paper: g = 9.8 m/s^2, m = 0.2 kg, M = 1.2 kg, l = 0.36 m.

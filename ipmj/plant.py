@@ -155,7 +155,8 @@ def write_params(model: mujoco.MjModel, ids: dict[str, int], params: CartPolePar
     model.actuator_ctrlrange[act] = (-params.force_limit, params.force_limit) if limited else (0.0, 0.0)
 
 
-def _update_statistics(model: mujoco.MjModel, scratch: mujoco.MjData) -> None:
+def _update_statistics(model: mujoco.MjModel, scratch: mujoco.MjData, cache: dict | None = None,
+                       key: object = None) -> None:
     """Recompute ``model.stat``'s meanmass, meaninertia and meansize after an in-place edit.
 
     The compiler derives them (MuJoCo's heuristics, reproduced here) but ``mj_setConst``
@@ -164,7 +165,34 @@ def _update_statistics(model: mujoco.MjModel, scratch: mujoco.MjData) -> None:
     ``extent`` only gets the compiler's lower bound ``2 * meansize``: its bounding-box part is
     set by the 4 m rail, which no parameter moves. ``scratch`` is an ``MjData`` of ``model``
     whose state is overwritten (kinematics at qpos0).
+
+    ``cache`` (a dict) and ``key``: the three numbers computed for ``key`` are kept in
+    ``cache`` and reused the next time ``key`` is given (``CartPolePlant.set_params``: the
+    key is the parameters, which fix everything the statistics are computed from).
     """
+    kept = None if cache is None else cache.get(key)
+    if kept is not None:
+        meansize, meanmass, meaninertia = kept
+        stat = model.stat
+        stat.meansize = meansize
+        stat.extent = max(stat.extent, 2 * meansize)
+        stat.meanmass = meanmass
+        if meaninertia is not None:
+            stat.meaninertia = meaninertia
+        return
+    _compute_statistics(model, scratch)
+    if cache is not None and model.nbody > 1:
+        if len(cache) >= _STATISTICS_KEPT:
+            del cache[next(iter(cache))]  # the oldest: a sweep's thousands of plants stay a bounded cost
+        s = model.stat
+        cache[key] = (float(s.meansize), float(s.meanmass), float(s.meaninertia) if model.nv else None)
+
+
+#: Parameter sets whose statistics a plant keeps (``_update_statistics``).
+_STATISTICS_KEPT = 64
+
+
+def _compute_statistics(model: mujoco.MjModel, scratch: mujoco.MjData) -> None:
     scratch.qpos[:] = model.qpos0
     mujoco.mj_fwdPosition(model, scratch)
     nbody = model.nbody
@@ -231,12 +259,14 @@ class CartPolePlant:
         self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)  # for quantities at qpos0 (set_params)
+        self._statistics: dict[CartPoleParams, tuple] = {}  # set_params's, by parameters
         self.integrator = integrator
         self._ids = element_ids(self.model)
         self.qpos_x, self.qpos_theta = self._ids["qpos_x"], self._ids["qpos_theta"]
         self.dof_x, self.dof_theta = self._ids["dof_x"], self._ids["dof_theta"]
         self.offset = hinge_offset(configuration)
         self.params = params if xml is None else self.params_in_model()
+        self._key = self._id(mujoco.mjtObj.mjOBJ_KEY, configuration)  # reset's keyframe
         # Derive constants once through the same routine that set_params uses, so that an
         # edit followed by a revert gives back this model bit for bit.
         mujoco.mj_setConst(self.model, self.data)
@@ -269,7 +299,9 @@ class CartPolePlant:
         write_params(model, self._ids, params)
         model.opt.gravity = (0.0, 0.0, -params.g)
         mujoco.mj_setConst(model, self.data)
-        _update_statistics(model, self._scratch)
+        # The statistics are a function of the parameters alone: everything else they are
+        # computed from was compiled and no edit moves it. Computed once per parameter set.
+        _update_statistics(model, self._scratch, cache=self._statistics, key=params)
         self.params = params
         mujoco.mj_forward(model, self.data)
 
@@ -331,8 +363,7 @@ class CartPolePlant:
 
     def reset(self, state: np.ndarray | None = None) -> None:
         """Reset ``data`` to the configuration's keyframe, then to ``state`` if given."""
-        key = self._id(mujoco.mjtObj.mjOBJ_KEY, self.configuration)
-        mujoco.mj_resetDataKeyframe(self.model, self.data, key)
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self._key)
         if state is not None:
             self.set_state(state)
         else:
@@ -340,11 +371,19 @@ class CartPolePlant:
 
     def warning_counts(self) -> dict[str, int]:
         """MuJoCo warnings raised so far in ``data``: name -> count (only non-zero ones)."""
-        return {
-            mujoco.mjtWarning(i).name: int(self.data.warning[i].number)
-            for i in range(int(mujoco.mjtWarning.mjNWARNING))
-            if self.data.warning[i].number
-        }
+        return warning_counts(self.data)
+
+
+def warning_counts(data: mujoco.MjData) -> dict[str, int]:
+    """MuJoCo warnings raised so far in ``data``: name -> count (only non-zero ones)."""
+    numbers = data.warning.number  # one read of every counter, not one struct per warning
+    if not numbers.any():
+        return {}
+    return {name: n for name, n in zip(_WARNING_NAMES, numbers.tolist()) if n}
+
+
+#: The names of MuJoCo's warnings, by index (``warning_counts``).
+_WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWarning.mjNWARNING)))
 
 
 _shared = threading.local()

@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from ipmj.params import field_values
+
 __all__ = ["Step", "Task", "TASKS", "OUTPUT_INDEX", "task"]
 
 #: Index into the paper-order state ``[theta, theta_dot, x, x_dot]`` of each tracked output.
@@ -48,7 +50,7 @@ class Step:
         return np.where(np.asarray(times) >= self.start, self.amplitude, self.initial).astype(float)
 
     def describe(self) -> dict:
-        return {"kind": "step", **dataclasses.asdict(self)}
+        return {"kind": "step", **field_values(self)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,7 +81,7 @@ class Task:
         return OUTPUT_INDEX[self.output]
 
     def describe(self) -> dict:
-        d = dataclasses.asdict(self)
+        d = field_values(self)
         d["reference"] = self.reference.describe()
         return d
 

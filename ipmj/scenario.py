@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 import threading
 from collections.abc import Mapping, Sequence
@@ -25,11 +26,11 @@ from ipmj.build import build_controller
 from ipmj.conditions import condition as get_condition
 from ipmj import gainsets
 from ipmj.gainsets import check_family, check_gain_set, resolve_gains
-from ipmj.params import TABLE_I, CartPoleParams, check_configuration
+from ipmj.params import TABLE_I, CartPoleParams, check_configuration, field_values
 from ipmj.plant import CartPolePlant, shared_plant
 from ipmj.readings import DEFAULT_READING, check_reading
 from ipmj.references import task as get_task
-from ipmj.sensors import SensorModel, delay_ticks
+from ipmj.sensors import IDEAL, SensorModel, delay_ticks
 from ipmj.sim import ENGINES, Run, simulate
 
 if TYPE_CHECKING:
@@ -93,9 +94,8 @@ class Scenario:
         if self.duration is not None and not (isinstance(self.duration, (int, float)) and 0 < self.duration < 1e6):
             raise ValueError(f"duration must be a positive number of seconds, got {self.duration!r}")
         checked = TABLE_I.replace(**self.plant_options)  # ValueError naming a bad option
-        for name, value in dataclasses.asdict(checked).items():
-            if name in PLANT_OPTIONS:
-                object.__setattr__(self, name, value + 0.0)  # floats, and -0.0 is 0.0: one scenario
+        for name in PLANT_OPTIONS:
+            object.__setattr__(self, name, getattr(checked, name) + 0.0)  # floats, and -0.0 is 0.0: one scenario
         model = SensorModel(self.sensor_noise, self.quantization, delay_ticks(self.delay, CONTROL_PERIOD))
         object.__setattr__(self, "sensor_noise", tuple(v + 0.0 for v in model.noise_std))
         object.__setattr__(self, "quantization", tuple(v + 0.0 for v in model.quantization))
@@ -105,6 +105,8 @@ class Scenario:
     @property
     def sensor_model(self) -> SensorModel:
         """What the controller sees (``ipmj.sensors``)."""
+        if self.sensor_noise == self.quantization == SENSOR_OPTIONS["sensor_noise"] and self.delay == 0.0:
+            return IDEAL  # the same (frozen) model, without re-checking its defaults every run
         return SensorModel(self.sensor_noise, self.quantization, delay_ticks(self.delay, CONTROL_PERIOD))
 
     @property
@@ -115,7 +117,7 @@ class Scenario:
     def as_dict(self) -> dict[str, Any]:
         """Every field by name, JSON-safe: an infinite ``force_limit`` is ``None``; the sensor
         options and the reading only where not at their defaults (as lists)."""
-        out = dataclasses.asdict(self)
+        out = field_values(self)
         if math.isinf(self.force_limit):
             out["force_limit"] = None
         for name, default in SENSOR_OPTIONS.items():  # only where set: older records stay as they were
@@ -224,7 +226,34 @@ def _gains_and_controller(scenario: Scenario, design_params: CartPoleParams):
         entry = cache[key] = (g, build_controller(scenario.controller, g, task_name=scenario.task,
                                                   configuration=scenario.configuration, params=design_params,
                                                   reading=scenario.reading))
-    return copy.deepcopy(entry[0]), entry[1]
+    return _copy_json(entry[0]), entry[1]
+
+
+def _copy_json(value: Any, memo: dict[int, Any] | None = None) -> Any:
+    """``copy.deepcopy(value)`` for JSON-like data (what a gain set's ``as_dict`` gives), at a
+    fraction of its cost: dicts and lists are copied (a container met twice is copied once,
+    as deepcopy does), strings, numbers, booleans and None are immutable and kept; anything
+    else goes to ``copy.deepcopy``."""
+    if type(value) in _IMMUTABLE:
+        return value
+    memo = {} if memo is None else memo
+    if id(value) in memo:
+        return memo[id(value)]
+    # (Leaves are mostly numbers: tested here rather than by a call each.)
+    if type(value) is dict:
+        out = memo[id(value)] = {}
+        for k, v in value.items():
+            out[k if type(k) in _IMMUTABLE else _copy_json(k, memo)] = (
+                v if type(v) in _IMMUTABLE else _copy_json(v, memo))
+    elif type(value) is list:
+        out = memo[id(value)] = []
+        out.extend(v if type(v) in _IMMUTABLE else _copy_json(v, memo) for v in value)
+    else:
+        out = memo[id(value)] = copy.deepcopy(value)
+    return out
+
+
+_IMMUTABLE = frozenset({str, int, float, bool, type(None)})
 
 
 def run_scenario(
@@ -288,13 +317,24 @@ def scenario_run(scenario: Scenario, *, gains: dict[str, Any] | None = None,
     if set(extra.get("plant_params", {})) & set(PLANT_OPTIONS):
         raise ValueError(f"params must not set the plant options {sorted(PLANT_OPTIONS)} (the scenario's own), "
                          f"got {sorted(params)}")
+    changes = {**extra.get("plant_params", {}), **scenario.plant_options}
     return RunSpec(
-        params=cond.params(TABLE_I.replace(**extra.get("plant_params", {}), **scenario.plant_options)),
+        params=_plant_params(tuple(cond.variation.factors.items()), tuple(changes.items())),
         controller=controller, reference=t.reference, duration=scenario.horizon, disturbance=cond.disturbance,
         seed=scenario.seed, angle_limit=t.angle_limit, track_limit=t.track_limit, sensors=scenario.sensor_model,
         metadata={"scenario": scenario.as_dict(), "gains": g, "condition": cond.describe(),
                   "task": t.describe(), "design_params": design_params.as_dict(), **extra},
     )
+
+
+@functools.lru_cache(maxsize=256)
+def _plant_params(factors: tuple[tuple[str, float], ...], changes: tuple[tuple[str, float], ...]) -> CartPoleParams:
+    """Table I with ``changes`` then a condition's variation ``factors`` (``Condition.params``),
+    both as (name, value) pairs: a run's plant. Cached, which is exact: ``CartPoleParams`` is
+    frozen, and equal keys are equal numbers giving the same parameters (the changes are
+    floats; the only unequal floats that compare equal, 0.0 and -0.0, are normalised or
+    refused, NaN is refused; pairs refused raise and are not kept)."""
+    return TABLE_I.replace(**dict(changes)).scaled(**dict(factors))
 
 
 def run_scenarios(scenarios: Sequence[Scenario], *, gains: Sequence[dict[str, Any] | None] | None = None,

@@ -119,16 +119,27 @@ def _prepare(controller, reference, disturbance, duration, control_period, seed,
         raise TypeError(f"controller must implement the Controller protocol, got {type(controller).__name__}")
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be positive and finite, got {duration!r}")
+    disturbance = disturbance or NoDisturbance()
     if rng is None:
-        rng = np.random.default_rng(seed)
+        # Seeding a generator costs about two physics steps: a run that draws nothing from it
+        # does without (a seed other than a plain one is still handed to numpy to be checked).
+        if not (_draws_nothing(disturbance, sensors) and (seed is None or (type(seed) is int and seed >= 0))):
+            rng = np.random.default_rng(seed)
     elif seed is not None:
         raise ValueError("give either seed or rng, not both")
     n = int(round(duration / control_period))
     times = np.arange(n) * control_period
     ref = reference.sample(times) if hasattr(reference, "sample") else np.array([reference(t) for t in times], float)
-    dist = (disturbance or NoDisturbance()).sample(times, rng)
+    dist = disturbance.sample(times, rng)
     noise = sensors.sample_noise(rng, n) if sensors is not None else None  # after: same disturbance
     return times, np.asarray(ref, dtype=float), np.asarray(dist, dtype=float), noise
+
+
+def _draws_nothing(disturbance, sensors: SensorModel | None) -> bool:
+    """Whether a run of ``disturbance`` (not None) and ``sensors`` draws nothing from its
+    generator: no disturbance, and no sensor noise."""
+    return type(disturbance) is NoDisturbance and (
+        sensors is None or (type(sensors) is SensorModel and not any(sensors.noise_std)))
 
 
 def _metadata(controller, reference, disturbance, duration, control_period, seed, params, configuration, extra):
@@ -289,7 +300,7 @@ def simulate(
     native = engine == "native" and _has_twin(controller)
     times, ref, dist, noise = _prepare(controller, reference, disturbance, duration, control_period, seed, rng,
                                        known=native, sensors=sensors)
-    native = native and bool(np.all(np.isfinite(ref)))  # the adaptive PID's check stays in Python
+    native = native and bool(np.isfinite(ref).all())  # the adaptive PID's check stays in Python
     controller.reset()
     plant.reset(initial_state)
     names = tuple(controller.signal_names)
@@ -319,10 +330,11 @@ def _finish(controller, reference, disturbance, duration, control_period, seed, 
     """The ``Run`` of a MuJoCo run once stepped: the final checks, the metadata, the records
     (``read_state()``: the plant's state now, paper order)."""
     n = len(times)
+    state = None
     if stop is None:
         # The state after the last tick: check it like any other.
         state = read_state()
-        if not np.all(np.isfinite(state)):
+        if not np.isfinite(state).all():
             stop = ("diverged", nonfinite_state(state.tolist()), n * control_period)
     if warned and stop is None:
         stop = ("diverged", f"MuJoCo warnings {warned}", data_time)
@@ -330,7 +342,7 @@ def _finish(controller, reference, disturbance, duration, control_period, seed, 
                    configuration, {"plant": "mujoco", "integrator": integrator,
                                    "timestep_s": timestep, "mujoco_warnings": warned,
                                    **({"sensors": sensors.describe()} if sensors else {}), **(metadata or {})})
-    final_state = arrays[0][-1] if at_tick else read_state()
+    final_state = arrays[0][-1] if at_tick else read_state() if state is None else state  # (copied)
     return assemble_run(times, ref, dist, *arrays, names, stop, n * control_period, final_state, md, params, error,
                         measured)
 

@@ -31,9 +31,9 @@ import numpy as np
 from ipmj.dynamics import controller_angle, hinge_offset
 from ipmj.native import kernel
 from ipmj.native import layout as L
-from ipmj.native.engine import BATCH_TICKS, FIRST_BATCH_TICKS, CallbackScope, NativeResult, RunContext
+from ipmj.native.engine import BATCH_TICKS, FIRST_BATCH_TICKS, CallbackScope, NativeResult, RunContext, address
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
-from ipmj.plant import INTEGRATORS, build_xml, compile_model, element_ids, write_params
+from ipmj.plant import INTEGRATORS, build_xml, compile_model, element_ids, warning_counts, write_params
 
 __all__ = ["BatchPlant", "NativeBatch", "batch_plant", "prefix"]
 
@@ -128,8 +128,7 @@ class BatchPlant:
 
     def warning_counts(self) -> dict[str, int]:
         """MuJoCo warnings raised so far in the batch's ``data`` (non-zero ones)."""
-        return {mujoco.mjtWarning(i).name: int(self.data.warning[i].number)
-                for i in range(int(mujoco.mjtWarning.mjNWARNING)) if self.data.warning[i].number}
+        return warning_counts(self.data)
 
 
 _plants = threading.local()
@@ -159,14 +158,16 @@ class NativeBatch(CallbackScope):
             raise ValueError("the runs of a batch must have the same number of ticks")
         self.plant, self.contexts, self.steps = plant, contexts, int(steps_per_tick)
         self.ticks = contexts[0].ticks
-        self.table = np.array([len(contexts)] + [c.ci.ctypes.data for c in contexts], dtype=np.int64)
-        self._slot = np.array([self.table.ctypes.data], dtype=np.int64)
+        self.table = np.array([len(contexts)] + [c.address for c in contexts], dtype=np.int64)
+        self._table_address = address(self.table)
+        self._slot = np.array([self._table_address], dtype=np.int64)
+        self._slot_address = address(self._slot)
 
     def _handler(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        _BATCH_KERNEL(self._slot.ctypes.data, self.plant.data._address)
+        _BATCH_KERNEL(self._slot_address, self.plant.data._address)
 
     def callback_scope(self) -> tuple[mujoco.MjData, int, int]:
-        return self.plant.data, kernel.batch_callback.address, int(self.table.ctypes.data)
+        return self.plant.data, kernel.batch_callback.address, self._table_address
 
     def run(self, batch_ticks: int = BATCH_TICKS) -> list[NativeResult]:
         """Step (inside the ``with`` block) until the horizon or until every run has stopped,

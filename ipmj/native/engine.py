@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import math
 import sys
 import threading
 import weakref
@@ -45,6 +46,7 @@ BATCH_TICKS = 2000
 #: (the paper's upright gains fall within a second) rewinds and repeats little physics.
 FIRST_BATCH_TICKS = 250
 
+_TIMER_STEP = int(mujoco.mjtTimer.mjTIMER_STEP)
 _CALLBACK_TYPE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
 #: The compiled callback, callable from Python: ``(slot address, mjData address)``.
 _KERNEL = _CALLBACK_TYPE(kernel.callback.address)
@@ -79,6 +81,19 @@ class _Trampoline:
         self._engine = llvm.create_mcjit_compiler(parsed, machine)  # owns the machine code
         self._engine.finalize_object()
         self.pointer = _CALLBACK_TYPE(self._engine.get_function_address("ipmj_control"))
+
+
+_NO_BYTES = ctypes.c_char * 0
+
+
+def address(array: np.ndarray) -> int:
+    """``array.ctypes.data`` (the address of its first element) at a third of the cost: the
+    address of a zero-length ctypes view of its buffer, which needs a writable C-contiguous
+    array; any other is asked the slow way. A run's set-up takes about twenty."""
+    try:
+        return ctypes.addressof(_NO_BYTES.from_buffer(array))
+    except (TypeError, ValueError, BufferError):
+        return array.ctypes.data
 
 
 _free: dict[int, list[_Trampoline]] = {}
@@ -184,30 +199,31 @@ class RunContext:
         ci = np.zeros(L.CTX_SIZE, dtype=np.int64)
         cf = np.zeros(L.CTXF_SIZE, dtype=np.float64)
         ci[L.CTX_DATA] = data._address
-        ci[L.CTX_QPOS], ci[L.CTX_QVEL] = data.qpos.ctypes.data, data.qvel.ctypes.data
-        ci[L.CTX_CTRL] = data.ctrl.ctypes.data + data.ctrl.strides[0] * int(actuator)
-        ci[L.CTX_STEP_COUNTER] = counter.ctypes.data + counter.strides[0] * int(mujoco.mjtTimer.mjTIMER_STEP)
-        ci[L.CTX_START] = int(counter[int(mujoco.mjtTimer.mjTIMER_STEP)])
+        ci[L.CTX_QPOS], ci[L.CTX_QVEL] = address(data.qpos), address(data.qvel)
+        ci[L.CTX_CTRL] = address(data.ctrl) + data.ctrl.strides[0] * int(actuator)
+        ci[L.CTX_STEP_COUNTER] = address(counter) + counter.strides[0] * _TIMER_STEP
+        ci[L.CTX_START] = int(counter[_TIMER_STEP])
         ci[L.CTX_STEPS], ci[L.CTX_TICKS] = int(steps_per_tick), n
         ci[L.CTX_IQ], ci[L.CTX_IX], ci[L.CTX_DQ], ci[L.CTX_DX] = indices
         for field, name in ((L.CTX_REFERENCE, "reference"), (L.CTX_DISTURBANCE, "disturbance"),
                             (L.CTX_STATE, "state"), (L.CTX_COMMANDED, "commanded"), (L.CTX_APPLIED, "applied"),
                             (L.CTX_INTERNALS, "internals"), (L.CTX_PROGRAM, "program"),
                             (L.CTX_PARAMETERS, "parameters"), (L.CTX_MEMORY, "memory"), (L.CTX_FUZZY, "fuzzy")):
-            ci[field] = keep[name].ctypes.data
+            ci[field] = address(keep[name])
         ci[L.CTX_WIDTH] = program.width
         ci[L.CTX_PROGRAM_SIZE], ci[L.CTX_PARAMETERS_SIZE] = len(program.program), len(program.parameters)
         ci[L.CTX_MEMORY_SIZE], ci[L.CTX_FUZZY_SIZE] = len(program.memory), len(program.fuzzy)
-        ci[L.CTX_FLOATS] = cf.ctypes.data
-        ci[L.CTX_SATURATES] = int(np.isfinite(force_limit))
+        ci[L.CTX_FLOATS] = address(cf)
+        ci[L.CTX_SATURATES] = int(math.isfinite(force_limit))
         cf[L.CTXF_OFFSET] = offset
         if self.sensing:
             ci[L.CTX_SENSING], ci[L.CTX_DELAY] = 1, sensors.delay_ticks
-            ci[L.CTX_MEASURED] = keep["measured"].ctypes.data
-            ci[L.CTX_NOISE] = 0 if keep["noise"] is None else keep["noise"].ctypes.data
+            ci[L.CTX_MEASURED] = address(keep["measured"])
+            ci[L.CTX_NOISE] = 0 if keep["noise"] is None else address(keep["noise"])
             cf[L.CTXF_QUANTIZATION:L.CTXF_QUANTIZATION + 4] = sensors.quantization
         cf[L.CTXF_ANGLE_LIMIT], cf[L.CTXF_TRACK_LIMIT], cf[L.CTXF_FORCE_LIMIT] = angle_limit, track_limit, force_limit
         self.ci, self.cf = ci, cf
+        self.address = address(ci)  # of the context, what the compiled tick is given
 
     @property
     def stopped(self) -> bool:
@@ -298,8 +314,8 @@ class NativeLoop(CallbackScope):
                                   angle_limit=angle_limit, track_limit=track_limit,
                                   force_limit=min(force_limit, plant.params.force_limit), sensors=sensors, noise=noise)
         self.ci, self.cf, self.memory = self.context.ci, self.context.cf, self.context.memory
-        self._slot = np.array([self.ci.ctypes.data], dtype=np.int64)  # for the Python handler
-        self._slot_address = self._slot.ctypes.data
+        self._slot = np.array([self.context.address], dtype=np.int64)  # for the Python handler
+        self._slot_address = address(self._slot)
         self._data_address = plant.data._address
 
     # --- installing the callback ---------------------------------------------------------
@@ -308,7 +324,7 @@ class NativeLoop(CallbackScope):
         _KERNEL(self._slot_address, self._data_address)  # the dispatcher routes only our data here
 
     def callback_scope(self) -> tuple[mujoco.MjData, int, int]:
-        return self.plant.data, kernel.callback.address, int(self.ci.ctypes.data)
+        return self.plant.data, kernel.callback.address, self.context.address
 
     # --- stepping ------------------------------------------------------------------------
 

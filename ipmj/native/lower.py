@@ -25,6 +25,8 @@ from ipmj.native import layout as L
 __all__ = ["Program", "lower", "supports", "fuzzy_block"]
 
 _LOOP_CLASSES = (PID, AdaptivePID, FuzzyPIDController, HybridLoop)
+_LOOP_KINDS = {PID: L.LOOP_PID, AdaptivePID: L.LOOP_ADAPTIVE, FuzzyPIDController: L.LOOP_FUZZY,
+               HybridLoop: L.LOOP_HYBRID}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,15 +72,18 @@ class _Builder:
         self.program: list[int] = []
         self.parameters: list[float] = []
         self.memory: list[float] = []
-        self.fuzzy: list[float] = []
+        self.fuzzy: list[np.ndarray] = []  # the blocks, joined at the end
+        self.fuzzy_size = 0
         self.blocks: dict[int, int] = {}  # id(inference) -> offset in fuzzy
         self.width = 0
 
     def fuzzy_offset(self, inference: CompiledFuzzyInference) -> int:
         key = id(inference)
         if key not in self.blocks:
-            self.blocks[key] = len(self.fuzzy)
-            self.fuzzy.extend(fuzzy_block(inference))
+            self.blocks[key] = self.fuzzy_size
+            block = _block_array(inference)
+            self.fuzzy.append(block)
+            self.fuzzy_size += len(block)
         return self.blocks[key]
 
     def pid(self, c: PID) -> None:
@@ -90,9 +95,8 @@ class _Builder:
                             c.gamma_feedback, c.parameter_limit, float(c.normalised), c.normalisation_constant,
                             float(c.feedback_sensitivity == "filtered")]
         for model in (c.model, c.output_filter):
-            ad, bd = model.Ad, model.Bd
-            self.parameters += [float(ad[0, 0]), float(ad[0, 1]), float(ad[1, 0]), float(ad[1, 1]),
-                                float(bd[0, 0]), float(bd[1, 0])]
+            ad, bd = model.Ad.tolist(), model.Bd.tolist()  # Python floats, as float() of each gives
+            self.parameters += [ad[0][0], ad[0][1], ad[1][0], ad[1][1], bd[0][0], bd[1][0]]
         # theta1..3, theta_fb, integral, derivative, lambda3, first, model, filter, signals
         self.memory += [1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 
@@ -111,9 +115,7 @@ class _Builder:
             raise RuntimeError(f"the {type(part).__name__} block does not match ipmj.native.layout")
 
     def loop(self, loop: object, sign: float, tracks: bool, direct: bool) -> None:
-        kinds = {PID: L.LOOP_PID, AdaptivePID: L.LOOP_ADAPTIVE, FuzzyPIDController: L.LOOP_FUZZY,
-                 HybridLoop: L.LOOP_HYBRID}
-        kind = kinds[type(loop)]
+        kind = _LOOP_KINDS[type(loop)]
         self.program += [kind, loop.output_index, int(tracks), int(direct), len(self.parameters),
                          len(self.memory), self.width]
         self.parameters.append(float(sign))
@@ -155,7 +157,7 @@ def lower(controller: object) -> Program:
         program=np.array(b.program, dtype=np.int64),
         parameters=np.array(b.parameters or [0.0], dtype=np.float64),
         memory=np.array(b.memory or [0.0], dtype=np.float64),
-        fuzzy=np.array(b.fuzzy or [0.0], dtype=np.float64),
+        fuzzy=np.concatenate(b.fuzzy) if b.fuzzy else np.zeros(1),
         width=b.width,
     )
 
@@ -191,3 +193,17 @@ def fuzzy_block(inference: CompiledFuzzyInference) -> list[float]:
     block += grid
     _BLOCKS[inference] = block
     return block
+
+
+_BLOCK_ARRAYS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _block_array(inference: CompiledFuzzyInference) -> np.ndarray:
+    """``fuzzy_block(inference)`` as a float64 array, cached like it (a rule base is a few
+    hundred numbers: converting the list again for every run would cost more than the copy
+    ``lower`` joins the blocks into). Read only: every program gets its own copy."""
+    cached = _BLOCK_ARRAYS.get(inference)
+    if cached is None:
+        cached = _BLOCK_ARRAYS[inference] = np.array(fuzzy_block(inference), dtype=np.float64)
+        cached.flags.writeable = False
+    return cached
