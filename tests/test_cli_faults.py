@@ -48,20 +48,69 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def _wait_for_workers(p: subprocess.Popen, n: int, timeout: float = 60.0) -> list[int]:
-    """The pool's worker processes (``spawn_main``), once ``n`` of them are up."""
+def _signal_mask(pid: int, field: str) -> int:
+    """``SigIgn`` or ``SigCgt`` of ``/proc/PID/status``: the signals the process ignores or catches."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(f"{field}:"):
+            return int(line.split()[1], 16)
+    raise AssertionError(f"no {field} in /proc/{pid}/status")
+
+
+def _has(mask: int, sig: int) -> bool:
+    return bool(mask >> (sig - 1) & 1)
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User and system CPU time the process has used (progress, whatever the machine's load)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+#: Upper bound of every wait for an event below: it only guards against a hang (the events
+#: come in seconds; on a slow, loaded machine in tens of seconds).
+HANG = 300.0
+
+
+def _wait_until(p: subprocess.Popen, done, what: str, timeout: float = HANG):
+    """Poll ``done()`` until it gives something true (returned); the command must still run."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        assert p.poll() is None, p.communicate()
-        workers = [c for c in _children(p.pid)
-                   if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()] if _children(p.pid) else []
-        if len(workers) >= n:
-            return workers
-        time.sleep(0.1)
-    raise AssertionError(f"no {n} workers within {timeout} s")
+        if p.poll() is not None:
+            stdout, stderr = p.communicate()
+            raise AssertionError(f"the command ended ({p.returncode}) before {what}: {stderr[-2000:]}")
+        got = done()
+        if got:
+            return got
+        time.sleep(0.05)
+    raise AssertionError(f"not {what} within {timeout:g} s")
 
 
-def _all_gone(pids: list[int], timeout: float = 15.0) -> bool:
+def _wait_for_workers(p: subprocess.Popen, n: int) -> list[int]:
+    """The pool's worker processes (``spawn_main``) once ``n`` of them have started up: each
+    ignores SIGINT (the pool's initializer has run). A Ctrl-C sent before that meets a worker
+    still importing, with Python's own SIGINT handler (a traceback): the start-up is seconds
+    on a loaded machine, so the tests wait for the workers, not for a number of seconds."""
+
+    def started() -> list[int]:
+        workers = []
+        for c in _children(p.pid):
+            try:
+                if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes() and \
+                        _has(_signal_mask(c, "SigIgn"), signal.SIGINT):
+                    workers.append(c)
+            except OSError:  # a child that just ended
+                pass
+        return workers if len(workers) >= n else []
+
+    return _wait_until(p, started, f"{n} workers ignored SIGINT")
+
+
+def _wait_for_staged_log(p: subprocess.Popen, out: Path) -> None:
+    """Until a run's log is in the reproduction's staging folder: the workers are at work."""
+    _wait_until(p, lambda: list(out.glob(".staging.*/logs/*.mcap")), "a run's log was staged")
+
+
+def _all_gone(pids: list[int], timeout: float = 60.0) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if not any(_alive(p) for p in pids):
@@ -80,9 +129,9 @@ def test_sigint_on_reproduce_ends_workers_and_leaves_nothing_partial(tmp_path):
     # Every table: far more work than the test waits for, whatever the machine's speed.
     p = _ipmj("reproduce", "--quick", "--jobs", "2", "--out", str(out), "--no-progress", env=_env(MUJOCO_GL="bogus"))
     workers = _wait_for_workers(p, 2)
-    time.sleep(1.5)  # the workers at work on their runs
+    _wait_for_staged_log(p, out)  # the workers at work on their runs
     p.send_signal(signal.SIGINT)
-    stdout, stderr = p.communicate(timeout=60)
+    stdout, stderr = p.communicate(timeout=HANG)
     assert (p.returncode, stderr) == (130, "ipmj reproduce: interrupted\n"), stderr
     assert _all_gone(workers), "worker processes outlived the command"
     assert not _partials(out) and not (out / "results.json").exists()
@@ -112,11 +161,9 @@ def test_ctrl_c_on_reproduce_reaches_the_whole_group_and_leaves_the_old_report(s
     p = _ipmj("reproduce", "--quick", "--jobs", "2", "--out", str(out), "--no-progress", env=_env(),
               start_new_session=True)
     workers = _wait_for_workers(p, 2)
-    end = time.monotonic() + 60
-    while not list(out.glob(".staging.*/logs/*.mcap")) and time.monotonic() < end:  # runs done, logs staged
-        time.sleep(0.1)
+    _wait_for_staged_log(p, out)  # runs done, logs staged
     os.killpg(p.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the workers get it too, and ignore it
-    stdout, stderr = p.communicate(timeout=60)
+    stdout, stderr = p.communicate(timeout=HANG)
     assert (p.returncode, stderr) == (130, "ipmj reproduce: interrupted\n"), stderr
     assert _all_gone(workers)
     assert _tree(out) == before  # the old report, its figures and logs byte for byte; nothing staged left
@@ -131,11 +178,9 @@ def test_a_killed_reproduction_leaves_its_staging_to_the_next(small_reproduction
     p = _ipmj("reproduce", "--quick", "--jobs", "2", "--out", str(out), "--no-progress", env=_env(),
               start_new_session=True)
     _wait_for_workers(p, 2)
-    end = time.monotonic() + 60
-    while not list(out.glob(".staging.*/logs/*.mcap")) and time.monotonic() < end:
-        time.sleep(0.1)
+    _wait_for_staged_log(p, out)
     os.killpg(p.pid, signal.SIGKILL)  # no clean-up at all
-    p.communicate(timeout=60)
+    p.communicate(timeout=HANG)
     staging = list(out.glob(".staging.*.partial"))
     assert len(staging) == 1 and {k: v for k, v in _tree(out).items() if not k.startswith(".staging.")} == before
     assert main(["reproduce", "--quick", "--tables", "IV", "--jobs", "1", "--no-progress", "--out", str(out)]) == 0
@@ -146,21 +191,30 @@ def test_sigterm_on_run_is_143_and_writes_nothing(tmp_path):
     # --engine python: the loop returns to Python every tick, so the signal is acted on at once.
     p = _ipmj("run", "--controller", "lqr", "--gains", "paper", "--duration", "600", "--engine", "python",
               "--out", str(tmp_path), env=_env())
-    time.sleep(4.0)
+    # Sent once the command catches SIGTERM and has done 2 s of CPU work, not after a number
+    # of seconds: under load the start-up alone can take longer, and SIGTERM before the
+    # handler kills with no message (-15). 2 s is about 1 s into the loop here (the start-up
+    # takes 0.9 s, the 600 s loop about 10 s): inside the run, on a faster or slower machine.
+    _wait_until(p, lambda: _has(_signal_mask(p.pid, "SigCgt"), signal.SIGTERM) and _cpu_seconds(p.pid) >= 2.0,
+                "the run was under way")
     p.send_signal(signal.SIGTERM)
-    stdout, stderr = p.communicate(timeout=60)
+    stdout, stderr = p.communicate(timeout=HANG)
     assert (p.returncode, stderr, stdout) == (143, "ipmj run: terminated\n", "")
     assert list(tmp_path.iterdir()) == []
 
 
 def test_ctrl_c_on_tune_reaches_the_whole_group_and_only_the_parent_acts(tmp_path):
     out = tmp_path / "gains.json"
+    # A budget no machine spends before the signal: a search that ended would print its line
+    # to stderr (and a tune that ended would write the file).
     p = _ipmj("tune", "--controllers", "pid", "--configurations", "hanging", "upright", "--tasks", "position",
-              "--budget", "200", "--jobs", "2", "--out", str(out), env=_env(), start_new_session=True)
+              "--budget", "20000", "--jobs", "2", "--out", str(out), env=_env(), start_new_session=True)
     workers = _wait_for_workers(p, 2)
-    time.sleep(2.0)
+    # Then at work: each worker has used CPU beyond its start-up.
+    started = {w: _cpu_seconds(w) for w in workers}
+    _wait_until(p, lambda: all(_cpu_seconds(w) >= started[w] + 0.2 for w in workers), "the workers were at work")
     os.killpg(p.pid, signal.SIGINT)  # as a terminal's Ctrl-C: every process of the group
-    stdout, stderr = p.communicate(timeout=60)
+    stdout, stderr = p.communicate(timeout=HANG)
     assert (p.returncode, stderr) == (130, "ipmj tune: interrupted\n"), stderr
     assert _all_gone(workers)
     assert list(tmp_path.iterdir()) == []
@@ -168,10 +222,18 @@ def test_ctrl_c_on_tune_reaches_the_whole_group_and_only_the_parent_acts(tmp_pat
 
 @pytest.mark.parametrize("args", [["assess"], ["assess", "--json"]])
 def test_a_closed_pipe_ends_quietly_with_141(args):
-    p = _ipmj(*args, env=_env())
-    p.stdout.close()  # the reader is gone before anything is written, as `ipmj assess | true`
+    # The reader is gone before the command starts, as `ipmj assess | true`: closed here after
+    # the command had started, a reader the test let go late (a loaded machine) would have
+    # taken the whole output, and the command would end with 0.
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        p = subprocess.Popen([sys.executable, "-m", "ipmj.cli", *args], stdout=write_end, stderr=subprocess.PIPE,
+                             text=True, env=_env())
+    finally:
+        os.close(write_end)
     stderr = p.stderr.read()
-    assert p.wait(timeout=60) == 141 and stderr == ""
+    assert p.wait(timeout=HANG) == 141 and stderr == ""
 
 
 @pytest.fixture
@@ -190,7 +252,7 @@ def small_tmpfs(tmp_path):
 def test_a_full_disk_is_one_line_and_leaves_nothing(small_tmpfs):
     p = _ipmj("run", "--controller", "pid", "--gains", "paper", "--duration", "2", "--out", str(small_tmpfs),
               env=_env())
-    stdout, stderr = p.communicate(timeout=120)
+    stdout, stderr = p.communicate(timeout=HANG)
     assert p.returncode == 1 and stderr == f"ipmj run: error: No space left on device: {small_tmpfs}\n"
     assert list(small_tmpfs.iterdir()) == []
 
@@ -236,7 +298,7 @@ def test_concurrent_runs_into_one_folder_keep_each_others_files_whole(tmp_path):
     procs = [_ipmj("run", "--controller", "pid", "--gains", "paper", "--seed", seed, "--duration", d,
                    "--condition", "disturbance", "--out", str(tmp_path), env=_env()) for seed, d in cases]
     for p in procs:
-        stdout, stderr = p.communicate(timeout=180)
+        stdout, stderr = p.communicate(timeout=HANG)
         assert p.returncode == 0, stderr
     stems = {Scenario("pid", "position", "disturbance", "hanging", "paper", int(s), duration=float(d)).stem: (s, d)
              for s, d in cases}
