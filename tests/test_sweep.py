@@ -7,10 +7,10 @@ import csv
 import io
 import math
 import os
+import select
 import signal
 import subprocess
 import sys
-import time
 from contextlib import redirect_stderr
 from pathlib import Path
 
@@ -231,21 +231,46 @@ def test_a_changed_grid_is_refused(reference, tmp_path):
     assert err.getvalue().count("\n") == 1 and not (out / "results.csv").exists()
 
 
+#: ``ipmj sweep`` (argv) whose second batch waits before it runs, the first one's rows in the
+#: table, until the test signals it: a kill part-way that no machine's speed or load moves (a
+#: sweep watched from outside could write its last batch, or end, before the signal came).
+_PAUSED_SWEEP = """
+import sys
+from ipmj.cli import gl, main
+with gl.gl_off():  # as main would: no OpenGL for mujoco, imported here
+    import ipmj.sweep.run as run
+real, calls = run.run_batch, []
+def run_batch(batch):
+    calls.append(batch)
+    if len(calls) == 2:
+        print("second batch", flush=True)
+        sys.stdin.readline()  # until killed
+    return real(batch)
+run.run_batch = run_batch
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _paused_sweep(out: Path) -> subprocess.Popen:
+    """The issue's sweep into ``out`` (one worker: the batches run in that process), once it
+    waits in its second batch (or the test fails)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-c", _PAUSED_SWEEP, *COMMAND, "--out", str(out), "--jobs", "1"],
+                            env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ready, _, _ = select.select([proc.stdout], [], [], 300)  # the bound only guards against a hang
+    if not ready or proc.stdout.readline() != "second batch\n":
+        proc.kill()
+        _, err = proc.communicate()
+        raise AssertionError(f"the sweep did not wait in its second batch ({proc.returncode}): {err[-2000:]}")
+    return proc
+
+
 def test_a_sigkilled_sweep_resumes_into_the_same_table(reference, tmp_path):
     out = tmp_path / "killed"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, "-m", "ipmj.cli", *COMMAND, "--out", str(out), "--jobs", "1"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = _paused_sweep(out)
     table = out / "results.csv"
-    deadline = time.monotonic() + 120
-    try:
-        while time.monotonic() < deadline and proc.poll() is None:
-            if table.exists() and table.read_text().count("\n") >= 6:
-                break
-            time.sleep(0.005)
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
     assert proc.returncode == -signal.SIGKILL
     before = table.read_text().count("\n") - 1
     assert 5 <= before < 48, before
@@ -280,17 +305,10 @@ def test_no_ray_is_one_line_naming_the_extra(monkeypatch):
 
 def test_sigterm_ends_a_sweep_with_one_line_and_whole_rows(tmp_path):
     out = tmp_path / "termed"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, "-m", "ipmj.cli", *COMMAND, "--out", str(out), "--jobs", "1"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = _paused_sweep(out)
     table = out / "results.csv"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        if table.exists() and table.read_text().count("\n") >= 4:
-            break
-        time.sleep(0.005)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=300)
     assert proc.returncode == 143 and err.strip().splitlines()[-1] == "ipmj sweep: terminated"
     text = table.read_text()
     assert text.endswith("\n") and 3 <= text.count("\n") - 1 < 48
