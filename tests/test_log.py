@@ -9,7 +9,6 @@ import signal
 import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import mujoco
@@ -234,6 +233,9 @@ def test_file_cut_before_any_tick_is_never_read_as_empty(chunked_log, tmp_path):
         assert err.value.partial_run is None
 
 
+#: A writer that never ends its log: it writes every chunk but the last (paced, so that the
+#: kill usually lands part-way through them), then waits to be killed. However late the kill
+#: comes (a loaded machine), the log is cut short before its end.
 _WRITER = """
 import sys, time
 import numpy as np
@@ -242,12 +244,13 @@ from ipmj.log import RunLogger
 time_, state, control, internals = make()
 with RunLogger(sys.argv[1], internal_names=("a", "b"), metadata={{"seed": 7}}, model_xml="<mujoco/>",
                chunk_ticks=50) as logger:
-    for k in range(0, len(time_), 50):
+    for k in range(0, len(time_) - 50, 50):
         s = slice(k, k + 50)
         logger.append(time_[s], state[s], *control[s].T, internals[s])
         logger.flush()
         print(k, flush=True)
         time.sleep(0.02)
+    sys.stdin.read()  # until killed
     logger.end(status="completed", reason="", end_time=len(time_) * 1e-3, final_state=state[-1])
 """
 
@@ -267,18 +270,16 @@ def test_killed_writer_reads_as_incomplete_prefix(tmp_path):
     path = tmp_path / "killed.mcap"
     env = dict(os.environ, PYTHONPATH=str(Path(ipmj.__file__).resolve().parent.parent))
     proc = subprocess.Popen([sys.executable, "-c", _WRITER.format(make=_MAKE), str(path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     try:
-        deadline = time.monotonic() + 60
-        lines = 0
-        while lines < 5 and time.monotonic() < deadline:
+        for _ in range(5):  # five chunks flushed (a writer that ends instead fails the test)
             if not proc.stdout.readline():
                 pytest.fail(f"the writer exited early: {proc.stderr.read().decode()}")
-            lines += 1
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         proc.kill()
         proc.wait()
+        proc.stdin.close()
         proc.stdout.close()
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
