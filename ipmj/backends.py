@@ -32,7 +32,7 @@ import socket
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-__all__ = ["BACKENDS", "RAY_MISSING", "BackendUnavailable", "worker_environment", "Pool", "LocalPool", "RayPool",
+__all__ = ["BACKENDS", "RAY_MISSING", "BackendUnavailable", "worker_environment", "spawn_pool", "Pool", "LocalPool", "RayPool",
            "open_pool", "map_batches", "WORKER_ENV"]
 
 #: The backends by name.
@@ -58,6 +58,41 @@ def worker_environment() -> Iterator[None]:
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
+
+
+@contextlib.contextmanager
+def sigint_held() -> Iterator[None]:
+    """SIGINT ignored while worker processes start inside the block (main thread only). A
+    spawned process keeps an ignored signal through its exec, so a Ctrl-C to the process group
+    while a worker is still importing cannot interrupt it (a traceback on the terminal); the
+    workers' initializer (``ignore_sigint``) keeps it so. In this process SIGINT is blocked
+    meanwhile too: Linux keeps a blocked signal pending even while ignored, so a Ctrl-C that
+    came in the block reaches this process's own handler when the block ends."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    old_handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old_handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+
+
+def ignore_sigint() -> None:
+    """A pool worker's initializer: SIGINT ignored (the parent alone acts on a Ctrl-C to the
+    process group, and ends its workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def spawn_pool(jobs: int):
+    """A ``multiprocessing`` pool of ``jobs`` spawned workers, each with one BLAS thread
+    (``worker_environment``) and SIGINT ignored from its first instruction (``sigint_held``)."""
+    with worker_environment(), sigint_held():
+        return multiprocessing.get_context("spawn").Pool(jobs, initializer=ignore_sigint)
 
 
 class BackendUnavailable(RuntimeError):
@@ -122,9 +157,7 @@ class LocalPool(Pool):
         self._inflight = 0
         self._pool = None
         if jobs > 1:
-            with worker_environment():
-                self._pool = multiprocessing.get_context("spawn").Pool(
-                    jobs, initializer=signal.signal, initargs=(signal.SIGINT, signal.SIG_IGN))
+            self._pool = spawn_pool(jobs)
 
     def submit(self, fn: Callable[[Any], Any], arg: Any) -> int:
         self._tickets += 1

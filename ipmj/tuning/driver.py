@@ -14,7 +14,6 @@ import copy
 import json
 import math
 import os
-import signal
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -37,10 +36,8 @@ BACKENDS = ("local", "ray")
 PRIMARY = {"families": ("hybrid", "lqr", "pid"),
            "problems": (("hanging", "position"), ("hanging", "velocity"), ("upright", "balance"))}
 #: The families of the full tune (``ipmj tune`` without ``--controllers``), those the shipped
-#: gains file holds: the primary tables'. MRAC and fuzzy are tuned on asking
-#: (``ipmj tune --controllers mrac fuzzy --merge``): the full tune of all five does not fit in
-#: an hour on two cores (the package docstring, ``ipmj.tuning``).
-TUNED_FAMILIES = PRIMARY["families"]
+#: gains file holds: all five, the primary tables' first (``order``).
+TUNED_FAMILIES = FAMILIES
 #: Most runs per batch sent to a worker (one model holds a batch's runs: ``ipmj.sim.simulate_batch``).
 BATCH_RUNS = 64
 #: Batches per worker of a generation's runs: two, so that workers share a population evenly
@@ -72,10 +69,6 @@ def _cpu_seconds() -> float:
                                                   resource.getrusage(resource.RUSAGE_CHILDREN)))
 
 
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 class Evaluations:
     """Where the runs go: in this process (``jobs == 1``), a local pool of ``jobs`` spawned
     processes, or the Ray backend. A context manager (the pool lives inside it)."""
@@ -95,12 +88,9 @@ class Evaluations:
             # One Ray pool for the whole tune: starting or joining an instance costs seconds.
             self._pool = backends.open_pool("ray", jobs=self.jobs, address=self.address)
         elif self.jobs > 1:
-            import multiprocessing as mp
+            from ipmj.backends import spawn_pool
 
-            from ipmj.backends import worker_environment
-
-            with worker_environment():  # one BLAS thread per worker, as the sweeps' pools
-                self._pool = mp.get_context("spawn").Pool(self.jobs, initializer=_ignore_sigint)
+            self._pool = spawn_pool(self.jobs)  # as the sweeps' pools: one BLAS thread, SIGINT ignored
         return self
 
     def __exit__(self, *exc) -> None:
