@@ -147,17 +147,31 @@ def _profile(label: str, watch: dict, total: int) -> dict:
     return out
 
 
+#: Tries of the killed sweep, each twice the runs of the one before: a sweep that ended before
+#: the watcher saw 40% of its rows (a fast machine, or this process held up by the load)
+#: is run again, longer, rather than reported as killed.
+KILL_TRIES = 4
+
+
 def memory_and_kill(runs: int, folder: Path) -> dict:
-    """The sweep of ``runs`` short runs, killed at 40% of its rows and resumed."""
-    seeds = max(1, runs // 200)  # 2 controllers x 10 x 10 cells x seeds
-    grid = _grid(0.2, 10, 10, seeds)
-    out = folder / "sweep"
-    table = out / "results.csv"
-    cmd = [sys.executable, "-m", "ipmj.cli", "sweep", "--controller", "lqr", "hybrid", "--task", "balance",
-           "--configuration", "upright", "--condition", "disturbance", "--axis", "M=0.6:2.4:10",
-           "--axis", "l=0.3:0.45:10", "--seeds", str(seeds), "--duration", "0.2", "--jobs", "2",
-           "--no-progress", "--out", str(out)]
-    killed = _watch(cmd, table, grid.n_runs, kill_at=int(0.4 * grid.n_runs))
+    """The sweep of ``runs`` short runs (more if it ended before it could be killed), killed at
+    40% of its rows and resumed."""
+    for attempt in range(KILL_TRIES):
+        seeds = max(1, runs // 200)  # 2 controllers x 10 x 10 cells x seeds
+        grid = _grid(0.2, 10, 10, seeds)
+        out = folder / f"sweep{attempt}"
+        table = out / "results.csv"
+        cmd = [sys.executable, "-m", "ipmj.cli", "sweep", "--controller", "lqr", "hybrid", "--task", "balance",
+               "--configuration", "upright", "--condition", "disturbance", "--axis", "M=0.6:2.4:10",
+               "--axis", "l=0.3:0.45:10", "--seeds", str(seeds), "--duration", "0.2", "--jobs", "2",
+               "--no-progress", "--out", str(out)]
+        killed = _watch(cmd, table, grid.n_runs, kill_at=int(0.4 * grid.n_runs))
+        if killed["killed"]:
+            break
+        print(f"the sweep of {grid.n_runs} runs ended before 40% of its rows were seen; again with twice the runs")
+        runs *= 2
+    else:
+        raise RuntimeError(f"no sweep could be killed part-way in {KILL_TRIES} tries (the last of {grid.n_runs} runs)")
     first = _profile("killed sweep", killed, grid.n_runs)
     resumed = _watch(cmd, table, grid.n_runs, kill_at=None)
     second = _profile("resumed sweep", resumed, grid.n_runs)

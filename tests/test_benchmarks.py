@@ -59,13 +59,13 @@ def test_reproduce_benchmark_times_the_quick_reproduction(capsys):
 
 
 def test_sweep_benchmark_prints_throughput_memory_and_the_resumed_table(capsys):
-    result = load("bench_sweep").main(["--quick", "--runs", "2000"])  # long enough to be killed part-way (0.1 s polls)
+    result = load("bench_sweep").main(["--quick"])  # a sweep that ends before it is killed is redone, longer
     out = capsys.readouterr().out
     assert "parallel efficiency" in out and "ray / local" in out and "resumed sweep:" in out
     t = result["throughput"]
     assert t["local1"] > 0 and t["local2"] > 0 and t["ray2"] > 0
     m = result["memory"]
-    assert m["complete"] and 0 < m["killed_at"] < m["runs"] == 2000
+    assert m["complete"] and 0 < m["killed_at"] < m["runs"] and m["runs"] % 2000 == 0
     assert m["resumed"]["at90_mb"] > 0
 
 

@@ -277,7 +277,8 @@ def test_every_script_parses_help(capsys):
 def test_script_runs_its_table_alone(number, tmp_path):
     t = table(str(number))
     proc = subprocess.run([sys.executable, str(_script(number)), "--quick", "--out", str(tmp_path), "--jobs", "1",
-                           "--no-progress", "--no-logs"], capture_output=True, text=True, timeout=120)
+                           "--no-progress", "--no-logs"], capture_output=True, text=True,
+                          timeout=600)  # only against a hang: about 12 s here, a slow loaded machine several times that
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert f"Table {t.id} ({t.section})" in proc.stdout
     assert f"{t.primary_configuration} configuration (primary)" in proc.stdout
