@@ -10,6 +10,7 @@ import pytest
 
 from ipmj.cli import main
 from ipmj.cli.options import DURATION, JOBS, PIXELS, SEED, CliError, output_folder
+from ipmj.gainsets import FAMILIES
 from ipmj.scenario import Scenario
 
 
@@ -27,6 +28,19 @@ def test_run_writes_files_named_by_the_scenario_stem(engine, tmp_path, capsys):
     assert data["log"] == str(tmp_path / f"{stem}.mcap")
     assert list(data["measures"]) == ["cart position"]
     assert f"log: {tmp_path / stem}.mcap" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("configuration", ["hanging", "upright"])
+@pytest.mark.parametrize("family", FAMILIES)
+def test_every_family_runs_with_the_default_options(family, configuration, tmp_path, capsys):
+    # As the README lists them: `ipmj run --controller F` (the shipped tuned gains, the default
+    # task and condition), both configurations: the run completes and its output settles.
+    assert main(["run", "--controller", family, "--configuration", configuration, "--out", str(tmp_path)]) == 0
+    (result,) = tmp_path.glob("*.json")
+    data = json.loads(result.read_text())
+    assert data["status"] == "completed" and data["scenario"]["gains"] == "tuned", data.get("reason")
+    assert data["measures"]["cart position"]["settling_time"] is not None
+    assert "settling time" in capsys.readouterr().out
 
 
 def test_runs_with_other_durations_or_seeds_do_not_overwrite_each_other(tmp_path):

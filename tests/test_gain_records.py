@@ -85,10 +85,8 @@ def test_resolution_is_parsed_once_and_matches_the_file():
     assert resolve("pid", "paper", "balance", "hanging") is paper_gain_set("pid", "balance", "hanging")
     for f, c, t in COMBOS:
         assert resolve_gains(Scenario(f, t, configuration=c, gains="paper")) == gainsets.paper_gains(f, t, c)
-        if f != "lqr" and f in TUNED_FAMILIES:
+        if f != "lqr":
             assert tuple(resolve(f, "tuned", t, c).channels) == channels_for(t, c)
-    with pytest.raises(ValueError, match="no tuned gains for mrac / upright / balance in .*; run `ipmj tune`"):
-        resolve("mrac", "tuned", "balance", "upright")  # tuned on asking only (ipmj tune --controllers mrac)
     with pytest.raises(ValueError, match="gains must be one of paper, design, tuned; got 'optimal'"):
         resolve("pid", "optimal", "position", "upright")
     with pytest.raises(ValueError, match="^gain set 'design' exists only for lqr"):  # issue 14

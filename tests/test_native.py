@@ -20,7 +20,6 @@ import pytest
 from ipmj.conditions import CONDITIONS
 from ipmj.build import build_controller
 from ipmj.gainsets import FAMILIES
-from ipmj.tuning import TUNED_FAMILIES
 from ipmj.controllers.lqr import LQRController
 from ipmj.controllers.mrac import AdaptivePID
 from ipmj.controllers.pid import PID, LoopSum
@@ -59,8 +58,7 @@ def both(scenario: Scenario) -> tuple[Run, Run]:
 @pytest.mark.parametrize("family", FAMILIES)
 def test_engines_equal_for_every_task_configuration_condition_and_gain_set(family):
     statuses = set()
-    gain_sets = GAINS if family in TUNED_FAMILIES else ("paper",)  # MRAC and fuzzy: tuned on asking only
-    for task, conf, cond, gains in itertools.product(TASKS, CONFIGURATIONS, CONDITIONS, gain_sets):
+    for task, conf, cond, gains in itertools.product(TASKS, CONFIGURATIONS, CONDITIONS, GAINS):
         for seed in ((1, 2) if cond == "disturbance" else (0,)):
             s = Scenario(controller=family, task=task, condition=cond, configuration=conf, gains=gains, seed=seed,
                          duration=DURATION)
@@ -103,8 +101,7 @@ def test_every_family_runs_natively_and_other_controllers_do_not():
 
     for family in FAMILIES:
         for task, conf in itertools.product(TASKS, CONFIGURATIONS):
-            s = Scenario(controller=family, task=task, configuration=conf,
-                         gains="tuned" if family in TUNED_FAMILIES else "paper")
+            s = Scenario(controller=family, task=task, configuration=conf, gains="tuned")
             assert supports(build_controller(family, resolve_gains(s), task_name=task, configuration=conf))
 
     class MyPID(PID):  # a subclass may change the law: it is not lowered
@@ -135,8 +132,7 @@ def _loops():
 @pytest.mark.parametrize("name", ["pid_limited", "adaptive", "adaptive_distinct", "lqr_velocity", "fuzzy", "hybrid"])
 def test_a_loop_alone_and_a_force_limit_and_a_slower_period(name):
     if name in ("fuzzy", "hybrid"):
-        s = Scenario(controller=name, task="position", configuration="hanging",
-                     gains="tuned" if name in TUNED_FAMILIES else "paper")
+        s = Scenario(controller=name, task="position", configuration="hanging", gains="tuned")
         controller = build_controller(name, resolve_gains(s), task_name="position", configuration="hanging")
         controller = controller.loops[0][0]  # the loop itself as the controller (its __call__)
     else:

@@ -18,7 +18,6 @@ import pytest
 from ipmj.build import build_controller
 from ipmj.disturbances import InputNoise
 from ipmj.gainsets import FAMILIES, resolve_gains
-from ipmj.tuning import TUNED_FAMILIES
 from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
 from ipmj.references import Step
@@ -52,9 +51,8 @@ def assert_saturated(run: Run) -> None:
 @pytest.mark.parametrize("family", FAMILIES)
 def test_native_equals_python_on_a_damped_limited_plant(family):
     saturated, statuses = 0, set()
-    gain_sets = ("tuned", "paper") if family in TUNED_FAMILIES else ("paper",)  # MRAC, fuzzy: tuned on asking
     for conf, task, cond, gains in itertools.product(("upright", "hanging"), ("position", "velocity"),
-                                                     ("nominal", "disturbance"), gain_sets):
+                                                     ("nominal", "disturbance"), ("tuned", "paper")):
         s = Scenario(family, task, cond, conf, gains, 1, duration=1.0, **OPTIONS)
         py, nat = run_scenario(s, engine="python"), run_scenario(s, engine="native")
         assert_same_trajectory(py, nat)

@@ -14,7 +14,6 @@ from ipmj.plant import shared_plant
 from ipmj.references import Step
 from ipmj.run import Run
 from ipmj.gainsets import FAMILIES
-from ipmj.tuning import TUNED_FAMILIES
 from ipmj.sim import simulate
 
 TRAJECTORY = Run.ARRAY_FIELDS
@@ -120,9 +119,7 @@ def test_bad_sensor_options_are_refused():
 
 @pytest.mark.parametrize("family", FAMILIES)
 def test_native_equals_python_with_every_sensor_option(family):
-    cases = (("upright", "tuned"), ("hanging", "tuned"), ("upright", "paper")) if family in TUNED_FAMILIES else \
-        (("upright", "paper"), ("hanging", "paper"))  # MRAC and fuzzy: tuned on asking only
-    for conf, gains in cases:
+    for conf, gains in (("upright", "tuned"), ("hanging", "tuned"), ("upright", "paper")):
         s = Scenario(family, "position", "disturbance", conf, gains, 2, duration=1.0,
                      sensor_noise=(0.002, 0.02, 0.001, 0.01), quantization=(0.001, 0.0, 0.0005, 0.0), delay=0.003)
         py, nat = run_scenario(s, engine="python"), run_scenario(s, engine="native")

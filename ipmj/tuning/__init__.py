@@ -48,21 +48,19 @@ searched once and share the result (``same_problem_as``).
 
 Order and size: the primary tables' families (hybrid, LQR, PID) on their primary
 configurations (VI.A hanging: position and velocity; VI.B upright: balance) come first, then
-their other combinations; MRAC and fuzzy only when asked (``--controllers mrac fuzzy``).
+their other combinations, then MRAC's and fuzzy's (``order``); ``--controllers`` tunes fewer.
 
-How long it takes (the shipped file, on this project's 2-core machine): it is one plain
-``ipmj tune --jobs 2``, which took 2424 s (40 minutes) wall and 4474 s of CPU; all 18
-searches converged at the default caps. The hybrid's six searches took 1676 s of it (upright
-velocity alone 801 s: 24504 evaluations over 15 restarts; its landscape is rugged, restarts
-moved by 0.05 box units from the best stalled 1-18% above it, and restart 7 went on from
-0.530 to 0.485 over 7896 evaluations), LQR's six 277 s, PID's six 471 s. Each worker's share
-of a generation's runs is stepped together in one MuJoCo model (``ipmj.sim.simulate_batch``:
-the same runs, bit for bit, about 3.3 times the throughput of one run at a time on 2 workers,
-``benchmarks/bench_batch.py``). The file before it (116 minutes of searching, one run at a
-time, with 8 restarts and caps growing as n rather than n^2) has 17 of its 18 searches
-repeated exactly, evaluation for evaluation; the hybrid's upright balance search, whose
-first restart that file's cap of 7500 evaluations cut off, stalled at 8208 and ended 0.008%
-lower.
+How long it takes (the shipped file, on this project's 2-core machine): hybrid, LQR and PID
+are one plain ``ipmj tune --jobs 2`` of theirs, which took 2424 s (40 minutes) wall and 4474 s
+of CPU; all 18 searches converged at the default caps. The hybrid's six searches took 1676 s
+of it (upright velocity alone 801 s: 24504 evaluations over 15 restarts; its landscape is
+rugged, restarts moved by 0.05 box units from the best stalled 1-18% above it), LQR's six
+277 s, PID's six 471 s. MRAC's and fuzzy's twelve searches followed, one ``--merge`` each
+(the file's ``merges``; a search's seed depends on its combination alone, so this is what one
+command of all five gives); the file records each search's wall time and whether it
+converged. Each worker's share of a generation's runs is stepped together in one MuJoCo
+model (``ipmj.sim.simulate_batch``: the same runs, bit for bit, about 3.3 times the
+throughput of one run at a time on 2 workers, ``benchmarks/bench_batch.py``).
 """
 
 from ipmj.tuning.cost import (
