@@ -60,28 +60,6 @@ def worker_environment() -> Iterator[None]:
                 os.environ.pop(k, None)
 
 
-@contextlib.contextmanager
-def sigint_held() -> Iterator[None]:
-    """SIGINT ignored while worker processes start inside the block (main thread only). A
-    spawned process keeps an ignored signal through its exec, so a Ctrl-C to the process group
-    while a worker is still importing cannot interrupt it (a traceback on the terminal); the
-    workers' initializer (``ignore_sigint``) keeps it so. In this process SIGINT is blocked
-    meanwhile too: Linux keeps a blocked signal pending even while ignored, so a Ctrl-C that
-    came in the block reaches this process's own handler when the block ends."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    old_handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old_handler)
-        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
-
-
 def ignore_sigint() -> None:
     """A pool worker's initializer: SIGINT ignored (the parent alone acts on a Ctrl-C to the
     process group, and ends its workers)."""
@@ -90,8 +68,12 @@ def ignore_sigint() -> None:
 
 def spawn_pool(jobs: int):
     """A ``multiprocessing`` pool of ``jobs`` spawned workers, each with one BLAS thread
-    (``worker_environment``) and SIGINT ignored from its first instruction (``sigint_held``)."""
-    with worker_environment(), sigint_held():
+    (``worker_environment``) and SIGINT ignored once started (``ignore_sigint``). A Ctrl-C to
+    the whole process group while a worker is still importing still interrupts that worker
+    (its traceback on the terminal; the parent ends as for any Ctrl-C): ignoring SIGINT in the
+    parent while workers start, which they would inherit, can lose the parent's own Ctrl-C to
+    another of its threads."""
+    with worker_environment():
         return multiprocessing.get_context("spawn").Pool(jobs, initializer=ignore_sigint)
 
 

@@ -220,31 +220,6 @@ def test_ctrl_c_on_tune_reaches_the_whole_group_and_only_the_parent_acts(tmp_pat
     assert list(tmp_path.iterdir()) == []
 
 
-def test_ctrl_c_while_the_workers_start_up_is_one_line_too(tmp_path):
-    # The moment the pool's workers exist, still importing (before their initializer has run):
-    # they start with SIGINT blocked (ipmj.backends.sigint_held), so none prints a traceback.
-    out = tmp_path / "gains.json"
-    p = _ipmj("tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "position",
-              "--budget", "20000", "--jobs", "2", "--out", str(out), env=_env(), start_new_session=True)
-
-    def spawned() -> list[int]:
-        found = []
-        for c in _children(p.pid):
-            try:
-                if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes():
-                    found.append(c)
-            except OSError:
-                pass
-        return found if len(found) >= 2 else []
-
-    workers = _wait_until(p, spawned, "the pool's 2 workers were spawned")
-    os.killpg(p.pid, signal.SIGINT)
-    stdout, stderr = p.communicate(timeout=HANG)
-    assert (p.returncode, stderr) == (130, "ipmj tune: interrupted\n"), stderr
-    assert _all_gone(workers)
-    assert list(tmp_path.iterdir()) == []
-
-
 @pytest.mark.parametrize("args", [["assess"], ["assess", "--json"]])
 def test_a_closed_pipe_ends_quietly_with_141(args):
     # The reader is gone before the command starts, as `ipmj assess | true`: closed here after
