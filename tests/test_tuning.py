@@ -103,9 +103,10 @@ def test_restarts_that_disagree_run_to_the_cap_and_say_so():
     assert capped["restarts"][0]["stop"] == "cap" and not capped["restarts"][0]["stalled"]
 
 
-#: The shipped searches that did not converge by the rule at the default caps (issue 21 stays
-#: open on them; README, "The reproduction"): their best gains ship, recorded as not converged.
-NOT_CONVERGED = ["fuzzy/upright/position", "mrac/upright/position"]
+#: The shipped search that did not converge by the rule, at the default caps nor at 20000
+#: evaluations (issue 21 stays open on it; README, "The reproduction"): its best gains ship,
+#: recorded as not converged. MRAC's upright position search converged at larger caps.
+NOT_CONVERGED = ["fuzzy/upright/position"]
 
 
 def test_every_shipped_search_converged_within_its_box():
