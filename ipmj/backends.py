@@ -28,6 +28,7 @@ import multiprocessing
 import os
 import queue
 import signal
+import warnings
 import socket
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
@@ -62,8 +63,10 @@ def worker_environment() -> Iterator[None]:
 
 def ignore_sigint() -> None:
     """A pool worker's initializer: SIGINT ignored (the parent alone acts on a Ctrl-C to the
-    process group, and ends its workers)."""
+    process group, and ends its workers), and no note of a controller's Python engine (the
+    parent gives it once: ``ipmj.scenario.check_plugins``)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    warnings.filterwarnings("ignore", message=".* has no compiled twin in ipmj.native")
 
 
 def spawn_pool(jobs: int):
@@ -219,10 +222,11 @@ class RayPool(Pool):
         self._owns = False
         if not ray.is_initialized():
             env = dict(WORKER_ENV)
-            from ipmj.gainsets import TUNED_GAINS_ENV  # the workers read the same tuned gains
+            from ipmj.gainsets import PLUGIN_GAINS_ENV, TUNED_GAINS_ENV  # the workers read the same gains
 
-            if os.environ.get(TUNED_GAINS_ENV):
-                env[TUNED_GAINS_ENV] = os.environ[TUNED_GAINS_ENV]
+            for name in (TUNED_GAINS_ENV, PLUGIN_GAINS_ENV):
+                if os.environ.get(name):
+                    env[name] = os.environ[name]
             options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                        "logging_level": logging.WARNING, "runtime_env": {"env_vars": env}}
             if address is None:  # "local": a new instance even where a cluster runs here

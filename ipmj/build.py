@@ -29,7 +29,7 @@ from ipmj.controllers.mrac import AdaptivePID, ReferenceModel
 from ipmj.controllers.pid import PID, LoopSum, loop_sign
 from ipmj.dynamics import linearise
 from ipmj.gainsets import (
-    AdaptiveGains, FuzzyGains, GainSet, HybridGains, LoopGains, LQRGains, PIDGains, check_family,
+    FAMILIES, AdaptiveGains, FuzzyGains, GainSet, HybridGains, LoopGains, LQRGains, PIDGains,
 )
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 from ipmj.readings import DEFAULT_READING, check_reading, reading as get_reading
@@ -97,6 +97,9 @@ def build_controller(
 ) -> Controller:
     """A controller of ``family`` with ``gains`` for ``task_name`` on ``configuration``.
 
+    ``family`` may be a plug-in spec (``ipmj.plugins``): its factory is called with ``gains``
+    (its parameters by name), ``params`` and ``sample_time`` as ``control_period``.
+
     Args:
         gains: a :class:`~ipmj.gainsets.GainSet`, or its JSON form (a run log's ``gains``).
         params: the parameters the controller is designed with (LQR's linearisation and
@@ -106,7 +109,16 @@ def build_controller(
             ``task_name`` (``ValueError`` otherwise): its law changes (the MIT rule's
             normaliser); its gain changes are ``gains``' (``ipmj.gainsets.resolve``).
     """
-    check_family(family)
+    if family not in FAMILIES:  # a plug-in spec (ipmj.plugins): its own factory, its gains by name
+        from ipmj.plugins import build
+
+        get_task(task_name)
+        check_configuration(configuration)
+        if reading != DEFAULT_READING:
+            raise ValueError(f"a reading of the paper applies only to its controllers, not to the plug-in {family!r}; "
+                             f"got reading {reading!r}")
+        return build(family, task=task_name, configuration=configuration, params=params, control_period=sample_time,
+                     gains=gains)
     t = get_task(task_name)
     check_configuration(configuration)
     check_reading(reading, controller=family, task=task_name)

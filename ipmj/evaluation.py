@@ -83,8 +83,18 @@ def evaluate(run: Run, task: Task, measure: str, *, band: float = 0.02) -> dict[
         if noisy:
             step = task.reference.amplitude - task.reference.initial
             step_band = settling.noisy_step_band(t, y, step=step, final_value=final, band=band)
-        idx = metrics.step_info(t, y, reference=run.reference, band=band if math.isinf(step_band) else step_band, final_value=final,
-                                reference_start=task.reference.start, window=FINAL_WINDOW).as_dict()
+        start = int(np.searchsorted(t, task.reference.start, side="left"))
+        if start < t.size and final == float(y[start]):
+            # It never left where it started (a law that ignores the reference): no step, so
+            # no settling time, overshoot or rise time; the indices that do not use the final
+            # value (the errors to the reference, the peak) are step_info's with any other one.
+            idx = metrics.step_info(t, y, reference=run.reference, final_value=final + 1.0,
+                                    reference_start=task.reference.start, window=FINAL_WINDOW).as_dict()
+            idx.update(settling_time=math.inf, overshoot_pct=math.nan, rise_time=math.nan)
+        else:
+            idx = metrics.step_info(t, y, reference=run.reference, band=band if math.isinf(step_band) else step_band,
+                                    final_value=final, reference_start=task.reference.start,
+                                    window=FINAL_WINDOW).as_dict()
         if math.isinf(step_band):
             idx["settling_time"] = math.inf  # the final window is not a noise floor
         idx["final_value"] = final

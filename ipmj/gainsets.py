@@ -45,10 +45,12 @@ dataclass of defaults of that part's module):
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
+import math
 import os
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
@@ -68,10 +70,17 @@ __all__ = [
     "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains", "CHANNEL_RECORDS",
     "check_family", "check_gain_set", "channels_for", "paper_gain_set", "paper_gains", "design_gain_set",
     "tuned_gains", "tuned_gains_path", "parse_tuned_gains", "tuned_gain_sets", "resolve", "resolve_gains",
+    "PLUGIN_GAIN_SETS", "PLUGIN_GAINS_ENV", "default_gain_set", "plugin_gains", "gains_file",
 ]
 
 #: Gain sets (docs/design.md).
 GAIN_SETS = ("paper", "design", "tuned")
+#: Gain sets of a plug-in controller (``ipmj.plugins``): ``default``, its own defaults (empty
+#: gains), or ``tuned``, its entry in a tuned-gains file (``ipmj tune --controller SPEC`` writes one).
+PLUGIN_GAIN_SETS = ("default", "tuned")
+#: Environment variable naming a file of plug-in tuned gains, read before the tuned-gains file
+#: (``ipmj reproduce --gains FILE``: the plug-in's gains, ipmj's own for the paper's controllers).
+PLUGIN_GAINS_ENV = "IPMJ_PLUGIN_GAINS"
 #: The families that have a ``design`` gain set: only LQR, whose design procedure the paper gives.
 DESIGN_FAMILIES = ("lqr",)
 #: The tuned gain sets, written by ``ipmj tune`` (``ipmj/tuning.py``), shipped in ``ipmj/``.
@@ -80,8 +89,14 @@ TUNED_GAINS_FILE = "tuned_gains.json"
 TUNED_GAINS_ENV = "IPMJ_TUNED_GAINS"
 
 def check_gain_set(gain_set: str, family: str | None = None) -> str:
-    """``gain_set`` if it is one of ``GAIN_SETS`` (and, given ``family``, one that family has),
-    else a one-line ``ValueError`` saying what is allowed."""
+    """``gain_set`` if it is one of ``GAIN_SETS`` (and, given ``family``, one that family has;
+    for a plug-in spec one of ``PLUGIN_GAIN_SETS``), else a one-line ``ValueError`` saying what
+    is allowed."""
+    if family is not None and family not in FAMILIES:
+        if gain_set not in PLUGIN_GAIN_SETS:
+            raise ValueError(f"gains of the plug-in controller {family!r} must be one of "
+                             f"{', '.join(PLUGIN_GAIN_SETS)}; got {gain_set!r}")
+        return gain_set
     if gain_set not in GAIN_SETS:
         raise ValueError(f"gains must be one of {', '.join(GAIN_SETS)}; got {gain_set!r}")
     if gain_set == "design" and family is not None and family not in DESIGN_FAMILIES:
@@ -89,6 +104,12 @@ def check_gain_set(gain_set: str, family: str | None = None) -> str:
         raise ValueError(f"gain set 'design' exists only for {', '.join(DESIGN_FAMILIES)}: the paper gives only "
                          f"numbers for {others}, no design procedure (use paper or tuned); got controller {family!r}")
     return gain_set
+
+
+def default_gain_set(controller: str) -> str:
+    """The gain set a run of ``controller`` gets unless told: ``tuned`` for the five families,
+    ``default`` (its own defaults) for a plug-in."""
+    return "tuned" if controller in FAMILIES else "default"
 
 
 def channels_for(task_name: str, configuration: str) -> tuple[str, ...]:
@@ -196,11 +217,49 @@ def parse_tuned_gains(data: Any, source: str = TUNED_GAINS_FILE) -> Mapping[tupl
             raise ValueError(f"{source}, gains.{family}: expected configuration -> task -> gain set")
         for configuration, by_task in by_conf.items():
             for task_name, entry in by_task.items():
+                if family not in FAMILIES and _is_spec(family):  # a plug-in's: its parameters by name
+                    _plugin_entry(entry, f"{source}, gains.{family}.{configuration}.{task_name}")
+                    continue
                 try:
                     out[(family, configuration, task_name)] = GainSet.from_dict(entry, family=family)
                 except (ValueError, TypeError, AttributeError) as exc:
                     raise ValueError(f"{source}, gains.{family}.{configuration}.{task_name}: {exc}") from None
     return MappingProxyType(out)
+
+
+def _is_spec(name: str) -> bool:
+    """Whether ``name``, not a family, is a plug-in spec (``module:NAME`` or a registered name)."""
+    from ipmj.plugins import registered
+
+    return ":" in name or name in registered()
+
+
+def _plugin_entry(entry: Any, where: str) -> dict[str, float]:
+    """A plug-in's entry of tuned-gains data, ``{name: finite number}``, or ``ValueError``."""
+    if not isinstance(entry, Mapping) or not all(
+            isinstance(k, str) and not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+            for k, v in entry.items()):
+        raise ValueError(f"{where}: a plug-in's gains must map parameter names to finite numbers, got {entry!r}")
+    return {k: float(v) for k, v in entry.items()}
+
+
+def plugin_gains(spec: str, configuration: str, task_name: str) -> dict[str, float]:
+    """The tuned gains of the plug-in ``spec`` for a configuration and task: its entry in the
+    file ``IPMJ_PLUGIN_GAINS`` names, else in the tuned-gains file (``tuned_gains_path``);
+    ``ValueError`` saying how to make one where neither has it."""
+    sources = [os.environ.get(PLUGIN_GAINS_ENV) or None, tuned_gains_path()]
+    for path in dict.fromkeys(sources):
+        if path is None and sources[0] is not None:
+            continue  # a plug-in file was given: ipmj's own file has no plug-in entries to read
+        data = json.loads(_tuned_text(path))
+        entry = data.get("gains", {}).get(spec, {}).get(configuration, {}).get(task_name) \
+            if isinstance(data, Mapping) and isinstance(data.get("gains", {}), Mapping) else None
+        if entry is not None:
+            return _plugin_entry(entry, f"{path or TUNED_GAINS_FILE}, gains.{spec}.{configuration}.{task_name}")
+    where = " or ".join(p for p in dict.fromkeys(sources) if p) or TUNED_GAINS_FILE
+    raise ValueError(f"no tuned gains for {spec} / {configuration} / {task_name} in {where}; run "
+                     f"`ipmj tune --controller {spec} --out FILE` and pass the file (--tuned-gains FILE, "
+                     "or --gains FILE to ipmj reproduce), or use --gains default")
 
 
 @functools.lru_cache(maxsize=8)
@@ -244,6 +303,32 @@ class _ScenarioLike(Protocol):
 
 def resolve_gains(scenario: _ScenarioLike) -> dict[str, Any]:
     """The gain set of ``scenario`` (an ``ipmj.scenario.Scenario``) in its JSON form, as run
-    metadata records it (a fresh copy per call)."""
+    metadata records it (a fresh copy per call); for a plug-in, its parameters by name (empty:
+    its defaults)."""
+    if scenario.controller not in FAMILIES:
+        check_gain_set(scenario.gains, scenario.controller)
+        if scenario.gains == "default":
+            return {}
+        return plugin_gains(scenario.controller, scenario.configuration, scenario.task)
     return resolve(scenario.controller, scenario.gains, scenario.task, scenario.configuration,
                    reading=getattr(scenario, "reading", DEFAULT_READING)).as_dict()
+
+
+@contextlib.contextmanager
+def gains_file(path: str | os.PathLike | None, *, plugin: bool = False) -> Iterator[None]:
+    """Within the block (and in the worker processes started in it, which inherit the
+    environment) the ``tuned`` gain sets come from ``path``: ``TUNED_GAINS_ENV``, or with
+    ``plugin`` a plug-in's, ``PLUGIN_GAINS_ENV``; None: no change."""
+    name = PLUGIN_GAINS_ENV if plugin else TUNED_GAINS_ENV
+    if path is None:
+        yield
+        return
+    saved = os.environ.get(name)
+    os.environ[name] = str(path)
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = saved

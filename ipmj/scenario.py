@@ -25,30 +25,34 @@ from typing import TYPE_CHECKING, Any
 from ipmj.build import build_controller
 from ipmj.conditions import condition as get_condition
 from ipmj import gainsets
-from ipmj.gainsets import check_family, check_gain_set, resolve_gains
+from ipmj.gainsets import check_family, check_gain_set, default_gain_set, resolve_gains
+from ipmj.plugins import is_plugin, load as load_plugin, spec_stem, versions as plugin_versions
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration, field_values
 from ipmj.plant import CartPolePlant, shared_plant
 from ipmj.readings import DEFAULT_READING, check_reading
 from ipmj.references import task as get_task
 from ipmj.sensors import IDEAL, SensorModel, delay_ticks
-from ipmj.sim import ENGINES, Run, simulate
+from ipmj.sim import ENGINES, Run, has_twin, simulate
 
 if TYPE_CHECKING:
     from ipmj.sim import RunSpec
 
-__all__ = ["Scenario", "run_scenario", "scenario_run", "run_scenarios", "replay", "ENGINES", "PLANT_OPTIONS",
-           "SENSOR_OPTIONS"]
+__all__ = ["Scenario", "run_scenario", "scenario_run", "run_scenarios", "replay", "check_plugins", "ENGINES",
+           "PLANT_OPTIONS", "SENSOR_OPTIONS"]
 
 
 
 @dataclasses.dataclass(frozen=True)
 class Scenario:
     """Attributes:
-        controller: a family of ``ipmj.gainsets.FAMILIES``.
+        controller: a family of ``ipmj.gainsets.FAMILIES``, or a plug-in spec
+            (``module.path:NAME`` or a registered name: ``ipmj.plugins``).
         task: ``position``, ``velocity`` or ``balance``.
         condition: ``nominal``, ``disturbance``, ``mass_variation``, ``mass_length_variation``.
         configuration: ``upright`` or ``hanging``.
-        gains: ``paper``, ``design`` (lqr only) or ``tuned``.
+        gains: ``paper``, ``design`` (lqr only) or ``tuned``; for a plug-in ``default`` or
+            ``tuned`` (``ipmj.gainsets.PLUGIN_GAIN_SETS``). None (the default): ``tuned`` for a
+            family, ``default`` for a plug-in.
         seed: seed of the run's random generator.
         duration: s; None for the task's default horizon.
         cart_damping: viscous friction of the cart on its rail, N s/m (default 0).
@@ -71,7 +75,7 @@ class Scenario:
     task: str
     condition: str = "nominal"
     configuration: str = "upright"
-    gains: str = "tuned"
+    gains: str | None = None
     seed: int = 0
     duration: float | None = None
     cart_damping: float = 0.0
@@ -84,7 +88,13 @@ class Scenario:
     reading: str = DEFAULT_READING
 
     def __post_init__(self) -> None:
-        check_family(self.controller)
+        plugin = is_plugin(self.controller)
+        if plugin:
+            load_plugin(self.controller)  # PluginError (a ValueError), one line, if it cannot be used
+        else:
+            check_family(self.controller)
+        if self.gains is None:
+            object.__setattr__(self, "gains", default_gain_set(self.controller))
         get_task(self.task)
         get_condition(self.condition)
         check_configuration(self.configuration)
@@ -100,7 +110,11 @@ class Scenario:
         object.__setattr__(self, "sensor_noise", tuple(v + 0.0 for v in model.noise_std))
         object.__setattr__(self, "quantization", tuple(v + 0.0 for v in model.quantization))
         object.__setattr__(self, "delay", float(self.delay) + 0.0)
-        check_reading(self.reading, controller=self.controller, task=self.task, gains=self.gains)
+        if not plugin:
+            check_reading(self.reading, controller=self.controller, task=self.task, gains=self.gains)
+        elif self.reading != DEFAULT_READING:
+            raise ValueError(f"a reading of the paper applies only to its controllers, not to the plug-in "
+                             f"{self.controller!r}; got reading {self.reading!r}")
 
     @property
     def sensor_model(self) -> SensorModel:
@@ -175,8 +189,9 @@ class Scenario:
         ``_pd{pivot_damping}``, ``_cc{cart_coulomb}``, ``_fl{force_limit}`` for the plant options
         and ``_sn{sensor_noise}``, ``_q{quantization}``, ``_dl{delay}`` for the sensor options
         not at their defaults (four numbers joined by ``x``, or one where all four are equal),
-        and ``_{reading}`` for a reading not the default. Distinct keys, distinct stems."""
-        stem = f"{self.task}_{self.condition}_{self.configuration}_{self.gains}_{self.controller}_s{self.seed}"
+        and ``_{reading}`` for a reading not the default. A plug-in spec is written as
+        ``ipmj.plugins.spec_stem`` writes it. Distinct keys, distinct stems."""
+        stem = f"{self.task}_{self.condition}_{self.configuration}_{self.gains}_{spec_stem(self.controller)}_s{self.seed}"
         if self.horizon != get_task(self.task).duration:
             stem += f"_d{_number(self.horizon)}"
         for name, value in self._changed_options():
@@ -314,6 +329,9 @@ def scenario_run(scenario: Scenario, *, gains: dict[str, Any] | None = None,
                                       configuration=scenario.configuration, params=design_params,
                                       reading=scenario.reading)
     extra = {} if params is None else {"plant_params": {k: float(v) for k, v in params.items()}}
+    if is_plugin(scenario.controller):
+        extra["plugin"] = plugin_versions(scenario.controller)
+        _check_compiled_step(scenario, controller)
     if set(extra.get("plant_params", {})) & set(PLANT_OPTIONS):
         raise ValueError(f"params must not set the plant options {sorted(PLANT_OPTIONS)} (the scenario's own), "
                          f"got {sorted(params)}")
@@ -378,6 +396,68 @@ def run_scenarios(scenarios: Sequence[Scenario], *, gains: Sequence[dict[str, An
         for i, run in zip(members, runs):
             out[i] = run
     return out
+
+
+#: s, of the run on which a plug-in's compiled step is checked against its Python object.
+STEP_CHECK_SECONDS = 0.5
+#: The largest difference allowed there, relative to ``max(1, |the Python engine's value|)``.
+STEP_CHECK_TOLERANCE = 1e-12
+_checked_steps: dict[tuple[str, str, str], str | None] = {}
+
+
+def _check_compiled_step(scenario: Scenario, controller: Any) -> None:
+    """The first time in a process that a plug-in with a compiled step is built for a task and
+    configuration: one ``STEP_CHECK_SECONDS`` run of it on each engine (the nominal plant, the
+    task's reference), which must agree to ``STEP_CHECK_TOLERANCE`` in the state, the force and
+    the signals, with the same length and status; else ``PluginError`` (one line), now and at
+    every later build in the process."""
+    from ipmj.native.lower import has_compiled_step
+    from ipmj.plugins import PluginError
+
+    step = getattr(controller, "compiled_step", None)
+    if step is None:
+        return
+    if not has_compiled_step(controller):
+        raise PluginError(f"controller spec {scenario.controller!r}: compiled_step must be a numba.njit function, got "
+                          f"{type(step).__name__} (or leave it out: the Python engine runs the object)")
+    key = (scenario.controller, scenario.task, scenario.configuration)
+    if key not in _checked_steps:
+        t = get_task(scenario.task)
+        runs = {engine: simulate(CartPolePlant(TABLE_I, configuration=scenario.configuration), controller,
+                                 reference=t.reference, duration=STEP_CHECK_SECONDS, angle_limit=t.angle_limit,
+                                 track_limit=t.track_limit, engine=engine) for engine in ENGINES}
+        _checked_steps[key] = _step_difference(runs["python"], runs["native"])
+    why = _checked_steps[key]
+    if why is not None:
+        raise PluginError(f"controller spec {scenario.controller!r}: its compiled step differs from its Python object "
+                          f"({why}; task {scenario.task}, {scenario.configuration}, a {STEP_CHECK_SECONDS:g} s run): "
+                          "refused")
+
+
+def _step_difference(python: Run, native: Run) -> str | None:
+    """What differs between the two engines' runs beyond the tolerance, or None."""
+    import numpy as np
+
+    if (python.status, len(python)) != (native.status, len(native)):
+        return (f"the Python engine's run {python.status} after {len(python)} ticks, the native one's "
+                f"{native.status} after {len(native)}")
+    for name in ("state", "force_commanded", "internals"):
+        a, b = getattr(python, name), getattr(native, name)
+        both_nan = np.isnan(a) & np.isnan(b)
+        excess = np.where(both_nan, 0.0, np.abs(a - b) - STEP_CHECK_TOLERANCE * np.maximum(1.0, np.abs(a)))
+        if excess.size and not (excess <= 0.0).all():
+            return f"{name} by up to {float(np.nanmax(np.where(both_nan, 0.0, np.abs(a - b)))):.3g}"
+    return None
+
+
+def check_plugins(scenarios: Sequence[Scenario]) -> None:
+    """Build the controller of each plug-in scenario among ``scenarios`` once, with its gains
+    resolved, before any run: a spec whose factory raises, returns no controller or has no
+    gains there raises ``ValueError`` (one line, ``ipmj.plugins.PluginError``) now, not in
+    every run. Warns here (``ipmj.sim.PythonEngineFallback``, once per class) for a plug-in
+    with no compiled step, before its runs go to workers that stay quiet."""
+    for s in dict.fromkeys(s for s in scenarios if is_plugin(s.controller)):
+        has_twin(scenario_run(s).controller)
 
 
 def replay(run: Run) -> Run:

@@ -76,6 +76,7 @@ __all__ = [
     "ENGINES",
     "check_limits",
     "PythonEngineFallback",
+    "has_twin",
     "simulate",
     "simulate_analytic",
     "RunSpec",
@@ -158,7 +159,7 @@ def _metadata(controller, reference, disturbance, duration, control_period, seed
     return md
 
 
-def _has_twin(controller: object) -> bool:
+def has_twin(controller: object) -> bool:
     """Whether ``controller`` runs natively; warns (once per class) where it does not."""
     from ipmj.native.lower import supports
 
@@ -216,13 +217,14 @@ def _run_python(plant, rec: Recorder, steps: int) -> None:
 
 
 def _run_native(plant, controller, times, ref, dist, steps, *, angle_limit, track_limit, force_limit, sensors,
-                noise):
+                noise, control_period):
     """The native engine: ``(stop or None, (state, commanded, applied, internals), measured)``."""
     from ipmj.native.engine import NativeLoop, compile_note
     from ipmj.native.lower import lower
 
     compile_note()
-    loop = NativeLoop(plant, lower(controller), ref, dist, steps_per_tick=steps, angle_limit=angle_limit,
+    loop = NativeLoop(plant, lower(controller, control_period=control_period), ref, dist, steps_per_tick=steps,
+                      angle_limit=angle_limit,
                       track_limit=track_limit, force_limit=force_limit, sensors=sensors, noise=noise)
     with loop:
         res = loop.run()
@@ -297,7 +299,7 @@ def simulate(
     # The recorded force is the force the plant applies: clamped like MuJoCo clamps ctrl.
     force_limit = min(force_limit, plant.params.force_limit)
     sensors = sensors if sensors is not None and sensors.active else None
-    native = engine == "native" and _has_twin(controller)
+    native = engine == "native" and has_twin(controller)
     times, ref, dist, noise = _prepare(controller, reference, disturbance, duration, control_period, seed, rng,
                                        known=native, sensors=sensors)
     native = native and bool(np.isfinite(ref).all())  # the adaptive PID's check stays in Python
@@ -309,7 +311,7 @@ def simulate(
     if native:
         stop, arrays, measured = _run_native(plant, controller, times, ref, dist, steps, angle_limit=angle_limit,
                                              track_limit=track_limit, force_limit=force_limit, sensors=sensors,
-                                             noise=noise)
+                                             noise=noise, control_period=control_period)
         at_tick = stop is not None
     else:
         rec = Recorder(controller, times, ref, dist, angle_limit=angle_limit, track_limit=track_limit,
@@ -443,7 +445,7 @@ def simulate_batch(runs: Sequence[RunSpec], *, configuration: str) -> list[Run]:
             raise TypeError(f"runs[{i}] must be a RunSpec, got {type(spec).__name__}")
         # Dry friction is a constraint, and MuJoCo's solver iterates on all of a model's
         # constraints together: a run with it would not be its own run in a batch.
-        if spec.params.cart_coulomb == 0.0 and _has_twin(spec.controller):
+        if spec.params.cart_coulomb == 0.0 and has_twin(spec.controller):
             n = int(round(spec.duration / spec.control_period))
             key = (n, ticks_per_step(spec.control_period, timestep), spec.params.g)
             groups.setdefault(key, []).append(i)
@@ -483,7 +485,8 @@ def _batch(specs: list[RunSpec], configuration: str, steps: int) -> list[Run] | 
         spec.controller.reset()
         ids = plant.ids[j]
         contexts.append(RunContext(plant.data, (ids["qpos_theta"], ids["qpos_x"], ids["dof_theta"], ids["dof_x"]),
-                                   plant.offset, ids["motor"], lower(spec.controller), ref, dist,
+                                   plant.offset, ids["motor"],
+                                   lower(spec.controller, control_period=spec.control_period), ref, dist,
                                    steps_per_tick=steps, angle_limit=spec.angle_limit, track_limit=spec.track_limit,
                                    force_limit=min(spec.force_limit, spec.params.force_limit), sensors=sensors,
                                    noise=noise))

@@ -153,11 +153,19 @@ def test_one_option_one_type_in_every_sub_command():
         for flag, kind in options.items():
             seen.setdefault(flag, set()).add(id(kind))
     shared = {flag for flag, kinds in seen.items() if len(kinds) > 1}
-    # --out is a folder for run and reproduce and a JSON file for tune: two meanings, two types.
-    assert shared <= {"--out"}, shared
+    # --out is a folder for run and reproduce and a JSON file for tune: two meanings, two types;
+    # --gains is a gain set's name for run and sweep and, as issue 22 words it, the plug-in's
+    # tuned-gains file for reproduce (whose gain sets are fixed by the protocol).
+    assert shared <= {"--out", "--gains"}, shared
+    assert by_command_gains() == (None, None, TUNED_GAINS)
     by_command = _options_by_command()
     assert by_command["tune"]["--jobs"] is JOBS and by_command["reproduce"]["--jobs"] is JOBS
     assert by_command["table_NN.py"]["--jobs"] is JOBS and by_command["run"]["--tuned-gains"] is TUNED_GAINS
+
+
+def by_command_gains():
+    by_command = _options_by_command()
+    return by_command["run"]["--gains"], by_command["sweep"]["--gains"], by_command["reproduce"]["--gains"]
 
 
 BAD_CASES = [

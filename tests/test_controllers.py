@@ -235,7 +235,7 @@ def test_paper_gains_are_verbatim(family):
 
 
 def test_build_controller_refuses_bad_input():
-    with pytest.raises(ValueError, match="controller must be one of"):
+    with pytest.raises(ValueError, match="controller 'mpc' is neither one of hybrid"):
         build_controller("mpc", {}, task_name="position", configuration="upright")
     with pytest.raises(ValueError, match="gain set is for 'pid', not 'lqr'"):
         build_controller("lqr", {"family": "pid"}, task_name="position", configuration="upright")

@@ -87,11 +87,18 @@ def test_the_import_check_finds_each_kind_of_offence():
                            "def _f(): pass\nclass A:\n    def g(self): return self._x\n") == []
 
 
+#: The one module allowed a dynamic import: ``ipmj.plugins`` imports a user's controller by the
+#: ``module.path:NAME`` it is given (issue 22); nothing of ipmj's own is imported that way.
+DYNAMIC_IMPORTER = PACKAGE / "plugins.py"
+
+
 def test_no_module_of_ipmj_imports_dynamically_or_a_private_name():
     modules = sorted(PACKAGE.rglob("*.py"))
     assert len(modules) >= 30 and PACKAGE / "cli" / "options.py" in modules
     offences = {str(p.relative_to(ROOT)): f for p in modules if (f := import_findings(p.read_text()))}
+    loader = offences.pop(str(DYNAMIC_IMPORTER.relative_to(ROOT)), [])
     assert offences == {}
+    assert [f.split(": ", 1)[1] for f in loader] == [".import_module"]  # one call, and nothing private
 
 
 def test_cli_is_a_package_of_small_modules():

@@ -46,7 +46,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return [args.out] if args is not None and args.command in ("reproduce", "sweep") else []
 
     rendering = gl.renders(argv)
-    with gl.gl_off(not rendering):
+    with gl.gl_off(not rendering), faults.notes_as_lines(prog):
         return faults.run_command(prog, run, sweep=output_folders)
 
 

@@ -97,6 +97,28 @@ def _silence_stdout() -> None:
     os.close(devnull)
 
 
+@contextlib.contextmanager
+def notes_as_lines(prog: str) -> Iterator[None]:
+    """Within: a warning of ipmj's own (``ipmj.sim.PythonEngineFallback``: a controller without a
+    compiled twin) prints as one line, ``{prog}: note: ...``, not as Python's two."""
+    import warnings
+
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        # By name: importing ipmj.sim here would import mujoco before MUJOCO_GL is checked.
+        if category.__name__ == "PythonEngineFallback" and category.__module__ == "ipmj.sim":
+            _say(prog, f"note: {one_line(str(message))}")
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = shown
+
+
 def _say(prog: str, text: str) -> None:
     with contextlib.suppress(OSError, ValueError):
         print(f"{prog}: {text}", file=sys.stderr, flush=True)

@@ -13,13 +13,11 @@ parsing is a ``CliError``: ``main`` prints it as one line and exits with status 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import json
 import math
 import os
 import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -338,21 +336,9 @@ def writable_file(path: Path) -> Path:
     return path
 
 
-@contextlib.contextmanager
-def use_tuned_gains(path: Path | None) -> Iterator[None]:
+def use_tuned_gains(path: Path | None):
     """Within the block (and in the worker processes started in it) the ``tuned`` gain sets
-    come from ``path`` (``ipmj.gainsets.TUNED_GAINS_ENV``); None: no change."""
-    from ipmj.gainsets import TUNED_GAINS_ENV
+    come from ``path`` (``ipmj.gainsets.gains_file``); None: no change."""
+    from ipmj.gainsets import gains_file
 
-    if path is None:
-        yield
-        return
-    saved = os.environ.get(TUNED_GAINS_ENV)
-    os.environ[TUNED_GAINS_ENV] = str(path)
-    try:
-        yield
-    finally:
-        if saved is None:
-            os.environ.pop(TUNED_GAINS_ENV, None)
-        else:
-            os.environ[TUNED_GAINS_ENV] = saved
+    return gains_file(path)

@@ -50,12 +50,16 @@ def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv
 
     check_backend_options(args)
     output_folder(args.out)
+    controller = getattr(args, "controller", None)
+    if getattr(args, "gains", None) is not None and controller is None:
+        raise CliError("--gains FILE is the gains of --controller SPEC; pass --controller too")
     with use_tuned_gains(args.tuned_gains):
         try:
             return reproduce(args.out, tables=tables, quick=args.quick, jobs=args.jobs, seeds=args.seeds,
                              videos=getattr(args, "videos", False), logs=args.logs, progress=args.progress,
                              command=command_line([*prog.split(), *argv]), backend=args.backend,
-                             address=args.address)
+                             address=args.address, controller=controller,
+                             plugin_gains=getattr(args, "gains", None))
         except (ValueError, BackendUnavailable) as exc:
             raise CliError(str(exc)) from None
 
@@ -69,6 +73,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             return next((v["verdict"] for v in claims.get(f"{baseline}_primary", []) if v["id"] == j["id"]), "—")
         print(f"  {j['id']:<24} tuned: {j['verdict']:<14} LQR design: {verdict('design_lqr'):<14} "
               f"paper's gains: {verdict('paper')}")
+    plugin = doc.get("plugin")
+    if plugin is not None:
+        counts = {}
+        for c in plugin["comparisons"]:
+            counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
+        print(f"  {plugin['spec']} ({plugin['gains']} gains) against the tuned controllers and the design LQR: "
+              + (", ".join(f"{n} {v}" for v, n in counts.items()) or "no comparison in these tables"))
     print(f"{doc['meta']['runs']} runs in {doc['meta']['wall_s']:.1f} s -> {os.path.join(args.out, 'REPORT.md')}")
     return 0
 
@@ -85,6 +96,13 @@ def register(sub: Any) -> None:
                    help="comma-separated subset, e.g. IV,X or 4,10 (default: all twelve)")
     p.add_argument("--videos", action="store_true",
                    help="also render videos of the primary runs (ipmj.render; needs OpenGL)")
+    p.add_argument("--controller", default=None, metavar="SPEC",
+                   help="your controller (module.path:NAME or a registered name, ipmj.plugins): a row in every "
+                        "table and figure, and a report section judging it against the tuned hybrid, LQR, PID "
+                        "and the design LQR")
+    p.add_argument("--gains", type=TUNED_GAINS, default=None, metavar="FILE",
+                   help="--controller's gains from FILE (as ipmj tune --controller SPEC --out FILE writes; "
+                        "default: its own defaults)")
     p.set_defaults(func=cmd_reproduce)
 
 
@@ -100,6 +118,10 @@ def _argv_of(args: argparse.Namespace) -> list[str]:
         out += ["--tables", ",".join(args.tables)]
     if args.tuned_gains is not None:
         out += ["--tuned-gains", str(args.tuned_gains)]
+    if getattr(args, "controller", None) is not None:
+        out += ["--controller", args.controller]
+    if getattr(args, "gains", None) is not None:
+        out += ["--gains", str(args.gains)]
     if args.logs != "default":
         out += ["--logs", args.logs]
     if getattr(args, "backend", "local") != "local":

@@ -114,6 +114,26 @@ def _backend_of(args: argparse.Namespace) -> dict[str, Any]:
     return {"backend": args.backend, "address": args.address}
 
 
+def _check_tunable(controllers: list[str], configurations: list[str], tasks: list[str]) -> None:
+    """``CliError`` (one line) for a controller that is neither a family nor a plug-in spec with
+    a well-formed, non-empty tunable space and a factory that builds with its defaults: refused
+    before any run starts."""
+    from ipmj.gainsets import FAMILIES
+    from ipmj.scenario import Scenario, check_plugins
+    from ipmj.tuning.problems import problem
+
+    specs = [c for c in dict.fromkeys(controllers) if c not in FAMILIES]
+    try:
+        for c in specs:
+            for configuration in configurations:
+                for t in tasks:
+                    problem(c, configuration, t)
+        check_plugins([Scenario(controller=c, task=t, configuration=conf, gains="default")
+                       for c in specs for conf in configurations for t in tasks])
+    except ValueError as exc:
+        raise CliError(one_line(str(exc))) from None
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
     """Tune the chosen combinations and write the gain sets to ``--out`` (default
     ``./tuned_gains.json``): a new file, or with ``--force`` a replaced one, or with
@@ -130,6 +150,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                        "only the tuned combinations in it")
     if args.merge and out.exists():
         _read_tuned_file(out)
+    _check_tunable(args.controllers, args.configurations, args.tasks)
     command = shlex.join(["ipmj", *getattr(args, "argv", ["tune"])])
     data = tuning.tune_all(families=args.controllers, configurations=args.configurations, tasks=args.tasks,
                            evaluations=args.budget, restarts=args.restarts, horizon=args.horizon, seed=args.seed,
@@ -152,11 +173,15 @@ def register(sub: Any) -> None:
     from ipmj.scenario import ENGINES
 
     p = sub.add_parser("run", help="one closed-loop run: indices as JSON and an MCAP log")
-    p.add_argument("--controller", choices=FAMILIES, default="hybrid")
+    p.add_argument("--controller", default="hybrid", metavar="CONTROLLER",
+                   help=f"a family ({', '.join(FAMILIES)}; default hybrid) or a plug-in spec (module.path:NAME "
+                        "or a registered name: ipmj.plugins)")
     p.add_argument("--task", choices=tuple(TASKS), default="position")
     p.add_argument("--condition", choices=tuple(CONDITIONS), default="nominal")
     p.add_argument("--configuration", choices=("upright", "hanging"), default="hanging")
-    p.add_argument("--gains", choices=GAIN_SETS, default="tuned")
+    p.add_argument("--gains", choices=GAIN_SETS + ("default",), default=None,
+                   help="gain set: paper, design (lqr), tuned (default for a family); a plug-in's: default "
+                        "(its own, its default) or tuned (its entry in --tuned-gains FILE)")
     p.add_argument("--seed", type=SEED, default=0, help=f"0 to {SEED.maximum}")
     p.add_argument("--duration", type=DURATION, default=None,
                    help=f"s, {DURATION.minimum:g} to {DURATION.maximum:g} (default: the task's)")
@@ -189,8 +214,10 @@ def register(sub: Any) -> None:
     from ipmj.tuning import HORIZONS, MAX_RESTARTS, TUNED_FAMILIES
 
     p = sub.add_parser("tune", help="regenerate the tuned gain sets (CMA-ES, the same cost and rule for all)")
-    p.add_argument("--controllers", nargs="+", choices=FAMILIES, default=list(TUNED_FAMILIES),
-                   help=f"families to tune (default {' '.join(TUNED_FAMILIES)}: the full tune, what ipmj ships)")
+    p.add_argument("--controllers", "--controller", nargs="+", default=list(TUNED_FAMILIES), metavar="CONTROLLER",
+                   help=f"families to tune (default {' '.join(TUNED_FAMILIES)}: the full tune, what ipmj ships), "
+                        "or plug-in specs (module.path:NAME or a registered name, with tunable_parameters: "
+                        "ipmj.plugins)")
     p.add_argument("--configurations", nargs="+", choices=("upright", "hanging"), default=["upright", "hanging"])
     p.add_argument("--tasks", nargs="+", choices=tuple(TASKS), default=list(TASKS))
     p.add_argument("--budget", type=BUDGET, default=None,

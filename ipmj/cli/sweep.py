@@ -42,12 +42,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Run the grid's missing cells into ``--out``; write the maps and SUMMARY.md."""
     from ipmj.backends import BackendUnavailable
     from ipmj.references import task
+    from ipmj.gainsets import FAMILIES
+    from ipmj.scenario import Scenario, check_plugins
     from ipmj.sweep import Grid, sweep
 
     check_backend_options(args)
     duration = args.duration if args.duration is not None else task(args.task).duration
     try:
-        grid = Grid(tuple(dict.fromkeys(args.controller)), args.task, args.configuration, args.condition, args.gains,
+        controllers = tuple(dict.fromkeys(args.controller))
+        gains = args.gains
+        if gains is None and all(c in FAMILIES for c in controllers):
+            gains = "tuned"  # as before plug-ins: a sweep of the families resumes as it was
+        grid = Grid(controllers, args.task, args.configuration, args.condition, gains,
                     args.seeds, float(duration), args.force_limit, tuple(args.axis))
     except ValueError as exc:
         raise CliError(str(exc)) from None
@@ -56,6 +62,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     command = shlex.join(["ipmj", *getattr(args, "argv", ["sweep"])])
     with use_tuned_gains(args.tuned_gains):
         try:
+            check_plugins([Scenario(controller=c, task=args.task, configuration=args.configuration,
+                                    gains=grid.gains_of(c)) for c in controllers])
             r = sweep(grid, out, jobs=jobs, backend=args.backend, address=args.address, progress=args.progress,
                       command=command)
         except (ValueError, BackendUnavailable) as exc:  # GridChanged, no tuned gains
@@ -80,11 +88,14 @@ def register(sub: Any) -> None:
                                    "seeds per cell, the controllers designed on the nominal model; write "
                                    "OUT/results.csv (a row per run, as runs finish), heatmaps OUT/*.png and "
                                    "OUT/SUMMARY.md. Run it again into the same OUT to finish an interrupted sweep.")
-    p.add_argument("--controller", nargs="+", choices=FAMILIES, required=True)
+    p.add_argument("--controller", nargs="+", required=True, metavar="CONTROLLER",
+                   help=f"families ({', '.join(FAMILIES)}) or plug-in specs (module.path:NAME or a registered "
+                        "name: ipmj.plugins)")
     p.add_argument("--task", choices=tuple(TASKS), default="balance")
     p.add_argument("--configuration", choices=("upright", "hanging"), default="upright")
     p.add_argument("--condition", choices=tuple(CONDITIONS), default="nominal")
-    p.add_argument("--gains", choices=GAIN_SETS, default="tuned")
+    p.add_argument("--gains", choices=GAIN_SETS + ("default",), default=None,
+                   help="gain set of every controller (default: tuned, and a plug-in's own defaults)")
     p.add_argument("--axis", type=AXIS, action="append", required=True, metavar="NAME=START:STOP:COUNT",
                    help="COUNT evenly spaced values from START to STOP (both included) of one plant parameter: "
                         + ", ".join(AXES) + " (repeatable; the grid is their product)")

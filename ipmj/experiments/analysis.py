@@ -21,6 +21,7 @@ Conventions:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 from ipmj.experiments.tables import (
@@ -29,7 +30,7 @@ from ipmj.experiments.tables import (
 from ipmj.experiments.verdicts import CONFIDENCE, VERDICTS, combine, decide, t_interval
 
 __all__ = [
-    "cell", "outcome", "status_text", "seed_stats", "table_result", "judge_claim", "judge_claims", "t_interval",
+    "cell", "outcome", "status_text", "seed_stats", "table_result", "judge_claim", "judge_claims", "t_interval", "outcomes", "says",
     "VERDICTS", "CONFIDENCE", "NOT_SETTLED",
 ]
 
@@ -99,7 +100,7 @@ def cell(tdef: TableDef, controller: str, result: dict[str, Any] | None) -> dict
     unit). ``ours`` is None for every index of a response that did not settle, and ``text``
     says ``not settled`` there; ``raw_unsettled`` keeps what the metrics computed for it.
     """
-    paper = tdef.paper[controller]
+    paper = tdef.paper.get(controller, {})  # a plug-in's row has no paper values
     st = status_text(result)
     state, values = outcome(result, tdef.measure)
     settled = state == "settled"
@@ -168,14 +169,15 @@ def table_result(
     gains: str,
     seeds: int,
     duration: float | None = None,
+    controllers: Sequence[str] | None = None,
 ) -> dict[str, Any]:
-    """The controllers of ``tdef`` that ``gains`` has (``TableDef.controllers_for``), on
-    ``configuration``: cells (seed 0) and, for a disturbance table, seed statistics over
-    ``seeds`` seeds. ``results``: by ``Scenario.key``; ``duration``: the runs' (s), None for
-    the task's horizon.
+    """The controllers of ``tdef`` that ``gains`` has (``TableDef.controllers_for``; or
+    ``controllers``: a plug-in's row), on ``configuration``: cells (seed 0) and, for a
+    disturbance table, seed statistics over ``seeds`` seeds. ``results``: by
+    ``Scenario.key``; ``duration``: the runs' (s), None for the task's horizon.
     """
     out: dict[str, Any] = {"configuration": configuration, "gains": gains, "controllers": {}}
-    for c in tdef.controllers_for(gains):
+    for c in (tdef.controllers_for(gains) if controllers is None else controllers):
         entry = cell(tdef, c, results.get(tdef.scenario(c, configuration, gains, 0, duration).key))
         if tdef.noisy:
             entry["seeds"] = seed_stats(tdef, [results.get(tdef.scenario(c, configuration, gains, s, duration).key)
@@ -191,11 +193,12 @@ def _paper_key(index: str) -> str:
     return {v: k for k, v in INDEX_KEYS.items()}[index]
 
 
-def _outcomes(tdef: TableDef, entry: dict[str, Any], index: str) -> list[float | None]:
+def outcomes(tdef: TableDef, entry: dict[str, Any], index: str) -> list[float | None]:
+    """One controller's outcomes of ``index`` in a table: one per seed (noisy) or the one run."""
     return list(entry["seeds"]["outcomes"][index]) if tdef.noisy else [entry["outcome"][index]]
 
 
-def _says(tdef: TableDef, name: str, entry: dict[str, Any]) -> str:
+def says(tdef: TableDef, name: str, entry: dict[str, Any]) -> str:
     """What one side of a comparison did, in words (``hybrid settled in 1.23 s``)."""
     if tdef.noisy:
         s = entry["seeds"]
@@ -217,10 +220,10 @@ def _compare(comp: Comparison, cells: dict[str, dict[str, Any]], gains: dict[str
     pa, pb = ca["paper"].get(_paper_key(comp.index)), cb["paper"].get(_paper_key(comp.index))
     if isinstance(pa, (int, float)) and isinstance(pb, (int, float)) and pb:
         out["paper_ratio_tables"] = pa / pb
-    d = decide(_outcomes(tdef, ca, comp.index), _outcomes(tdef, cb, comp.index), index=comp.index,
+    d = decide(outcomes(tdef, ca, comp.index), outcomes(tdef, cb, comp.index), index=comp.index,
                noisy=tdef.noisy)
     out.update(d)
-    out["sides"] = f"{_says(tdef, comp.a, ca)}; {_says(tdef, comp.b, cb)}"
+    out["sides"] = f"{says(tdef, comp.a, ca)}; {says(tdef, comp.b, cb)}"
     return out
 
 
@@ -235,7 +238,7 @@ def judge_claim(claim: ClaimDef, tables: dict[str, dict[str, Any]],
         tdef = TABLES[claim.table]
         cells = tables[claim.table]["controllers"]
         f, s = cells[claim.failing], cells[claim.stabilising]
-        why = f"{claim.table}: {_says(tdef, claim.failing, f)}; {_says(tdef, claim.stabilising, s)}"
+        why = f"{claim.table}: {says(tdef, claim.failing, f)}; {says(tdef, claim.stabilising, s)}"
         if "error" in (f["state"], s["state"]):
             verdict = "inconclusive"
         else:

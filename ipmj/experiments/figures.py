@@ -19,6 +19,8 @@ __all__ = ["make_figure", "response_spec", "summary_spec", "COLORS", "DPI"]
 DPI = 90
 #: One colour per controller, the same in every figure.
 COLORS = {"hybrid": "tab:blue", "lqr": "tab:orange", "pid": "tab:green"}
+#: The colour of a plug-in controller's line (``ipmj.experiments.plugin_rows``).
+PLUGIN_COLOR = "tab:red"
 LABELS = {"hybrid": "hybrid", "lqr": "LQR", "pid": "PID"}
 #: Measured signal -> (trajectory key, axis label).
 SIGNALS = {
@@ -79,12 +81,12 @@ def _response(spec: dict[str, Any], path: Path) -> None:
             else:
                 label += " (not settled)"
             if not tr:
-                ax.plot([], [], color=COLORS.get(c), label=label)
+                ax.plot([], [], color=COLORS.get(c, PLUGIN_COLOR), label=label)
                 continue
-            ax.plot(tr["t"], tr[key], color=COLORS.get(c), lw=1.3, label=label)
+            ax.plot(tr["t"], tr[key], color=COLORS.get(c, PLUGIN_COLOR), lw=1.3, label=label)
             t_max = max(t_max, tr["t"][-1])
             if r["status_text"] not in ("completed",):
-                ax.plot(tr["t"][-1], tr[key][-1], "x", color=COLORS.get(c), ms=8)
+                ax.plot(tr["t"][-1], tr[key][-1], "x", color=COLORS.get(c, PLUGIN_COLOR), ms=8)
         ref = spec["reference"]
         if ref["kind"] == "step":
             horizon = max(t_max, spec.get("horizon", 1.0))

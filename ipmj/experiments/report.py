@@ -105,11 +105,11 @@ def markdown_table(tdef: TableDef, by_gains: dict[str, dict[str, Any]]) -> str:
         head += [f"{_SHORT[k]}{' (' + tdef.unit + ')' if k == 'steady_state_error' else ''} over {k_seeds} "
                  f"seed{plural}: mean [95% t-interval] of the settled" for k in idx] + [f"fell of {k_seeds}"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for gains in GAINS:  # the design LQR is a row of its own, beside the tuned and the paper's
-        if gains not in by_gains:
-            continue
-        for c, e in by_gains[gains]["controllers"].items():
-            row = [gains, c]
+    # The design LQR is a row of its own, beside the tuned and the paper's; a plug-in's row
+    # (``plugin_rows.ROW``) last, under its own gain set.
+    for key in [g for g in GAINS if g in by_gains] + [k for k in by_gains if k not in GAINS]:
+        for c, e in by_gains[key]["controllers"].items():
+            row = [by_gains[key]["gains"], f"`{c}`" if key not in GAINS else c]
             for k in idx:
                 pk = {v: kk for kk, v in INDEX_KEYS.items()}[k]
                 # A run that did not complete says so once, in its settling-time cell.
@@ -145,9 +145,9 @@ def csv_rows(tdef: TableDef, table_json: dict[str, Any]) -> list[dict[str, Any]]
     """Flat rows (one per configuration, gains, controller) for the table's CSV."""
     rows = []
     for conf, by_gains in table_json["results"].items():
-        for gains, tr in by_gains.items():
+        for tr in by_gains.values():
             for c, e in tr["controllers"].items():
-                row: dict[str, Any] = {"table": tdef.id, "configuration": conf, "gains": gains, "controller": c,
+                row: dict[str, Any] = {"table": tdef.id, "configuration": conf, "gains": tr["gains"], "controller": c,
                                        "status": e["status_text"], "settled": e["settled"]}
                 for pk, k in INDEX_KEYS.items():
                     if pk not in tdef.paper_indices:

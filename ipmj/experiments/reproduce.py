@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj import files
-from ipmj.experiments import analysis, readings, report
+from ipmj.experiments import analysis, plugin_rows, readings, report
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tuning_report import tuning_section
@@ -31,7 +31,9 @@ from ipmj.experiments.tables import (
     BASELINES, CONFIGURATIONS, DEFAULT_SEEDS, FORCE_LIMIT, GAINS, INDEX_KEYS, LOG_CHOICES, LOG_RULES, QUICK_HORIZON,
     QUICK_SEEDS, SUMMARIES, TABLES, TableDef, other_configuration, table,
 )
+from ipmj.gainsets import PLUGIN_GAINS_ENV, gains_file
 from ipmj.log import versions
+from ipmj.plugins import versions as plugin_versions
 from ipmj.references import TASKS
 from ipmj.scenario import Scenario
 
@@ -40,7 +42,11 @@ __all__ = ["reproduce", "plan", "cell_key", "FailureLogs", "command_line", "with
 
 #: Sections of REPORT.md that other parts of ipmj add (``report.ReportSection``: ``(doc, out)
 #: -> markdown lines | None``), placed after the claims in this order.
-REPORT_SECTIONS: tuple[report.ReportSection, ...] = (tuning_section,)
+def _plugin_section(doc: dict[str, Any], out: Path) -> list[str]:
+    return plugin_rows.render(doc.get("plugin"))
+
+
+REPORT_SECTIONS: tuple[report.ReportSection, ...] = (_plugin_section, tuning_section)
 
 #: The gain sets the response figures show.
 FIGURE_GAINS = ("paper", "tuned")
@@ -137,12 +143,17 @@ def _tuned_description() -> str:
 
 
 def _panels(tdef: TableDef, results: dict[tuple, dict[str, Any]], conf: str,
-            duration: float | None) -> dict[str, dict[str, Any]]:
+            duration: float | None, plugin: tuple[str, str] | None = None) -> dict[str, dict[str, Any]]:
+    """The response figure's panels: per gain set of ``FIGURE_GAINS``, each controller's seed-0
+    run; a plug-in (``(spec, its gain set)``) is drawn in the tuned panel."""
     panels: dict[str, dict[str, Any]] = {}
     for gains in FIGURE_GAINS:
         runs = {}
-        for c in tdef.controllers_for(gains):
-            r = results.get(tdef.scenario(c, conf, gains, 0, duration).key)
+        members = [(c, gains) for c in tdef.controllers_for(gains)]
+        if plugin is not None and gains == "tuned":
+            members.append(plugin)
+        for c, g in members:
+            r = results.get(tdef.scenario(c, conf, g, 0, duration).key)
             e = analysis.cell(tdef, c, r)
             runs[c] = {"trajectory": None if r is None else r.get("trajectory"),
                        "status_text": e["status_text"], "settling_time": e["ours"]["settling_time"]}
@@ -187,6 +198,8 @@ def reproduce(
     command: str | None = None,
     backend: str = "local",
     address: str | None = None,
+    controller: str | None = None,
+    plugin_gains: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Run ``tables`` (roman ids; default all twelve) and write the reproduction into ``out``.
 
@@ -206,6 +219,10 @@ def reproduce(
             all complete, the lowest seed that did not (at most two a cell: the failures of a
             cell mostly repeat one another, and a log of each made the folder large);
             ``"all"`` every run; ``"none"`` none.
+        controller: a plug-in spec (``ipmj.plugins``) added as a row to every table and figure
+            and judged against the tuned controllers and the design LQR
+            (``ipmj.experiments.plugin_rows``); ``plugin_gains``: its tuned gains (a file as
+            ``ipmj tune --controller SPEC`` writes; without, its defaults).
     Returns the results document (what ``results.json`` holds).
 
     Raises:
@@ -223,11 +240,27 @@ def reproduce(
         raise ValueError(f"logs must be one of {', '.join(LOG_CHOICES)}, got {logs!r}")
     out = Path(out)
     _check_replaceable(out)
+    plugin = None
+    if controller is not None:
+        plugin = (controller, "tuned" if plugin_gains is not None else "default")
     settings = {"quick": quick, "jobs": jobs, "seeds": seeds, "videos": videos, "logs": logs,
                 "figures": figures, "progress": progress, "command": command or "ipmj reproduce",
-                "backend": backend, "address": address}
-    with files.staged_folder(out, OUTPUTS, last="REPORT.md") as stage:
-        return _reproduce_into(stage, tdefs, t_start, **settings)
+                "backend": backend, "address": address, "plugin": plugin}
+    with gains_file(plugin_gains, plugin=True):
+        if plugin is not None:
+            _check_plugin(plugin, tdefs)  # before any run: a spec or gains that cannot be used
+        with files.staged_folder(out, OUTPUTS, last="REPORT.md") as stage:
+            return _reproduce_into(stage, tdefs, t_start, **settings)
+
+
+def _check_plugin(plugin: tuple[str, str], tdefs: Sequence[TableDef]) -> None:
+    """``ValueError`` (one line) where the plug-in cannot run a table: its spec, its gains, or
+    the controller its factory builds (each task and configuration tried once)."""
+    from ipmj.scenario import check_plugins
+
+    spec, gains = plugin
+    check_plugins([Scenario(controller=spec, task=task, configuration=conf, gains=gains, force_limit=FORCE_LIMIT)
+                   for task, conf in dict.fromkeys((t.task, c) for t in tdefs for c in CONFIGURATIONS)])
 
 
 def _check_replaceable(out: Path) -> None:
@@ -248,7 +281,7 @@ def _check_replaceable(out: Path) -> None:
 
 def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick: bool, jobs: int, seeds: int,
                     videos: bool, logs: str, figures: bool, progress: bool, command: str, backend: str = "local",
-                    address: str | None = None) -> dict[str, Any]:
+                    address: str | None = None, plugin: tuple[str, str] | None = None) -> dict[str, Any]:
     """The reproduction written into ``stage`` (an empty folder); returns results.json's document."""
     duration = QUICK_HORIZON if quick else None
     log_dir = None if logs == "none" else str(stage / "logs")
@@ -256,6 +289,9 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     job_list = plan(tdefs, seeds=seeds, duration=duration, log_dir=log_dir, video_dir=video_dir,
                     all_logs=logs == "all")
     job_list += readings.jobs(tdefs, seeds=seeds, duration=duration, log_dir=log_dir, all_logs=logs == "all")
+    if plugin is not None:
+        job_list += plugin_rows.jobs(tdefs, *plugin, seeds=seeds, duration=duration, log_dir=log_dir,
+                                     all_logs=logs == "all")
 
     # Response figures: each is drawn as soon as the runs it shows are in, overlapping the
     # runs still to come; the summaries (which need every table) and the errata go last/first.
@@ -266,6 +302,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
             for conf in CONFIGURATIONS:
                 waiting[(t.id, conf)] = {t.scenario(c, conf, g, 0, duration).key for g in FIGURE_GAINS
                                          for c in t.controllers_for(g)}
+                if plugin is not None:
+                    waiting[(t.id, conf)].add(t.scenario(plugin[0], conf, plugin[1], 0, duration).key)
                 figure_paths[(t.id, conf)] = f"figures/table_{t.number:02d}_{conf}.png"
     done: dict[tuple, dict[str, Any]] = {}
     extra: dict[str, Any] = {}
@@ -292,7 +330,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
                     t = TABLES[tid]
                     note = ", noise seed 0" if t.noisy else ""
                     horizon = QUICK_HORIZON if quick else TASKS[t.task].duration
-                    spec = response_spec(t, conf, _panels(t, done, conf, duration),
+                    spec = response_spec(t, conf, _panels(t, done, conf, duration, plugin),
                                          str(stage / figure_paths[(tid, conf)]), note, horizon)
                     follow.append((make_figure, spec))
         return follow
@@ -311,6 +349,10 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
                                                             seeds=seeds, duration=duration)
                                    for g in GAINS} for conf in CONFIGURATIONS},
             }
+            if plugin is not None:
+                for conf in CONFIGURATIONS:
+                    table_json[t.id]["results"][conf][plugin_rows.ROW] = plugin_rows.table_result(
+                        t, results, *plugin, configuration=conf, seeds=seeds, duration=duration)
             if figures:
                 table_json[t.id]["figure"] = figure_paths[(t.id, t.primary_configuration)]
                 table_json[t.id]["figure_other"] = figure_paths[(t.id, other_configuration(t.primary_configuration))]
@@ -348,10 +390,13 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
             "interval": "95% Student-t interval of the mean over the seeds that settled",
             "verdicts": "ipmj.experiments.verdicts: paired 95% intervals under noise, a resolution without",
             "versions": dict(versions()),
+            **({} if plugin is None else {"plugin": {**plugin_versions(plugin[0]), "gains": plugin[1],
+                                                     "gains_file": os.environ.get(PLUGIN_GAINS_ENV)}}),
         },
         "tables": table_json,
         "claims": claims,
         "readings": readings_doc,
+        "plugin": None if plugin is None else plugin_rows.judge(table_json, *plugin),
         "errata": errata,
         "summary_figures": summary_figures,
         "videos": made_videos,

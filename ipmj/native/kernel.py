@@ -33,7 +33,7 @@ from ipmj.native import layout as L
 from ipmj.native.compiling import OPTIONS, cached, njit
 from ipmj.native.fuzzy import fuzzy_update
 from ipmj.native.laws import adaptive_step, lqr_position, lqr_velocity, pid_update
-from ipmj.native.pointers import address_of, f64_ptr, i32_ptr, i64_ptr, void_to_i64_ptr
+from ipmj.native.pointers import address_of, call_step, f64_ptr, i32_ptr, i64_ptr, void_to_i64_ptr
 
 __all__ = ["callback", "batch_callback", "evaluate", "evaluate_arrays", "COMPILE_SECONDS", "COMPILED_NOW"]
 
@@ -112,6 +112,11 @@ def evaluate(prog, par, mem, fz, sig, state, reference):
     Every argument but ``reference`` is a pointer (``layout``: program, parameters, memory,
     fuzzy rule bases, the tick's row of internal signals, the state)."""
     top = prog[0]
+    if top == L.TOP_PLUGIN:
+        k = mem[0]
+        mem[0] = k + 1.0
+        return call_step(prog[L.PLUGIN_ADDRESS], par, prog[L.PLUGIN_PARAMETERS], mem, prog[L.PLUGIN_MEMORY], state,
+                         k * par[0], reference, sig, prog[L.PLUGIN_SIGNALS])
     if top == L.TOP_LQR_POSITION:
         return lqr_position(par, 0, state[0], state[1], state[2], state[3], reference)
     if top == L.TOP_LQR_VELOCITY:

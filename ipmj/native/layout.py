@@ -22,6 +22,13 @@ from __future__ import annotations
 TOP_LQR_POSITION = 0
 TOP_LQR_VELOCITY = 1
 TOP_LOOPS = 2
+#: A plug-in's compiled step (``ipmj.plugins``): ``program`` is ``[TOP_PLUGIN, 0, the address of
+#: its C adapter (``ipmj.native.steps``), its parameters' count, its memory's count, its
+#: signals' count]``; ``parameters`` is ``[control period, its parameters...]`` and ``memory``
+#: ``[the tick's index, its memory...]``: the kernel gives it ``t = index * period`` (the
+#: Python engine's ``np.arange(n) * period``, bit for bit) and the blocks after the first entry.
+TOP_PLUGIN = 3
+PLUGIN_ADDRESS, PLUGIN_PARAMETERS, PLUGIN_MEMORY, PLUGIN_SIGNALS = 2, 3, 4, 5
 
 #: Loop kinds.
 LOOP_PID = 0

@@ -2,10 +2,12 @@
 
 Only the exact classes of ``ipmj.controllers`` are lowered (a subclass may override the
 law): ``LQRController``, ``PID``, ``AdaptivePID``, ``FuzzyPIDController`` (with a
-``CompiledFuzzyInference``), ``HybridLoop``, and a ``LoopSum`` of the four loop classes.
+``CompiledFuzzyInference``), ``HybridLoop``, and a ``LoopSum`` of the four loop classes; and
+a plug-in controller (``ipmj.plugins``) with a compiled step: its ``compiled_step`` (a numba
+``njit`` function), ``parameters`` and ``memory`` (1-D float64), ``layout.TOP_PLUGIN``.
 Everything is read from the objects' public attributes (gains, settings, the discretised
 reference model, the rule base); the memory starts where each class's ``reset()`` puts it.
-This module does not import numba.
+This module does not import numba (a plug-in's compiled step does: ``ipmj.native.steps``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from ipmj.controllers.mrac import AdaptivePID
 from ipmj.controllers.pid import PID, LoopSum
 from ipmj.native import layout as L
 
-__all__ = ["Program", "lower", "supports", "fuzzy_block"]
+__all__ = ["Program", "lower", "supports", "has_compiled_step", "fuzzy_block"]
 
 _LOOP_CLASSES = (PID, AdaptivePID, FuzzyPIDController, HybridLoop)
 _LOOP_KINDS = {PID: L.LOOP_PID, AdaptivePID: L.LOOP_ADAPTIVE, FuzzyPIDController: L.LOOP_FUZZY,
@@ -49,13 +51,46 @@ class Program:
 
 
 def supports(controller: object) -> bool:
-    """Whether ``controller`` has a compiled twin (its exact class, and its parts', are ipmj's)."""
+    """Whether ``controller`` has a compiled twin (its exact class, and its parts', are ipmj's)
+    or a compiled step (a plug-in's ``compiled_step``)."""
     cls = type(controller)
+    if getattr(controller, "compiled_step", None) is not None:
+        return has_compiled_step(controller)
     if cls is LQRController:
         return True
     if cls is LoopSum:
         return all(_loop_supported(loop) for loop, _, _ in controller.loops)
     return _loop_supported(controller)
+
+
+def has_compiled_step(controller: object) -> bool:
+    """Whether ``controller.compiled_step`` is a numba ``njit`` function (``ipmj.native.steps``)."""
+    step = getattr(controller, "compiled_step", None)
+    if step is None:
+        return False
+    from ipmj.native.steps import is_compiled
+
+    return is_compiled(step)
+
+
+def _plugin_block(controller: object, name: str) -> np.ndarray:
+    given = getattr(controller, name, None)
+    value = None if given is None else np.asarray(given, dtype=np.float64)
+    if value is None or value.ndim != 1:
+        raise TypeError(f"{type(controller).__name__}.{name} must be a 1-D array of float64 for its compiled step, "
+                        f"got {given!r}")
+    return value
+
+
+def _lower_plugin(controller: object, control_period: float) -> Program:
+    from ipmj.native.steps import step_address
+
+    parameters, memory = _plugin_block(controller, "parameters"), _plugin_block(controller, "memory")
+    width = len(controller.signal_names)
+    program = [L.TOP_PLUGIN, 0, step_address(controller.compiled_step), len(parameters), len(memory), width]
+    return Program(program=np.array(program, dtype=np.int64),
+                   parameters=np.concatenate([[float(control_period)], parameters]),
+                   memory=np.concatenate([[0.0], memory]), fuzzy=np.zeros(1), width=width)
 
 
 def _loop_supported(loop: object) -> bool:
@@ -132,10 +167,13 @@ class _Builder:
         self.width += len(loop.signal_names)
 
 
-def lower(controller: object) -> Program:
-    """The flat arrays of ``controller``; ``TypeError`` if it has no compiled twin (``supports``)."""
+def lower(controller: object, *, control_period: float = 0.001) -> Program:
+    """The flat arrays of ``controller``; ``TypeError`` if it has no compiled twin (``supports``).
+    ``control_period`` (s) gives a plug-in's compiled step its time (``layout.TOP_PLUGIN``)."""
     if not supports(controller):
         raise TypeError(f"{type(controller).__name__} has no compiled twin in ipmj.native")
+    if has_compiled_step(controller):
+        return _lower_plugin(controller, control_period)
     b = _Builder()
     if type(controller) is LQRController:
         velocity = controller.task_output == "velocity"

@@ -8,10 +8,11 @@ is reached through addresses stored in the context, turned into arrays with
 
 from __future__ import annotations
 
+from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-__all__ = ["f64_ptr", "i64_ptr", "i32_ptr", "void_to_i64_ptr", "address_of"]
+__all__ = ["f64_ptr", "i64_ptr", "i32_ptr", "void_to_i64_ptr", "address_of", "call_step"]
 
 
 def _int_to_pointer(address, target):
@@ -61,5 +62,29 @@ def address_of(typingctx, pointer):
 
     def codegen(context, builder, signature, args):
         return builder.ptrtoint(args[0], context.get_value_type(types.int64))
+
+    return sig, codegen
+
+
+@intrinsic
+def call_step(typingctx, address, parameters, n_parameters, memory, n_memory, state, t, reference, signals,
+              n_signals):
+    """Call the C function at ``address`` (a plug-in's adapter, ``ipmj.native.steps``):
+    ``double f(double *parameters, int64 n, double *memory, int64 n, double *state, double t,
+    double reference, double *signals, int64 n)``, with ``parameters`` and ``memory`` past their
+    first entry (the period and the tick's index, ``ipmj.native.layout.TOP_PLUGIN``)."""
+    f64p = types.CPointer(types.float64)
+    sig = types.float64(types.int64, f64p, types.int64, f64p, types.int64, f64p, types.float64, types.float64,
+                        f64p, types.int64)
+
+    def codegen(context, builder, signature, args):
+        fn_address, par, n_par, mem, n_mem, st, time, ref, sg, n_sig = args
+        double, i64 = ir.DoubleType(), ir.IntType(64)
+        dp = double.as_pointer()
+        fnty = ir.FunctionType(double, [dp, i64, dp, i64, dp, double, double, dp, i64])
+        fn = builder.inttoptr(fn_address, fnty.as_pointer())
+        one = ir.Constant(i64, 1)
+        return builder.call(fn, [builder.gep(par, [one]), n_par, builder.gep(mem, [one]), n_mem, st, time, ref, sg,
+                                 n_sig])
 
     return sig, codegen

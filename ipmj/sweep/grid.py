@@ -181,7 +181,7 @@ class Grid:
     task: str
     configuration: str
     condition: str
-    gains: str
+    gains: str | None
     seeds: int
     duration: float
     force_limit: float
@@ -207,6 +207,13 @@ class Grid:
         for c in self.controllers:  # names checked now, not in a worker
             Scenario(controller=c, task=self.task, condition=self.condition, configuration=self.configuration,
                      gains=self.gains, duration=self.duration, force_limit=self.force_limit)
+
+    def gains_of(self, controller: str) -> str:
+        """The gain set ``controller`` runs with: ``gains``, or where it is None each
+        controller's default (``ipmj.gainsets.default_gain_set``: a plug-in's own defaults)."""
+        from ipmj.gainsets import default_gain_set
+
+        return default_gain_set(controller) if self.gains is None else self.gains
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -244,7 +251,7 @@ class Grid:
         from ipmj.scenario import Scenario
 
         gains = {c: resolve_gains(Scenario(controller=c, task=self.task, configuration=self.configuration,
-                                           gains=self.gains)) for c in self.controllers}
+                                           gains=self.gains_of(c))) for c in self.controllers}
         return {"controllers": list(self.controllers), "task": self.task, "configuration": self.configuration,
                 "condition": self.condition, "gains": self.gains, "seeds": self.seeds, "duration": self.duration,
                 "force_limit": None if math.isinf(self.force_limit) else self.force_limit,

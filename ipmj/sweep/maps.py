@@ -23,8 +23,9 @@ import numpy as np
 from ipmj.files import atomic_path, write_text
 from ipmj.sweep.grid import AXES, Grid
 from ipmj.sweep.results import TABLE_NAME, index_columns, read_rows
+from ipmj.plugins import spec_stem
 
-__all__ = ["aggregate", "stable_region", "draw_maps", "write_summary", "SUMMARY_NAME"]
+__all__ = ["aggregate", "endings", "stable_region", "draw_maps", "write_summary", "SUMMARY_NAME"]
 
 SUMMARY_NAME = "SUMMARY.md"
 
@@ -42,6 +43,21 @@ def aggregate(grid: Grid, out: Path) -> dict[str, dict[tuple[float, ...], dict[s
         if row["held"] == "1":
             entry["held"] += 1
             entry["settling"].append(float(row[settle]))
+    return acc
+
+
+def endings(grid: Grid, out: Path) -> dict[str, dict[str, Any]]:
+    """Per controller, how its runs that did not complete ended: ``{"statuses": {status:
+    count}, "errors": {reason: count}}`` (an error's reason says what the law did: worth
+    reading; a fall's or divergence's numbers differ run by run)."""
+    acc: dict[str, dict[str, Any]] = {c: {"statuses": {}, "errors": {}} for c in grid.controllers}
+    for row in read_rows(Path(out) / TABLE_NAME):
+        if row["status"] == "completed":
+            continue
+        e = acc[row["controller"]]
+        e["statuses"][row["status"]] = e["statuses"].get(row["status"], 0) + 1
+        if row["status"] == "error":
+            e["errors"][row["reason"]] = e["errors"].get(row["reason"], 0) + 1
     return acc
 
 
@@ -115,9 +131,9 @@ def draw_maps(grid: Grid, out: Path) -> list[Path]:
                 ax.set_title(title)
                 fig.colorbar(im, ax=ax)
             where = ", ".join(f"{a.name} = {v:g}" for a, v in zip(grid.axes[2:], rest))
-            fig.suptitle(f"{controller} ({grid.gains} gains), {grid.task}, {grid.configuration}, {grid.condition}: "
+            fig.suptitle(f"{controller} ({grid.gains_of(controller)} gains), {grid.task}, {grid.configuration}, {grid.condition}: "
                          f"{grid.seeds} seed{'s' if grid.seeds > 1 else ''} per cell" + (f"; {where}" if where else ""))
-            path = Path(out) / f"{controller}{tag}.png"
+            path = Path(out) / f"{spec_stem(controller)}{tag}.png"
             with atomic_path(path) as tmp:
                 fig.savefig(tmp, format="png", dpi=100)
             plt.close(fig)
@@ -135,13 +151,14 @@ def write_summary(grid: Grid, out: Path, *, command: str = "") -> Path:
     axes = "; ".join(f"{a.name} ({AXES[a.name].description}, {AXES[a.name].unit}): "
                      + ", ".join(f"{v:g}" for v in a.values) for a in grid.axes)
     lines += [f"Task {grid.task}, configuration {grid.configuration}, condition {grid.condition}, "
-              f"{grid.gains} gains, {grid.duration:g} s runs, force limit "
+              f"{grid.gains or 'tuned (plug-ins: their default)'} gains, {grid.duration:g} s runs, force limit "
               f"{'none' if math.isinf(grid.force_limit) else f'{grid.force_limit:g} N'}, {grid.seeds} seed(s) per cell. "
               f"Controllers designed on the nominal model (Table I); the axes vary the plant they run on.",
               "", f"Axes: {axes}.", "",
               "A run *holds* when it completed (did not fall, diverge or err) and its tracked output "
               f"({index_columns(grid.task)[0][1]}) settled within the run. The *stable region* is the set of "
               "cells where every seed held; its bounds are the smallest and largest value of each axis there.", ""]
+    ends = endings(grid, out)
     for c in grid.controllers:
         cells = acc[c]
         runs = sum(e["runs"] for e in cells.values())
@@ -150,6 +167,9 @@ def write_summary(grid: Grid, out: Path, *, command: str = "") -> Path:
         lines.append(f"## {c}")
         lines.append("")
         lines.append(f"- {held} of {runs} runs held; every seed held in {region['cells']} of {region['of']} cells.")
+        if ends[c]["statuses"]:
+            lines.append("- Did not complete: " + ", ".join(f"{n} {status}" for status, n in ends[c]["statuses"].items())
+                         + "".join(f"; {n} with `{why}`" for why, n in list(ends[c]["errors"].items())[:3]) + ".")
         if region["bounds"] is None:
             lines.append("- Stable region: none (no cell where every seed held).")
         else:
@@ -160,7 +180,7 @@ def write_summary(grid: Grid, out: Path, *, command: str = "") -> Path:
                          "hold for every seed (see the maps).")
         lines.append("")
     lines.append("Files: `results.csv` (one row per run), " + ", ".join(
-        f"`{c}{tag}.png`" for c in grid.controllers for _, tag in _slices(grid)) + ".")
+        f"`{spec_stem(c)}{tag}.png`" for c in grid.controllers for _, tag in _slices(grid)) + ".")
     path = Path(out) / SUMMARY_NAME
     write_text(path, "\n".join(lines) + "\n")
     return path

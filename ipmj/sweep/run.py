@@ -21,6 +21,7 @@ from ipmj.backends import map_batches, open_pool
 from ipmj.files import write_text
 from ipmj.sweep.grid import PARAM_AXES, Cell, Grid
 from ipmj.sweep.results import TABLE_NAME, ResultsTable, index_columns
+from ipmj.gainsets import default_gain_set
 
 __all__ = ["run_batch", "run_cell", "sweep", "batch_size", "GridChanged", "DEFINITION_NAME", "TARGET_BATCH_SECONDS",
            "MAX_BATCH"]
@@ -39,7 +40,8 @@ class GridChanged(ValueError):
 
 def _head(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
     axes = dict(zip(spec["axes"], cell.values))
-    return {**axes, "controller": cell.controller, "gains": spec["gains"], "task": spec["task"],
+    gains = spec["gains"] if spec["gains"] is not None else default_gain_set(cell.controller)
+    return {**axes, "controller": cell.controller, "gains": gains, "task": spec["task"],
             "condition": spec["condition"], "configuration": spec["configuration"], "seed_index": cell.seed_index,
             "seed": seed}
 

@@ -32,6 +32,7 @@ from typing import Any
 from ipmj.evaluation import evaluate
 from ipmj.params import ACTUATOR_LIMIT
 from ipmj.references import task as get_task
+from ipmj.gain_records import FAMILIES
 
 __all__ = [
     "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "ANGLE_SCALE",
@@ -78,7 +79,8 @@ def conditions_for(task_name: str) -> tuple[str, ...]:
 
 def tuning_runs(family: str, configuration: str, task_name: str, *, horizon: float | None = None,
                 seeds: tuple[int, ...] = NOISE_SEEDS) -> list[tuple[Any, float]]:
-    """The runs of one candidate: ``(Scenario, weight)`` pairs, weights summing to 1 (the mean
+    """The runs of one candidate (``family``: a family or a plug-in spec; every candidate's
+    gains are given explicitly): ``(Scenario, weight)`` pairs, weights summing to 1 (the mean
     over conditions, the disturbance's weight shared by its seeds); every run ``horizon`` s long
     (default ``horizon_for``) with the force limit ``ACTUATOR_LIMIT``."""
     from ipmj.scenario import Scenario
@@ -91,7 +93,8 @@ def tuning_runs(family: str, configuration: str, task_name: str, *, horizon: flo
         cond_seeds = seeds if cond == "disturbance" else (0,)
         for seed in cond_seeds:
             s = Scenario(controller=family, task=task_name, condition=cond, configuration=configuration,
-                         gains="paper", seed=seed, duration=horizon, force_limit=ACTUATOR_LIMIT)
+                         gains="paper" if family in FAMILIES else "default", seed=seed, duration=horizon,
+                         force_limit=ACTUATOR_LIMIT)
             out.append((s, 1.0 / (len(conds) * len(cond_seeds))))
     return out
 

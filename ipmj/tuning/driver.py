@@ -15,6 +15,7 @@ import json
 import math
 import os
 import time
+import zlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -139,8 +140,9 @@ def _population_cost(prob, runs, evaluations: Evaluations, best: dict[str, Any])
 def _search_seed(seed: int, family: str, configuration: str, task: str) -> np.random.Generator:
     # One Generator per search, from the tune's seed and the combination alone: a search's
     # result does not depend on which other combinations were tuned with it, nor in what order.
-    return np.random.default_rng([seed, FAMILIES.index(family), ("upright", "hanging").index(configuration),
-                                  tuple(TASKS).index(task)])
+    # A plug-in spec: a number of its own from its text (crc32: the same in every process).
+    which = FAMILIES.index(family) if family in FAMILIES else len(FAMILIES) + zlib.crc32(family.encode())
+    return np.random.default_rng([seed, which, ("upright", "hanging").index(configuration), tuple(TASKS).index(task)])
 
 
 def tune_one(family: str, configuration: str, task: str, *, evaluations: int | None = None,

@@ -118,17 +118,26 @@ class Parameter:
 
     Attributes:
         path: keys into the gain data, e.g. ``("channels", "angle", "kp")`` or ``("Q_diag", 2)``.
-        lower, upper: bounds, 0 < lower < upper, in the parameter's unit.
+        lower, upper: bounds, 0 < lower < upper, in the parameter's unit (on the ``linear``
+            scale any finite lower < upper).
         tied: further paths that take the same value (the one reference model of a controller).
+        scale: ``log`` (the coordinate is the logarithm of the value; every built-in
+            parameter) or ``linear`` (the value itself: a plug-in may declare it).
     """
 
     path: tuple
     lower: float
     upper: float
     tied: tuple = ()
+    scale: str = "log"
 
     def __post_init__(self) -> None:
-        if not 0 < self.lower < self.upper < math.inf:
+        if self.scale == "linear":
+            if not -math.inf < self.lower < self.upper < math.inf:
+                raise ValueError(f"parameter {self.name} needs finite lower < upper, got {self.lower!r}, {self.upper!r}")
+        elif self.scale != "log":
+            raise ValueError(f"parameter {self.name}: scale must be log or linear, got {self.scale!r}")
+        elif not 0 < self.lower < self.upper < math.inf:
             raise ValueError(f"parameter {self.name} needs 0 < lower < upper, got {self.lower!r}, {self.upper!r}")
 
     @property
@@ -138,12 +147,17 @@ class Parameter:
 
     def to_unit(self, value: float) -> float:
         """``value`` (clipped to the bounds) as a coordinate in [0, UNIT]."""
+        if self.scale == "linear":
+            v = min(max(float(value), self.lower), self.upper)
+            return UNIT * (v - self.lower) / (self.upper - self.lower)
         lo, hi = math.log(self.lower), math.log(self.upper)
         v = min(max(math.log(value), lo), hi)
         return UNIT * (v - lo) / (hi - lo)
 
     def from_unit(self, u: float) -> float:
         """The parameter value at coordinate ``u`` (clipped to [0, UNIT])."""
+        if self.scale == "linear":
+            return self.lower + (self.upper - self.lower) * min(max(float(u), 0.0), UNIT) / UNIT
         lo, hi = math.log(self.lower), math.log(self.upper)
         return math.exp(lo + (hi - lo) * min(max(float(u), 0.0), UNIT) / UNIT)
 
@@ -257,14 +271,28 @@ def _adaptive_parameters(prefix: tuple, role: str, roles: tuple[str, ...], horiz
     return out
 
 
+def _plugin_problem(spec: str, configuration: str, task: str) -> TuningProblem:
+    """The search of a plug-in (``ipmj.plugins``): one coordinate per declared parameter."""
+    from ipmj.plugins import PluginError, tunable_parameters
+
+    space = tunable_parameters(spec, task=task, configuration=configuration)
+    if not space:
+        raise PluginError(f"controller spec {spec!r} declares no tunable parameters (tunable_parameters: a sequence "
+                          "of ipmj.plugins.Tunable): nothing to tune")
+    template = {t.name: t.default for t in space}
+    params = tuple(Parameter((t.name,), t.lower, t.upper, scale=t.scale) for t in space)
+    return TuningProblem(spec, configuration, task, template, params)
+
+
 def problem(family: str, configuration: str, task: str, *, horizon: float | None = None) -> TuningProblem:
     """The tuning problem of one family, configuration and task (module docstring); ``horizon``:
     s, of the search's runs (default ``ipmj.tuning.cost.horizon_for``), which bounds the
-    reference model's settling time."""
-    if family not in FAMILIES:
-        raise ValueError(f"family must be one of {', '.join(FAMILIES)}; got {family!r}")
+    reference model's settling time. ``family`` may be a plug-in spec: its declared tunable
+    parameters (``ipmj.plugins.Tunable``) on their scales, from their defaults."""
     check_configuration(configuration)
     get_task(task)
+    if family not in FAMILIES:
+        return _plugin_problem(family, configuration, task)
     if horizon is None:
         horizon = horizon_for(task, configuration)
     k = _lqr_k(configuration)

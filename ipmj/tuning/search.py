@@ -148,6 +148,10 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
     """
     import cma
 
+    if len(x0) == 1:  # cma cannot search one dimension: a second coordinate that cost never sees
+        result = search(lambda xs: cost([x[:1] for x in xs]), np.array([x0[0], 0.5 * UNIT]), rng,
+                        evaluations=evaluations, restarts=restarts, progress=progress)
+        return {**result, "x": result["x"][:1]}
     n = len(x0)
     lam = popsize(n)
     history: list[float] = []
