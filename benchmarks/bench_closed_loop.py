@@ -1,7 +1,9 @@
 """Closed-loop cost of every controller family against bare ``mj_step``, both engines.
 
 One process, one plant (Table I, upright, RK4), the balance task under the paper's noise
-with each family's own shipped tuned gains (``ipmj/tuned_gains.json``). For each family the whole ``simulate`` call is
+with each family's own shipped tuned gains (``ipmj/tuned_gains.json``), and each plug-in of
+``--controller`` (default: the sliding-mode example, whose compiled step the native engine
+calls) with its own defaults. For each controller the whole ``simulate`` call is
 timed, on the native engine (compiled law in MuJoCo's native callback, stepped in C) and on
 the Python engine, against the bare C loop ``mj_step(model, data, nstep=N)`` over the same
 number of steps, measured just before and just after it: each ratio is that of one run to
@@ -13,7 +15,7 @@ one-tick scenario minus one bare step, per family, median over the repeats and t
 conditions, printed in bare steps (a ratio, as the closed loop's: goal 100 or fewer) and in
 ms. The callback is compiled (or loaded from its cache) before anything is timed.
 
-    python benchmarks/bench_closed_loop.py [--quick] [--duration 20] [--repeats 11]
+    python benchmarks/bench_closed_loop.py [--quick] [--duration 20] [--repeats 11] [--controller SPEC ...]
 
 ``--quick`` (what the tests run): the same 20 s runs of every family on both engines, to the
 end, once each, and the set-up once per condition: every path measured, no statistics.
@@ -25,7 +27,9 @@ import argparse
 import gc
 import os
 import statistics
+import sys
 import time
+from pathlib import Path
 
 # One BLAS thread, as in the reproduction's workers: after a controller's design (a BLAS call)
 # OpenBLAS's idle threads spin for a while, and CPU time counts them.
@@ -37,14 +41,18 @@ import mujoco  # noqa: E402
 
 from ipmj.conditions import CONDITIONS, condition
 from ipmj.build import build_controller
-from ipmj.gainsets import FAMILIES, resolve
+from ipmj.gainsets import FAMILIES, default_gain_set, resolve
 from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
 from ipmj.references import task
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.scenario import Scenario, run_scenario, scenario_run
 from ipmj.sim import simulate
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # examples/ from any working folder
+
 GOAL_RATIO = 1.15
+#: The plug-ins measured by default: a compiled step through MuJoCo's callback.
+PLUGINS = ("examples.sliding_mode:SlidingMode",)
 GOAL_SETUP_STEPS = 100.0
 
 
@@ -61,10 +69,14 @@ def bare(plant: CartPolePlant, steps: int) -> float:
 
 def closed(plant: CartPolePlant, family: str, duration: float, engine: str) -> float:
     """Seconds per step of a whole closed-loop run of ``family`` on ``engine``."""
-    s = Scenario(controller=family, task="balance", condition="disturbance", configuration="upright", gains="tuned")
+    s = Scenario(controller=family, task="balance", condition="disturbance", configuration="upright",
+                 gains=default_gain_set(family))
     t, cond = task(s.task), condition(s.condition)
-    gains = resolve(family, "tuned", s.task, s.configuration).as_dict()
-    controller = build_controller(family, gains, task_name=s.task, configuration=s.configuration)
+    if family in FAMILIES:
+        gains = resolve(family, "tuned", s.task, s.configuration).as_dict()
+        controller = build_controller(family, gains, task_name=s.task, configuration=s.configuration)
+    else:  # a plug-in: built as every run builds it (its compiled step checked once)
+        controller = scenario_run(s).controller
     gc.collect()
     gc.disable()  # as timeit does: a collection of the previous runs' garbage is not this run's cost
     try:
@@ -82,8 +94,8 @@ def one_tick_scenario(family: str) -> float:
     """Seconds of a one-tick ``run_scenario`` (median over the conditions): its set-up and one step."""
     costs = []
     for name in CONDITIONS:
-        s = Scenario(controller=family, task="balance", condition=name, configuration="upright", gains="tuned",
-                     duration=0.001)
+        s = Scenario(controller=family, task="balance", condition=name, configuration="upright",
+                     gains=default_gain_set(family), duration=0.001)
         t0 = clock()
         run_scenario(s)
         costs.append(clock() - t0)
@@ -96,7 +108,10 @@ def main(argv=None) -> dict:
                                                                  "the measurement)")
     parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
     parser.add_argument("--repeats", type=int, default=None, help="interleaved repeats (default 11; 1 with --quick)")
+    parser.add_argument("--controller", action="append", default=None, metavar="SPEC",
+                        help=f"a plug-in to measure beside the families (repeatable; default {', '.join(PLUGINS)})")
     args = parser.parse_args(argv)
+    controllers = (*FAMILIES, *(PLUGINS if args.controller is None else args.controller))
     if args.repeats is None:
         args.repeats = 1 if args.quick else 11
     if args.repeats < 1 or not args.duration > 0:
@@ -104,17 +119,17 @@ def main(argv=None) -> dict:
     plant = CartPolePlant(TABLE_I, configuration="upright")
     steps = round(args.duration / plant.timestep)
     t0 = time.perf_counter()
-    for family in FAMILIES:  # compile or load the callback, warm every path
+    for family in controllers:  # compile or load the callback, warm every path
         closed(plant, family, 0.01, "native")
         run_scenario(Scenario(controller=family, task="balance", configuration="upright", duration=0.001,
-                              gains="tuned"))
+                              gains=default_gain_set(family)))
     warm = time.perf_counter() - t0
     times: dict[tuple[str, str], list[float]] = {}
     ratios: dict[tuple[str, str], list[float]] = {}
-    setups: dict[str, list[float]] = {f: [] for f in FAMILIES}
+    setups: dict[str, list[float]] = {f: [] for f in controllers}
     bares = []
     for _ in range(args.repeats):
-        for family in FAMILIES:
+        for family in controllers:
             for engine in ("native", "python"):
                 before = bare(plant, steps)
                 c = closed(plant, family, args.duration, engine)
@@ -128,7 +143,7 @@ def main(argv=None) -> dict:
           f"{args.repeats} interleaved repeats, CPU time, medians; warm-up {warm:.2f} s")
     print(f"bare mj_step(nstep={steps}): {b * 1e6:.2f} us/step")
     result = {"bare_us": b * 1e6, "ratios": {}, "python_ratios": {}, "setup_ms": {}}
-    for family in FAMILIES:
+    for family in controllers:
         n, p = statistics.median(times[(family, "native")]), statistics.median(times[(family, "python")])
         rn, rp = statistics.median(ratios[(family, "native")]), statistics.median(ratios[(family, "python")])
         result["ratios"][family] = rn
@@ -139,12 +154,12 @@ def main(argv=None) -> dict:
     worst = max(result["ratios"].values())
     print(f"worst native ratio {worst:.3f} (goal <= {GOAL_RATIO})")
     result["setup_steps"] = {}
-    for family in FAMILIES:  # beyond its physics: the one step, at the bare loop's median
+    for family in controllers:  # beyond its physics: the one step, at the bare loop's median
         setup = statistics.median(setups[family]) - b
         result["setup_ms"][family] = setup * 1e3
         result["setup_steps"][family] = setup / b
     print("run_scenario set-up per run, in bare steps: "
-          + ", ".join(f"{f} {result['setup_steps'][f]:.0f}" for f in FAMILIES)
+          + ", ".join(f"{f} {result['setup_steps'][f]:.0f}" for f in controllers)
           + f" (goal <= {GOAL_SETUP_STEPS:.0f}); in ms: "
           + ", ".join(f"{f} {v:.3f}" for f, v in result["setup_ms"].items()))
     return result

@@ -32,10 +32,12 @@ def test_closed_loop_benchmark_prints_a_ratio_per_family_and_the_set_up_in_bare_
     result = load("bench_closed_loop").main(["--quick"])
     out = capsys.readouterr().out
     assert "bare mj_step(nstep=20000):" in out
-    for family in FAMILIES:  # one line per family: native ratio, Python engine's beside it
+    spec = "examples.sliding_mode:SlidingMode"  # a plug-in's compiled step (issue 22), beside the families
+    for family in (*FAMILIES, spec):  # one line each: native ratio, Python engine's beside it
         assert f"ratio {family}: " in out and result["ratios"][family] > 0 and result["python_ratios"][family] > 0
+    assert result["python_ratios"][spec] > result["ratios"][spec]  # it did run natively
     assert "run_scenario set-up per run, in bare steps: " in out
-    assert set(result["setup_steps"]) == set(FAMILIES) and all(v > 0 for v in result["setup_steps"].values())
+    assert set(result["setup_steps"]) == {*FAMILIES, spec} and all(v > 0 for v in result["setup_steps"].values())
 
 
 def test_logging_benchmark_prints_ratio(capsys):
