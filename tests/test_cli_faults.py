@@ -30,9 +30,18 @@ def _env(**extra: str) -> dict[str, str]:
     return env
 
 
+def _default_signals() -> None:
+    """In the child, before ``exec``: SIGINT and SIGTERM at their defaults. A process started
+    with a signal ignored keeps it ignored (Python then installs no KeyboardInterrupt handler),
+    and a test runner started in the background of a non-interactive shell, as CI scripts
+    start it, ignores SIGINT: the commands under test must start as a terminal starts them."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _ipmj(*args: str, **popen) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "ipmj.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **popen)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals, **popen)
 
 
 def _children(pid: int) -> list[int]:

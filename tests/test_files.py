@@ -165,12 +165,22 @@ def test_a_signal_during_the_swap_waits_until_it_is_done(old_folder, monkeypatch
         real(src, dst)
 
     monkeypatch.setattr(os, "replace", interrupted_replace)
+    # Python's own Ctrl-C handler, as in a terminal: a runner started in the background of a
+    # non-interactive shell inherits SIGINT ignored, and Python then installs none.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _interrupted_swap(old_folder)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert sent  # the signal came mid-swap, and acted only after it:
+    assert _tree(old_folder) == {"REPORT.md": b"new", "notes.txt": b"the user's own file", "results.json": b"{}"}
+
+
+def _interrupted_swap(old_folder) -> None:
     with pytest.raises(KeyboardInterrupt):
         with files.staged_folder(old_folder, ENTRIES, last="REPORT.md") as stage:
             (stage / "REPORT.md").write_text("new")
             (stage / "results.json").write_text("{}")
-    assert sent  # the signal came mid-swap, and acted only after it:
-    assert _tree(old_folder) == {"REPORT.md": b"new", "notes.txt": b"the user's own file", "results.json": b"{}"}
 
 
 def test_staged_folder_sweeps_what_killed_writers_left(old_folder):
