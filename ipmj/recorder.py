@@ -94,24 +94,14 @@ class Recorder:
 
     def tick(self, theta: float, theta_dot: float, x: float, x_dot: float) -> float | None:
         """Record tick ``k`` and return the force to apply, or None if the run ends here."""
+        seen = self.observe(theta, theta_dot, x, x_dot)
+        if seen is None:
+            return None
         k = self.k
         t = self._t[k]
-        self.rows.append((theta, theta_dot, x, x_dot))
-        sensors = self.sensors
-        if sensors is not None:  # what the controller sees; the checks below use the true state
-            self.measured.append(sensors.measure(self.rows, k, self.noise))
-        if not math.isfinite(theta + theta_dot + x + x_dot):
-            self.stop = ("diverged", nonfinite_state([theta, theta_dot, x, x_dot]), t)
-            return None
-        if abs(theta) > self.angle_limit:
-            self.stop = ("fell", angle_beyond(theta, self.angle_limit), t)
-            return None
-        if abs(x) > self.track_limit:
-            self.stop = ("fell", cart_beyond(x, self.track_limit), t)
-            return None
         buf = self.buf
-        if sensors is not None:
-            buf[:] = self.measured[k]
+        if seen is not self.rows[k]:
+            buf[:] = seen
         else:
             buf[0] = theta
             buf[1] = theta_dot
@@ -128,11 +118,46 @@ class Recorder:
             tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
             self.stop = ("error", f"controller raised {tb}", t)
             return None
+        return self.act(out, u)
+
+    def observe(self, theta: float, theta_dot: float, x: float, x_dot: float):
+        """The first half of a tick: record the true state of tick ``k`` and what the sensors
+        measure of it, and check it (a fall, a non-finite value). Returns what the controller
+        sees (the measured row, or the true one: the recorded tuple itself), or None if the run
+        ends here (``stop`` set). ``ipmj.envs`` calls it, then ``act``, with an agent between."""
+        k = self.k
+        row = (theta, theta_dot, x, x_dot)
+        self.rows.append(row)
+        sensors = self.sensors
+        seen = row
+        if sensors is not None:  # what the controller sees; the checks below use the true state
+            seen = sensors.measure(self.rows, k, self.noise)
+            self.measured.append(seen)
+        if not math.isfinite(theta + theta_dot + x + x_dot):
+            self.stop = ("diverged", nonfinite_state([theta, theta_dot, x, x_dot]), self._t[k])
+            return None
+        if abs(theta) > self.angle_limit:
+            self.stop = ("fell", angle_beyond(theta, self.angle_limit), self._t[k])
+            return None
+        if abs(x) > self.track_limit:
+            self.stop = ("fell", cart_beyond(x, self.track_limit), self._t[k])
+            return None
+        return seen
+
+    def act(self, out: object, u: float | None = None) -> float | None:
+        """The second half of a tick: the controller's output ``out`` (``u``: it as a float, if
+        already converted) must be a finite real number of newtons; the applied force is it
+        plus the tick's disturbance, saturated at the force limit. Returns that force, or None
+        if the run ends here (``stop`` set)."""
+        k = self.k
         if u is None:
-            self.stop = ("error", f"controller returned {out!r} ({type(out).__name__}), not a real number of newtons", t)
+            u = out if out.__class__ is float else as_force(out)
+        if u is None:
+            self.stop = ("error", f"controller returned {out!r} ({type(out).__name__}), not a real number of newtons",
+                         self._t[k])
             return None
         if not math.isfinite(u):
-            self.stop = ("error", nonfinite_force(u), t)
+            self.stop = ("error", nonfinite_force(u), self._t[k])
             return None
         self.commanded.append(u)
         applied = u + self._d[k]

@@ -39,6 +39,7 @@ __all__ = [
     "render_frames",
     "render_video",
     "render_log",
+    "make_renderer",
     "DEFAULT_CAMERA",
 ]
 
@@ -86,6 +87,12 @@ def _renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer
             "or set MUJOCO_GL=osmesa; MUJOCO_GL is read when mujoco is first imported, so import "
             "ipmj before mujoco."
         ) from exc
+
+
+def make_renderer(model: mujoco.MjModel, *, width: int = 640, height: int = 480) -> mujoco.Renderer:
+    """An offscreen ``mujoco.Renderer`` of ``model`` (what ``ipmj video`` renders with), or
+    ``RenderError`` naming the backend and what to install where none can be made."""
+    return _renderer(model, width, height)
 
 
 @functools.cache

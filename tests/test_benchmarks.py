@@ -78,3 +78,10 @@ def test_batch_benchmark_prints_ratios_of_the_same_runs(capsys):
     for part in ("in_process", "workers"):
         assert len(result[part]) == 2
         assert all(r["same"] and r["single"] > 0 and r["batched"] > 0 for r in result[part].values())
+
+
+def test_envs_benchmark_prints_steps_per_second_and_the_ratio_to_gymnasium(capsys):
+    result = load("bench_envs").main(["--quick", "--envs", "8"])
+    out = capsys.readouterr().out
+    assert "ratio vector/gymnasium: " in out and "InvertedPendulum-v5 in a SyncVectorEnv of 8" in out
+    assert all(result[k] > 0 for k in ("single", "vector", "gymnasium", "ratio"))

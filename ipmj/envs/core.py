@@ -1,0 +1,430 @@
+"""The core both learning interfaces share: one episode of the cart-pole under an agent.
+
+An ``Episode`` is ``ipmj.sim``'s Python engine with the agent in the controller's place: the
+same plant (``ipmj.plant.CartPolePlant``, RK4 at 1 ms), the same tick (``ipmj.recorder
+.Recorder``: the true state checked for a fall or a non-finite value, the measured state of
+``ipmj.sensors``, the action as the command, the condition's disturbance added, the force
+limit applied), held over ``control_period`` (the physics steps it spans; MuJoCo holds
+``ctrl``). Nothing here imports gymnasium or dm_env: ``ipmj.envs.gym`` and
+``ipmj.envs.dm`` wrap it.
+
+Options (``EnvOptions``), named as ipmj names them elsewhere: ``task`` (``position``,
+``velocity``, ``balance``: the paper's; ``swingup``: from hanging to upright, beyond it),
+``configuration``, ``condition`` (a name of ``ipmj.conditions.CONDITIONS``, or a sequence of
+them: one drawn per episode, domain randomisation over the paper's conditions), the plant
+options (``cart_damping``, ``pivot_damping``, ``cart_coulomb``), the sensor options
+(``sensor_noise``, ``quantization``, ``delay``), ``force_limit`` (N, default 20: the
+reproduction's), ``control_period`` (s, default 0.01, a whole number of 1 ms physics steps) and
+``horizon`` (s, default the task's).
+
+Observation: ``[theta, theta_dot, x, x_dot, reference]`` (rad, rad/s, m, m/s, and the task's
+reference in m or m/s), what the sensors measure; float64, shape (5,). Action: the force on
+the cart, one number: by default (``action_scale="normalized"``) as a fraction of the force
+limit, in [-1, 1]; with ``action_scale="newtons"`` in N. The motor clips the force to the
+limit after the disturbance is added, as in every ipmj run (an action beyond the space is
+clipped so). Reward per step, in [0, 1] (``reward``): the product of smooth
+tolerances (``tolerance``: dm_control's ``rewards.tolerance`` with a Gaussian sigmoid, 0.1 at
+the margin) of the tracking error (margin ``TRACKING_MARGIN``), of the pendulum's angle from
+the configuration's equilibrium (upright: from up; margin ``ANGLE_MARGIN``) and a mild force
+term ``(4 + tolerance(force, force_limit)) / 5``, as dm_control's cartpole. An episode terminates
+at a fall (the task's limits), a non-finite state or a non-finite action (with the reason),
+and is truncated at the horizon; at its end ``info`` has the task's indices (settling time,
+overshoot, ``ipmj.evaluation``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from ipmj.conditions import CONDITIONS, condition as get_condition
+from ipmj.dynamics import wrap_angle
+from ipmj.params import TABLE_I, check_configuration
+from ipmj.plant import CartPolePlant
+from ipmj.recorder import Recorder, assemble_run
+from ipmj.references import TASKS, Step, Task
+from ipmj.sensors import SensorModel, delay_ticks
+from ipmj.sim import ticks_per_step
+
+__all__ = ["ACTION_SCALES", "TASK_NAMES", "SinglePlant", "BatchCopy", "SWINGUP", "EnvOptions", "Episode", "reward", "tolerance", "TRACKING_MARGIN",
+           "ANGLE_MARGIN", "VALUE_AT_MARGIN", "OBSERVATION_NAMES"]
+
+#: Beyond the paper: start hanging (theta = pi on the upright angle), swing up, hold, cart at 0.
+SWINGUP = Task("swingup", "position", Step(0.0), 10.0, math.inf, 5.0,
+               "beyond the paper: swing the pendulum up from hanging and hold it, the cart back at 0")
+#: The tasks an environment runs.
+TASK_NAMES = (*TASKS, SWINGUP.name)
+#: Names of the observation's entries, in order.
+OBSERVATION_NAMES = ("theta", "theta_dot", "x", "x_dot", "reference")
+#: Tracking error (m or m/s) at which its reward term is 0.1.
+TRACKING_MARGIN = 0.3
+#: Angle from upright (rad) at which its reward term is 0.1.
+ANGLE_MARGIN = 0.5
+_OPTIONS = ("task", "configuration", "condition", "cart_damping", "pivot_damping", "cart_coulomb", "sensor_noise",
+            "quantization", "delay", "force_limit", "control_period", "horizon", "action_scale")
+#: How an action is read: ``normalized``, a fraction of the force limit in [-1, 1] (what
+#: Gymnasium's checker and most learning libraries expect); ``newtons``, the force itself.
+ACTION_SCALES = ("normalized", "newtons")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvOptions:
+    """An environment's options (module docstring), checked: ``ValueError`` naming the option,
+    its value and what is allowed."""
+
+    task: str = "balance"
+    configuration: str = "upright"
+    condition: str | tuple[str, ...] = "nominal"
+    cart_damping: float = 0.0
+    pivot_damping: float = 0.0
+    cart_coulomb: float = 0.0
+    sensor_noise: Any = 0.0
+    quantization: Any = 0.0
+    delay: float = 0.0
+    force_limit: float = 20.0
+    control_period: float = 0.01
+    horizon: float | None = None
+    action_scale: str = "normalized"
+
+    def __post_init__(self) -> None:
+        if self.action_scale not in ACTION_SCALES:
+            raise ValueError(f"action_scale must be one of {', '.join(ACTION_SCALES)}, got {self.action_scale!r}")
+        if self.task not in TASK_NAMES:
+            raise ValueError(f"task must be one of {', '.join(TASK_NAMES)}, got {self.task!r}")
+        check_configuration(self.configuration)
+        if self.task == SWINGUP.name and self.configuration != "upright":
+            raise ValueError(f"the swingup task ends upright: configuration must be 'upright', got "
+                             f"{self.configuration!r}")
+        names = (self.condition,) if isinstance(self.condition, str) else self.condition
+        if isinstance(names, (bytes, dict)) or not isinstance(names, Sequence) or not names:
+            raise ValueError(f"condition must be one of {', '.join(CONDITIONS)} or a non-empty sequence of them, "
+                             f"got {self.condition!r}")
+        for name in names:
+            if name not in CONDITIONS:
+                raise ValueError(f"condition must be one of {', '.join(CONDITIONS)} (or a sequence of them), "
+                                 f"got {name!r}")
+        object.__setattr__(self, "condition", self.condition if isinstance(self.condition, str) else tuple(names))
+        fl = self.force_limit
+        if isinstance(fl, bool) or not isinstance(fl, (int, float)) or not (fl > 0 and math.isfinite(fl)):
+            raise ValueError(f"force_limit must be a positive finite number of N (the action space's bound), "
+                             f"got {fl!r}")
+        cp = self.control_period
+        if isinstance(cp, bool) or not isinstance(cp, (int, float)) or not (0 < cp <= 1.0):
+            raise ValueError(f"control_period must be a number of s in (0, 1], got {cp!r}")
+        ticks_per_step(float(cp), TABLE_I_TIMESTEP)  # a whole number of physics steps, or ValueError
+        if self.horizon is not None:
+            h = self.horizon
+            if isinstance(h, bool) or not isinstance(h, (int, float)) or not (cp <= h <= 3600):
+                raise ValueError(f"horizon must be a number of s from control_period ({cp!r}) to 3600, got {h!r}")
+        TABLE_I.replace(cart_damping=self.cart_damping, pivot_damping=self.pivot_damping,
+                        cart_coulomb=self.cart_coulomb, force_limit=float(fl))  # ValueError naming a bad one
+        self.sensor_model()  # ValueError naming a bad sensor option
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> EnvOptions:
+        """The options from keywords; an unknown one is a ``ValueError`` listing the known."""
+        unknown = sorted(set(kwargs) - set(_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown option {unknown[0]!r}; the options are {', '.join(_OPTIONS)}")
+        return cls(**kwargs)
+
+    @property
+    def task_def(self) -> Task:
+        return SWINGUP if self.task == SWINGUP.name else TASKS[self.task]
+
+    @property
+    def duration(self) -> float:
+        """The episode's horizon, s."""
+        return float(self.task_def.duration if self.horizon is None else self.horizon)
+
+    @property
+    def conditions(self) -> tuple[str, ...]:
+        return (self.condition,) if isinstance(self.condition, str) else self.condition
+
+    def sensor_model(self) -> SensorModel:
+        def four(v: Any) -> Any:
+            return (v,) * 4 if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+
+        return SensorModel(four(self.sensor_noise), four(self.quantization),
+                           delay_ticks(self.delay, float(self.control_period)))
+
+    def plant_params(self, condition_name: str):
+        """Table I with the plant options, then the condition's variation (as a scenario's)."""
+        base = TABLE_I.replace(cart_damping=self.cart_damping, pivot_damping=self.pivot_damping,
+                               cart_coulomb=self.cart_coulomb, force_limit=float(self.force_limit))
+        return base.scaled(**dict(get_condition(condition_name).variation.factors))
+
+
+#: The physics step of ipmj's model, s (RK4): the control period is a whole number of them.
+TABLE_I_TIMESTEP = 0.001
+
+
+#: ``value_at_margin`` of every reward term, and the Gaussian's scale that gives it.
+VALUE_AT_MARGIN = 0.1
+_SCALE = math.sqrt(-2.0 * math.log(VALUE_AT_MARGIN))
+
+
+def tolerance(x: float, margin: float) -> float:
+    """1 at ``x = 0``, ``VALUE_AT_MARGIN`` at ``|x| = margin``, a Gaussian between:
+    ``dm_control.utils.rewards.tolerance(x, bounds=(0, 0), margin=margin, sigmoid="gaussian",
+    value_at_margin=0.1)`` in plain floats (it is the test's reference)."""
+    d = x / margin * _SCALE
+    return math.exp(-0.5 * d * d)
+
+
+def reward(options: EnvOptions, true_state: Sequence[float], reference: float, force: float) -> float:
+    """One step's reward (module docstring) from the true state after the step (the angle
+    wrapped to (-pi, pi]), the reference and the force the motor applied over it."""
+    theta, _, x, x_dot = true_state
+    tracked = x_dot if options.task_def.output == "velocity" else x
+    return (tolerance(tracked - reference, TRACKING_MARGIN) * tolerance(theta, ANGLE_MARGIN)
+            * (4.0 + tolerance(force, float(options.force_limit))) / 5.0)
+
+
+class SinglePlant:
+    """The body of one episode: its own ``CartPolePlant`` (``Episode``'s default)."""
+
+    def __init__(self, configuration: str) -> None:
+        self.plant = CartPolePlant(TABLE_I, configuration=configuration)
+        self.model = self.plant.model
+        self.timestep = self.plant.timestep
+        self._ids = (self.plant.qpos_theta, self.plant.dof_theta, self.plant.qpos_x, self.plant.dof_x, 0)
+
+    def set_params(self, params) -> None:
+        self.plant.set_params(params)
+
+    def reset(self, state: np.ndarray | None) -> None:
+        self.plant.reset(state)
+
+    def advance(self, steps: int) -> None:
+        mujoco.mj_step(self.plant.model, self.plant.data, nstep=steps)
+
+    @property
+    def data(self) -> mujoco.MjData:
+        return self.plant.data
+
+    @property
+    def ids(self) -> tuple[int, int, int, int, int]:
+        """qpos of theta, dof of theta, qpos of x, dof of x, the motor's index in ``ctrl``."""
+        return self._ids
+
+    @property
+    def offset(self) -> float:
+        return self.plant.offset
+
+
+class BatchCopy:
+    """The body of one episode of a vector environment: copy ``j`` of a shared
+    ``ipmj.native.batch.BatchPlant`` (stepped by the vector environment, all copies at once).
+    Its parameters are written into its own elements (``ipmj.plant.write_params``) and the
+    model's constants recomputed in a scratch ``MjData``, so the other copies' states stay."""
+
+    def __init__(self, batch, j: int, scratch: mujoco.MjData) -> None:
+        self.batch, self.j, self.scratch = batch, j, scratch
+        self.model = batch.model
+        self.data = batch.data
+        self.timestep = batch.timestep
+        ids = batch.ids[j]
+        self.ids = (ids["qpos_theta"], ids["dof_theta"], ids["qpos_x"], ids["dof_x"], ids["motor"])
+        self._element_ids = ids
+        self.offset = batch.offset
+
+    def set_params(self, params) -> None:
+        from ipmj.plant import write_params
+
+        if params.g != self.batch.gravity:
+            raise ValueError(f"the copies of a vector environment share gravity {self.batch.gravity!r}, got {params.g!r}")
+        write_params(self.model, self._element_ids, params)
+        mujoco.mj_setConst(self.model, self.scratch)
+
+    def reset(self, state: np.ndarray | None) -> None:
+        theta, theta_dot, x, x_dot = (0.0, 0.0, 0.0, 0.0) if state is None else (float(v) for v in state)
+        iq, dq, ix, dx, motor = self.ids
+        d = self.data
+        d.qpos[iq] = theta + self.offset
+        d.qvel[dq] = theta_dot
+        d.qpos[ix] = x
+        d.qvel[dx] = x_dot
+        d.ctrl[motor] = 0.0
+
+
+class Episode:
+    """One body (``SinglePlant``, or a ``BatchCopy`` of a vector environment) and the episodes
+    run on it (module docstring).
+
+    ``reset(rng)`` starts an episode (every draw from ``rng``: the condition where there are
+    several, then the disturbance, then the sensor noise, as ``ipmj.sim`` draws them) and
+    returns the first observation and info; ``step(action)`` applies it for one control period
+    and returns ``(observation, reward, terminated, truncated, info)``. A vector environment
+    calls the two halves of a step, ``act`` and ``finish``, around one step of all its copies.
+    """
+
+    def __init__(self, options: EnvOptions, body: SinglePlant | BatchCopy | None = None) -> None:
+        self.options = options
+        self.task = options.task_def
+        self.body = SinglePlant(options.configuration) if body is None else body
+        self.steps = ticks_per_step(float(options.control_period), self.body.timestep)
+        self.ticks = int(round(options.duration / options.control_period))
+        self.times = np.arange(self.ticks + 1) * float(options.control_period)  # the last: the horizon's state
+        self.sensors = options.sensor_model()
+        self.recorder: Recorder | None = None
+        self.condition_name = options.conditions[0]
+        self.done = True
+        self._pending = None
+        self.last_true: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def plant(self):
+        """The single environment's ``CartPolePlant`` (what ``render`` draws)."""
+        return self.body.plant
+
+    def initial_state(self) -> np.ndarray | None:
+        """The episode's first state: the swing-up starts hanging; the others at rest at 0."""
+        return np.array([math.pi, 0.0, 0.0, 0.0]) if self.task.name == SWINGUP.name else None
+
+    def reset(self, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, Any]]:
+        names = self.options.conditions
+        self.condition_name = names[int(rng.integers(len(names)))] if len(names) > 1 else names[0]
+        cond = get_condition(self.condition_name)
+        self.body.set_params(self.options.plant_params(self.condition_name))
+        reference = self.task.reference.sample(self.times)
+        disturbance = np.asarray(cond.disturbance.sample(self.times, rng), dtype=float)
+        sensors = self.sensors if self.sensors.active else None
+        noise = sensors.sample_noise(rng, len(self.times)) if sensors is not None else None
+        self.recorder = Recorder(_Agent(), self.times, reference, disturbance, angle_limit=self.task.angle_limit,
+                                 track_limit=self.task.track_limit, force_limit=float(self.options.force_limit),
+                                 sensors=sensors, noise=noise)
+        self.body.reset(self.initial_state())
+        self.done = False
+        true = self.last_true = self._true_state()
+        seen = self.recorder.observe(*true)
+        if seen is None:  # cannot happen from rest inside the limits; kept honest
+            raise RuntimeError(f"the episode's first state already ends it: {self.recorder.stop}")
+        return self._observation(seen, 0), {"true_state": np.array(true), "condition": self.condition_name}
+
+    def _true_state(self) -> tuple[float, float, float, float]:
+        d = self.body.data
+        return self.state_from(d.qpos.tolist(), d.qvel.tolist())
+
+    def state_from(self, qpos: Sequence[float], qvel: Sequence[float]) -> tuple[float, float, float, float]:
+        """The body's true ``(theta, theta_dot, x, x_dot)`` from the model's ``qpos`` and ``qvel``
+        (as lists: a vector environment reads them once for all its copies), the angle wrapped
+        to (-pi, pi] as ``ipmj.sim`` reads it."""
+        iq, dq, ix, dx, _ = self.body.ids
+        theta = qpos[iq] - self.body.offset
+        if theta > math.pi or theta <= -math.pi:
+            theta = wrap_angle(theta)
+        return theta, qvel[dq], qpos[ix], qvel[dx]
+
+    def _observation(self, seen: Sequence[float], k: int) -> np.ndarray:
+        return np.array([seen[0], seen[1], seen[2], seen[3], self.recorder.reference[k]], dtype=np.float64)
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        ended = self.act(action)
+        if ended is not None:
+            return ended
+        self.body.advance(self.steps)
+        return self.finish()
+
+    def act(self, action: Any):
+        """The first half of a step: the action becomes the tick's force, written into the
+        body's ``ctrl``. Returns None, or the step's result where the action ends the episode
+        (not a real number, or not finite: ``terminated``, the reason in ``info``)."""
+        if self.recorder is None or self.done:
+            raise RuntimeError("step() after the episode ended: call reset() first")
+        rec = self.recorder
+        k = rec.k
+        u = action if action.__class__ is float else _as_force(action)
+        if u is not None and self.options.action_scale == "normalized":
+            u = u * float(self.options.force_limit)
+        applied = rec.act(action if u is None else u, u)
+        if applied is None:
+            self.done = True
+            self.body.data.ctrl[self.body.ids[4]] = 0.0
+            status, reason, _ = rec.stop
+            return self._observation(rec.rows[k], k), 0.0, True, False, self._info(status=status, reason=reason)
+        self.body.data.ctrl[self.body.ids[4]] = applied
+        self._pending = applied
+        return None
+
+    def finish(self, true: tuple[float, float, float, float] | None = None, *,
+               state_info: bool = True) -> tuple[np.ndarray, float, bool, bool, dict[str, Any] | None]:
+        """The second half of a step, after the body has been stepped over the control period;
+        ``true``: its true state now (``state_from``; default read here). The info of a step
+        that does not end the episode is ``{"true_state"}``, or None without ``state_info``
+        (``last_true`` has it)."""
+        rec = self.recorder
+        k = rec.k - 1
+        applied, self._pending = self._pending, None
+        if true is None:
+            true = self._true_state()
+        self.last_true = true
+        seen = rec.observe(*true)
+        r = reward(self.options, true, float(rec.reference[k + 1]), applied)
+        if seen is None:
+            self.done = True
+            self.body.data.ctrl[self.body.ids[4]] = 0.0
+            status, reason, _ = rec.stop
+            return self._observation(rec.rows[k + 1], k + 1), r, True, False, self._info(status=status, reason=reason)
+        truncated = rec.k >= self.ticks
+        self.done = truncated
+        if truncated:
+            info = self._info(status="completed", reason="")
+        else:
+            info = {"true_state": np.array(true)} if state_info else None
+        return self._observation(seen, k + 1), r, False, truncated, info
+
+    def run(self):
+        """The episode so far as an ``ipmj.run.Run``, the Python engine's record of the same run:
+        one sample per control tick before the horizon (the state at the horizon is its
+        ``final_state``), or up to the tick that ended it (no force there: NaN)."""
+        rec = self.recorder
+        state, commanded, applied, internals = rec.arrays()
+        n = len(state)
+        final = state[-1]
+        if rec.stop is None and n > self.ticks:
+            n = self.ticks
+        end = float(self.times[n]) if rec.stop is None else rec.stop[2]
+        return assemble_run(self.times, rec.reference, rec.dist, state[:n], commanded[:n], applied[:n], internals[:n],
+                            (), rec.stop, end, final, {"condition": self.condition_name, "task": self.task.name},
+                            None, None, None if rec.measured_state() is None else rec.measured_state()[:n])
+
+    def _info(self, *, status: str, reason: str) -> dict[str, Any]:
+        """The last step's ``info``: the true state, how the episode ended, the task's indices."""
+        from ipmj.evaluation import evaluate, measures_for
+
+        run = self.run()
+        info: dict[str, Any] = {"true_state": np.asarray(run.final_state, dtype=float).copy(), "status": status,
+                                "reason": reason}
+        if status == "completed" and self.task.name in TASKS:
+            info["indices"] = {m: evaluate(run, self.task, m)["indices"] for m in measures_for(self.task.name)}
+        return info
+
+
+class _Agent:
+    """The controller's place in the recorder: the agent's action comes through ``act``."""
+
+    name = "agent"
+    signal_names = ()
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, t, state, reference):  # never called: the episode observes, then acts
+        raise RuntimeError("the agent acts through Episode.step")
+
+    def signals(self) -> tuple[float, ...]:
+        return ()
+
+
+def _as_force(action: Any) -> float | None:
+    """The action as a float (a number, or an array of one), or None where it is not one."""
+    a = np.asarray(action)
+    if a.dtype.kind not in "iuf" or a.size != 1:
+        return None
+    return float(a.reshape(()))
