@@ -25,6 +25,7 @@ import collections
 import contextlib
 import logging
 import multiprocessing
+import multiprocessing.resource_tracker
 import os
 import queue
 import signal
@@ -66,17 +67,31 @@ def ignore_sigint() -> None:
     process group, and ends its workers), and no note of a controller's Python engine (the
     parent gives it once: ``ipmj.scenario.check_plugins``)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked since its start
     warnings.filterwarnings("ignore", message=".* has no compiled twin in ipmj.native")
+
+
+@contextlib.contextmanager
+def _sigint_blocked():
+    """SIGINT blocked in this thread alone while it starts processes, which inherit the mask:
+    a worker cannot be interrupted while it imports (seconds), and unblocks SIGINT once it
+    ignores it (``ignore_sigint``). A Ctrl-C meanwhile is delivered to the parent's other
+    threads, or to this one, pending, when the mask is restored: the parent's Ctrl-C is kept.
+    multiprocessing's resource tracker is started first: starting it unblocks SIGINT."""
+    multiprocessing.resource_tracker.ensure_running()
+    saved = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, saved)
 
 
 def spawn_pool(jobs: int):
     """A ``multiprocessing`` pool of ``jobs`` spawned workers, each with one BLAS thread
-    (``worker_environment``) and SIGINT ignored once started (``ignore_sigint``). A Ctrl-C to
-    the whole process group while a worker is still importing still interrupts that worker
-    (its traceback on the terminal; the parent ends as for any Ctrl-C): ignoring SIGINT in the
-    parent while workers start, which they would inherit, can lose the parent's own Ctrl-C to
-    another of its threads."""
-    with worker_environment():
+    (``worker_environment``), started with SIGINT blocked and ignoring it once started
+    (``ignore_sigint``): a Ctrl-C to the whole process group reaches the parent alone, which
+    ends its workers, however early it comes."""
+    with worker_environment(), _sigint_blocked():
         return multiprocessing.get_context("spawn").Pool(jobs, initializer=ignore_sigint)
 
 

@@ -4,6 +4,7 @@ status 1, nothing partial), a closed pipe (quiet, 141), concurrent runs into one
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -144,6 +145,34 @@ def test_sigint_on_reproduce_ends_workers_and_leaves_nothing_partial(tmp_path):
     assert (p.returncode, stderr) == (130, "ipmj reproduce: interrupted\n"), stderr
     assert _all_gone(workers), "worker processes outlived the command"
     assert not _partials(out) and not (out / "results.json").exists()
+
+
+def test_a_ctrl_c_while_the_workers_start_is_the_parent_s_one_line(tmp_path):
+    # The Ctrl-C as soon as a worker exists: it is still importing (seconds of numpy, mujoco,
+    # ipmj), before its initializer ignores SIGINT. It starts with SIGINT blocked, so the
+    # signal reaches the parent alone: one line, and no worker's KeyboardInterrupt traceback.
+    out = tmp_path / "repro"
+    p = _ipmj("reproduce", "--quick", "--jobs", "2", "--out", str(out), "--no-progress", env=_env(),
+              start_new_session=True)
+
+    def a_worker() -> list[int]:
+        found = []
+        for c in _children(p.pid):
+            try:
+                if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes():
+                    found.append(c)
+            except OSError:
+                pass
+        return found
+
+    workers = _wait_until(p, a_worker, "a worker was spawned")
+    for w in workers:  # from its first moment on, SIGINT cannot act in it
+        with contextlib.suppress(OSError):
+            assert _has(_signal_mask(w, "SigBlk"), signal.SIGINT) or _has(_signal_mask(w, "SigIgn"), signal.SIGINT)
+    os.killpg(p.pid, signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=HANG)
+    assert (p.returncode, stderr) == (130, "ipmj reproduce: interrupted\n"), stderr
+    assert _all_gone(workers)
 
 
 @pytest.fixture(scope="module")
