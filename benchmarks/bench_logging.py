@@ -5,7 +5,8 @@ logging, then the same run followed by writing its log (``ipmj.log.write``, afte
 nothing is added to the loop). Repetitions are interleaved and medians reported, because the
 machine is shared. The budget: logging may add at most 5 us per tick.
 
-It also times reading the log back (``ipmj.log.read``, CRCs checked) against a pass of
+It also writes the log without its ``/scene`` channel and prints the size per simulated
+second with and without it (goal: at most 1.10 times), and times reading the log back (``ipmj.log.read``, CRCs checked) against a pass of
 ``mcap``'s own ``StreamReader`` over the same file (CRCs checked, records only: what a reader
 built on it would cost at least; why ``ipmj.log.scanner`` is hand-written), and, for
 reference, what one JSON message per tick would cost in float formatting alone (the reason
@@ -37,6 +38,8 @@ from ipmj.references import Step
 from ipmj.sim import Run, simulate
 
 BUDGET_US = 5.0
+#: The log's size with its 3D scene against without, at most (issue: within 10%).
+SCENE_SIZE_GOAL = 1.10
 
 
 def _setup():
@@ -70,9 +73,9 @@ def main(argv: list[str] | None = None) -> dict:
         return simulate(plant, controller, reference=Step(0.3), duration=args.duration, seed=1)
 
     run_once()  # warm-up: imports, caches
-    loop, loop_and_log, write_only, mjcf, read_back, mcap_pass = [], [], [], [], [], []
+    loop, loop_and_log, write_only, mjcf, read_back, mcap_pass, no_scene = [], [], [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "run.mcap"
+        path, bare = Path(tmp) / "run.mcap", Path(tmp) / "no_scene.mcap"
         log.write(run_once(), path)  # warm-up of the writer
         for _ in range(args.repeats):
             t0 = time.perf_counter()
@@ -91,6 +94,10 @@ def main(argv: list[str] | None = None) -> dict:
             mjcf.append(t_xml - t1)
 
             t0 = time.perf_counter()
+            log.write(run, bare, scene_rate=0)
+            no_scene.append(time.perf_counter() - t0)
+
+            t0 = time.perf_counter()
             log.read(path)
             read_back.append(time.perf_counter() - t0)
             data = path.read_bytes()
@@ -98,8 +105,8 @@ def main(argv: list[str] | None = None) -> dict:
             for _ in StreamReader(io.BytesIO(data), validate_crcs=True).records:
                 pass
             mcap_pass.append(time.perf_counter() - t0)
-        size = path.stat().st_size
-        assert log.read(path).equals(run)
+        size, bare_size = path.stat().st_size, bare.stat().st_size
+        assert log.read(path).equals(run) and log.read(bare).equals(run)
     n = len(run)
     us = 1e6 / n
     base = statistics.median(loop) * us
@@ -108,6 +115,9 @@ def main(argv: list[str] | None = None) -> dict:
     xml = statistics.median(mjcf) * us
     json_fmt = _json_formatting(run) * us
     read_us = statistics.median(read_back) * us
+    bare_us = statistics.median(no_scene) * us
+    seconds = n * 1e-3 if not len(run.time) > 1 else float(run.time[-1] - run.time[0] + run.time[1] - run.time[0])
+    size_ratio = size / bare_size
     mcap_us = statistics.median(mcap_pass) * us
     print(f"run: LQR, hanging, 0.3 m step, {args.duration:g} s = {n} ticks; {args.repeats} repeats, medians")
     print(f"closed loop, no logging      {base:8.2f} us/tick")
@@ -117,6 +127,10 @@ def main(argv: list[str] | None = None) -> dict:
           f"for the attachment {xml:.2f}")
     print(f"ratio (with log / without)   {logged / base:8.3f}")
     print(f"log file                     {size / 1024:8.1f} KiB ({size / n:.1f} B/tick)")
+    print(f"write without /scene         {bare_us:8.2f} us/tick (the scene's share: {write - bare_us:.2f})")
+    print(f"size per simulated second    {size / seconds / 1024:8.1f} KiB/s with /scene, "
+          f"{bare_size / seconds / 1024:.1f} KiB/s without")
+    print(f"ratio size (with /scene / without) {size_ratio:.3f} (goal at most {SCENE_SIZE_GOAL:.2f})")
     print(f"read back (ipmj.log.read)     {read_us:8.2f} us/tick")
     print(f"[reference] mcap StreamReader records only {mcap_us:.2f} us/tick "
           f"({mcap_us / read_us:.2f}x ipmj.log.read)")
@@ -124,7 +138,7 @@ def main(argv: list[str] | None = None) -> dict:
     ok = write <= BUDGET_US
     print(f"within the {BUDGET_US:g} us/tick budget: {'yes' if ok else 'NO'}")
     return {"ticks": n, "loop_us": base, "write_us": write, "ratio": logged / base, "read_us": read_us,
-            "bytes": size, "within_budget": ok}
+            "bytes": size, "bytes_without_scene": bare_size, "size_ratio": size_ratio, "within_budget": ok}
 
 
 if __name__ == "__main__":

@@ -26,8 +26,8 @@ import ipmj  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 import mujoco
 import numpy as np
 
-from ipmj.dynamics import hinge_offset
 from ipmj.params import CartPoleParams, check_configuration
+from ipmj.poses import Poser
 from ipmj.sim import Run
 
 __all__ = [
@@ -213,7 +213,6 @@ def render_frames(
         if not (isinstance(v, int) and v > 0 and v % 2 == 0):
             raise ValueError(f"{name} must be a positive even number of pixels (H.264 yuv420p), got {v!r}")
     configuration = check_configuration(run.metadata.get("configuration", ""))
-    offset = hinge_offset(configuration)
     indices = frame_indices(run.time, fps, _control_period(run))
     model = load_model(run)
     if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
@@ -225,10 +224,7 @@ def render_frames(
     if not antialias:
         model.vis.quality.offsamples = 0
     data = mujoco.MjData(model)
-    slide = model.joint("cart_slide")
-    hinge = model.joint("pole_hinge")
-    ix, it = int(slide.qposadr[0]), int(hinge.qposadr[0])
-    vx, vt = int(slide.dofadr[0]), int(hinge.dofadr[0])
+    poser = Poser(model, configuration)
     font = _font(max(12, height // 28)) if overlay else None
     controller = _controller_name(run)
     renderer = _renderer(model, width, height)
@@ -239,11 +235,7 @@ def render_frames(
             if np.all(np.isfinite(s)):
                 last_ok = s
             shown = last_ok if last_ok is not None else np.zeros(4)
-            data.qpos[ix] = shown[2]
-            data.qpos[it] = shown[0] + offset  # as CartPolePlant.set_state
-            data.qvel[vx] = shown[3]
-            data.qvel[vt] = shown[1]
-            data.time = float(run.time[k])
+            poser.set(data, shown, run.time[k])
             mujoco.mj_forward(model, data)
             renderer.update_scene(data, camera=camera)
             rgb = renderer.render()

@@ -42,8 +42,10 @@ def test_closed_loop_benchmark_prints_a_ratio_per_family_and_the_set_up_in_bare_
 
 def test_logging_benchmark_prints_ratio(capsys):
     result = load("bench_logging").main(["--quick"])
-    assert "ratio (with log / without)" in capsys.readouterr().out
-    assert result["ticks"] == 1000 and result["ratio"] > 1 and result["bytes"] > 0
+    out = capsys.readouterr().out
+    assert "ratio (with log / without)" in out and "ratio size (with /scene / without)" in out
+    assert result["ticks"] == 1000 and result["ratio"] > 1 and result["bytes"] > result["bytes_without_scene"] > 0
+    # the goal (at most 1.10) is for a default run of 5-30 s: test_foxglove checks a 10 s one
 
 
 def test_fuzzy_benchmark_prints_speed_up(capsys):

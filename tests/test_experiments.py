@@ -400,6 +400,22 @@ def _logged_as_the_rule_says(doc: dict) -> tuple[set, set]:
     return {r["key"] for r in doc["runs"] if r["log"]}, expected
 
 
+def test_the_reproduction_writes_a_foxglove_layout_per_controller_that_resolves_in_each_of_its_logs(
+        quick, unresolved_paths):
+    out, doc = quick
+    layouts = doc["logs"]["layouts"]
+    group = lambda sc: f"{sc['controller']}_{sc['configuration']}_{sc['task']}"  # noqa: E731
+    assert set(layouts) == {group(r["scenario"]) for r in doc["runs"] if r["log"]}
+    assert {g.split("_")[0] for g in layouts} == {"hybrid", "lqr", "pid"}
+    for g, name in layouts.items():
+        lay = json.loads((out / name).read_text())
+        for r in doc["runs"]:
+            if r["log"] and group(r["scenario"]) == g:
+                assert unresolved_paths(lay, out / r["log"]) == [], r["log"]
+    section = (out / "REPORT.md").read_text().split("## Run logs", 1)[1]
+    assert all(f"[{c}]({p})" in section for c, p in layouts.items())
+
+
 def test_a_default_quick_reproduction_keeps_at_most_two_logs_a_table_cell(quick):
     from ipmj.experiments.reproduce import with_all_logs
 
@@ -407,8 +423,10 @@ def test_a_default_quick_reproduction_keeps_at_most_two_logs_a_table_cell(quick)
     assert doc["logs"]["policy"] == "default"
     logged, expected = _logged_as_the_rule_says(doc)
     assert logged == expected
-    files_ = sorted(p.relative_to(out).as_posix() for p in (out / "logs").iterdir())
+    files_ = sorted(p.relative_to(out).as_posix() for p in (out / "logs").iterdir() if p.suffix != ".json")
     assert files_ == sorted(r["log"] for r in doc["runs"] if r["log"]) and all(f.endswith(".mcap") for f in files_)
+    layouts = sorted(p.relative_to(out).as_posix() for p in (out / "logs").glob("*.json"))
+    assert layouts == sorted(doc["logs"]["layouts"].values())
     # Counted per table cell (every table, configuration, gain set and controller, over its seeds).
     runs = {r["key"]: r for r in doc["runs"]}
     per_cell = []
@@ -429,7 +447,8 @@ def test_a_default_quick_reproduction_keeps_at_most_two_logs_a_table_cell(quick)
                            "of": len(doc["runs"]), "bytes": sum((out / f).stat().st_size for f in files_),
                            "not_completed": len(not_completed),
                            "not_completed_logged": len(not_completed) - len(unlogged),
-                           "errors": [], "all_command": with_all_logs(doc["meta"]["command"])}
+                           "errors": [], "all_command": with_all_logs(doc["meta"]["command"]),
+                           "layouts": doc["logs"]["layouts"]}
     report = (out / "REPORT.md").read_text()
     section = report.split("## Run logs", 1)[1]
     assert "[logs/](logs/)" in section and f"`{doc['logs']['all_command']}`" in section
@@ -471,7 +490,7 @@ def test_the_extra_log_of_a_cell_is_its_lowest_seed_that_did_not_complete(tmp_pa
     runs = {r["key"]: r for r in doc["runs"]}
     r0, r1, r2 = (runs[t.scenario("hybrid", "hanging", "tuned", seed, QUICK_HORIZON).key_text] for seed in range(3))
     assert r0["status"] == "completed" and r1["status"] == r2["status"] == "fell"
-    made = {p.relative_to(tmp_path).as_posix() for p in (tmp_path / "logs").iterdir()}
+    made = {p.relative_to(tmp_path).as_posix() for p in (tmp_path / "logs").glob("*.mcap")}
     assert made == {r["log"] for r in doc["runs"] if r["log"]}
     assert r0["log"] and r1["log"] and r2["log"] is None
     assert not (tmp_path / "logs" / f"{Scenario.from_dict(r2['scenario']).stem}.mcap").exists()
@@ -514,7 +533,7 @@ def test_failure_logs_keep_the_lowest_seed_of_a_cell_whatever_the_order(tmp_path
     # pid: seed 0 and seed 1 (the lowest that fell); lqr: seed 0 only (it fell itself); hybrid:
     # seed 1's log could not be written, so seed 2's stands for the cell.
     assert kept == {("pid", 0), ("pid", 1), ("lqr", 0), ("hybrid", 0), ("hybrid", 2)}
-    on_disk = {p.name for p in (tmp_path / "logs").iterdir()}
+    on_disk = {p.name for p in (tmp_path / "logs").glob("*.mcap")}
     assert on_disk == {Path(r["log"]).name for rs in (pid, lqr, hybrid) for r in rs.values() if r["log"]}
 
 
@@ -526,7 +545,7 @@ def test_logs_all_and_none(tmp_path, monkeypatch, logs):
     # those of the runs that did not complete at every seed too.
     _fall_from_seed_1(monkeypatch, TABLES["VI"].scenario("hybrid", "hanging", "tuned", 0, QUICK_HORIZON))
     doc = reproduce(tmp_path, tables=["VI"], quick=True, seeds=2, jobs=1, logs=logs, figures=False, progress=False)
-    made = sorted(p.name for p in (tmp_path / "logs").iterdir()) if (tmp_path / "logs").exists() else []
+    made = sorted(p.name for p in (tmp_path / "logs").glob("*.mcap")) if (tmp_path / "logs").exists() else []
     assert len(made) == (len(doc["runs"]) if logs == "all" else 0)
     assert doc["logs"]["logged"] == len(made) and doc["logs"]["policy"] == logs
     assert any(r["status"] != "completed" and r["scenario"]["seed"] == 1 for r in doc["runs"])

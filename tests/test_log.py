@@ -147,10 +147,12 @@ def test_mcap_library_reads_the_log(edited, tmp_path):
         reader = make_reader(f, validate_crcs=True)
         summary = reader.get_summary()
         topics = {c.topic: c for c in summary.channels.values()}
-        assert set(topics) == {"/state", "/control", "/status"}
+        assert set(topics) == {"/state", "/control", "/status", "/log", "/scene"}
         counts = summary.statistics.channel_message_counts
         assert counts[topics["/state"].id] == counts[topics["/control"].id] == len(run)
-        assert counts[topics["/status"].id] == 2
+        assert counts[topics["/status"].id] == counts[topics["/log"].id] == 2
+        assert counts[topics["/scene"].id] == 100  # 2 s at 50 frames per second
+        assert summary.schemas[topics["/scene"].schema_id].name == "foxglove.SceneUpdate"
         assert summary.statistics.chunk_count == len(summary.chunk_indexes) == 7
         assert summary.schemas[topics["/state"].schema_id].encoding == "protobuf"
         assert topics["/state"].message_encoding == "protobuf"
@@ -173,6 +175,16 @@ def test_mcap_library_reads_the_log(edited, tmp_path):
     assert status[0]["event"] == "start" and status[1]["status"] == "completed" and status[1]["time"] == 2.0
     with open(path, "rb") as f:  # the streaming reader checks the data-section CRC too
         assert sum(1 for _ in StreamReader(f, validate_crcs=True).records) > 2 * len(run)
+
+
+def test_a_message_record_packed_directly_is_the_mcap_library_s():
+    from mcap.records import Message
+
+    from ipmj.log.mcap_writer import message_record, record_bytes
+
+    for channel, seq, lt, data in ((1, 0, 0, b""), (7, 123456, 2**62 + 5, b"\x00\xff" * 300)):
+        assert message_record(channel, seq, lt, data) == record_bytes(
+            Message(channel_id=channel, sequence=seq, log_time=lt, publish_time=lt, data=data))
 
 
 def _message_class(full_name: str, file_descriptor_set: bytes):
@@ -366,7 +378,14 @@ def test_protobuf_schemas_are_file_descriptor_sets_named_by_their_message(veloci
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     protobuf = {c.topic: c for c in summary.channels.values() if c.message_encoding == "protobuf"}
-    assert set(protobuf) == {"/state", "/control", "/controller/internals"}
+    assert set(protobuf) == {"/state", "/control", "/controller/internals", "/scene", "/log"}
+    # Foxglove's own schemas: their files and every file they import, each after its imports.
+    for topic, name in (("/scene", "foxglove.SceneUpdate"), ("/log", "foxglove.Log")):
+        schema = summary.schemas[protobuf.pop(topic).schema_id]
+        files = descriptor_pb2.FileDescriptorSet.FromString(schema.data).file
+        assert schema.name == name and files[-1].name == f"foxglove/{name.split('.')[1]}.proto"
+        names = [f.name for f in files]
+        assert all(names.index(d) < names.index(f.name) for f in files for d in f.dependency)
     double = descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE
     for channel in protobuf.values():
         schema = summary.schemas[channel.schema_id]

@@ -10,7 +10,7 @@ import json
 import sys
 from typing import Any
 
-from ipmj.cli.options import FPS, MP4_PATH, PIXELS, CliError
+from ipmj.cli.options import FPS, LAYOUT_PATH, MP4_PATH, PIXELS, CliError
 
 __all__ = ["register", "cmd_log", "cmd_video", "cmd_replay"]
 
@@ -53,6 +53,14 @@ def cmd_log(args: argparse.Namespace) -> int:
     print("attachments:" + ("" if i.attachments else " none"))
     for name, media, size in i.attachments:
         print(f"  {name} ({media}, {_fmt_bytes(size)})")
+    if args.layout is not None:
+        from ipmj.log.layout import write_layout
+
+        try:
+            lay = write_layout(args.file, args.layout)
+        except (LogError, OSError) as exc:
+            raise CliError(f"cannot write the layout {args.layout}: {exc}") from exc
+        print(f"layout:   {args.layout} ({len(lay['configById'])} panels; in Foxglove: Layouts, Import from file)")
     return 0 if i.complete else 1
 
 
@@ -125,6 +133,8 @@ def register(sub: Any) -> None:
     p.add_argument("file", help="the .mcap run log")
     p.add_argument("--full", action="store_true", help="print metadata values in full")
     p.add_argument("--no-crc", action="store_true", help="do not verify CRCs")
+    p.add_argument("--layout", metavar="OUT.json", type=LAYOUT_PATH, default=None,
+                   help="also write a Foxglove layout for this log: the 3D scene, plots of its signals, its log lines")
     p.set_defaults(func=cmd_log)
 
     p = sub.add_parser("video", help="render a logged run to an mp4 (offscreen MuJoCo)",

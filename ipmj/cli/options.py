@@ -4,7 +4,7 @@ An option type is an argparse ``type=``: it returns the value or raises
 ``argparse.ArgumentTypeError`` with a one-line message that states the allowed range, which
 the parser prints as one line before exiting with status 2. The same option has the same type
 in every sub-command: ``DURATION``, ``JOBS``, ``BUDGET``, ``SEED``, ``SEED_COUNT``, ``FPS``,
-``PIXELS``, ``TABLES``, ``AXIS``, ``MP4_PATH``, ``JSON_PATH``, ``TUNED_GAINS`` and the plant options
+``PIXELS``, ``TABLES``, ``AXIS``, ``MP4_PATH``, ``JSON_PATH``, ``LAYOUT_PATH``, ``TUNED_GAINS`` and the plant options
 ``CART_DAMPING``, ``PIVOT_DAMPING``, ``CART_COULOMB``, ``FORCE_LIMIT`` and the sensor options
 ``SENSOR_NOISE``, ``QUANTIZATION``, ``DELAY``. A user error found after
 parsing is a ``CliError``: ``main`` prints it as one line and exits with status 2.
@@ -27,7 +27,7 @@ __all__ = [
     "CONTROL_TICK", "MAX_DURATION", "RUN_BYTES_PER_SECOND", "MAX_JOBS", "MAX_BUDGET", "MAX_RESTARTS", "MAX_SEED",
     "MAX_SEED_COUNT", "MAX_FPS", "MAX_PIXELS", "MIN_PIXELS",
     "DURATION", "JOBS", "BUDGET", "RESTARTS", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
-    "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "FORCE_LIMIT", "ChannelNumbers",
+    "LAYOUT_PATH", "SCENE_RATE", "PORT", "SPEED", "WAIT", "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "FORCE_LIMIT", "ChannelNumbers",
     "WholeTicks", "SENSOR_NOISE", "QUANTIZATION", "DELAY", "output_folder", "writable_file", "use_tuned_gains",
 ]
 
@@ -284,6 +284,10 @@ RESTARTS = IntRange(2, MAX_RESTARTS, "", "two restarts must agree", "each may us
 SEED = IntRange(0, MAX_SEED, "", "", "a signed 64-bit integer")
 SEED_COUNT = IntRange(1, MAX_SEED_COUNT, "", "", "the runs grow in proportion")
 FPS = FloatRange(1.0, MAX_FPS, "frames per second", "", "one frame per control tick")
+SCENE_RATE = FloatRange(0.0, MAX_FPS, "frames per simulated second", "none", "one frame per control tick")
+PORT = IntRange(0, 65535, "", "any free port", "")
+SPEED = FloatRange(0.01, 1000.0, "times real time", "", "")
+WAIT = FloatRange(0.0, 3600.0, "s", "", "")
 PIXELS = IntRange(MIN_PIXELS, MAX_PIXELS, "", "", "4K; even for H.264", even=True, kind="an even number of pixels")
 # The plant options (ipmj.params.CartPoleParams). The damping bounds keep the decay time
 # constants ((M + m) / b for the cart, 1.4 kg; I / c for the hinge, 0.026 kg m^2) at ten
@@ -300,6 +304,7 @@ TABLES = TableList()
 AXIS = AxisOption()
 MP4_PATH = PathWithSuffix(".mp4", "an H.264 video")
 JSON_PATH = PathWithSuffix(".json", "a JSON data file")
+LAYOUT_PATH = PathWithSuffix(".json", "a Foxglove layout")
 TUNED_GAINS = TunedGainsFile()
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj.cli.options import (
-    BUDGET, CART_COULOMB, CART_DAMPING, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, PIVOT_DAMPING, JOBS, JSON_PATH, RESTARTS, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
+    BUDGET, PORT, SCENE_RATE, SPEED, WAIT, CART_COULOMB, CART_DAMPING, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, PIVOT_DAMPING, JOBS, JSON_PATH, RESTARTS, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
     writable_file,
 )
 from ipmj.files import atomic_path, write_text
@@ -36,10 +36,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from ipmj import log
-    from ipmj.evaluation import evaluate, measures_for
-    from ipmj.readings import DEFAULT_READING
-    from ipmj.references import task
-    from ipmj.scenario import Scenario, run_scenario
+    from ipmj.live import DEFAULT_WAIT
+    from ipmj.scenario import Scenario
 
     try:
         scenario = Scenario(controller=args.controller, task=args.task, condition=args.condition,
@@ -50,12 +48,44 @@ def _run(args: argparse.Namespace) -> int:
                             quantization=args.quantization, delay=args.delay, reading=args.reading)
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    live_options = [f"--{n}" for n in ("port", "speed", "wait") if getattr(args, n) is not None]
+    if live_options and not args.live:
+        raise CliError(f"{', '.join(live_options)} {'needs' if len(live_options) == 1 else 'need'} --live")
     out = output_folder(args.out)
     json_path, log_path = out / f"{scenario.stem}.json", out / f"{scenario.stem}.mcap"
     try:
         log.check_writable(log_path)
     except ValueError as exc:
         raise CliError(f"cannot write to {one_line(str(out))}: {exc}") from None
+    server = _live_server(args) if args.live else None  # a port in use is said before the run
+    try:
+        status = _simulate_and_write(args, scenario, json_path, log_path)
+        if server is not None:
+            server.serve(log_path, speed=args.speed or 1.0, wait=DEFAULT_WAIT if args.wait is None else args.wait)
+        return status
+    finally:
+        if server is not None:
+            server.close()
+
+
+def _live_server(args: argparse.Namespace):
+    from ipmj.live import DEFAULT_PORT, LiveError, LiveServer
+
+    try:
+        return LiveServer(port=DEFAULT_PORT if args.port is None else args.port,
+                          say=lambda line: print(line, file=sys.stderr, flush=True))
+    except LiveError as exc:
+        raise CliError(f"--live: {exc}") from None
+
+
+def _simulate_and_write(args: argparse.Namespace, scenario, json_path: Path, log_path: Path) -> int:
+    from ipmj import log
+    from ipmj.evaluation import evaluate, measures_for
+    from ipmj.readings import DEFAULT_READING
+    from ipmj.references import task
+    from ipmj.scenario import run_scenario
+
+    out = json_path.parent
     try:
         run = run_scenario(scenario, engine=args.engine)
     except ValueError as exc:
@@ -67,7 +97,7 @@ def _run(args: argparse.Namespace) -> int:
     # Both renamed into place only once both are whole (the JSON first, the log last).
     try:
         with atomic_path(log_path) as log_tmp, atomic_path(json_path) as json_tmp:
-            log.write(run, log_tmp)
+            log.write(run, log_tmp, **({} if args.scene_rate is None else {"scene_rate": args.scene_rate}))
             write_text(json_tmp, json.dumps(result, indent=2) + "\n")
     except (OSError, ValueError) as exc:
         # The folder stopped taking files mid-run (full, read-only...): ipmj.log says so with a
@@ -207,6 +237,14 @@ def register(sub: Any) -> None:
     p.add_argument("--engine", choices=ENGINES, default="native",
                    help="simulation loop (default native)")
     p.add_argument("--out", default="out/runs", help="folder for the JSON and the MCAP log")
+    p.add_argument("--scene-rate", type=SCENE_RATE, default=None, metavar="HZ",
+                   help="frames per simulated second of the log's 3D scene, /scene (default 50; 0: none)")
+    p.add_argument("--live", action="store_true",
+                   help="also serve the run to Foxglove (Open connection, ws://127.0.0.1:PORT), paced in real time")
+    p.add_argument("--port", type=PORT, default=None, help="--live: the localhost port (default 8765; 0: any free one)")
+    p.add_argument("--speed", type=SPEED, default=None, metavar="X", help="--live: X times real time (default 1)")
+    p.add_argument("--wait", type=WAIT, default=None, metavar="S",
+                   help="--live: seconds to wait for a client (default 120)")
     p.add_argument("--tuned-gains", type=TUNED_GAINS, default=None, metavar="FILE",
                    help="the tuned gain sets from FILE (as ipmj tune writes) instead of ipmj's own")
     p.set_defaults(func=cmd_run)

@@ -358,6 +358,10 @@ def _logs_section(logs: dict[str, Any]) -> list[str]:
         text += f" {unlogged} of the {logs['not_completed']} runs that did not complete have no log."
     if logs["policy"] != "all":
         text += f" Every run's log: {get_all}."
+    if logs.get("layouts"):
+        text += (" A Foxglove layout for the logs of each controller, configuration and task (the 3D scene, "
+                 "the plots, the log lines; in Foxglove: Layouts, Import from file): "
+                 + ", ".join(f"[{c}]({p})" for c, p in logs["layouts"].items()) + ".")
     lines = [text]
     if logs["errors"]:
         lines += ["", f"{len(logs['errors'])} kind(s) of log could not be written: "

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import shlex
 import sys
 import time
@@ -402,12 +403,31 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         "videos": made_videos,
         "video_errors": video_errors,
         "logs_dir": "logs" if log_dir else None,
-        "logs": _logs_summary(logs, runs, stage, command),
+        "logs": {**_logs_summary(logs, runs, stage, command), "layouts": _write_layouts(runs, stage)},
         "runs": runs,
     }
     report.write_json(stage / "results.json", doc)
     report.write_report(stage, doc, sections=REPORT_SECTIONS)
     return doc
+
+
+def _write_layouts(runs: list[dict[str, Any]], stage: Path) -> dict[str, str]:
+    """A Foxglove layout beside the logs for each controller, configuration and task logged
+    (``logs/layout_CONTROLLER_CONFIGURATION_TASK.json``), built from the first of its logs: the
+    runs of one share their channels and signals. Returns {that name: layout path in the stage}."""
+    from ipmj.log.layout import write_layout
+
+    first: dict[str, str] = {}
+    for r in runs:
+        if r.get("log"):
+            sc = r["scenario"]
+            first.setdefault(f"{sc['controller']}_{sc['configuration']}_{sc['task']}", r["log"])
+    out = {}
+    for group, log_path in sorted(first.items()):
+        name = f"logs/layout_{re.sub(r'[^A-Za-z0-9_-]+', '_', group)}.json"
+        write_layout(stage / log_path, stage / name)
+        out[group] = name
+    return out
 
 
 def _logs_summary(policy: str, runs: list[dict[str, Any]], stage: Path, command: str) -> dict[str, Any]:

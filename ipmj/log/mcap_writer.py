@@ -39,7 +39,8 @@ from mcap.records import (
 import ipmj
 from ipmj.log.schemas import field_tag, payload_dtype
 
-__all__ = ["MAGIC", "MESSAGE_HEADER_SIZE", "McapWriter", "record_bytes", "tick_dtype", "tick_records"]
+__all__ = ["MAGIC", "MESSAGE_HEADER_SIZE", "McapWriter", "record_bytes", "message_record", "tick_dtype",
+           "tick_records"]
 
 MAGIC = b"\x89MCAP0\r\n"
 #: Bytes of a message record's fields before its data: channel id, sequence, log time, publish time.
@@ -51,6 +52,16 @@ def record_bytes(record: McapRecord) -> bytes:
     builder = RecordBuilder()
     record.write(builder)
     return builder.end()
+
+
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+
+
+def message_record(channel_id: int, sequence: int, log_time: int, data: bytes) -> bytes:
+    """A Message record (publish time = log time), packed directly: the same bytes as
+    ``record_bytes(Message(...))`` (``tests/test_log.py``) at a tenth of its cost."""
+    return _MESSAGE_HEAD.pack(Opcode.MESSAGE, MESSAGE_HEADER_SIZE + len(data), channel_id, sequence, log_time,
+                              log_time) + data
 
 
 @functools.lru_cache(maxsize=None)

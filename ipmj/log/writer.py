@@ -13,6 +13,7 @@ temporary; a killed one leaves it, and reading that temporary gives every comple
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import functools
 import json
@@ -25,11 +26,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.records import Message
 
 import ipmj
 from ipmj.files import atomic_path
-from ipmj.log.mcap_writer import McapWriter, record_bytes, tick_records
+from ipmj.log.mcap_writer import McapWriter, message_record, tick_records
+from ipmj.log.scene import (
+    DEFAULT_SCENE_RATE,
+    TOPIC_LOG,
+    TOPIC_SCENE,
+    SceneDrawer,
+    end_level,
+    frame_ticks,
+    log_line,
+    log_schema,
+    scene_schema,
+)
 from ipmj.log.schemas import (
     CONTROL_NAMES,
     FORMAT,
@@ -49,7 +60,8 @@ from ipmj.log.schemas import (
 )
 from ipmj.sim import STATE_NAMES, STATE_UNITS, Run
 
-__all__ = ["write", "RunLogger", "check_writable", "versions", "DEFAULT_CHUNK_TICKS", "DEFAULT_COMPRESSION_LEVEL"]
+__all__ = ["write", "RunLogger", "check_writable", "versions", "DEFAULT_CHUNK_TICKS", "DEFAULT_COMPRESSION_LEVEL",
+           "DEFAULT_SCENE_RATE"]
 
 #: Ticks per chunk: 1 s at 1 kHz, ~140 KB before compression. A killed writer loses at most
 #: the chunk in progress.
@@ -126,10 +138,22 @@ def check_writable(path: str | os.PathLike) -> Path:
     return p
 
 
-def _json_message(channel_id: int, sequence: int, log_time: int, payload: dict) -> bytes:
-    data = json.dumps(payload, allow_nan=False).encode()
-    return record_bytes(Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
-                                publish_time=log_time, data=data))
+def _run_title(metadata: Mapping[str, Any]) -> str:
+    """``controller (gains), task, condition, configuration``: what a run is, in one line."""
+    sc = metadata.get("scenario")
+    if isinstance(sc, Mapping):
+        parts = [f"{sc.get('controller')} ({sc.get('gains')} gains)", f"task {sc.get('task')}",
+                 str(sc.get("condition")), str(sc.get("configuration"))]
+        return ", ".join(parts)
+    ctrl = metadata.get("controller")
+    name = ctrl.get("name") if isinstance(ctrl, Mapping) else ctrl
+    return f"{name or 'a controller'}, {metadata.get('configuration') or 'upright'}"
+
+
+def _check_scene_rate(rate: float) -> float:
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (math.isfinite(rate) and rate >= 0):
+        raise ValueError(f"scene_rate must be a finite number of frames per second >= 0 (0: no /scene), got {rate!r}")
+    return float(rate)
 
 
 class RunLogger:
@@ -151,6 +175,8 @@ class RunLogger:
         expected_samples: number of ticks the run will have, if known (a cross-check).
         chunk_ticks: ticks per chunk.
         compression_level: zstd level.
+        measured: the run has a sensor model: ``/measured_state`` is written.
+        scene_rate: frames per simulated second on ``/scene`` (``ipmj.log.scene``); 0: none.
     """
 
     def __init__(
@@ -164,9 +190,11 @@ class RunLogger:
         chunk_ticks: int = DEFAULT_CHUNK_TICKS,
         compression_level: int = DEFAULT_COMPRESSION_LEVEL,
         measured: bool = False,
+        scene_rate: float = DEFAULT_SCENE_RATE,
     ) -> None:
         if not (isinstance(chunk_ticks, int) and chunk_ticks >= 1):
             raise ValueError(f"chunk_ticks must be a positive integer, got {chunk_ticks!r}")
+        self.scene_rate = _check_scene_rate(scene_rate)
         names = tuple(str(n) for n in internal_names)
         run_md, json_keys = _encode_metadata(metadata or {})  # fails before the file exists
         self.path = check_writable(path)
@@ -177,9 +205,11 @@ class RunLogger:
         self._n_pending = 0
         self._written = 0  # ticks written into chunks
         self._last_time = -math.inf
-        self._extra_first: list[tuple[int, bytes]] = []  # (log time, record) to open the next chunk
-        self._extra_last: list[tuple[int, bytes]] = []  # ... to close it
-        self._status_seq = 0
+        self._extra_first: list[tuple[int, int, bytes]] = []  # (channel, log time, record) to open the next chunk
+        self._extra_last: list[tuple[int, int, bytes]] = []  # ... to close it
+        self._sequence: collections.Counter = collections.Counter()  # per channel, of the records built here
+        self._scene: SceneDrawer | None = None
+        self._last_frame = -1
         self._ended = False
         self._closed = False
         self._target = atomic_path(self.path)  # renamed into place when it exits normally
@@ -192,7 +222,7 @@ class RunLogger:
             raise
         with self._failing():
             self._mcap = McapWriter(self._file, compression_level=compression_level)
-            self._start(run_md, json_keys, model_xml, expected_samples)
+            self._start(run_md, json_keys, model_xml, expected_samples, metadata or {})
 
     @contextlib.contextmanager
     def _failing(self):
@@ -204,7 +234,7 @@ class RunLogger:
             raise
 
     def _start(self, run_md: dict[str, str], json_keys: list[str], model_xml: str | None,
-               expected_samples: int | None) -> None:
+               expected_samples: int | None, metadata: Mapping[str, Any]) -> None:
         w = self._mcap
         w.start()
         fields = field_names(self.internal_names)
@@ -227,6 +257,14 @@ class RunLogger:
                 "measured": "what the controller saw (sensor noise, quantisation, delay)"}))
         st = w.add_schema("ipmj.Status", "jsonschema", STATUS_SCHEMA)
         self._ch_status = w.add_channel(TOPIC_STATUS, "json", st, {})
+        name, fds = log_schema()
+        self._ch_log = w.add_channel(TOPIC_LOG, "protobuf", w.add_schema(name, "protobuf", fds), {})
+        self._ch_scene = None
+        if self.scene_rate:
+            self._scene = SceneDrawer(model_xml, metadata)
+            name, fds = scene_schema()
+            self._ch_scene = w.add_channel(TOPIC_SCENE, "protobuf", w.add_schema(name, "protobuf", fds), {
+                "rate_hz": f"{self.scene_rate:g}", "frame": "world", "geometry": self._scene.source})
         w.add_metadata("ipmj.log", {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
@@ -243,18 +281,30 @@ class RunLogger:
         w.add_metadata("versions", versions())
         if model_xml is not None:
             w.add_attachment("model.xml", "application/xml", model_xml.encode())
-        self._extra_first.append((0, self._status_record({"event": "start", "status": STATUS_START,
-                                                          "reason": "", "time": 0.0}, 0)))
+        self._extra_first.append(self._status_record({"event": "start", "status": STATUS_START,
+                                                      "reason": "", "time": 0.0}, 0))
+        self._extra_first.append(self._record(self._ch_log, 0, log_line(0, "INFO", f"run started: {_run_title(metadata)}")))
         w.flush()
 
     def _add_protobuf_schema(self, message: str, fields: Sequence[str]) -> int:
         # Named by the message's fully qualified name: how Foxglove finds it in the descriptors.
         return self._mcap.add_schema(f"{PROTO_PACKAGE}.{message}", "protobuf", proto_schema(message, tuple(fields)))
 
-    def _status_record(self, payload: dict, log_time: int) -> bytes:
-        rec = _json_message(self._ch_status, self._status_seq, log_time, payload)
-        self._status_seq += 1
-        return rec
+    def _record(self, channel: int, log_time: int, data: bytes) -> tuple[int, int, bytes]:
+        """``(channel, log_time, record)``: a message record of ``channel``, numbered in turn."""
+        rec = message_record(channel, self._sequence[channel], log_time, data)
+        self._sequence[channel] += 1
+        return channel, log_time, rec
+
+    def _status_record(self, payload: dict, log_time: int) -> tuple[int, int, bytes]:
+        return self._record(self._ch_status, log_time, json.dumps(payload, allow_nan=False).encode())
+
+    def _scene_records(self, ticks: np.ndarray, reference: np.ndarray) -> list[tuple[int, int, bytes]]:
+        """The ``/scene`` frames among ``ticks`` ((n, 5): t and the state) of this chunk."""
+        picks, self._last_frame = frame_ticks(ticks[:, 0], self.scene_rate, self._last_frame)
+        times = np.round(ticks[picks, 0] * 1e9).astype(np.int64).tolist()
+        return [self._record(self._ch_scene, lt, self._scene.frame(lt, ticks[i, 1:], reference[i]))
+                for lt, i in zip(times, picks.tolist())]
 
     # -- ticks --
 
@@ -324,32 +374,35 @@ class RunLogger:
         return [a[:n] for a in joined]
 
     def _write_chunk(self, n: int) -> None:
-        """One chunk: the extra records that open it, n ticks, the extra records that close it."""
+        """One chunk: the extra records that open it, n ticks, their scene frames, the extra
+        records that close it."""
         values = self._take(n) if n else []
-        first = b"".join(r for _, r in self._extra_first)
-        last = b"".join(r for _, r in self._extra_last)
+        scene = self._scene_records(values[0], values[1][:, 0]) if n and self._scene is not None else []
         index: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        status_times: list[int] = []
-        status_offsets: list[int] = []
+        others: dict[int, tuple[list[int], list[int]]] = collections.defaultdict(lambda: ([], []))
+        parts: list[bytes] = []
         pos = 0
-        for lt, r in self._extra_first:
-            status_times.append(lt)
-            status_offsets.append(pos)
-            pos += len(r)
-        body = b""
+
+        def add(records: list[tuple[int, int, bytes]]) -> None:
+            nonlocal pos
+            for channel, lt, r in records:
+                others[channel][0].append(lt)
+                others[channel][1].append(pos)
+                parts.append(r)
+                pos += len(r)
+
+        add(self._extra_first)
         if n:
             body, index = tick_records(self._channels, values, self._written, pos)
+            parts.append(body)
             pos += len(body)
-        for lt, r in self._extra_last:
-            status_times.append(lt)
-            status_offsets.append(pos)
-            pos += len(r)
-        if status_times:
-            index[self._ch_status] = (np.array(status_times, dtype=np.int64),
-                                      np.array(status_offsets, dtype=np.int64))
+        add(scene)
+        add(self._extra_last)
+        for channel, (times, offsets) in others.items():
+            index[channel] = (np.array(times, dtype=np.int64), np.array(offsets, dtype=np.int64))
         if not index:
             return
-        self._mcap.add_chunk(first + body + last, index)
+        self._mcap.add_chunk(b"".join(parts), index)
         self._written += n
         self._extra_first.clear()
         self._extra_last.clear()
@@ -374,7 +427,10 @@ class RunLogger:
         payload = {"event": "end", "status": str(status), "reason": str(reason), "time": t,
                    "samples": self._written + self._n_pending,
                    "final_state": {n: json_number(v) for n, v in zip(STATE_NAMES, fs)}}
-        self._extra_last.append((int(round(t * 1e9)), self._status_record(payload, int(round(t * 1e9)))))
+        lt = int(round(t * 1e9))
+        line = f"run {status} at t = {t:.6g} s" + (f": {reason}" if reason else "")
+        self._extra_last.append(self._status_record(payload, lt))
+        self._extra_last.append(self._record(self._ch_log, lt, log_line(lt, end_level(str(status)), line)))
         self._ended = True
 
     def close(self) -> None:
@@ -426,17 +482,19 @@ def write(
     *,
     chunk_ticks: int = DEFAULT_CHUNK_TICKS,
     compression_level: int = DEFAULT_COMPRESSION_LEVEL,
+    scene_rate: float = DEFAULT_SCENE_RATE,
 ) -> Path:
     """Write ``run`` to the MCAP file ``path`` (overwritten); returns the path.
 
     Raises ``ValueError`` before creating anything if ``path`` cannot be written or the
     metadata is not JSON-serialisable (``TypeError``). Written whole: if writing fails part-way
     (``OSError``: a full disk...), the exception propagates, no temporary is left and ``path``
-    keeps what it held.
+    keeps what it held. ``scene_rate``: frames per simulated second on ``/scene`` (0: none).
     """
     with RunLogger(path, internal_names=run.internal_names, metadata=run.metadata,
                    model_xml=run.model_xml, expected_samples=len(run), chunk_ticks=chunk_ticks,
-                   compression_level=compression_level, measured=run.measured is not None) as logger:
+                   compression_level=compression_level, measured=run.measured is not None,
+                   scene_rate=scene_rate) as logger:
         if len(run):
             logger.append(run.time, run.state, run.reference, run.force_commanded,
                           run.force_applied, run.disturbance,
