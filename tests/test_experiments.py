@@ -603,3 +603,28 @@ def test_jobs_run_together_give_the_results_of_jobs_run_one_by_one(monkeypatch):
     assert [strip(r) for r in together] == [strip(run_job(j)) for j in jobs]
     assert together[-1]["status"] == "error" and together[-1]["reason"].startswith("no tuned gains")
     assert together[-2]["trajectory"] is not None and all(r["wall_s"] > 0 for r in together)
+
+
+def test_a_figure_s_time_axis_shows_the_transient():
+    from ipmj.experiments.figures import MIN_SPAN, SPAN_FACTOR, time_span
+
+    runs = {"hybrid": {"settling_time": 0.8}, "pid": {"settling_time": 1.3}, "lqr": {"settling_time": None}}
+    assert time_span(runs, 30.0) == SPAN_FACTOR * 1.3  # twice the slowest that settled
+    assert time_span(runs, 2.0) == 2.0  # never past the horizon
+    assert time_span({"a": {"settling_time": 0.01}}, 30.0) == MIN_SPAN
+    assert time_span({"a": {"settling_time": None}}, 30.0) == 30.0  # none settled: the whole run
+
+
+def test_the_tuned_panel_draws_the_design_lqr_beside_the_tuned_controllers(quick):
+    from ipmj.experiments.reproduce import _panels
+    from ipmj.scenario import Scenario
+
+    out, doc = quick
+    results = {Scenario.from_dict(r["scenario"]).key: r for r in doc["runs"]}
+    # trajectories are not kept in results.json: the panels name the lines and their outcomes
+    panels = _panels(TABLES["IV"], results, "hanging", QUICK_HORIZON)
+    assert set(panels["tuned"]) == {"hybrid", "lqr", "pid", "lqr (design)"}
+    assert set(panels["paper"]) == {"hybrid", "lqr", "pid"}
+    design = next(r for r in doc["runs"] if r["scenario"]["gains"] == "design" and r["scenario"]["seed"] == 0
+                  and r["key"] == TABLES["IV"].scenario("lqr", "hanging", "design", 0, QUICK_HORIZON).key_text)
+    assert panels["tuned"]["lqr (design)"]["status_text"] == analysis.status_text(design)

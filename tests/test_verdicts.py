@@ -178,3 +178,90 @@ def test_noisy_claims_pair_the_seeds():
     assert by[("hybrid", "lqr")]["verdict"] == "holds" and by[("hybrid", "lqr")]["method"] == "median"
     assert by[("hybrid", "pid")]["method"] == "t"
     assert cells["lqr"]["seeds"]["fell"] == 10 and cells["lqr"]["seeds"]["indices"]["settling_time"]["n"] == 10
+
+
+# -- magnitude and verdicts over tunes (issue 25) --
+
+from ipmj.experiments.verdicts import (  # noqa: E402
+    DEPENDS, MAGNITUDES, combine_magnitudes, decide_magnitude, over_tunes,
+)
+
+
+def test_magnitude_is_the_direction_test_against_the_paper_s_ratio():
+    rng = np.random.default_rng(11)
+    b = list(rng.uniform(2.0, 4.0, 20))
+    # ours is 80% of b (a real improvement), the paper claims 54%: the direction holds, the size not
+    ours = [0.8 * y + e for y, e in zip(b, rng.normal(0.0, 0.01, 20))]
+    assert decide(ours, b, index="settling_time", noisy=True)["verdict"] == "holds"
+    m = decide_magnitude(ours, b, 0.54, index="settling_time", noisy=True)
+    diff = np.array(ours) - 0.54 * np.array(b)
+    lo, hi = stats.t.interval(0.95, 19, loc=diff.mean(), scale=stats.sem(diff))
+    assert m["magnitude"] == "not reached" and (m["low"], m["high"]) == pytest.approx((lo, hi), rel=1e-12)
+    assert m["low"] > 0 and m["paper_ratio"] == 0.54
+    # at 50% of b, the paper's 54% is reached; at the paper's ratio exactly, noise decides nothing
+    half = [0.5 * y + e for y, e in zip(b, rng.normal(0.0, 0.01, 20))]
+    assert decide_magnitude(half, b, 0.54, index="settling_time", noisy=True)["magnitude"] == "reached"
+    at = [0.54 * y + e for y, e in zip(b, rng.normal(0.0, 0.01, 20))]
+    assert decide_magnitude(at, b, 0.54, index="settling_time", noisy=True)["magnitude"] == "inconclusive"
+    assert MAGNITUDES == ("reached", "not reached", "inconclusive")
+
+
+def test_magnitude_without_noise_uses_the_resolution_and_falls_count():
+    r = RESOLUTION["settling_time"]
+    assert decide_magnitude([1.0], [2.0], 0.56, index="settling_time", noisy=False)["magnitude"] == "reached"
+    assert decide_magnitude([1.2], [2.0], 0.56, index="settling_time", noisy=False)["magnitude"] == "not reached"
+    # within the resolution of the paper's size: undecided
+    assert decide_magnitude([1.12 + r / 2], [2.0], 0.56, index="settling_time",
+                            noisy=False)["magnitude"] == "inconclusive"
+    # b fell: any settled a reaches any size; a fell: none; both fell: nothing to say
+    assert decide_magnitude([3.0], [INF], 0.1, index="settling_time", noisy=False)["magnitude"] == "reached"
+    assert decide_magnitude([INF], [2.0], 0.9, index="settling_time", noisy=False)["magnitude"] == "not reached"
+    assert decide_magnitude([INF], [INF], 0.9, index="settling_time", noisy=False)["magnitude"] == "inconclusive"
+    with pytest.raises(ValueError, match="paper_ratio must be a positive finite number"):
+        decide_magnitude([1.0], [2.0], 0.0, index="settling_time", noisy=False)
+
+
+def test_combine_magnitudes():
+    assert combine_magnitudes(["reached", "reached"]) == "reached"
+    assert combine_magnitudes(["reached", "not reached", "inconclusive"]) == "not reached"
+    assert combine_magnitudes(["reached", "inconclusive"]) == "inconclusive"
+    assert combine_magnitudes(["reached", None]) == "reached"  # a comparison the paper gives no ratio
+    assert combine_magnitudes([None, None]) is None
+
+
+@pytest.mark.parametrize("verdicts,expected,text", [
+    (["holds"] * 5, "holds", "holds under 5 of 5 tunes"),
+    (["does not hold"] * 5, "does not hold", "does not hold under 5 of 5 tunes"),
+    (["holds", "holds", "holds", "does not hold", "does not hold"], DEPENDS,
+     "holds under 3 of 5 tunes, does not hold under 2 of 5 tunes"),
+    (["holds", "holds", "holds", "holds", "inconclusive"], DEPENDS, "holds under 4 of 5 tunes, inconclusive under 1 of 5 tunes"),
+    (["inconclusive"] * 5, DEPENDS, "inconclusive under 5 of 5 tunes"),
+])
+def test_verdicts_over_tunes(verdicts, expected, text):
+    out = over_tunes(verdicts)
+    assert out["verdict"] == expected and out["text"] == text and out["tunes"] == 5
+    assert out["holds"] + out["does_not_hold"] + out["inconclusive"] == 5
+
+
+def test_over_tunes_refuses_what_is_no_verdict():
+    with pytest.raises(ValueError, match="at least one tune"):
+        over_tunes([])
+    with pytest.raises(ValueError, match="a verdict must be one of"):
+        over_tunes(["holds", "reached"])
+
+
+def test_a_claim_carries_its_magnitude_from_constructed_cells():
+    # Table IV noise-free: hybrid settles in 1.0 s, PID in 2.0 s, LQR in 1.5 s. The paper's text:
+    # hybrid takes 54% of PID's time (ours 50%: reached) and 56% of LQR's (ours 66.7%: not reached).
+    claim = next(c for c in CLAIMS if c.id == "A-nominal-settling")
+
+    def cell(ts):
+        return {"outcome": {"settling_time": ts, "overshoot_pct": 0.0}, "paper": {}, "settled": True,
+                "ours": {"settling_time": ts}, "state": "settled", "status_text": "completed"}
+
+    tables = {"IV": {"controllers": {"hybrid": cell(1.0), "pid": cell(2.0), "lqr": cell(1.5)}}}
+    j = analysis.judge_claim(claim, tables)
+    assert j["verdict"] == "holds"
+    assert [c["magnitude"] for c in j["comparisons"]] == ["reached", "not reached"]
+    assert [c["paper_ratio"] for c in j["comparisons"]] == [0.54, 0.56]
+    assert j["magnitude"] == "not reached"

@@ -27,7 +27,9 @@ from typing import Any
 from ipmj.experiments.tables import (
     BASELINES, CLAIMS, INDEX_KEYS, TABLES, ClaimDef, Comparison, TableDef, other_configuration,
 )
-from ipmj.experiments.verdicts import CONFIDENCE, VERDICTS, combine, decide, t_interval
+from ipmj.experiments.verdicts import (
+    CONFIDENCE, VERDICTS, combine, combine_magnitudes, decide, decide_magnitude, t_interval,
+)
 
 __all__ = [
     "cell", "outcome", "status_text", "seed_stats", "table_result", "judge_claim", "judge_claims", "t_interval", "outcomes", "says",
@@ -220,9 +222,17 @@ def _compare(comp: Comparison, cells: dict[str, dict[str, Any]], gains: dict[str
     pa, pb = ca["paper"].get(_paper_key(comp.index)), cb["paper"].get(_paper_key(comp.index))
     if isinstance(pa, (int, float)) and isinstance(pb, (int, float)) and pb:
         out["paper_ratio_tables"] = pa / pb
-    d = decide(outcomes(tdef, ca, comp.index), outcomes(tdef, cb, comp.index), index=comp.index,
-               noisy=tdef.noisy)
+    a, b = outcomes(tdef, ca, comp.index), outcomes(tdef, cb, comp.index)
+    d = decide(a, b, index=comp.index, noisy=tdef.noisy)
     out.update(d)
+    # The paper's size of the improvement: its text's percentage, else its tables' ratio.
+    ratio = comp.paper_pct / 100 if comp.paper_pct is not None else out["paper_ratio_tables"]
+    out.update(paper_ratio=ratio, magnitude=None, magnitude_estimate=None, magnitude_low=None,
+               magnitude_high=None, magnitude_why="")
+    if ratio is not None and ratio > 0:
+        m = decide_magnitude(a, b, ratio, index=comp.index, noisy=tdef.noisy)
+        out.update(magnitude=m["magnitude"], magnitude_estimate=m["estimate"], magnitude_low=m["low"],
+                   magnitude_high=m["high"], magnitude_why=m["why"])
     out["sides"] = f"{says(tdef, comp.a, ca)}; {says(tdef, comp.b, cb)}"
     return out
 
@@ -231,7 +241,8 @@ def judge_claim(claim: ClaimDef, tables: dict[str, dict[str, Any]],
                 gains: dict[str, str] | None = None) -> dict[str, Any]:
     """Verdict of ``claim`` on ``tables`` (roman id -> ``{"controllers": controller -> cell}``,
     each cell from the gain set ``gains`` gives its controller, default all ``tuned``).
-    Returns ``{"id", "text", "tables", "verdict", "why", "comparisons": [...]}``."""
+    Returns ``{"id", "text", "tables", "verdict", "magnitude", "why", "comparisons": [...]}``:
+    ``magnitude`` (``verdicts.combine_magnitudes``) is None where the paper states no ratio."""
     gains = gains or {c: "tuned" for c in claim.controllers}
     out: dict[str, Any] = {"id": claim.id, "text": claim.text, "tables": list(claim.tables)}
     if claim.kind == "fails_vs_stabilises":
@@ -243,10 +254,11 @@ def judge_claim(claim: ClaimDef, tables: dict[str, dict[str, Any]],
             verdict = "inconclusive"
         else:
             verdict = "holds" if (not f["settled"] and s["settled"]) else "does not hold"
-        out.update(verdict=verdict, why=why, comparisons=[])
+        out.update(verdict=verdict, why=why, comparisons=[], magnitude=None)
         return out
     comps = [_compare(c, tables[c.table]["controllers"], gains) for c in claim.comparisons]
     verdict = combine([c["verdict"] for c in comps])
+    out["magnitude"] = combine_magnitudes([c["magnitude"] for c in comps])
     decisive = [c for c in comps if c["verdict"] == verdict] or comps
     why = "; ".join(dict.fromkeys(f"{c['table']} {c['sides']}" + (f" ({c['why']})" if c["why"] else "")
                                   for c in decisive))

@@ -14,14 +14,18 @@ from typing import Any
 
 from ipmj.files import atomic_path
 
-__all__ = ["make_figure", "response_spec", "summary_spec", "COLORS", "DPI"]
+__all__ = ["make_figure", "response_spec", "summary_spec", "time_span", "COLORS", "DPI", "SPAN_FACTOR"]
 
 DPI = 90
 #: One colour per controller, the same in every figure.
-COLORS = {"hybrid": "tab:blue", "lqr": "tab:orange", "pid": "tab:green"}
+COLORS = {"hybrid": "tab:blue", "lqr": "tab:orange", "pid": "tab:green", "lqr (design)": "tab:purple"}
 #: The colour of a plug-in controller's line (``ipmj.experiments.plugin_rows``).
 PLUGIN_COLOR = "tab:red"
-LABELS = {"hybrid": "hybrid", "lqr": "LQR", "pid": "PID"}
+LABELS = {"hybrid": "hybrid", "lqr": "LQR", "pid": "PID", "lqr (design)": "LQR (paper's design)"}
+#: The time axis shows the transient: up to this many times the slowest settling time among
+#: the runs that settled (never less than ``MIN_SPAN`` s, never more than the horizon).
+SPAN_FACTOR = 2.0
+MIN_SPAN = 0.5
 #: Measured signal -> (trajectory key, axis label).
 SIGNALS = {
     "cart position": ("x", "cart position x (m)"),
@@ -51,6 +55,17 @@ def summary_spec(name: str, title: str, paper_figures: str, groups: list[dict[st
     with sources ``paper`` (reported), ``tuned`` and ``paper_gains`` (ours)."""
     return {"kind": "summary", "name": name, "path": path, "title": title,
             "paper_figures": paper_figures, "groups": groups}
+
+
+def time_span(runs: dict[str, dict[str, Any]], horizon: float) -> float:
+    """The end of a panel's time axis, s: ``SPAN_FACTOR`` times the slowest settling time among
+    the runs that settled, at least ``MIN_SPAN`` and at most ``horizon``; ``horizon`` where
+    none settled (then the whole run is the story)."""
+    settled = [r["settling_time"] for r in runs.values()
+               if r.get("settling_time") is not None and math.isfinite(r["settling_time"])]
+    if not settled:
+        return horizon
+    return min(horizon, max(MIN_SPAN, SPAN_FACTOR * max(settled)))
 
 
 def _plt():
@@ -98,7 +113,12 @@ def _response(spec: dict[str, Any], path: Path) -> None:
             reasons = sorted({r["status_text"] for r in runs.values()})
             ax.text(0.5, 0.3, "\n".join(reasons), transform=ax.transAxes, ha="center", va="center", color="0.3",
                     bbox={"facecolor": "white", "edgecolor": "0.7"})
-        ax.set_xlim(0, max(t_max, spec.get("horizon", 1.0)))
+        full = max(t_max, spec.get("horizon", 1.0))
+        span = time_span(runs, full)
+        ax.set_xlim(0, span)
+        if span < full:
+            ax.text(0.99, 0.01, f"first {span:.2g} s of {full:g} s (twice the slowest settling)",
+                    transform=ax.transAxes, ha="right", va="bottom", fontsize=6, color="0.4")
         ax.set_title(GAIN_TITLES.get(gains, gains))
         ax.set_xlabel("time t (s)")
         ax.set_ylabel(ylabel)

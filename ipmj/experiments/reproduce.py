@@ -51,6 +51,11 @@ REPORT_SECTIONS: tuple[report.ReportSection, ...] = (_plugin_section, tuning_sec
 
 #: The gain sets the response figures show.
 FIGURE_GAINS = ("paper", "tuned")
+#: Drawn beside the tuned controllers: the paper's LQR design on the correct model (a baseline).
+FIGURE_EXTRA = {"tuned": (("lqr", "design"),)}
+#: The name of a controller drawn from another gain set than its panel's.
+def _figure_name(controller: str, gains: str, panel: str) -> str:
+    return controller if gains == panel else f"{controller} ({gains})"
 #: What a reproduction writes into its folder, and replaces there whole (REPORT.md last).
 OUTPUTS = ("REPORT.md", "results.json", "tables", "figures", "logs", "videos")
 
@@ -143,6 +148,12 @@ def _tuned_description() -> str:
         return f"unreadable ({exc})"
 
 
+def _figure_members(tdef: TableDef, gains: str) -> list[tuple[str, str]]:
+    """(controller, gain set) of each line of the ``gains`` panel of ``tdef``'s figure."""
+    return [(c, gains) for c in tdef.controllers_for(gains)] + [
+        (c, g) for c, g in FIGURE_EXTRA.get(gains, ()) if c in tdef.controllers_for(g)]
+
+
 def _panels(tdef: TableDef, results: dict[tuple, dict[str, Any]], conf: str,
             duration: float | None, plugin: tuple[str, str] | None = None) -> dict[str, dict[str, Any]]:
     """The response figure's panels: per gain set of ``FIGURE_GAINS``, each controller's seed-0
@@ -150,14 +161,15 @@ def _panels(tdef: TableDef, results: dict[tuple, dict[str, Any]], conf: str,
     panels: dict[str, dict[str, Any]] = {}
     for gains in FIGURE_GAINS:
         runs = {}
-        members = [(c, gains) for c in tdef.controllers_for(gains)]
+        members = _figure_members(tdef, gains)
         if plugin is not None and gains == "tuned":
             members.append(plugin)
         for c, g in members:
             r = results.get(tdef.scenario(c, conf, g, 0, duration).key)
             e = analysis.cell(tdef, c, r)
-            runs[c] = {"trajectory": None if r is None else r.get("trajectory"),
-                       "status_text": e["status_text"], "settling_time": e["ours"]["settling_time"]}
+            runs[c if plugin is not None and (c, g) == plugin else _figure_name(c, g, gains)] = {
+                "trajectory": None if r is None else r.get("trajectory"),
+                "status_text": e["status_text"], "settling_time": e["ours"]["settling_time"]}
         panels[gains] = runs
     return panels
 
@@ -301,8 +313,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     if figures:
         for t in tdefs:
             for conf in CONFIGURATIONS:
-                waiting[(t.id, conf)] = {t.scenario(c, conf, g, 0, duration).key for g in FIGURE_GAINS
-                                         for c in t.controllers_for(g)}
+                waiting[(t.id, conf)] = {t.scenario(c, conf, g2, 0, duration).key for g in FIGURE_GAINS
+                                         for c, g2 in _figure_members(t, g)}
                 if plugin is not None:
                     waiting[(t.id, conf)].add(t.scenario(plugin[0], conf, plugin[1], 0, duration).key)
                 figure_paths[(t.id, conf)] = f"figures/table_{t.number:02d}_{conf}.png"

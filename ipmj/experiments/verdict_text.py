@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ipmj.experiments.verdicts import RESOLUTION, VERDICTS
+from ipmj.experiments.verdicts import MAGNITUDES, RESOLUTION, VERDICTS
 
 __all__ = ["BASELINE_TITLES", "conclusion", "claims_section", "comparison_text"]
 
@@ -66,7 +66,14 @@ def comparison_text(c: dict[str, Any]) -> str:
     never = [f"{n} never settled in {k} of {c['n']}" for n, k in ((c["a"], c["never_a"]), (c["b"], c["never_b"])) if k]
     extra = f"; {', '.join(never)}" if never else ""
     why = f" ({c['why']})" if c.get("why") else ""
-    return f"{name}: {paper}, ours {ours}; {diff}{extra}: **{c['verdict']}**{why}"
+    size = ""
+    if c.get("magnitude") is not None:
+        mwhy = f" ({c['magnitude_why']})" if c.get("magnitude_why") else ""
+        size = (f"; the paper's size ({_pct(c['paper_ratio'])} of {c['b']}): a − {c['paper_ratio']:.4g} b "
+                f"{_num(c['magnitude_estimate'], unit)}" +
+                (f" [{_num(c['magnitude_low'])}, {_num(c['magnitude_high'])}]"
+                 if c["noisy"] and c.get("magnitude_low") is not None else "") + f": **{c['magnitude']}**{mwhy}")
+    return f"{name}: {paper}, ours {ours}; {diff}{extra}: **{c['verdict']}**{why}{size}"
 
 
 def _by_verdict(judged: list[dict[str, Any]]) -> dict[str, list[str]]:
@@ -130,6 +137,12 @@ def conclusion(doc: dict[str, Any]) -> list[str]:
         if judged:
             parts.append(f"against {BASELINE_TITLES[baseline]}, {_count_text(judged)}")
     text += "; ".join(parts) + "."
+    sized = [j for j in claims["tuned_primary"] if j.get("magnitude") is not None]
+    if sized:
+        by_size = {m: [j["id"] for j in sized if j["magnitude"] == m] for m in MAGNITUDES}
+        text += (f" The paper's size of the improvement, for the {len(sized)} tuned claims with a ratio in the paper: "
+                 + ", ".join(f"{m} in {len(ids)}" + (f" ({', '.join(ids)})" if ids else "")
+                             for m, ids in by_size.items()) + ".")
     comps = [c for j in claims["tuned_primary"] for c in j["comparisons"]]
     if comps:
         by = {v: sum(c["verdict"] == v for c in comps) for v in VERDICTS}
@@ -149,11 +162,13 @@ def claims_section(claims: dict[str, list[dict[str, Any]]], primary: bool) -> li
     ids = list(judged["tuned"])
     if not ids:
         return ["(no claim of the paper rests on these tables alone)"]
-    head = "| claim | table | paper says | " + " | ".join(f"verdict ({_SHORT_TITLES[b]})" for b in BASELINE_TITLES) + " |"
-    lines = [head, "|---|---|---|" + "---|" * len(BASELINE_TITLES)]
+    head = ("| claim | table | paper says | " +
+            " | ".join(f"direction ({_SHORT_TITLES[b]}) | paper's size ({_SHORT_TITLES[b]})" for b in BASELINE_TITLES) + " |")
+    lines = [head, "|---|---|---|" + "---|---|" * len(BASELINE_TITLES)]
     for cid in ids:
         j = judged["tuned"][cid]
-        cells = [f"**{judged[b][cid]['verdict']}**" if cid in judged[b] else "—" for b in BASELINE_TITLES]
+        cells = [f"**{judged[b][cid]['verdict']}** | {judged[b][cid].get('magnitude') or '—'}" if cid in judged[b]
+                 else "— | —" for b in BASELINE_TITLES]
         lines.append(f"| {cid} | {', '.join(j['tables'])} ({j['configuration']}) | {j['text']} | " + " | ".join(cells) + " |")
     lines.append("")
     for cid in ids:
@@ -162,7 +177,8 @@ def claims_section(claims: dict[str, list[dict[str, Any]]], primary: bool) -> li
             v = judged[b].get(cid)
             if v is None:
                 continue
-            lines.append(f"  - {BASELINE_TITLES[b]}: **{v['verdict']}**.")
+            size = f"; the paper's size of the improvement: **{v['magnitude']}**" if v.get("magnitude") else ""
+            lines.append(f"  - {BASELINE_TITLES[b]}: **{v['verdict']}**{size}.")
             if v["comparisons"]:
                 lines += [f"    - {comparison_text(c)}." for c in v["comparisons"]]
             else:

@@ -24,7 +24,15 @@ than b's" (faster settling, less overshoot):
   otherwise (an interval across 0, a tie, too few seeds, a run that could not be made).
 - **Magnitude.** Beside the direction: our ratio ``a/b`` (noise: the ratio of the means,
   with the interval ``1 + [low, high] / mean(b)`` of the mean difference, clipped at 0; only
-  where every pair has both numbers) against the paper's ratio.
+  where every pair has both numbers) against the paper's ratio ``r``, and a verdict of its
+  own (``decide_magnitude``): the same test of "``a`` smaller than ``r b``", on the pairs
+  ``(a_s, r b_s)``. ``reached`` where it holds (our improvement is at least the paper's: the
+  interval, or the difference beyond the resolution, lies below ``r b``), ``not reached``
+  where it does not hold (above), ``inconclusive`` otherwise. A claim's magnitude is
+  ``not reached`` if any of its comparisons is, ``reached`` if all are (``combine_magnitudes``).
+- **Over tunes.** A verdict judged under each of several independent tunes is ``holds`` only
+  if it holds under every tune, ``does not hold`` only if it does not hold under every tune,
+  and otherwise ``depends on the tune`` (``over_tunes``, with the count).
 """
 
 from __future__ import annotations
@@ -33,11 +41,15 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["VERDICTS", "RESOLUTION", "CONFIDENCE", "MIN_ORDER_PAIRS", "paired_difference", "t_interval",
-           "median_interval", "decide", "combine"]
+__all__ = ["VERDICTS", "MAGNITUDES", "DEPENDS", "RESOLUTION", "CONFIDENCE", "MIN_ORDER_PAIRS", "paired_difference",
+           "t_interval", "median_interval", "decide", "combine", "decide_magnitude", "combine_magnitudes", "over_tunes"]
 
 #: The verdict words, exactly.
 VERDICTS = ("holds", "does not hold", "inconclusive")
+#: The magnitude verdict words: is the paper's size of the improvement reached?
+MAGNITUDES = ("reached", "not reached", "inconclusive")
+#: The verdict over tunes where the tunes disagree.
+DEPENDS = "depends on the tune"
 #: Resolution of a noise-free comparison, per index (s; percentage points).
 RESOLUTION = {"settling_time": 0.002, "overshoot_pct": 0.1}
 #: Level of every interval.
@@ -175,3 +187,55 @@ def combine(verdicts: Sequence[str]) -> str:
     if verdicts and all(v == "holds" for v in verdicts):
         return "holds"
     return "inconclusive"
+
+
+_AS_MAGNITUDE = {"holds": "reached", "does not hold": "not reached", "inconclusive": "inconclusive"}
+
+
+def decide_magnitude(a: Sequence[float | None], b: Sequence[float | None], paper_ratio: float, *, index: str,
+                     noisy: bool, level: float = CONFIDENCE) -> dict[str, Any]:
+    """Whether ``a``'s improvement over ``b`` is at least the paper's: "``a`` smaller than
+    ``paper_ratio * b``" decided as ``decide`` decides a direction (module docstring).
+
+    Returns ``decide``'s record of that comparison (``estimate``, ``low``, ``high``: the
+    difference ``a - paper_ratio * b``) with ``magnitude`` in ``MAGNITUDES`` and
+    ``paper_ratio``.
+    """
+    if not (isinstance(paper_ratio, (int, float)) and math.isfinite(paper_ratio) and paper_ratio > 0):
+        raise ValueError(f"paper_ratio must be a positive finite number, got {paper_ratio!r}")
+    scaled = [None if y is None else paper_ratio * y for y in b]
+    out = decide(a, scaled, index=index, noisy=noisy, level=level)
+    return {**out, "magnitude": _AS_MAGNITUDE[out["verdict"]], "paper_ratio": float(paper_ratio)}
+
+
+def combine_magnitudes(magnitudes: Sequence[str | None]) -> str | None:
+    """A claim's magnitude from its comparisons' (None: the paper gives that one no ratio):
+    ``not reached`` if any is not reached, ``reached`` if all that have one are, else
+    ``inconclusive``; None if none has one."""
+    known = [m for m in magnitudes if m is not None]
+    if not known:
+        return None
+    if "not reached" in known:
+        return "not reached"
+    return "reached" if all(m == "reached" for m in known) else "inconclusive"
+
+
+def over_tunes(verdicts: Sequence[str]) -> dict[str, Any]:
+    """A claim's verdict over independent tunes (one verdict per tune, in ``VERDICTS``):
+    ``holds`` if it holds under every tune, ``does not hold`` if it does not under every tune,
+    otherwise ``DEPENDS`` (a split, or an inconclusive tune). Returns ``{"verdict", "holds",
+    "does_not_hold", "inconclusive", "tunes", "text"}`` (the counts and ``holds under 3 of 5
+    tunes``)."""
+    if not verdicts:
+        raise ValueError("over_tunes needs the verdict of at least one tune")
+    bad = [v for v in verdicts if v not in VERDICTS]
+    if bad:
+        raise ValueError(f"a verdict must be one of {', '.join(VERDICTS)}, got {bad[0]!r}")
+    n = len(verdicts)
+    counts = {v: sum(1 for x in verdicts if x == v) for v in VERDICTS}
+    verdict = "holds" if counts["holds"] == n else "does not hold" if counts["does not hold"] == n else DEPENDS
+    parts = [f"{word} under {counts[v]} of {n} tune{'s' if n != 1 else ''}"
+             for v, word in (("holds", "holds"), ("does not hold", "does not hold"),
+                             ("inconclusive", "inconclusive")) if counts[v]]
+    return {"verdict": verdict, "holds": counts["holds"], "does_not_hold": counts["does not hold"],
+            "inconclusive": counts["inconclusive"], "tunes": n, "text": ", ".join(parts)}
