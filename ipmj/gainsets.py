@@ -87,6 +87,46 @@ DESIGN_FAMILIES = ("lqr",)
 TUNED_GAINS_FILE = "tuned_gains.json"
 #: Environment variable naming a tuned-gains file to use instead (``ipmj run --tuned-gains``).
 TUNED_GAINS_ENV = "IPMJ_TUNED_GAINS"
+#: Independent tunes of the searches the paper's claims rest on, ``tunes/tune_S.json`` in
+#: ``ipmj/`` (``ipmj tune --seed S``): tune S >= 1 of a scenario's ``tuned`` gains. Tune 0 is
+#: the tuned-gains file itself (``TUNED_GAINS_FILE``, or ``TUNED_GAINS_ENV``'s), what ``tuned``
+#: gives by default.
+TUNES_FOLDER = "tunes"
+
+
+def tune_file(tune: int) -> str | None:
+    """The file of independent tune ``tune`` (None for tune 0: the tuned-gains file)."""
+    if tune == 0:
+        return None
+    return str(resources.files("ipmj").joinpath(TUNES_FOLDER, f"tune_{tune}.json"))
+
+
+def available_tunes() -> tuple[int, ...]:
+    """The tunes there are: 0 and every ``tunes/tune_S.json`` shipped, in order."""
+    folder = resources.files("ipmj").joinpath(TUNES_FOLDER)
+    found = []
+    if folder.is_dir():
+        for f in folder.iterdir():
+            stem = f.name.removeprefix("tune_").removesuffix(".json")
+            if f.name.startswith("tune_") and f.name.endswith(".json") and stem.isdigit() and int(stem) > 0:
+                found.append(int(stem))
+    return (0, *sorted(found))
+
+
+def check_tune(tune: int, gain_set: str) -> int:
+    """``tune`` if it is a tune there is and goes with ``gain_set`` (only ``tuned`` has tunes
+    other than 0), else a one-line ``ValueError`` saying what is allowed."""
+    if isinstance(tune, bool) or not isinstance(tune, int):
+        raise ValueError(f"tune must be an integer, got {tune!r}")
+    if tune == 0:
+        return tune
+    if gain_set != "tuned":
+        raise ValueError(f"tune {tune} applies to the tuned gains only, not to gains {gain_set!r}")
+    tunes = available_tunes()
+    if tune not in tunes:
+        raise ValueError(f"there is no tune {tune}; the tunes are {', '.join(map(str, tunes))} "
+                         f"(0: {TUNED_GAINS_FILE}, the others: ipmj/{TUNES_FOLDER}/tune_S.json)")
+    return tune
 
 def check_gain_set(gain_set: str, family: str | None = None) -> str:
     """``gain_set`` if it is one of ``GAIN_SETS`` (and, given ``family``, one that family has;
@@ -273,13 +313,21 @@ def tuned_gain_sets() -> Mapping[tuple[str, str, str], GainSet]:
 
 
 def resolve(family: str, gain_set: str, task_name: str, configuration: str, *,
-            reading: str = DEFAULT_READING) -> GainSet:
+            reading: str = DEFAULT_READING, tune: int = 0) -> GainSet:
     """Gain set ``gain_set`` (``paper``, ``design`` or ``tuned``) of ``family`` for a task and
-    configuration, under ``reading`` (``ipmj.readings``); ``ValueError`` for ``design`` of a
-    family other than LQR, or where the reading does not apply."""
+    configuration, under ``reading`` (``ipmj.readings``), from independent tune ``tune`` (tuned
+    gains only: ``TUNES_FOLDER``); ``ValueError`` for ``design`` of a family other than LQR,
+    where the reading does not apply, or a tune that has no such search."""
     check_family(family)
     check_gain_set(gain_set, family)
     check_reading(reading, controller=family, task=task_name, gains=gain_set)
+    check_tune(tune, gain_set)
+    if tune:
+        try:
+            return _parsed(tune_file(tune))[(family, configuration, task_name)]
+        except KeyError:
+            raise ValueError(f"tune {tune} has no gains for {family} / {configuration} / {task_name}: the "
+                             f"independent tunes cover the searches the paper's claims rest on") from None
     if gain_set == "paper":
         return paper_gain_set(family, task_name, configuration, reading=reading)
     if gain_set == "design":
@@ -311,7 +359,7 @@ def resolve_gains(scenario: _ScenarioLike) -> dict[str, Any]:
             return {}
         return plugin_gains(scenario.controller, scenario.configuration, scenario.task)
     return resolve(scenario.controller, scenario.gains, scenario.task, scenario.configuration,
-                   reading=getattr(scenario, "reading", DEFAULT_READING)).as_dict()
+                   reading=getattr(scenario, "reading", DEFAULT_READING), tune=getattr(scenario, "tune", 0)).as_dict()
 
 
 @contextlib.contextmanager

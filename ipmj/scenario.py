@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 from ipmj.build import build_controller
 from ipmj.conditions import condition as get_condition
 from ipmj import gainsets
-from ipmj.gainsets import check_family, check_gain_set, default_gain_set, resolve_gains
+from ipmj.gainsets import check_family, check_gain_set, check_tune, default_gain_set, resolve_gains
 from ipmj.plugins import is_plugin, load as load_plugin, spec_stem, versions as plugin_versions
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration, field_values
 from ipmj.plant import CartPolePlant, shared_plant
@@ -65,10 +65,13 @@ class Scenario:
         delay: measurement delay, s, a whole number of control ticks (default 0).
         reading: a reading of the paper, ``ipmj.readings.READINGS`` (default ``as-built``);
             one that does not apply to the controller, task and gains is a ``ValueError``.
+        tune: which independent tune the ``tuned`` gains come from (``ipmj.gainsets``: 0, the
+            default, is the tuned-gains file; S >= 1 ``ipmj/tunes/tune_S.json``).
 
     The plant options are checked as ``CartPoleParams`` checks them, the sensor options as
     ``ipmj.sensors`` checks them; at their defaults a scenario, its ``as_dict``, its key and
-    its stem are what they were before the options existed; so are they at the default reading.
+    its stem are what they were before the options existed; so are they at the default reading
+    and tune.
     """
 
     controller: str
@@ -86,6 +89,7 @@ class Scenario:
     quantization: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     delay: float = 0.0
     reading: str = DEFAULT_READING
+    tune: int = 0
 
     def __post_init__(self) -> None:
         plugin = is_plugin(self.controller)
@@ -110,6 +114,10 @@ class Scenario:
         object.__setattr__(self, "sensor_noise", tuple(v + 0.0 for v in model.noise_std))
         object.__setattr__(self, "quantization", tuple(v + 0.0 for v in model.quantization))
         object.__setattr__(self, "delay", float(self.delay) + 0.0)
+        if plugin and self.tune:
+            raise ValueError(f"tunes are the paper's controllers' (ipmj/tunes/), not the plug-in "
+                             f"{self.controller!r}'s; got tune {self.tune!r}")
+        check_tune(self.tune, self.gains)
         if not plugin:
             check_reading(self.reading, controller=self.controller, task=self.task, gains=self.gains)
         elif self.reading != DEFAULT_READING:
@@ -141,6 +149,8 @@ class Scenario:
                 out[name] = list(out[name])
         if self.reading == DEFAULT_READING:
             del out["reading"]
+        if self.tune == 0:
+            del out["tune"]
         return out
 
     @classmethod
@@ -173,7 +183,8 @@ class Scenario:
         sensors = [(name, getattr(self, name)) for name, default in SENSOR_OPTIONS.items()
                    if getattr(self, name) != default]
         reading = [("reading", self.reading)] if self.reading != DEFAULT_READING else []
-        return tuple(plant + sensors + reading)
+        tune = [("tune", self.tune)] if self.tune else []
+        return tuple(plant + sensors + reading + tune)
 
     @property
     def key_text(self) -> str:
@@ -189,13 +200,14 @@ class Scenario:
         ``_pd{pivot_damping}``, ``_cc{cart_coulomb}``, ``_fl{force_limit}`` for the plant options
         and ``_sn{sensor_noise}``, ``_q{quantization}``, ``_dl{delay}`` for the sensor options
         not at their defaults (four numbers joined by ``x``, or one where all four are equal),
-        and ``_{reading}`` for a reading not the default. A plug-in spec is written as
+        ``_{reading}`` for a reading not the default and ``_t{tune}`` for a tune other than 0. A plug-in spec is written as
         ``ipmj.plugins.spec_stem`` writes it. Distinct keys, distinct stems."""
         stem = f"{self.task}_{self.condition}_{self.configuration}_{self.gains}_{spec_stem(self.controller)}_s{self.seed}"
         if self.horizon != get_task(self.task).duration:
             stem += f"_d{_number(self.horizon)}"
         for name, value in self._changed_options():
-            stem += f"_{value}" if name == "reading" else f"_{_STEM_TAGS[name]}{_numbers(value)}"
+            stem += f"_{value}" if name == "reading" else f"_t{value}" if name == "tune" else \
+                f"_{_STEM_TAGS[name]}{_numbers(value)}"
         return stem
 
 

@@ -291,7 +291,11 @@ def test_script_runs_its_table_alone(number, tmp_path):
     # The table's cells, and the runs of the readings of the paper that can change them.
     extra = len(readings.scenarios([t], seeds=1, duration=QUICK_HORIZON))
     assert extra == {"position": 3}.get(t.task, 1)  # velocity loop: hybrid, pid; normaliser: hybrid
-    assert doc["meta"]["runs"] == sum(len(GAIN_CONTROLLERS[g]) for g in GAINS) * len(CONFIGURATIONS) + extra
+    # and each extra tune's tuned controllers on the primary configuration of a claim's table
+    from ipmj.experiments.tunes import claim_tables, extra_tunes
+
+    tunes = len(extra_tunes()) * len(CONTROLLERS) * len(claim_tables([t]))
+    assert doc["meta"]["runs"] == sum(len(GAIN_CONTROLLERS[g]) for g in GAINS) * len(CONFIGURATIONS) + extra + tunes
 
 
 def test_bad_options_exit_with_one_line(tmp_path):
@@ -392,7 +396,9 @@ def _logged_as_the_rule_says(doc: dict) -> tuple[set, set]:
     for r in doc["runs"]:
         cells.setdefault(_cell_of(r), []).append(r)
     expected = set()
-    for runs in cells.values():
+    for cell, runs in cells.items():
+        if any(r["scenario"].get("tune") for r in runs):
+            continue  # an independent tune's runs: logged only with --logs all
         expected |= {r["key"] for r in runs if r["scenario"]["seed"] == 0}
         failed = [r for r in runs if r["status"] != "completed"]
         if failed:

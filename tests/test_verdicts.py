@@ -235,7 +235,7 @@ def test_combine_magnitudes():
     (["holds", "holds", "holds", "does not hold", "does not hold"], DEPENDS,
      "holds under 3 of 5 tunes, does not hold under 2 of 5 tunes"),
     (["holds", "holds", "holds", "holds", "inconclusive"], DEPENDS, "holds under 4 of 5 tunes, inconclusive under 1 of 5 tunes"),
-    (["inconclusive"] * 5, DEPENDS, "inconclusive under 5 of 5 tunes"),
+    (["inconclusive"] * 5, "inconclusive", "inconclusive under 5 of 5 tunes"),
 ])
 def test_verdicts_over_tunes(verdicts, expected, text):
     out = over_tunes(verdicts)

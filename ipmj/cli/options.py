@@ -27,7 +27,7 @@ __all__ = [
     "CONTROL_TICK", "MAX_DURATION", "RUN_BYTES_PER_SECOND", "MAX_JOBS", "MAX_BUDGET", "MAX_RESTARTS", "MAX_SEED",
     "MAX_SEED_COUNT", "MAX_FPS", "MAX_PIXELS", "MIN_PIXELS",
     "DURATION", "JOBS", "BUDGET", "RESTARTS", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
-    "LAYOUT_PATH", "SCENE_RATE", "PORT", "SPEED", "WAIT", "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "FORCE_LIMIT", "ChannelNumbers",
+    "LAYOUT_PATH", "SCENE_RATE", "PORT", "SPEED", "WAIT", "TUNE", "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "FORCE_LIMIT", "ChannelNumbers",
     "WholeTicks", "SENSOR_NOISE", "QUANTIZATION", "DELAY", "output_folder", "writable_file", "use_tuned_gains",
 ]
 
@@ -288,6 +288,7 @@ SCENE_RATE = FloatRange(0.0, MAX_FPS, "frames per simulated second", "none", "on
 PORT = IntRange(0, 65535, "", "any free port", "")
 SPEED = FloatRange(0.01, 1000.0, "times real time", "", "")
 WAIT = FloatRange(0.0, 3600.0, "s", "", "")
+TUNE = IntRange(0, 99, "", "ipmj's tuned-gains file", "")
 PIXELS = IntRange(MIN_PIXELS, MAX_PIXELS, "", "", "4K; even for H.264", even=True, kind="an even number of pixels")
 # The plant options (ipmj.params.CartPoleParams). The damping bounds keep the decay time
 # constants ((M + m) / b for the cart, 1.4 kg; I / c for the hinge, 0.026 kg m^2) at ten

@@ -71,7 +71,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     for j in claims.get("tuned_primary", []):
         def verdict(baseline: str) -> str:
             return next((v["verdict"] for v in claims.get(f"{baseline}_primary", []) if v["id"] == j["id"]), "—")
-        print(f"  {j['id']:<24} tuned: {j['verdict']:<14} LQR design: {verdict('design_lqr'):<14} "
+        ot = j.get("over_tunes")
+        tuned = f"{ot['verdict']} ({ot['holds']} of {ot['tunes']} tunes hold)" if ot else j["verdict"]
+        print(f"  {j['id']:<24} tuned: {tuned:<14} LQR design: {verdict('design_lqr'):<14} "
               f"paper's gains: {verdict('paper')}")
     plugin = doc.get("plugin")
     if plugin is not None:

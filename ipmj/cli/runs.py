@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj.cli.options import (
-    BUDGET, PORT, SCENE_RATE, SPEED, WAIT, CART_COULOMB, CART_DAMPING, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, PIVOT_DAMPING, JOBS, JSON_PATH, RESTARTS, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
+    BUDGET, PORT, TUNE, SCENE_RATE, SPEED, WAIT, CART_COULOMB, CART_DAMPING, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, PIVOT_DAMPING, JOBS, JSON_PATH, RESTARTS, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
     writable_file,
 )
 from ipmj.files import atomic_path, write_text
@@ -45,7 +45,8 @@ def _run(args: argparse.Namespace) -> int:
                             duration=args.duration, cart_damping=args.cart_damping,
                             pivot_damping=args.pivot_damping, cart_coulomb=args.cart_coulomb,
                             force_limit=args.force_limit, sensor_noise=args.sensor_noise,
-                            quantization=args.quantization, delay=args.delay, reading=args.reading)
+                            quantization=args.quantization, delay=args.delay, reading=args.reading,
+                            tune=args.tune)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     live_options = [f"--{n}" for n in ("port", "speed", "wait") if getattr(args, n) is not None]
@@ -234,6 +235,9 @@ def register(sub: Any) -> None:
     p.add_argument("--reading", choices=tuple(READINGS), default=DEFAULT_READING,
                    help=f"a reading of the paper where it is ambiguous (default {DEFAULT_READING}; "
                         "ipmj.readings and docs/design.md say what each changes)")
+    p.add_argument("--tune", type=TUNE, default=0, metavar="S",
+                   help="the tuned gains of independent tune S (ipmj/tunes/tune_S.json; default 0: "
+                        "ipmj's tuned-gains file)")
     p.add_argument("--engine", choices=ENGINES, default="native",
                    help="simulation loop (default native)")
     p.add_argument("--out", default="out/runs", help="folder for the JSON and the MCAP log")

@@ -172,17 +172,19 @@ def table_result(
     seeds: int,
     duration: float | None = None,
     controllers: Sequence[str] | None = None,
+    tune: int = 0,
 ) -> dict[str, Any]:
     """The controllers of ``tdef`` that ``gains`` has (``TableDef.controllers_for``; or
     ``controllers``: a plug-in's row), on ``configuration``: cells (seed 0) and, for a
     disturbance table, seed statistics over ``seeds`` seeds. ``results``: by
-    ``Scenario.key``; ``duration``: the runs' (s), None for the task's horizon.
+    ``Scenario.key``; ``duration``: the runs' (s), None for the task's horizon; ``tune``: the
+    independent tune of the tuned gains.
     """
     out: dict[str, Any] = {"configuration": configuration, "gains": gains, "controllers": {}}
     for c in (tdef.controllers_for(gains) if controllers is None else controllers):
-        entry = cell(tdef, c, results.get(tdef.scenario(c, configuration, gains, 0, duration).key))
+        entry = cell(tdef, c, results.get(tdef.scenario(c, configuration, gains, 0, duration, tune).key))
         if tdef.noisy:
-            entry["seeds"] = seed_stats(tdef, [results.get(tdef.scenario(c, configuration, gains, s, duration).key)
+            entry["seeds"] = seed_stats(tdef, [results.get(tdef.scenario(c, configuration, gains, s, duration, tune).key)
                                                for s in range(seeds)])
         out["controllers"][c] = entry
     return out

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj import files
-from ipmj.experiments import analysis, plugin_rows, readings, report
+from ipmj.experiments import analysis, plugin_rows, readings, report, tunes
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tuning_report import tuning_section
@@ -302,6 +302,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     job_list = plan(tdefs, seeds=seeds, duration=duration, log_dir=log_dir, video_dir=video_dir,
                     all_logs=logs == "all")
     job_list += readings.jobs(tdefs, seeds=seeds, duration=duration, log_dir=log_dir, all_logs=logs == "all")
+    job_list += tunes.jobs(tdefs, seeds=seeds, duration=duration, log_dir=log_dir if logs == "all" else None)
     if plugin is not None:
         job_list += plugin_rows.jobs(tdefs, *plugin, seeds=seeds, duration=duration, log_dir=log_dir,
                                      all_logs=logs == "all")
@@ -383,6 +384,9 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
 
     claims = {f"{b}_{which}": analysis.judge_claims(table_json, which=which, baseline=b)
               for which in ("primary", "other") for b in BASELINES}
+    over_tunes = tunes.judge(tdefs, results, claims["tuned_primary"], seeds=seeds, duration=duration)
+    for j in claims["tuned_primary"]:
+        j["over_tunes"] = over_tunes.get(j["id"])
     readings_doc = readings.section(readings.judge(tdefs, results, seeds=seeds, duration=duration),
                                     readings.adaptation_extents(duration, readings.task_configurations(tdefs)))
     made_videos = sorted(r["video"] for r in results.values() if r.get("video"))
@@ -400,6 +404,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
             "horizons": horizons, "runs": len(results), "wall_s": time.perf_counter() - t_start,
             "phases_s": phases,
             "tables": [t.id for t in tdefs], "tuned_gains": _tuned_description(),
+            "tunes": [0, *tunes.extra_tunes()],
             "interval": "95% Student-t interval of the mean over the seeds that settled",
             "verdicts": "ipmj.experiments.verdicts: paired 95% intervals under noise, a resolution without",
             "versions": dict(versions()),

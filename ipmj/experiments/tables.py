@@ -42,7 +42,8 @@ QUICK_HORIZON = 6.0
 #: a cell's runs that did not complete mostly fail alike: one of them stands for the rest.
 LOG_RULES = {
     "default": "noise seed 0 of every table cell and, in a cell whose runs did not all complete, "
-               "the lowest noise seed that did not complete (at most two logs a cell)",
+               "the lowest noise seed that did not complete (at most two logs a cell); the runs of the "
+               "independent tunes only with --logs all",
     "all": "every run",
     "none": "no run",
 }
@@ -172,13 +173,13 @@ class TableDef:
         return self.condition == "disturbance"
 
     def scenario(self, controller: str, configuration: str, gains: str, seed: int = 0,
-                 duration: float | None = None) -> Scenario:
-        """The run behind one cell of this table (``duration``: s, None for the task's horizon),
-        with the actuator limit ``FORCE_LIMIT``; its ``key`` is how the reproduction's results
-        are looked up."""
+                 duration: float | None = None, tune: int = 0) -> Scenario:
+        """The run behind one cell of this table (``duration``: s, None for the task's horizon;
+        ``tune``: which independent tune the tuned gains come from), with the actuator limit
+        ``FORCE_LIMIT``; its ``key`` is how the reproduction's results are looked up."""
         return Scenario(controller=controller, task=self.task, condition=self.condition,
                         configuration=configuration, gains=gains, seed=seed, duration=duration,
-                        force_limit=FORCE_LIMIT)
+                        force_limit=FORCE_LIMIT, tune=tune)
 
     def controllers_for(self, gains: str) -> tuple[str, ...]:
         """The controllers of this table that gain set ``gains`` has (``GAIN_CONTROLLERS``)."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ipmj.experiments.verdicts import MAGNITUDES, RESOLUTION, VERDICTS
+from ipmj.experiments.verdicts import DEPENDS, MAGNITUDES, RESOLUTION, VERDICTS
 
 __all__ = ["BASELINE_TITLES", "conclusion", "claims_section", "comparison_text"]
 
@@ -76,10 +76,22 @@ def comparison_text(c: dict[str, Any]) -> str:
     return f"{name}: {paper}, ours {ours}; {diff}{extra}: **{c['verdict']}**{why}{size}"
 
 
+def final_verdict(j: dict[str, Any]) -> str:
+    """A claim's verdict as the report gives it: over the independent tunes where it was
+    judged under several (``over_tunes``), else its one verdict."""
+    ot = j.get("over_tunes")
+    return ot["verdict"] if ot else j["verdict"]
+
+
+def final_magnitude(j: dict[str, Any]) -> str | None:
+    ot = j.get("over_tunes")
+    return ot["magnitude"] if ot else j.get("magnitude")
+
+
 def _by_verdict(judged: list[dict[str, Any]]) -> dict[str, list[str]]:
-    out: dict[str, list[str]] = {v: [] for v in VERDICTS}
+    out: dict[str, list[str]] = {v: [] for v in (*VERDICTS, DEPENDS)}
     for j in judged:
-        out[j["verdict"]].append(j["id"])
+        out[final_verdict(j)].append(j["id"])
     return out
 
 
@@ -87,14 +99,18 @@ def _counted(n: int, verdict: str) -> str:
     """``1 holds``, ``2 hold``, ``1 does not hold``, ``3 do not hold``, ``1 is inconclusive``..."""
     one = n == 1
     words = {"holds": "holds" if one else "hold", "does not hold": "does not hold" if one else "do not hold",
-             "inconclusive": "is inconclusive" if one else "are inconclusive"}
+             "inconclusive": "is inconclusive" if one else "are inconclusive",
+             DEPENDS: "depends on the tune" if one else "depend on the tune"}
     return f"{n} {words[verdict]}"
 
 
 def _count_text(judged: list[dict[str, Any]]) -> str:
     by = _by_verdict(judged)
-    parts = [_counted(len(by[v]), v) + (f" ({', '.join(by[v])})" if by[v] else "") for v in VERDICTS]
-    return f"of {len(judged)} claims " + ", ".join(parts)
+    shown = [v for v in (*VERDICTS, DEPENDS) if v in VERDICTS or by[v]]
+    parts = [_counted(len(by[v]), v) + (f" ({', '.join(by[v])})" if by[v] else "") for v in shown]
+    tunes = max((j["over_tunes"]["tunes"] for j in judged if j.get("over_tunes")), default=0)
+    over = f" (over {tunes} independent tunes: holding or not only where every tune agrees)" if tunes else ""
+    return f"of {len(judged)} claims{over} " + ", ".join(parts)
 
 
 def _decided_magnitudes(judged: list[dict[str, Any]]) -> str:
@@ -137,12 +153,12 @@ def conclusion(doc: dict[str, Any]) -> list[str]:
         if judged:
             parts.append(f"against {BASELINE_TITLES[baseline]}, {_count_text(judged)}")
     text += "; ".join(parts) + "."
-    sized = [j for j in claims["tuned_primary"] if j.get("magnitude") is not None]
+    sized = [j for j in claims["tuned_primary"] if final_magnitude(j) is not None]
     if sized:
-        by_size = {m: [j["id"] for j in sized if j["magnitude"] == m] for m in MAGNITUDES}
+        by_size = {m: [j["id"] for j in sized if final_magnitude(j) == m] for m in (*MAGNITUDES, DEPENDS)}
         text += (f" The paper's size of the improvement, for the {len(sized)} tuned claims with a ratio in the paper: "
                  + ", ".join(f"{m} in {len(ids)}" + (f" ({', '.join(ids)})" if ids else "")
-                             for m, ids in by_size.items()) + ".")
+                             for m, ids in by_size.items() if m in MAGNITUDES or ids) + ".")
     comps = [c for j in claims["tuned_primary"] for c in j["comparisons"]]
     if comps:
         by = {v: sum(c["verdict"] == v for c in comps) for v in VERDICTS}
@@ -153,6 +169,25 @@ def conclusion(doc: dict[str, Any]) -> list[str]:
     if mags:
         lines += ["", f"Magnitudes (tuned; ours a/b, the paper's in parentheses, where the direction is decided): {mags}."]
     return lines
+
+
+def _cells(j: dict[str, Any]) -> str:
+    """The direction and size cells of one claim's row (over the tunes where judged so)."""
+    ot = j.get("over_tunes")
+    if ot:
+        return f"**{ot['verdict']}** ({ot['text']}) | {ot.get('magnitude') or '—'}"
+    return f"**{j['verdict']}** | {j.get('magnitude') or '—'}"
+
+
+def _spreads(j: dict[str, Any], ot: dict[str, Any]) -> str:
+    """Each comparison's ratio across the tunes: ``IV Ts hybrid/pid 88.1%-93.0%``."""
+    items = []
+    for c, spread in zip(j["comparisons"], ot["comparisons"]):
+        rng = "—" if spread["ratio_min"] is None else (
+            _pct(spread["ratio_min"]) if spread["ratio_min"] == spread["ratio_max"]
+            else f"{_pct(spread['ratio_min'])}-{_pct(spread['ratio_max'])}")
+        items.append(f"{c['table']} {_INDEX[c['index']]} {c['a']}/{c['b']} {rng}")
+    return "; ".join(items) or "none"
 
 
 def claims_section(claims: dict[str, list[dict[str, Any]]], primary: bool) -> list[str]:
@@ -167,8 +202,7 @@ def claims_section(claims: dict[str, list[dict[str, Any]]], primary: bool) -> li
     lines = [head, "|---|---|---|" + "---|---|" * len(BASELINE_TITLES)]
     for cid in ids:
         j = judged["tuned"][cid]
-        cells = [f"**{judged[b][cid]['verdict']}** | {judged[b][cid].get('magnitude') or '—'}" if cid in judged[b]
-                 else "— | —" for b in BASELINE_TITLES]
+        cells = [_cells(judged[b][cid]) if cid in judged[b] else "— | —" for b in BASELINE_TITLES]
         lines.append(f"| {cid} | {', '.join(j['tables'])} ({j['configuration']}) | {j['text']} | " + " | ".join(cells) + " |")
     lines.append("")
     for cid in ids:
@@ -178,7 +212,15 @@ def claims_section(claims: dict[str, list[dict[str, Any]]], primary: bool) -> li
             if v is None:
                 continue
             size = f"; the paper's size of the improvement: **{v['magnitude']}**" if v.get("magnitude") else ""
-            lines.append(f"  - {BASELINE_TITLES[b]}: **{v['verdict']}**{size}.")
+            ot = v.get("over_tunes")
+            if ot:
+                lines.append(f"  - {BASELINE_TITLES[b]}, over {ot['tunes']} independent tunes: "
+                             f"**{ot['verdict']}** ({ot['text']})" +
+                             (f"; the paper's size: **{ot['magnitude']}**" if ot.get("magnitude") else "") +
+                             "; ratios across the tunes: " + _spreads(v, ot) + ".")
+                lines.append(f"  - {BASELINE_TITLES[b]}, tune 0 (the shipped gains): **{v['verdict']}**{size}.")
+            else:
+                lines.append(f"  - {BASELINE_TITLES[b]}: **{v['verdict']}**{size}.")
             if v["comparisons"]:
                 lines += [f"    - {comparison_text(c)}." for c in v["comparisons"]]
             else:

@@ -32,7 +32,8 @@ than b's" (faster settling, less overshoot):
   ``not reached`` if any of its comparisons is, ``reached`` if all are (``combine_magnitudes``).
 - **Over tunes.** A verdict judged under each of several independent tunes is ``holds`` only
   if it holds under every tune, ``does not hold`` only if it does not hold under every tune,
-  and otherwise ``depends on the tune`` (``over_tunes``, with the count).
+  ``inconclusive`` if every tune is, and otherwise ``depends on the tune`` (``over_tunes``,
+  with the count).
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ from collections.abc import Sequence
 from typing import Any
 
 __all__ = ["VERDICTS", "MAGNITUDES", "DEPENDS", "RESOLUTION", "CONFIDENCE", "MIN_ORDER_PAIRS", "paired_difference",
-           "t_interval", "median_interval", "decide", "combine", "decide_magnitude", "combine_magnitudes", "over_tunes"]
+           "t_interval", "median_interval", "decide", "combine", "decide_magnitude", "combine_magnitudes", "over_tunes",
+           "over_tunes_magnitude"]
 
 #: The verdict words, exactly.
 VERDICTS = ("holds", "does not hold", "inconclusive")
@@ -223,7 +225,8 @@ def combine_magnitudes(magnitudes: Sequence[str | None]) -> str | None:
 def over_tunes(verdicts: Sequence[str]) -> dict[str, Any]:
     """A claim's verdict over independent tunes (one verdict per tune, in ``VERDICTS``):
     ``holds`` if it holds under every tune, ``does not hold`` if it does not under every tune,
-    otherwise ``DEPENDS`` (a split, or an inconclusive tune). Returns ``{"verdict", "holds",
+    ``inconclusive`` if every tune is inconclusive (the data decide nothing, whatever the tune),
+    otherwise ``DEPENDS`` (a split, or a decided tune beside an inconclusive one). Returns ``{"verdict", "holds",
     "does_not_hold", "inconclusive", "tunes", "text"}`` (the counts and ``holds under 3 of 5
     tunes``)."""
     if not verdicts:
@@ -233,9 +236,18 @@ def over_tunes(verdicts: Sequence[str]) -> dict[str, Any]:
         raise ValueError(f"a verdict must be one of {', '.join(VERDICTS)}, got {bad[0]!r}")
     n = len(verdicts)
     counts = {v: sum(1 for x in verdicts if x == v) for v in VERDICTS}
-    verdict = "holds" if counts["holds"] == n else "does not hold" if counts["does not hold"] == n else DEPENDS
+    same = [v for v in VERDICTS if counts[v] == n]
+    verdict = same[0] if same else DEPENDS
     parts = [f"{word} under {counts[v]} of {n} tune{'s' if n != 1 else ''}"
              for v, word in (("holds", "holds"), ("does not hold", "does not hold"),
                              ("inconclusive", "inconclusive")) if counts[v]]
     return {"verdict": verdict, "holds": counts["holds"], "does_not_hold": counts["does not hold"],
             "inconclusive": counts["inconclusive"], "tunes": n, "text": ", ".join(parts)}
+
+
+def over_tunes_magnitude(magnitudes: Sequence[str | None]) -> str | None:
+    """A claim's magnitude over independent tunes: the word every tune gives (``MAGNITUDES``),
+    else ``DEPENDS``; None where the paper states no ratio."""
+    if all(m is None for m in magnitudes):
+        return None
+    return magnitudes[0] if len(set(magnitudes)) == 1 else DEPENDS
