@@ -90,6 +90,8 @@ def _old_scenario_as_dict(s: Scenario) -> dict:
             out[name] = list(out[name])
     if s.reading == "as-built":
         del out["reading"]
+    if s.tune == 0:
+        del out["tune"]
     return out
 
 
