@@ -92,18 +92,26 @@ TUNED_GAINS_ENV = "IPMJ_TUNED_GAINS"
 #: the tuned-gains file itself (``TUNED_GAINS_FILE``, or ``TUNED_GAINS_ENV``'s), what ``tuned``
 #: gives by default.
 TUNES_FOLDER = "tunes"
+#: Environment variable naming a folder of ``tune_S.json`` files to use instead (your own tunes).
+TUNES_ENV = "IPMJ_TUNES"
+
+
+def tunes_folder():
+    """The folder of the independent tunes: ``TUNES_ENV``'s, else ipmj's own."""
+    own = os.environ.get(TUNES_ENV)
+    return Path(own) if own else resources.files("ipmj").joinpath(TUNES_FOLDER)
 
 
 def tune_file(tune: int) -> str | None:
     """The file of independent tune ``tune`` (None for tune 0: the tuned-gains file)."""
     if tune == 0:
         return None
-    return str(resources.files("ipmj").joinpath(TUNES_FOLDER, f"tune_{tune}.json"))
+    return str(tunes_folder().joinpath(f"tune_{tune}.json"))
 
 
 def available_tunes() -> tuple[int, ...]:
-    """The tunes there are: 0 and every ``tunes/tune_S.json`` shipped, in order."""
-    folder = resources.files("ipmj").joinpath(TUNES_FOLDER)
+    """The tunes there are: 0 and every ``tune_S.json`` (S >= 1) of ``tunes_folder``, in order."""
+    folder = tunes_folder()
     found = []
     if folder.is_dir():
         for f in folder.iterdir():
@@ -125,7 +133,7 @@ def check_tune(tune: int, gain_set: str) -> int:
     tunes = available_tunes()
     if tune not in tunes:
         raise ValueError(f"there is no tune {tune}; the tunes are {', '.join(map(str, tunes))} "
-                         f"(0: {TUNED_GAINS_FILE}, the others: ipmj/{TUNES_FOLDER}/tune_S.json)")
+                         f"(0: {TUNED_GAINS_FILE}, the others: {tunes_folder()}/tune_S.json)")
     return tune
 
 def check_gain_set(gain_set: str, family: str | None = None) -> str:

@@ -241,12 +241,13 @@ _built = threading.local()
 def _gains_and_controller(scenario: Scenario, design_params: CartPoleParams):
     """The scenario's gain set (a fresh copy) and its controller, built once per thread: they
     depend on the family, task, configuration, gain set and design parameters only (and on
-    the source of the tuned gains, so that replacing it is seen)."""
+    the source of the tuned gains and the tune, so that replacing them is seen)."""
     cache = getattr(_built, "cache", None)
     if cache is None:
         cache = _built.cache = {}
     key = (scenario.controller, scenario.task, scenario.configuration, scenario.gains, scenario.reading,
-           design_params, gainsets.tuned_gain_sets, gainsets.tuned_gains_path())
+           design_params, gainsets.tuned_gain_sets, gainsets.tuned_gains_path(), scenario.tune,
+           gainsets.tune_file(scenario.tune))
     entry = cache.get(key)
     if entry is None:
         g = resolve_gains(scenario)
