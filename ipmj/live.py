@@ -159,6 +159,6 @@ class LiveServer:
 
 def _reason(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
-    if "in use" in text.lower() or "address already" in text.lower() or "98" in text:
+    if "in use" in text.lower():
         return f"the port is in use ({text})" if text else "the port is in use"
     return text or type(exc).__name__
