@@ -288,7 +288,10 @@ def write_report(out: Path, doc: dict[str, Any], *, sections: Sequence[ReportSec
         f"{RESOLUTION['overshoot_pct']:g} percentage point for overshoot. A fall or a failure to settle is "
         "the worst outcome in every index, on whichever side it is: a rival that falls counts for the hybrid "
         "exactly as the hybrid falling counts against it. Beside each direction: our ratio a/b (with its "
-        "interval under noise) against the paper's.",
+        "interval under noise) against the paper's ratio r, and the paper's size of the improvement judged by "
+        "the same test of \"a smaller than r b\": `reached`, `not reached` or `inconclusive`. Where there are "
+        "independent tunes (`ipmj/tunes/`), the tuned verdict holds or does not hold only where every tune "
+        "agrees, is inconclusive where every tune is, and otherwise `depends on the tune`.",
         "",
         "## Claims",
         "",
