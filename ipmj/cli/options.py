@@ -4,7 +4,8 @@ An option type is an argparse ``type=``: it returns the value or raises
 ``argparse.ArgumentTypeError`` with a one-line message that states the allowed range, which
 the parser prints as one line before exiting with status 2. The same option has the same type
 in every sub-command: ``DURATION``, ``JOBS``, ``BUDGET``, ``SEED``, ``SEED_COUNT``, ``FPS``,
-``PIXELS``, ``TABLES``, ``AXIS``, ``MP4_PATH``, ``JSON_PATH``, ``LAYOUT_PATH``, ``TUNED_GAINS`` and the plant options
+``PIXELS``, ``TABLES``, ``AXIS``, ``MP4_PATH``, ``JSON_PATH``, ``LAYOUT_PATH``, ``SCENE_RATE``,
+``PORT``, ``SPEED``, ``WAIT``, ``TUNE``, ``TUNED_GAINS`` and the plant options
 ``CART_DAMPING``, ``PIVOT_DAMPING``, ``CART_COULOMB``, ``FORCE_LIMIT`` and the sensor options
 ``SENSOR_NOISE``, ``QUANTIZATION``, ``DELAY``. A user error found after
 parsing is a ``CliError``: ``main`` prints it as one line and exits with status 2.
