@@ -5,6 +5,7 @@ constructed tunes."""
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -106,3 +107,30 @@ def test_the_reproduction_judges_every_tuned_claim_over_the_tunes(own_tunes, tmp
         assert [c["ratios"][2] for c in v["comparisons"]] == [c["ratios"][0] for c in v["comparisons"]]
     settling = next(j for j in judged if j["id"] == "A-nominal-settling")["over_tunes"]["comparisons"]
     assert settling[1]["ratios"][1] != settling[1]["ratios"][0]  # hybrid/LQR under the other LQR
+
+
+def test_a_small_search_of_a_non_zero_seed_reruns_to_its_gains():
+    # Seed 1's LQR hanging velocity search (ipmj/tunes/pending/tune_1.json, the smallest of a
+    # tune) rerun as `ipmj tune --seed 1` runs it: the same evaluations, restarts and stops
+    # exactly, the gains and cost to 1e-9 relative (the file was written on another machine, or
+    # may be: tests/test_tuning.py says why the discrete outcomes cannot flip).
+    from pathlib import Path
+
+    from test_tuning import SHIPPED_RTOL, assert_close
+
+    import ipmj
+    from ipmj.tuning import tune_one
+
+    data = json.loads((Path(ipmj.__file__).parent / "tunes" / "pending" / "tune_1.json").read_text())
+    assert data["cost"]["seed"] == 1 and "--seed 1" in data["command"]
+    shipped = data["search"]["lqr"]["hanging"]["velocity"]
+    res = tune_one("lqr", "hanging", "velocity", restarts=shipped["max_restarts"],
+                   evaluations=shipped["budget_evaluations"], seed=1, jobs=2)
+    assert (res["evaluations"], res["converged"]) == (shipped["evaluations"], True)
+    assert [(r["evaluations"], r["stop"]) for r in res["restarts"]] == [(r["evaluations"], r["stop"])
+                                                                      for r in shipped["restarts"]]
+    assert_close(res["gains"], data["gains"]["lqr"]["hanging"]["velocity"], where="gains")
+    assert math.isclose(res["cost"], shipped["cost"], rel_tol=SHIPPED_RTOL)
+    # tune 0's search of the same loop, seed 0: another seed, another path (its restarts differ)
+    tune0 = gainsets.tuned_gains()["search"]["lqr"]["hanging"]["velocity"]
+    assert [r["seed"] for r in tune0["restarts"]] != [r["seed"] for r in shipped["restarts"]]
