@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
     parser.add_argument("--quick", action="store_true", help="one turn, fewer generations")
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else 3
-    return {"in_process": in_process(repeats), "workers": on_workers(repeats, 2 if args.quick else 6)}
+    return {"in_process": in_process(repeats), "workers": on_workers(repeats, 1 if args.quick else 6)}
 
 
 if __name__ == "__main__":

@@ -240,8 +240,8 @@ def test_a_live_run_is_served_to_a_foxglove_client_and_its_results_are_unchanged
 
     from ipmj.live import SUBPROTOCOL
 
-    args = ["run", "--controller", "lqr", "--duration", "3"]
-    p = _ipmj(*args, "--out", str(tmp_path / "live"), "--live", "--port", "0", "--speed", "2", "--wait", "60")
+    args = ["run", "--controller", "lqr", "--duration", "2"]
+    p = _ipmj(*args, "--out", str(tmp_path / "live"), "--live", "--port", "0", "--speed", "4", "--wait", "60")
     url = _url(p)
     got: dict[str, list[bytes]] = {}
     with connect(url, subprotocols=[SUBPROTOCOL], open_timeout=30) as ws:
