@@ -53,9 +53,6 @@ REPORT_SECTIONS: tuple[report.ReportSection, ...] = (_plugin_section, tuning_sec
 FIGURE_GAINS = ("paper", "tuned")
 #: Drawn beside the tuned controllers: the paper's LQR design on the correct model (a baseline).
 FIGURE_EXTRA = {"tuned": (("lqr", "design"),)}
-#: The name of a controller drawn from another gain set than its panel's.
-def _figure_name(controller: str, gains: str, panel: str) -> str:
-    return controller if gains == panel else f"{controller} ({gains})"
 #: What a reproduction writes into its folder, and replaces there whole (REPORT.md last).
 OUTPUTS = ("REPORT.md", "results.json", "tables", "figures", "logs", "videos")
 
@@ -146,6 +143,12 @@ def _tuned_description() -> str:
         return str(d.get("description", "tuned gains"))
     except Exception as exc:
         return f"unreadable ({exc})"
+
+
+def _figure_name(controller: str, gains: str, panel: str) -> str:
+    """A line's name in the ``panel`` gain set's panel: the controller, with its gain set where
+    it is another (``lqr (design)``)."""
+    return controller if gains == panel else f"{controller} ({gains})"
 
 
 def _figure_members(tdef: TableDef, gains: str) -> list[tuple[str, str]]:

@@ -84,6 +84,7 @@ def final_verdict(j: dict[str, Any]) -> str:
 
 
 def final_magnitude(j: dict[str, Any]) -> str | None:
+    """A claim's size verdict as the report gives it (over the tunes, as ``final_verdict``)."""
     ot = j.get("over_tunes")
     return ot["magnitude"] if ot else j.get("magnitude")
 
@@ -174,9 +175,8 @@ def conclusion(doc: dict[str, Any]) -> list[str]:
 def _cells(j: dict[str, Any]) -> str:
     """The direction and size cells of one claim's row (over the tunes where judged so)."""
     ot = j.get("over_tunes")
-    if ot:
-        return f"**{ot['verdict']}** ({ot['text']}) | {ot.get('magnitude') or '—'}"
-    return f"**{j['verdict']}** | {j.get('magnitude') or '—'}"
+    count = f" ({ot['text']})" if ot else ""
+    return f"**{final_verdict(j)}**{count} | {final_magnitude(j) or '—'}"
 
 
 def _spreads(j: dict[str, Any], ot: dict[str, Any]) -> str:

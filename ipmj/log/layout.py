@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from ipmj.log.errors import LogFormatError
-from ipmj.log.scene import TOPIC_LOG, TOPIC_SCENE, WORLD_FRAME
+from ipmj.log.scene import TOPIC_LOG, TOPIC_SCENE, WORLD_FRAME, reference_output
 from ipmj.log.schemas import TOPIC_CONTROL, TOPIC_INTERNALS, TOPIC_MEASURED_STATE, TOPIC_STATE
 
 __all__ = ["layout", "channel_fields", "message_paths", "write_layout"]
@@ -66,10 +66,12 @@ def _split(ids: Sequence[str], direction: str) -> Any:
 
 
 def _task_output(metadata: Mapping[str, Mapping[str, str]]) -> str:
+    """The reference's kind (``scene.reference_output``) of a log's ``ipmj.run`` metadata record."""
     try:
-        return str(json.loads(metadata["ipmj.run"]["task"])["output"])
+        task = json.loads(metadata["ipmj.run"]["task"])
     except (KeyError, TypeError, ValueError):
-        return "position"
+        task = None
+    return reference_output({"task": task})
 
 
 def layout(path: str | os.PathLike) -> dict[str, Any]:

@@ -35,7 +35,7 @@ import numpy as np
 from google.protobuf import descriptor_pb2
 
 __all__ = ["TOPIC_SCENE", "TOPIC_LOG", "DEFAULT_SCENE_RATE", "WORLD_FRAME", "ENTITY", "descriptor_set",
-           "SceneDrawer", "frame_ticks", "log_line", "end_level", "scene_schema", "log_schema"]
+           "SceneDrawer", "frame_ticks", "log_line", "end_level", "scene_schema", "log_schema", "reference_output"]
 
 TOPIC_SCENE = "/scene"
 TOPIC_LOG = "/log"
@@ -70,6 +70,7 @@ def descriptor_set(message_class: type) -> bytes:
     return out.SerializeToString()
 
 
+@functools.cache
 def scene_schema() -> tuple[str, bytes]:
     """``(name, FileDescriptorSet)`` of ``foxglove.SceneUpdate``."""
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
@@ -77,6 +78,7 @@ def scene_schema() -> tuple[str, bytes]:
     return SceneUpdate.DESCRIPTOR.full_name, descriptor_set(SceneUpdate)
 
 
+@functools.cache
 def log_schema() -> tuple[str, bytes]:
     """``(name, FileDescriptorSet)`` of ``foxglove.Log``."""
     from foxglove_schemas_protobuf.Log_pb2 import Log
@@ -85,7 +87,13 @@ def log_schema() -> tuple[str, bytes]:
 
 
 def _stamp(msg, log_time: int) -> None:
+    """A ``google.protobuf.Timestamp`` := ``log_time`` ns."""
     msg.seconds, msg.nanos = divmod(int(log_time), 1_000_000_000)
+
+
+def _set_rgba(color, rgba) -> None:
+    """A ``foxglove.Color`` := ``rgba`` (4 numbers in [0, 1])."""
+    color.r, color.g, color.b, color.a = (float(v) for v in rgba)
 
 
 def end_level(status: str) -> str:
@@ -103,7 +111,9 @@ def log_line(log_time: int, level: str, message: str) -> bytes:
     return msg.SerializeToString()
 
 
-def _reference_output(metadata: Mapping[str, Any]) -> str:
+def reference_output(metadata: Mapping[str, Any]) -> str:
+    """What a run's reference is, from its metadata's ``task.output``: ``position`` (m, the
+    default) or ``velocity`` (m/s)."""
     task = metadata.get("task")
     if isinstance(task, Mapping) and task.get("output") in ("position", "velocity"):
         return str(task["output"])
@@ -169,7 +179,7 @@ class SceneDrawer:
         self.model, self.source = _drawn_model(model_xml, metadata)
         self.data = mujoco.MjData(self.model)
         self.poser = Poser(self.model, str(metadata.get("configuration") or "upright"))
-        self.velocity_reference = _reference_output(metadata) == "velocity"
+        self.velocity_reference = reference_output(metadata) == "velocity"
         m = self.model
         self._geoms = {name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
                        for name in ("rail", "cart_body", "rod", "bob")}
@@ -179,7 +189,6 @@ class SceneDrawer:
         self._msg = SceneUpdate()
         e = self._msg.entities.add(frame_id=WORLD_FRAME, id=ENTITY, frame_locked=False)
         e.metadata.add(key="configuration", value=str(metadata.get("configuration") or "upright"))
-        self._entity = e
         rail, cart = e.cubes.add(), e.cubes.add()
         self._box(rail, "rail")
         self._box(cart, "cart_body")
@@ -195,26 +204,26 @@ class SceneDrawer:
         self._positions = [(cart.pose.position, self._geoms["cart_body"]), (rod.pose.position, self._geoms["rod"]),
                            (bob.pose.position, self._geoms["bob"])]
         self._turning = [rod.pose.orientation, bob.pose.orientation]
-        self._stamp = e.timestamp
-        rail_top = self.data.geom_xpos[self._geoms["rail"]][2] + m.geom_size[self._geoms["rail"]][2]
+        self._timestamp = e.timestamp
         if self.velocity_reference:
-            arrow = e.arrows.add(shaft_diameter=0.01, head_length=0.03, head_diameter=0.03)
-            arrow.color.r, arrow.color.g, arrow.color.b, arrow.color.a = MARKER_COLOR
-            cart_top = self.data.geom_xpos[self._geoms["cart_body"]][2] + m.geom_size[self._geoms["cart_body"]][2]
-            self._arrow_z = float(cart_top) + 0.03
-            self._marker = arrow
+            marker = e.arrows.add(shaft_diameter=0.01, head_length=0.03, head_diameter=0.03)
+            self._arrow_z = self._top("cart_body") + 0.03
         else:
             marker = e.cubes.add()
             marker.size.x, marker.size.y, marker.size.z = MARKER_SIZE
-            marker.pose.position.z = rail_top + MARKER_SIZE[2] / 2
+            marker.pose.position.z = self._top("rail") + MARKER_SIZE[2] / 2
             marker.pose.orientation.w = 1.0
-            marker.color.r, marker.color.g, marker.color.b, marker.color.a = MARKER_COLOR
-            self._marker = marker
+        _set_rgba(marker.color, MARKER_COLOR)
+        self._marker = marker
+
+    def _top(self, geom: str) -> float:
+        """Height of the top of a box geom at the state drawn, m."""
+        g = self._geoms[geom]
+        return float(self.data.geom_xpos[g][2] + self.model.geom_size[g][2])
 
     def _color(self, color, geom: str) -> None:
         m, g = self.model, self._geoms[geom]
-        rgba = m.mat_rgba[m.geom_matid[g]] if m.geom_matid[g] >= 0 else m.geom_rgba[g]
-        color.r, color.g, color.b, color.a = (float(v) for v in rgba)
+        _set_rgba(color, m.mat_rgba[m.geom_matid[g]] if m.geom_matid[g] >= 0 else m.geom_rgba[g])
 
     def _box(self, cube, geom: str) -> None:
         g = self._geoms[geom]
@@ -254,7 +263,7 @@ class SceneDrawer:
             marker.shaft_length = abs(ref) * ARROW_SECONDS
         else:
             marker.pose.position.x = ref
-        self._stamp.seconds, self._stamp.nanos = divmod(int(log_time), 1_000_000_000)
+        _stamp(self._timestamp, log_time)
         return self._msg.SerializeToString()
 
 
