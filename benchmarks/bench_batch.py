@@ -11,15 +11,22 @@
 Every rate is the best of three turns, the two ways measured in turn (the machine is shared:
 the best is the least disturbed).
 
-Usage: python benchmarks/bench_batch.py [--quick]
+Usage: python benchmarks/bench_batch.py [--quick] [--write-docs [DIR]]
+
+``--write-docs`` also writes this run's results page (``benchmarks/results_page.py``).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside this script
+import results_page  # noqa: E402
 
 #: (family, configuration, task) of the generations measured: the slowest search of the full
 #: tune (the hybrid's 15 parameters, 6 s runs) and LQR's balance.
@@ -108,9 +115,11 @@ def on_workers(repeats: int, generations: int) -> dict[str, dict]:
 def main(argv: list[str] | None = None) -> dict[str, dict]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="one turn, fewer generations")
+    results_page.add_option(parser)
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else 3
-    return {"in_process": in_process(repeats), "workers": on_workers(repeats, 1 if args.quick else 6)}
+    with results_page.recorded(__file__, __doc__, argv, args.write_docs, quick=args.quick):
+        return {"in_process": in_process(repeats), "workers": on_workers(repeats, 1 if args.quick else 6)}
 
 
 if __name__ == "__main__":

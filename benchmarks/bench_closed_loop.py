@@ -16,9 +16,11 @@ conditions, printed in bare steps (a ratio, as the closed loop's: goal 100 or fe
 ms. The callback is compiled (or loaded from its cache) before anything is timed.
 
     python benchmarks/bench_closed_loop.py [--quick] [--duration 20] [--repeats 11] [--controller SPEC ...]
+                                           [--write-docs [DIR]]
 
 ``--quick`` (what the tests run): the same 20 s runs of every family on both engines, to the
 end, once each, and the set-up once per condition: every path measured, no statistics.
+``--write-docs`` also writes this run's results page (``benchmarks/results_page.py``).
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ from ipmj.scenario import Scenario, run_scenario, scenario_run
 from ipmj.sim import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # examples/ from any working folder
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside this script
+import results_page  # noqa: E402
 
 GOAL_RATIO = 1.15
 #: The plug-ins measured by default: a compiled step through MuJoCo's callback.
@@ -110,12 +114,20 @@ def main(argv=None) -> dict:
     parser.add_argument("--repeats", type=int, default=None, help="interleaved repeats (default 11; 1 with --quick)")
     parser.add_argument("--controller", action="append", default=None, metavar="SPEC",
                         help=f"a plug-in to measure beside the families (repeatable; default {', '.join(PLUGINS)})")
+    results_page.add_option(parser)
     args = parser.parse_args(argv)
     controllers = (*FAMILIES, *(PLUGINS if args.controller is None else args.controller))
     if args.repeats is None:
         args.repeats = 1 if args.quick else 11
     if args.repeats < 1 or not args.duration > 0:
         parser.error(f"--repeats must be at least 1 and --duration positive, got {args.repeats} and {args.duration}")
+    with results_page.recorded(__file__, __doc__, argv, args.write_docs, quick=args.quick):
+        return measure(args, controllers)
+
+
+def measure(args, controllers: tuple[str, ...]) -> dict:
+    """Time every controller's closed loop on both engines against the bare loop, and the
+    set-up of ``run_scenario``, and print the ratios (``main``'s measurement)."""
     plant = CartPolePlant(TABLE_I, configuration="upright")
     steps = round(args.duration / plant.timestep)
     t0 = time.perf_counter()

@@ -10,9 +10,10 @@ of each (an environment step of one copy is one step), and ``ratio vector/gymnas
 least 1, while ipmj simulates 1 ms physics). Needs the ``envs`` extra (Gymnasium; its MuJoCo
 environments run on the mujoco ipmj installs).
 
-    python benchmarks/bench_envs.py [--quick] [--envs 64] [--steps 400] [--repeats 5]
+    python benchmarks/bench_envs.py [--quick] [--envs 64] [--steps 400] [--repeats 5] [--write-docs [DIR]]
 
 ``--quick`` (what the tests run): every environment to the end of a few steps, once.
+``--write-docs`` also writes this run's results page (``benchmarks/results_page.py``).
 """
 
 from __future__ import annotations
@@ -20,7 +21,9 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 import time
+from pathlib import Path
 
 for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
@@ -30,6 +33,9 @@ import gymnasium  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ipmj.envs  # noqa: E402,F401  (registers the ids)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside this script
+import results_page  # noqa: E402
 
 GOAL_RATIO = 1.0
 ENV_ID = "ipmj/CartPoleBalance-v0"
@@ -57,11 +63,19 @@ def main(argv=None) -> dict:
     parser.add_argument("--envs", type=int, default=64, help="copies of the vector environments (default 64)")
     parser.add_argument("--steps", type=int, default=None, help="steps per measurement (default 400; 5 quick)")
     parser.add_argument("--repeats", type=int, default=None, help="interleaved repeats (default 5; 1 quick)")
+    results_page.add_option(parser)
     args = parser.parse_args(argv)
     steps = args.steps or (5 if args.quick else 400)
     repeats = args.repeats or (1 if args.quick else 5)
     if args.envs < 1 or steps < 1 or repeats < 1:
         parser.error(f"--envs, --steps and --repeats must be at least 1, got {args.envs}, {steps}, {repeats}")
+    with results_page.recorded(__file__, __doc__, argv, args.write_docs, quick=args.quick):
+        return measure(args, steps, repeats)
+
+
+def measure(args, steps: int, repeats: int) -> dict:
+    """Steps per second of the three environments of ``args.envs`` copies, and the ratio,
+    printed (``main``'s measurement)."""
     rng = np.random.default_rng(0)
     single = gymnasium.make(ENV_ID)
     vector = gymnasium.make_vec(ENV_ID, num_envs=args.envs)

@@ -1,16 +1,19 @@
 """Cost per call of skfuzzy's compute() against the compiled fuzzy evaluators, same process.
 
-Run: ``python benchmarks/bench_fuzzy.py [--quick]``. Prints medians in microseconds and the
-speed-ups of the Python evaluator (``CompiledFuzzyInference``) and of its numba twin
-(``ipmj.native.fuzzy``, what the native engine runs; goal 30,000x or more). ``--quick`` (what
-the tests run): every evaluator, a few calls each.
+Run: ``python benchmarks/bench_fuzzy.py [--quick] [--write-docs [DIR]]``. Prints medians in
+microseconds and the speed-ups of the Python evaluator (``CompiledFuzzyInference``) and of its
+numba twin (``ipmj.native.fuzzy``, what the native engine runs; goal 30,000x or more).
+``--quick`` (what the tests run): every evaluator, a few calls each. ``--write-docs`` also
+writes this run's results page (``benchmarks/results_page.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import warnings
 
@@ -19,6 +22,9 @@ import numpy as np
 from ipmj.controllers.fuzzy import CompiledFuzzyInference, FuzzyPIDController, SkfuzzyReference
 from ipmj.native.fuzzy import evaluate_grid
 from ipmj.native.lower import fuzzy_block
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside this script
+import results_page  # noqa: E402
 
 SKFUZZY_CALLS = 50
 COMPILED_CALLS = 20_000
@@ -30,7 +36,14 @@ GOAL = 30_000
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a few calls of each evaluator: a smoke test")
+    results_page.add_option(ap)
     args = ap.parse_args(argv)
+    with results_page.recorded(__file__, __doc__, argv, args.write_docs, quick=args.quick):
+        return measure(args)
+
+
+def measure(args) -> dict:
+    """Time every evaluator and print the medians and speed-ups (``main``'s measurement)."""
     sk_calls, compiled_calls, repeats = (3, 500, 2) if args.quick else (SKFUZZY_CALLS, COMPILED_CALLS, NATIVE_REPEATS)
     # numpy 2 deprecates skfuzzy's np.maximum(a, b, out) call; harmless here.
     warnings.filterwarnings("ignore", category=DeprecationWarning, module="skfuzzy")

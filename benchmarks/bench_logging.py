@@ -12,9 +12,10 @@ built on it would cost at least; why ``ipmj.log.scanner`` is hand-written), and,
 reference, what one JSON message per tick would cost in float formatting alone (the reason
 the per-tick channels are protobuf): ``repr`` of the 9 floats of a tick.
 
-    python benchmarks/bench_logging.py [--quick] [--repeats 5] [--duration 10]
+    python benchmarks/bench_logging.py [--quick] [--repeats 5] [--duration 10] [--write-docs [DIR]]
 
 ``--quick`` (what the tests run): one repeat of a 1 s run, every step timed and checked.
+``--write-docs`` also writes this run's results page (``benchmarks/results_page.py``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 import argparse
 import io
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -36,6 +38,9 @@ from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
 from ipmj.references import Step
 from ipmj.sim import Run, simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside this script
+import results_page  # noqa: E402
 
 BUDGET_US = 5.0
 #: The log's size with its 3D scene against without, at most (issue: within 10%).
@@ -64,7 +69,15 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=None, help="interleaved repeats (default 5; 1 with --quick)")
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default 10; 1 with "
                                                                  "--quick)")
+    results_page.add_option(ap)
     args = ap.parse_args(argv)
+    with results_page.recorded(__file__, __doc__, argv, args.write_docs, quick=args.quick):
+        return measure(args)
+
+
+def measure(args) -> dict:
+    """Time the run with and without its log, write and read it back, and print the costs
+    (``main``'s measurement)."""
     args.repeats = args.repeats or (1 if args.quick else 5)
     args.duration = args.duration or (1.0 if args.quick else 10.0)
     plant, controller = _setup()

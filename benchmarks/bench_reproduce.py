@@ -10,9 +10,11 @@ evaluation and the report included. Goals on the 2-core reference machine: an ef
 job of a quarter of today's runs), quick in 30 s.
 
 Usage: python benchmarks/bench_reproduce.py [--quick | --full-only] [--jobs N] [--keep DIR]
+                                            [--write-docs [DIR]]
 
 ``--quick`` (what the tests run) times the quick reproduction alone: the same command, every
-table, family and worker path, fewer seeds and shorter runs.
+table, family and worker path, fewer seeds and shorter runs. ``--write-docs`` also writes this
+run's results page (``benchmarks/results_page.py``).
 """
 
 from __future__ import annotations
@@ -27,6 +29,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside this script
+import results_page  # noqa: E402
 
 GOALS_S = {"quick": 30.0}
 GOAL_EFFICIENCY = 0.6
@@ -81,7 +86,14 @@ def main(argv=None) -> dict:
     which.add_argument("--full-only", action="store_true", help="only time the full reproduction")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: the CPU count)")
     p.add_argument("--keep", default=None, help="keep the outputs under this folder instead of a temp one")
+    results_page.add_option(p)
     args = p.parse_args(argv)
+    with results_page.recorded(__file__, __doc__, argv, args.write_docs, quick=args.quick_only):
+        return measure(args)
+
+
+def measure(args) -> dict:
+    """Time the reproductions ``args`` names and print their efficiency (``main``'s measurement)."""
     jobs = args.jobs or os.cpu_count() or 1
     names = ["quick"] if args.quick_only else (["full"] if args.full_only else ["quick", "full"])
     print(f"cpus {os.cpu_count()}, workers {jobs}, load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}")

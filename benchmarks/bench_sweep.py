@@ -12,7 +12,9 @@
 
 The rates are the best of three turns (the machine is shared; the best is the least disturbed).
 
-Usage: python benchmarks/bench_sweep.py [--quick] [--runs N] [--keep DIR]
+Usage: python benchmarks/bench_sweep.py [--quick] [--runs N] [--keep DIR] [--write-docs [DIR]]
+
+``--write-docs`` also writes this run's results page (``benchmarks/results_page.py``).
 """
 
 from __future__ import annotations
@@ -26,6 +28,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside this script
+import results_page  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_EFFICIENCY = 0.85
@@ -189,7 +194,14 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--quick", action="store_true", help="small grids: a smoke test, not the measurement")
     ap.add_argument("--runs", type=int, default=None, help="runs of the memory sweep (default 10000; 2000 quick)")
     ap.add_argument("--keep", default=None, help="keep the memory sweep's folder here")
+    results_page.add_option(ap)
     args = ap.parse_args(argv)
+    with results_page.recorded(__file__, __doc__, argv, args.write_docs, quick=args.quick):
+        return measure(args)
+
+
+def measure(args) -> dict:
+    """The throughput and the killed and resumed sweep, printed (``main``'s measurement)."""
     result = {"throughput": throughput(args.quick, 1 if args.quick else 3)}
     runs = args.runs or (2000 if args.quick else 10_000)
     if args.keep:

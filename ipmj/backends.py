@@ -50,8 +50,8 @@ WORKER_ENV = {"MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS
 def worker_environment() -> Iterator[None]:
     """``WORKER_ENV`` (where not set already) in ``os.environ`` while worker processes are
     started inside the block; the parent's own environment is restored afterwards. Without
-    it, on this project's 2-core machine, SciPy's OpenBLAS made the 3 x 3 ``expm`` of the
-    reference model's discretisation 30 times slower (316 us against 11 us a call)."""
+    it, every worker's OpenBLAS starts threads on cores the other workers already use, which
+    made SciPy's small 3 x 3 ``expm`` of the reference model's discretisation many times slower."""
     saved = {k: os.environ.get(k) for k in WORKER_ENV}
     os.environ.update({k: v for k, v in WORKER_ENV.items() if saved[k] is None})
     try:
@@ -74,7 +74,7 @@ def ignore_sigint() -> None:
 @contextlib.contextmanager
 def _sigint_blocked():
     """SIGINT blocked in this thread alone while it starts processes, which inherit the mask:
-    a worker cannot be interrupted while it imports (seconds), and unblocks SIGINT once it
+    a worker cannot be interrupted during its (long) imports, and unblocks SIGINT once it
     ignores it (``ignore_sigint``). A Ctrl-C meanwhile is delivered to the parent's other
     threads, or to this one, pending, when the mask is restored: the parent's Ctrl-C is kept.
     multiprocessing's resource tracker is started first: starting it unblocks SIGINT."""

@@ -59,7 +59,7 @@ def control_callback(
     Args:
         handler_checks_data: the handler itself ignores calls for any other ``MjData``. Then,
             while it is the only handler and there was no callback before, it is installed
-            directly, without the dispatcher (saves about a microsecond per physics step).
+            directly, without the dispatcher (one Python call less on every callback).
         native: a native function pointer (what ``mujoco.set_mjcb_control`` accepts, e.g. a
             ``ctypes`` function) doing exactly what ``handler`` does and ignoring other
             ``MjData``; installed instead of ``handler`` whenever that would go in directly.

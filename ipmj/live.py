@@ -1,6 +1,6 @@
 """Live viewing: a run's log served to Foxglove over its WebSocket protocol, paced in real time.
 
-``ipmj run --live`` simulates the run (milliseconds: the engine runs far faster than real time),
+``ipmj run --live`` simulates the run (the engine runs far faster than real time),
 writes its MCAP log as always, then serves that log's messages, with the same channels,
 schemas and payloads, through the Foxglove SDK's WebSocket server on localhost, paced to
 ``speed`` times real time by their log times (the simulated time). Foxglove's "Open

@@ -173,7 +173,7 @@ def field_values(obj: Any) -> dict[str, Any]:
     """The fields of the dataclass instance ``obj`` by name, in order: what ``dataclasses.asdict``
     gives for a dataclass whose fields hold immutable values (numbers, strings, tuples of them:
     every caller's), without its recursive deep copy, which copies such values into equal ones
-    at many times the cost (a few microseconds a dataclass, in every run's metadata)."""
+    at many times the cost (paid for every dataclass of every run's metadata)."""
     return {name: getattr(obj, name) for name in _field_names(type(obj))}
 
 

@@ -2,10 +2,11 @@
 
 Two ways to get a model for given parameters, proven equal by the tests:
 
-- ``build_xml(params)`` rewrites the MJCF with dm_control's ``mjcf`` and MuJoCo compiles it
-  (~0.5 ms): used once per plant, and for the model attached to run logs;
-- ``CartPolePlant.set_params(params)`` edits an existing MjModel in place (~4 us) and
-  recomputes every derived quantity with ``mj_setConst``: used for the paper's conditions.
+- ``build_xml(params)`` rewrites the MJCF with dm_control's ``mjcf`` and MuJoCo compiles it:
+  used once per plant, and for the model attached to run logs;
+- ``CartPolePlant.set_params(params)`` edits an existing MjModel in place, far cheaper than a
+  recompile (``benchmarks/bench_closed_loop.py`` measures a run's set-up), and recomputes
+  every derived quantity with ``mj_setConst``: used for the paper's conditions.
 """
 
 from __future__ import annotations
@@ -391,7 +392,7 @@ _shared = threading.local()
 
 def shared_plant(configuration: str) -> CartPolePlant:
     """This thread's Table I plant of ``configuration`` (default integrator and timestep),
-    compiled on first use (~30-60 ms with the MJCF rewrite) and reused by every later call.
+    compiled on first use (with the MJCF rewrite) and reused by every later call.
 
     Whoever uses it sets its parameters (``set_params``, proven equal to a recompile) and
     resets its data first, as ``ipmj.scenario.run_scenario`` and ``ipmj.sim.simulate`` do.

@@ -8,9 +8,10 @@ force at that time), a text overlay gives time, angle, position and controller, 
 frames are encoded to H.264 (libx264, yuv420p) by the ffmpeg that imageio-ffmpeg bundles.
 
 ``MUJOCO_GL`` defaults to ``egl`` (set by ``ipmj`` before mujoco is imported); Mesa's
-software EGL renders 640x480 in ~5 ms per frame with shadows off. Where no OpenGL backend
-can be created, ``RenderError`` says so (``ipmj video`` also names the settings that work
-here: ``ipmj.cli.gl``). Videos are written whole (``ipmj.files``).
+software EGL renders without a GPU; shadows are off (``models/scene.xml``), which makes its
+frames much cheaper (docs/design.md lists the costs measured). Where no OpenGL backend can be
+created, ``RenderError`` says so (``ipmj video`` also names the settings that work here:
+``ipmj.cli.gl``). Videos are written whole (``ipmj.files``).
 """
 
 from __future__ import annotations
@@ -206,8 +207,9 @@ def render_frames(
 ) -> Iterator[np.ndarray]:
     """Frames of ``run``, each (height, width, 3) uint8, one per ``1/fps`` s of the run.
 
-    ``antialias=False`` turns MuJoCo's 4x multisampling off (about 3x faster in software
-    EGL). A tick whose state is not finite (a diverged run) shows the last finite state.
+    ``antialias=False`` turns MuJoCo's 4x multisampling off (faster in software EGL;
+    docs/design.md lists the costs measured). A tick whose state is not finite (a diverged run)
+    shows the last finite state.
     """
     for name, v in (("width", width), ("height", height)):
         if not (isinstance(v, int) and v > 0 and v % 2 == 0):

@@ -87,7 +87,7 @@ class Run:
     @property
     def model_xml(self) -> str | None:
         """The MJCF actually simulated, or None (analytic runs). Built on first use from the
-        plant's parameters (about 15 ms, so the run itself does not pay for it)."""
+        plant's parameters (an MJCF rewrite, so the run itself does not pay for it)."""
         src = self.model_xml_source
         if isinstance(src, CartPoleParams):
             from ipmj.plant import build_xml

@@ -35,8 +35,8 @@ How the callback behaves (docs/design.md), in both engines:
 ``simulate`` returns for it on a plant of its parameters (the same ``Run``, bit for bit:
 ``tests/test_batch.py``), but the runs that can share a model go on the copies of one
 ``ipmj.native.batch.BatchPlant`` and are stepped by one ``mj_step`` per physics step. MuJoCo's
-per-step cost of this small model is mostly fixed, so a batch of 60 runs costs about a quarter
-of 60 single runs (``benchmarks/bench_batch.py``); the tuner's candidates run this way
+per-step cost of this small model is mostly fixed, so a batch costs a fraction of its runs one
+at a time (``benchmarks/bench_batch.py`` measures it); the tuner's candidates run this way
 (``ipmj.tuning.cost.evaluate_batch``). Runs share a batch when they run natively (a compiled
 twin, a finite reference) with the same number of ticks, steps per tick and gravity, and
 without dry friction (a constraint: MuJoCo's solver iterates on a model's constraints
@@ -279,9 +279,11 @@ def simulate(
         reference: an object with ``sample(times)`` (``ipmj.references.Step``) or a callable.
         duration: s; the run has ``round(duration / control_period)`` ticks.
         disturbance: an ``ipmj.disturbances`` object, added to the commanded force.
-        seed, rng: the run's randomness: one ``numpy.random.Generator`` (or a seed for one).
+        seed: a seed for the run's one ``numpy.random.Generator`` (or give ``rng``).
+        rng: the run's randomness: one ``numpy.random.Generator``.
         control_period: s, an integer multiple of the plant's timestep (default 1 ms).
-        angle_limit, track_limit: |theta| (rad) and |x| (m) beyond which the run ``fell``.
+        angle_limit: |theta| (rad) beyond which the run ``fell``.
+        track_limit: |x| (m) beyond which the run ``fell``.
         force_limit: saturation of the applied force, N (default: none). The plant's own
             limit (``plant.params.force_limit``, MuJoCo's ``ctrlrange``) applies too: the
             force written into ``ctrl`` and recorded in ``Run.force_applied`` is clamped to

@@ -3,6 +3,8 @@ asserted: the machine is shared), so a benchmark that no longer runs fails here.
 
 import importlib.util
 import pathlib
+import re
+import shlex
 
 
 BENCH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
@@ -22,6 +24,10 @@ def test_every_benchmark_has_a_quick_mode_that_a_test_runs():
     source = pathlib.Path(__file__).read_text()
     assert scripts and [s for s in scripts if f'load("{s}").main(["--quick"' not in source] == []
     assert all("--quick" in (BENCH / f"{s}.py").read_text() for s in scripts)
+    # And each can write its own results page (results_page.py): the option, the capture, the usage.
+    marks = ("results_page.add_option(", "with results_page.recorded(__file__, __doc__, argv, args.write_docs",
+             "[--write-docs [DIR]]")
+    assert [s for s in scripts if not all(m in (BENCH / f"{s}.py").read_text() for m in marks)] == []
 
 
 def test_closed_loop_benchmark_prints_a_ratio_per_family_and_the_set_up_in_bare_steps(capsys):
@@ -46,6 +52,25 @@ def test_logging_benchmark_prints_ratio(capsys):
     assert "ratio (with log / without)" in out and "ratio size (with /scene / without)" in out
     assert result["ticks"] == 1000 and result["ratio"] > 1 and result["bytes"] > result["bytes_without_scene"] > 0
     # the goal (at most 1.10) is for a default run of 5-30 s: test_foxglove checks a 10 s one
+
+
+def test_logging_benchmark_writes_its_results_page_with_write_docs(capsys, tmp_path):
+    # The cheapest quick mode: its page holds the command, commit, machine, the quick warning
+    # and what it printed (which is still printed).
+    load("bench_logging").main(["--quick", "--write-docs", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "ratio (with log / without)" in out
+    assert [p.name for p in tmp_path.iterdir()] == ["bench_logging.md"]  # no temporary file left
+    page = (tmp_path / "bench_logging.md").read_text()
+    assert page.startswith("# Benchmark: bench_logging\n\nCost of logging a run to MCAP")
+    command = shlex.join(["python", "benchmarks/bench_logging.py", "--quick", "--write-docs", str(tmp_path)])
+    assert f"- Command: `{command}`" in page
+    assert re.search(r"^- Commit: ([0-9a-f]{7,}( \+ local changes)?|unknown)$", page, re.M)
+    assert re.search(r"^- Date \(UTC\): \d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\+00:00$", page, re.M)
+    assert re.search(r"^- Machine: .+, \d+ CPUs; Python 3\.\S+, mujoco \d\S*, numpy \d\S*$", page, re.M)
+    assert "Smoke test, not a measurement" in page
+    line = next(x for x in out.splitlines() if x.startswith("ratio (with log / without)"))
+    assert f"```text\n{out.rstrip()}\n```" in page and line in page
 
 
 def test_fuzzy_benchmark_prints_speed_up(capsys):

@@ -233,7 +233,7 @@ def test_the_dm_env_and_the_gymnasium_env_give_the_same_episode():
     assert truncated or terminated
 
 
-def test_the_readme_s_training_loop_and_its_judgement_run_as_written(tmp_path, monkeypatch, capsys):
+def test_the_docs_training_loop_and_its_judgement_run_as_written(tmp_path, monkeypatch, capsys):
     import re
     import runpy
     import shlex
@@ -242,12 +242,10 @@ def test_the_readme_s_training_loop_and_its_judgement_run_as_written(tmp_path, m
     from ipmj.cli import main
 
     root = Path(__file__).resolve().parents[1]
-    text = (root / "README.md").read_text()
-    section = text[text.index("## Learning environments"):]
-    section = section[:section.index("\n## ", 1)]
+    section = (root / "docs" / "learning.md").read_text()
     (code,) = re.findall(r"^```python\n(.*?)^```", section, flags=re.S | re.M)
     namespace: dict = {}
-    exec(compile(code, "README", "exec"), namespace)
+    exec(compile(code, "docs/learning.md", "exec"), namespace)
     assert namespace["observations"].shape == (8, 5) and namespace["rewards"].shape == (8,)
     (commands,) = re.findall(r"^```sh\n(.*?)^```", section, flags=re.S | re.M)
     train, judge = (shlex.split(line) for line in commands.strip().splitlines())

@@ -153,13 +153,11 @@ def test_the_sliding_mode_object_is_its_step_function():
     assert memory[0] == pytest.approx(50 * 0.3 * 0.001, rel=1e-12)
 
 
-def test_the_readme_s_own_controller_runs_as_written(tmp_path, monkeypatch, capsys):
+def test_the_docs_own_controller_runs_as_written(tmp_path, monkeypatch, capsys):
     import re
     import shlex
 
-    text = (ROOT / "README.md").read_text()
-    section = text[text.index("## Your own controller"):]
-    section = section[:section.index("\n## ", 1)]
+    section = (ROOT / "docs" / "own-controller.md").read_text()
     (code,) = re.findall(r"^```python\n(.*?)^```", section, flags=re.S | re.M)
     (command,) = re.findall(r"^```sh\n(.*?)^```", section, flags=re.S | re.M)
     class_lines = [x for x in code.splitlines()[code.splitlines().index("class MyLQR:"):] if x.strip()]

@@ -104,7 +104,7 @@ def test_restarts_that_disagree_run_to_the_cap_and_say_so():
 
 
 #: The shipped search that did not converge by the rule, at the default caps nor at 20000
-#: evaluations (issue 21 stays open on it; README, "The reproduction"): its best gains ship,
+#: evaluations (issue 21 stays open on it; docs/reproduction.md, "The tuned gains"): its best gains ship,
 #: recorded as not converged. MRAC's upright position search converged at larger caps.
 NOT_CONVERGED = ["fuzzy/upright/position"]
 

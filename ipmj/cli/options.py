@@ -75,11 +75,11 @@ RUN_BYTES_PER_SECOND = 19 * 8 * round(1 / CONTROL_TICK)
 #: Longest ``--duration``, s: about 91 MB of run in memory (and as much of log on disk).
 MAX_DURATION = 600.0
 #: Most worker processes: 4 per CPU core here (the runs are CPU-bound; more only cost memory,
-#: ~150 MB each).
+#: a whole Python process with MuJoCo each).
 MAX_JOBS = 4 * (os.cpu_count() or 1)
 #: Largest tuning budget, cost evaluations per search (each a candidate's runs over the task's
-#: conditions: about 0.03-0.05 s each on two workers here, so 100000 are about an hour per
-#: search; the default cap of the hybrid's 15 parameters is 37500,
+#: conditions, so that many make a long search: ``benchmarks/bench_batch.py`` measures the
+#: evaluations per second; the default cap of the hybrid's 15 parameters is 37500,
 #: ``ipmj.tuning.default_evaluations``).
 MAX_BUDGET = 100_000
 #: Most restarts of a tuning search.

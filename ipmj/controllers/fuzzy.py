@@ -11,9 +11,10 @@ Pieces, from data to control loop:
   :class:`RuleBase`, the rule base as plain, frozen data; :func:`default_rule_base` builds the
   one used here, with the defaults of :class:`FuzzyDefaults`.
 * ``ipmj.controllers.fuzzy_reference``: :class:`SkfuzzyReference`, the same rule base evaluated
-  by ``skfuzzy.control``, the reference the tests compare against (~19 ms per call).
+  by ``skfuzzy.control``, the reference the tests compare against (far too slow for the loop).
 * ``ipmj.controllers.fuzzy_inference``: :class:`CompiledFuzzyInference`, an exact, closed-form
-  reproduction of what the reference computes (to rounding), a few microseconds per call.
+  reproduction of what the reference computes (to rounding), fast enough for the 1 kHz loop
+  (``benchmarks/bench_fuzzy.py`` times both).
 * here: :class:`FuzzyPIDController`, the controller protocol of the testbed around the compiled
   evaluator (and the names above, re-exported).
 

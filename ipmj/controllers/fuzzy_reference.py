@@ -1,6 +1,7 @@
 """The fuzzy rule base evaluated by scikit-fuzzy's ``control`` module: the reference that the
-compiled evaluator (``ipmj.controllers.fuzzy_inference``) is tested against. About 19 ms per
-call (its object graph is rebuilt per call), far too slow for a 1 kHz loop.
+compiled evaluator (``ipmj.controllers.fuzzy_inference``) is tested against. Its object graph
+is rebuilt on every call, which makes it far too slow for a 1 kHz loop
+(``benchmarks/bench_fuzzy.py`` times it).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ def _quiet_skfuzzy() -> None:
 
 
 class SkfuzzyReference:
-    """The rule base evaluated by ``skfuzzy.control`` (reference for tests; ~19 ms per call).
+    """The rule base evaluated by ``skfuzzy.control`` (reference for tests; too slow for the loop).
 
     Mamdani: AND = min (``np.fmin``), aggregation = max (``np.fmax``), clipping implication,
     centroid defuzzification, inputs outside the universe clipped to it (``clip_to_bounds``).
@@ -81,7 +82,7 @@ class SkfuzzyReference:
             pi_inputs, de_inputs: normalised inputs, broadcastable to a common shape ``S``.
         Returns:
             Crisp normalised outputs, shape ``S``. Fuzzification and rule firing run once on
-            the arrays; skfuzzy then defuzzifies element by element (~0.3 ms each).
+            the arrays; skfuzzy then defuzzifies element by element, one centroid at a time.
         """
         a, b = np.broadcast_arrays(np.asarray(pi_inputs, dtype=float),
                                    np.asarray(de_inputs, dtype=float))

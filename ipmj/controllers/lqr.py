@@ -3,7 +3,7 @@
 Gains come from the continuous algebraic Riccati equation of the analytic linearisation
 (``ipmj.dynamics``) of the chosen configuration, solved by SciPy exactly as python-control's
 ``lqr`` does without slycot (bit for bit, tested), without importing python-control: that
-import costs about a second in every worker process. The controller itself only holds
+import is slow, and every worker process would pay for it. The controller itself only holds
 numbers (no mujoco import).
 """
 

@@ -183,7 +183,7 @@ def zero_order_hold(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray
     """Exact zero-order-hold discretisation: ``expm(dt [[A, B], [0, 0]]) = [[Ad, Bd], [0, I]]``.
 
     The operations of ``scipy.signal.cont2discrete(..., method="zoh")``, bit for bit (tested),
-    without importing ``scipy.signal`` (half a second in every worker process).
+    without importing ``scipy.signal`` (a slow import that every worker process would pay for).
 
     Args:
         a: (n, n) continuous state matrix, 1/s. b: (n, m) input matrix. dt: sample time, s.
@@ -212,7 +212,7 @@ class DiscreteReferenceModel:
     ``output()`` is ``y_m`` at the current sample time ``k T``, which depends on
     ``r[0..k-1]`` only; ``step(r)`` then advances to ``(k+1) T`` with ``r`` held. For a step
     input the outputs equal the continuous step response at the sample instants (exact ZOH).
-    Scalar floats: a few hundred ns per sample.
+    Scalar floats, not numpy arrays: a sample's update stays cheap inside the control loop.
     """
 
     def __init__(self, model: ReferenceModel, sample_time: float) -> None:

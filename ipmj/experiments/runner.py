@@ -86,7 +86,7 @@ def _decimated(run: Any) -> dict[str, list[float]]:
     return out
 
 
-#: Per worker process: the MJCF text per parameter set (building it costs ~15 ms). The plant
+#: Per worker process: the MJCF text per parameter set (building it is an MJCF rewrite). The plant
 #: itself is the process's (``ipmj.plant.shared_plant``, which ``run_scenario`` uses: a reused
 #: plant gives bit-identical runs, ``tests/test_experiments.py`` checks it).
 _XML: dict[Any, str] = {}

@@ -37,9 +37,10 @@ QUICK_SEEDS = 3
 FORCE_LIMIT = ACTUATOR_LIMIT
 #: Horizon of every run under ``--quick``, s (a smoke test, not the paper's protocol).
 QUICK_HORIZON = 6.0
-#: ``--logs``: which runs of a reproduction keep their full-rate MCAP log (107 to 208 kB per
-#: simulated second). The other noise seeds repeat seed 0's cell with another realisation, and
-#: a cell's runs that did not complete mostly fail alike: one of them stands for the rest.
+#: ``--logs``: which runs of a reproduction keep their full-rate MCAP log
+#: (``benchmarks/bench_logging.py`` prints a log's size per simulated second). The other noise
+#: seeds repeat seed 0's cell with another realisation, and a cell's runs that did not complete
+#: mostly fail alike: one of them stands for the rest.
 LOG_RULES = {
     "default": "noise seed 0 of every table cell and, in a cell whose runs did not all complete, "
                "the lowest noise seed that did not complete (at most two logs a cell); the runs of the "

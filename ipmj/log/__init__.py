@@ -21,7 +21,8 @@ The per-tick channels are protobuf messages (schema encoding ``protobuf``: a ser
 1, 2, ...: Foxglove decodes and plots them (``/state.theta``...), NaN and infinities travel as
 themselves, and since every field is written, each message has a fixed layout, so a whole
 chunk of ticks is written and read as one numpy record array (JSON text of a tick's 9 floats
-costs ~4.5 us of float formatting alone: see ``benchmarks/bench_logging.py``).
+would spend most of the per-tick logging budget on float formatting alone:
+``benchmarks/bench_logging.py`` measures it).
 ``tests/test_log.py`` decodes the messages with Google's protobuf runtime. ``/status`` is JSON
 with a JSON schema; its non-finite numbers are ``null`` (NaN) or the strings
 ``"Infinity"``/``"-Infinity"``.

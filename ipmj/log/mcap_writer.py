@@ -1,10 +1,11 @@
 """The MCAP chunk writer: records serialised with the ``mcap`` package's record classes, chunks
 assembled here.
 
-``mcap.writer.Writer.add_message`` costs ~4 us per message in Python (12 us per tick for three
-channels), over the 5 us per tick budget; here the message records of a whole chunk of ticks
-are one packed numpy record array (``tick_records``), so writing costs well under 1 us per
-tick, mostly zstd (``benchmarks/bench_logging.py``). ``mcap``'s own readers read the files
+``mcap.writer.Writer.add_message`` is one Python call per message, and a tick's three channels
+written that way cost more than the logging's per-tick budget; here the message records of a
+whole chunk of ticks are one packed numpy record array (``tick_records``), so writing costs a
+small part of it, mostly zstd (``benchmarks/bench_logging.py`` states the budget and measures
+the write). ``mcap``'s own readers read the files
 (``tests/test_log.py`` checks it, CRCs included).
 """
 
@@ -59,7 +60,7 @@ _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 
 def message_record(channel_id: int, sequence: int, log_time: int, data: bytes) -> bytes:
     """A Message record (publish time = log time), packed directly: the same bytes as
-    ``record_bytes(Message(...))`` (``tests/test_log.py``) at a tenth of its cost."""
+    ``record_bytes(Message(...))`` (``tests/test_log.py``) at a fraction of its cost."""
     return _MESSAGE_HEAD.pack(Opcode.MESSAGE, MESSAGE_HEADER_SIZE + len(data), channel_id, sequence, log_time,
                               log_time) + data
 

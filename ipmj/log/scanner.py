@@ -6,7 +6,7 @@ damaged one: a CRC mismatch (chunk, attachment, data section, summary), a chunk 
 decompress, a record that cannot be parsed or overruns its chunk, bytes after the footer, or
 records that do not chain up to a footer raise ``LogCorruptError``, never another exception.
 
-Why not ``mcap``'s own readers (mcap 1.6; measured on a 20 s log, 20 000 ticks, best of 15):
+Why not ``mcap``'s own readers (mcap 1.6):
 ``SeekingReader`` (``make_reader`` on a file) needs the footer and summary, so it cannot read a
 truncated log at all, and it does not check the data-section CRC. ``StreamReader`` reads a
 truncated log but says so only through whatever the cut record raises (``EndOfFile``,
@@ -14,11 +14,12 @@ truncated log but says so only through whatever the cut record raises (``EndOfFi
 skips the attachment CRC and ignores the summary CRC and any bytes after the footer. A reader
 built on it that keeps this module's guarantees (a file object that records short reads,
 plus the attachment, summary, trailing-bytes and footer checks here) passes the truncation and
-bit-flip tests of ``tests/test_log.py``, but ``read`` then takes 144 ms instead of 50 ms
-(``StreamReader``'s record iteration alone: 124 ms, a ``Message`` object per message;
-``SeekingReader.iter_messages``: 297 ms), and on damaged files read without CRCs it took 6 of
-3000 single-bit flips for a truncation and crashed on 4 (``OverflowError``). This pass slices
-the records out of the buffer and leaves the payloads to one numpy decode per channel.
+bit-flip tests of ``tests/test_log.py``, but ``read`` is then much slower (``StreamReader``
+builds a ``Message`` object per message, and ``SeekingReader.iter_messages`` is slower still;
+``benchmarks/bench_logging.py`` times ``read`` against a ``StreamReader`` pass over the same
+file), and on damaged files read without CRCs it took 6 of 3000 single-bit flips for a
+truncation and crashed on 4 (``OverflowError``). This pass slices the records out of the
+buffer and leaves the payloads to one numpy decode per channel.
 """
 
 from __future__ import annotations

@@ -155,8 +155,8 @@ def _drawn_model(model_xml: str | None, metadata: Mapping[str, Any]) -> tuple[mu
 
 @functools.lru_cache(maxsize=16)
 def _compiled(xml: str) -> mujoco.MjModel:
-    """The model of ``xml``, compiled once per process (milliseconds each): a reproduction's
-    logs share a few; it is only read here."""
+    """The model of ``xml``, compiled once per process rather than once per log: a
+    reproduction's logs share a few; it is only read here."""
     return mujoco.MjModel.from_xml_string(xml)
 
 

@@ -66,8 +66,8 @@ __all__ = ["write", "RunLogger", "check_writable", "versions", "DEFAULT_CHUNK_TI
 #: Ticks per chunk: 1 s at 1 kHz, ~140 KB before compression. A killed writer loses at most
 #: the chunk in progress.
 DEFAULT_CHUNK_TICKS = 1000
-#: zstd level 1: float64 payloads barely compress (87 vs 88 B/tick at level 3) and it is
-#: 2.4x faster than level 3 (0.6 vs 1.4 us per tick for the whole write).
+#: zstd level 1: float64 payloads barely compress, no better at level 3, and level 1 writes
+#: faster.
 DEFAULT_COMPRESSION_LEVEL = 1
 
 
@@ -86,7 +86,7 @@ def _version_pairs() -> tuple[tuple[str, str], ...]:
 
 def versions() -> dict[str, str]:
     """Versions recorded in every log: ipmj, mujoco, numpy, mcap, Python, platform (cached:
-    looking them up costs ~3 ms)."""
+    the look-up is slow, and every log would repeat it)."""
     return dict(_version_pairs())
 
 
@@ -321,7 +321,7 @@ class RunLogger:
     ) -> None:
         """Buffer m ticks (m >= 1; scalars for one tick) and write every full chunk.
 
-        Each call costs ~10 us of numpy overhead, so a caller inside a control loop appends
+        Each call has a fixed numpy overhead, so a caller inside a control loop appends
         batches (say every 100 ticks) rather than single ticks.
 
         Args:

@@ -136,7 +136,8 @@ _plants = threading.local()
 
 def batch_plant(copies: int, configuration: str) -> BatchPlant:
     """This thread's batch plant of ``copies`` copies on ``configuration``, built on first use
-    (a few ms per copy) and reused: its users set every copy's parameters and reset it."""
+    (a compile whose cost grows with the copies) and reused: its users set every copy's
+    parameters and reset it."""
     cache = getattr(_plants, "cache", None)
     if cache is None:
         cache = _plants.cache = {}

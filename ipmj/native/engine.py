@@ -40,7 +40,7 @@ __all__ = ["NativeLoop", "CallbackScope", "RunContext", "NativeResult", "take_tr
            "BATCH_TICKS", "FIRST_BATCH_TICKS", "compile_note"]
 
 #: Ticks stepped per ``mj_step(..., nstep)`` call at most: large enough that the Python
-#: between two batches (a copy of mjData, ~5 us, ~10 us in all) is lost in the physics.
+#: between two batches (a copy of mjData among it) is lost in the physics.
 BATCH_TICKS = 2000
 #: The first batch, doubled batch after batch up to ``BATCH_TICKS``: a run that falls early
 #: (the paper's upright gains fall within a second) rewinds and repeats little physics.
@@ -56,7 +56,7 @@ class _Trampoline:
     """``void ipmj_control(const mjModel*, mjData*)`` calling the compiled callback at
     ``target`` as ``callback(slot, d)``: the address of its own ``slot`` (int64[1], the run's
     context address) is baked in. Built by
-    llvmlite in a few milliseconds (numba's cached callback cannot hold a per-process address)."""
+    llvmlite at run time (numba's cached callback cannot hold a per-process address)."""
 
     def __init__(self, target: int) -> None:
         import llvmlite.binding as llvm
@@ -87,7 +87,7 @@ _NO_BYTES = ctypes.c_char * 0
 
 
 def address(array: np.ndarray) -> int:
-    """``array.ctypes.data`` (the address of its first element) at a third of the cost: the
+    """``array.ctypes.data`` (the address of its first element) at a fraction of the cost: the
     address of a zero-length ctypes view of its buffer, which needs a writable C-contiguous
     array; any other is asked the slow way. A run's set-up takes about twenty."""
     try:
@@ -132,7 +132,7 @@ _backups: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _backup(plant: CartPolePlant) -> mujoco.MjData:
-    """A second MjData of the plant's model, for rewinding a batch (allocating one: ~1 ms)."""
+    """A second MjData of the plant's model, for rewinding a batch (kept: allocating one is slow)."""
     entry = _backups.get(plant)
     if entry is None or entry[0] is not plant.model:
         entry = (plant.model, mujoco.MjData(plant.model))

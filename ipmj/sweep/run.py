@@ -27,8 +27,9 @@ __all__ = ["run_batch", "run_cell", "sweep", "batch_size", "GridChanged", "DEFIN
            "MAX_BATCH"]
 
 DEFINITION_NAME = "sweep.json"
-#: Simulated seconds per batch (a task costs ~1 ms locally and more on Ray; a 1 s run ~10 ms
-#: alone, ~4 ms in a batch of its own kind: ``run_batch`` steps a batch's runs together).
+#: Simulated seconds per batch: enough runs that a task's own cost (more on Ray than locally) is
+#: small beside them, and ``run_batch`` steps a batch's runs together, cheaper than one at a time
+#: (``benchmarks/bench_sweep.py`` measures the rates).
 TARGET_BATCH_SECONDS = 50.0
 #: Most runs per batch: a killed sweep loses at most a batch per worker, and one more queued.
 MAX_BATCH = 100

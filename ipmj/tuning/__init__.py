@@ -36,8 +36,8 @@ file. The parts, one module each:
   hybrid's 15, 13888 for its 10).
 - ``ipmj.tuning.driver``: the searches, their evaluations in parallel (a CMA-ES population's
   runs over ``--jobs`` processes, or the Ray backend, each worker's share stepped together in
-  one MuJoCo model: ``ipmj.sim.simulate_batch``, the same runs bit for bit, about 3.3 times
-  the throughput of one run at a time), the gains file and ``merge``.
+  one MuJoCo model: ``ipmj.sim.simulate_batch``, the same runs bit for bit, at a higher
+  throughput than one run at a time: ``benchmarks/bench_batch.py``), the gains file and ``merge``.
 
 The gains file (``ipmj tune`` writes ``./tuned_gains.json``; the shipped
 ``ipmj/tuned_gains.json`` is only ever read; ``ipmj run --tuned-gains FILE`` uses another)
@@ -50,17 +50,15 @@ Order and size: the primary tables' families (hybrid, LQR, PID) on their primary
 configurations (VI.A hanging: position and velocity; VI.B upright: balance) come first, then
 their other combinations, then MRAC's and fuzzy's (``order``); ``--controllers`` tunes fewer.
 
-How long it takes (the shipped file, on this project's 2-core machine): hybrid, LQR and PID
-are one plain ``ipmj tune --jobs 2`` of theirs, which took 2424 s (40 minutes) wall and 4474 s
-of CPU; all 18 searches converged at the default caps. The hybrid's six searches took 1676 s
-of it (upright velocity alone 801 s: 24504 evaluations over 15 restarts; its landscape is
-rugged, restarts moved by 0.05 box units from the best stalled 1-18% above it), LQR's six
-277 s, PID's six 471 s. MRAC's and fuzzy's twelve searches followed, one ``--merge`` each
-(the file's ``merges``; a search's seed depends on its combination alone, so this is what one
-command of all five gives); the file records each search's wall time and whether it
-converged. Each worker's share of a generation's runs is stepped together in one MuJoCo
-model (``ipmj.sim.simulate_batch``: the same runs, bit for bit, about 3.3 times the
-throughput of one run at a time on 2 workers, ``benchmarks/bench_batch.py``).
+How the shipped file was made: hybrid, LQR and PID are one plain ``ipmj tune --jobs 2`` of
+theirs; all 18 searches converged at the default caps, the hybrid's taking longest (its upright
+velocity search most of all: its landscape is rugged). MRAC's and fuzzy's twelve searches
+followed, one ``--merge`` each (the file's ``merges``; a search's seed depends on its
+combination alone, so this is what one command of all five gives); the file records each
+search's wall time and whether it converged (``ipmj.experiments.tuning_report`` reports them).
+Each worker's share of a generation's runs is stepped together in one MuJoCo model
+(``ipmj.sim.simulate_batch``: the same runs, bit for bit, at a higher throughput than one run
+at a time, ``benchmarks/bench_batch.py``).
 """
 
 from ipmj.tuning.cost import (

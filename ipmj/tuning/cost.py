@@ -151,7 +151,7 @@ def evaluate_batch(batch: list) -> list[tuple[float, dict[str, Any]]]:
     one function the workers run (a module-level function, so that any backend can ship it).
 
     The runs of each configuration are stepped together in one model
-    (``ipmj.sim.simulate_batch``: the same runs, about three times faster); a gain set
+    (``ipmj.sim.simulate_batch``: the same runs, faster, ``benchmarks/bench_batch.py``); a gain set
     whose law refuses it costs as a run that erred."""
     from ipmj.scenario import run_scenarios
 
