@@ -12,7 +12,7 @@ option nothing is captured or written. In a script::
     with results_page.recorded(__file__, __doc__, argv, args.write_docs, quick=args.quick):
         return measure(args)
 
-Only the standard library here: the benchmarks import it before their own set-up.
+Only the standard library and ``ipmj.files`` here: the benchmarks import it before their own set-up.
 """
 
 from __future__ import annotations
@@ -181,16 +181,9 @@ def page(name: str, doc: str | None, facts: dict[str, str], quick: bool, output:
 
 
 def write_page(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` whole: a temporary file in the same folder, then renamed over
-    it, so a reader never sees half a page."""
+    """Write ``text`` to ``path`` whole (``ipmj.files.write_text``: a temporary file renamed
+    over it), so a reader never sees half a page."""
+    from ipmj.files import write_text
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # open()'s usual permissions, not mkstemp's 0600
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_text(path, text)

@@ -11,6 +11,7 @@ import contextlib
 import html
 import importlib
 import io
+import os
 import re
 import subprocess
 import sys
@@ -138,7 +139,7 @@ def test_the_site_builds_strictly_and_its_api_page_shows_every_docstring(tmp_pat
     site = tmp_path / "site"
     done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)],
                           cwd=ROOT, capture_output=True, text=True, timeout=600,
-                          env={**__import__("os").environ, "NO_MKDOCS_2_WARNING": "1"})
+                          env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
     assert done.returncode == 0, done.stderr[-4000:]
     api = (site / "api" / "index.html").read_text()
     words = " ".join(_text(api).split())
@@ -147,7 +148,7 @@ def test_the_site_builds_strictly_and_its_api_page_shows_every_docstring(tmp_pat
         assert f'id="{target}"' in api, target
         module, _, attr = target.rpartition(".")
         obj = getattr(importlib.import_module(module), attr)
-        doc = obj.__doc__ if not isinstance(obj, ipmj.CartPoleParams) else None
+        doc = obj.__doc__ if not isinstance(obj, ipmj.CartPoleParams) else None  # TABLE_I: an instance
         if doc:
             assert _words(doc) in words, (target, _words(doc))
     for page in REQUIRED_PAGES:

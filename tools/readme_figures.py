@@ -66,8 +66,7 @@ def main(argv: list[str] | None = None) -> list[Path]:
     fig.tight_layout()
     fig.savefig(plot_path, dpi=100)
     plt.close(fig)
-    print(f"{run.status} after {run.end_time:.1f} s; wrote {frame_path.relative_to(ROOT) if frame_path.is_relative_to(ROOT) else frame_path}"
-          f" and {plot_path.name}")
+    print(f"{run.status} after {run.end_time:.1f} s; wrote {frame_path} and {plot_path}")
     return [frame_path, plot_path]
 
 
