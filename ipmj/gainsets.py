@@ -136,6 +136,32 @@ def check_tune(tune: int, gain_set: str) -> int:
                          f"(0: {TUNED_GAINS_FILE}, the others: {tunes_folder()}/tune_S.json)")
     return tune
 
+
+def tune_data(tune: int) -> Mapping[str, Any]:
+    """The contents of tune ``tune``'s file (tune 0: the tuned-gains file), read once per process."""
+    return _tune_json(tuned_gains_path() if tune == 0 else tune_file(tune))
+
+
+@functools.lru_cache(maxsize=8)
+def _tune_json(path: str | None) -> Mapping[str, Any]:
+    return json.loads(_tuned_text(path))
+
+
+def tune_search_gap(tune: int, family: str, configuration: str, task_name: str) -> str | None:
+    """Why tune ``tune``'s gains for one loop do not count as a converged tune of it, or None
+    where they do: ``"has no gains for it"``, or ``"did not converge"`` where the file's search
+    record (``ipmj tune`` writes one per search) says so. Gains without a search record (a
+    file of your own) count as given."""
+    data = tune_data(tune)
+    entry = data.get("gains", {}).get(family, {}).get(configuration, {}).get(task_name)
+    if entry is None:
+        return "has no gains for it"
+    record = data.get("search", {}).get(family, {}).get(configuration, {}).get(task_name)
+    if isinstance(record, Mapping) and record.get("converged") is False:
+        return "did not converge"
+    return None
+
+
 def check_gain_set(gain_set: str, family: str | None = None) -> str:
     """``gain_set`` if it is one of ``GAIN_SETS`` (and, given ``family``, one that family has;
     for a plug-in spec one of ``PLUGIN_GAIN_SETS``), else a one-line ``ValueError`` saying what

@@ -42,7 +42,7 @@ def test_the_report_says_how_the_tuned_gains_were_found_and_draws_their_converge
     from ipmj import gainsets
     from ipmj.experiments.convergence import searches
 
-    out, _doc = quick
+    out, doc = quick
     report = (out / "REPORT.md").read_text()
     section = report[report.index("## Tuning"):]
     section = section[:section.index("\n## ", 3)]
@@ -57,7 +57,18 @@ def test_the_report_says_how_the_tuned_gains_were_found_and_draws_their_converge
     for merge in gainsets.tuned_gains().get("merges", []):  # every later merge, with its command
         assert f": `{merge['command']}`" in section
     assert (out / "figures" / "tuning_convergence.png").stat().st_size > 10_000
+    assert doc["tuning_figure"] == "figures/tuning_convergence.png"  # drawn on a worker, beside the runs
     assert report.index("## Conclusion") < report.index("## Tuning")
+
+
+def test_the_report_draws_the_convergence_itself_where_no_worker_drew_it(tmp_path):
+    from ipmj.experiments.tuning_report import FIGURE, tuning_section
+
+    lines = tuning_section({"tuning_figure": None}, tmp_path)
+    assert f"]({FIGURE})" in lines[-1] and (tmp_path / FIGURE).read_bytes().startswith(PNG_SIGNATURE)
+    (tmp_path / FIGURE).write_bytes(b"drawn beside the runs")  # named in the document: not drawn again
+    tuning_section({"tuning_figure": FIGURE}, tmp_path)
+    assert (tmp_path / FIGURE).read_bytes() == b"drawn beside the runs"
 
 
 def test_every_table_has_three_controllers_with_numbers_or_a_status(quick):
@@ -291,10 +302,11 @@ def test_script_runs_its_table_alone(number, tmp_path):
     # The table's cells, and the runs of the readings of the paper that can change them.
     extra = len(readings.scenarios([t], seeds=1, duration=QUICK_HORIZON))
     assert extra == {"position": 3}.get(t.task, 1)  # velocity loop: hybrid, pid; normaliser: hybrid
-    # and each extra tune's tuned controllers on the primary configuration of a claim's table
-    from ipmj.experiments.tunes import claim_tables, extra_tunes
+    # and each extra tune's tuned controllers on the primary configuration of a claim's table,
+    # where the tune counts for that claim
+    from ipmj.experiments.tunes import extra_tunes, tune_tables
 
-    tunes = len(extra_tunes()) * len(CONTROLLERS) * len(claim_tables([t]))
+    tunes = sum(len(CONTROLLERS) * len(tune_tables([t], tune)) for tune in extra_tunes())
     assert doc["meta"]["runs"] == sum(len(GAIN_CONTROLLERS[g]) for g in GAINS) * len(CONFIGURATIONS) + extra + tunes
 
 

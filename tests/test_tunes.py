@@ -134,3 +134,93 @@ def test_a_small_search_of_a_non_zero_seed_reruns_to_its_gains():
     # tune 0's search of the same loop, seed 0: another seed, another path (its restarts differ)
     tune0 = gainsets.tuned_gains()["search"]["lqr"]["hanging"]["velocity"]
     assert [r["seed"] for r in tune0["restarts"]] != [r["seed"] for r in shipped["restarts"]]
+
+
+@pytest.fixture
+def partial_tunes(tmp_path, monkeypatch):
+    """Two constructed tunes with a gap each: tune 1's hybrid upright balance search did not
+    converge (its search record says so), tune 2 has no PID hanging position gains."""
+    base = gainsets.tuned_gains()
+    keep = {f: {c: {t: base["gains"][f][c][t] for t in ts} for c, ts in (("hanging", ("position", "velocity")),
+                                                                          ("upright", ("balance",)))}
+            for f in ("hybrid", "lqr", "pid")}
+    one = {"gains": keep, "search": {"hybrid": {"upright": {"balance": {"converged": False, "cost": 9.0}},
+                                                "hanging": {"position": {"converged": True}}}}}
+    two = {"gains": json.loads(json.dumps(keep))}
+    del two["gains"]["pid"]["hanging"]["position"]
+    for tune, data in ((1, one), (2, two)):
+        (tmp_path / f"tune_{tune}.json").write_text(json.dumps(data))
+    monkeypatch.setenv(gainsets.TUNES_ENV, str(tmp_path))
+    return tmp_path
+
+
+def test_a_tune_counts_for_a_claim_only_where_its_searches_for_it_converged(partial_tunes):
+    from ipmj.experiments.tables import CLAIMS, TABLES
+    from ipmj.experiments.tunes import claim_gaps, tune_tables
+
+    claims = {c.id: c for c in CLAIMS}
+    assert gainsets.tune_search_gap(1, "hybrid", "upright", "balance") == "did not converge"
+    assert gainsets.tune_search_gap(1, "hybrid", "hanging", "position") is None  # converged: True
+    assert gainsets.tune_search_gap(1, "lqr", "upright", "balance") is None  # no record: as given
+    assert gainsets.tune_search_gap(2, "pid", "hanging", "position") == "has no gains for it"
+    assert gainsets.tune_search_gap(0, "hybrid", "upright", "balance") is None  # the shipped tune 0
+    assert claim_gaps(1, claims["B-nominal"]) == ["hybrid/upright/balance did not converge"]
+    assert claim_gaps(1, claims["B-angle"]) == ["hybrid/upright/balance did not converge"]  # XI, XIII, XV: once
+    assert claim_gaps(1, claims["A-nominal-settling"]) == []
+    assert claim_gaps(2, claims["A-mass-variation"]) == ["pid/hanging/position has no gains for it"]
+    assert claim_gaps(2, claims["B-disturbance"]) == []
+    tdefs = [TABLES[t] for t in ("IV", "V", "X", "XI")]
+    assert [t.id for t in tune_tables(tdefs, 1)] == ["IV"]  # X, XI: B claims; V: no claim
+    assert [t.id for t in tune_tables(tdefs, 2)] == ["X"]  # B-angle needs XIII and XV as well
+
+
+def test_the_reproduction_leaves_a_tune_out_of_the_claims_it_does_not_count_for(partial_tunes, tmp_path):
+    from ipmj.experiments.reproduce import reproduce
+
+    doc = reproduce(tmp_path / "repro", tables=["IV"], quick=True, seeds=1, jobs=1, logs="none", figures=False,
+                    progress=False)
+    assert doc["meta"]["tunes"] == [0, 1, 2]
+    assert sum(r["scenario"].get("tune") == 1 for r in doc["runs"]) == 3  # hybrid, LQR, PID of Table IV
+    assert not any(r["scenario"].get("tune") == 2 for r in doc["runs"])  # not made: it counts for no claim here
+    report = (tmp_path / "repro" / "REPORT.md").read_text()
+    for j in doc["claims"]["tuned_primary"]:
+        ot = j["over_tunes"]
+        assert ot["tune_ids"] == [0, 1] and ot["tunes"] == 2 and len(ot["verdicts"]) == 2
+        assert ot["left_out"] == [{"tune": 2, "why": "pid/hanging/position has no gains for it"}]
+        assert ot["verdicts"] == [j["verdict"]] * 2  # tune 1's hanging gains are tune 0's
+        assert ot["left_out_text"] == "tune 2 left out (pid/hanging/position has no gains for it)"
+        assert f"({ot['text']}; {ot['left_out_text']})" in report
+        assert f"ratios across tunes 0, 1: " in report
+    assert "a tune counted for a claim only where its searches for that claim converged" in report
+
+
+def test_every_shipped_tune_names_its_seed_commands_and_each_search_s_outcome():
+    # The data files behind the verdicts over tunes: each is `ipmj tune --seed S` of its name's
+    # S, records the commands that wrote it, and per search its cost, evaluations, convergence
+    # and wall time, which tune_search_gap reads (a tune is left out of the claims resting on a
+    # search that did not converge).
+    from ipmj.experiments.tunes import extra_tunes
+
+    assert extra_tunes(), "no independent tune ships"
+    for tune in extra_tunes():
+        data = gainsets.tune_data(tune)
+        assert data["cost"]["seed"] == tune and f"--seed {tune} " in data["command"] + " "
+        assert all(f"--seed {tune} " in m["command"] + " " for m in data.get("merges", []))
+        for family, by_conf in data["gains"].items():
+            for conf, by_task in by_conf.items():
+                for task in by_task:
+                    record = data["search"][family][conf][task]
+                    assert isinstance(record["converged"], bool) and record["wall_s"] > 0 and record["evaluations"] > 0
+                    assert (gainsets.tune_search_gap(tune, family, conf, task) is None) == record["converged"]
+
+
+def test_ipmj_run_notes_a_tune_s_search_that_did_not_converge(partial_tunes, tmp_path, capsys):
+    from ipmj.cli import main
+
+    base = ["run", "--controller", "hybrid", "--configuration", "upright", "--task", "balance", "--duration", "0.2",
+            "--out", str(tmp_path)]
+    assert main([*base, "--tune", "1"]) == 0
+    assert capsys.readouterr().err == ("ipmj run: note: tune 1's hybrid/upright/balance search did not converge: "
+                                       "these gains are its best, not a converged tune\n")
+    assert main([*base, "--tune", "2"]) == 0  # no search record: gains as given, nothing to note
+    assert capsys.readouterr().err == ""

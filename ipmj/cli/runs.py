@@ -49,6 +49,13 @@ def _run(args: argparse.Namespace) -> int:
                             tune=args.tune)
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    if scenario.tune:
+        from ipmj.gainsets import tune_search_gap
+
+        if tune_search_gap(scenario.tune, scenario.controller, scenario.configuration, scenario.task) is not None:
+            print(f"ipmj run: note: tune {scenario.tune}'s {scenario.controller}/{scenario.configuration}/"
+                  f"{scenario.task} search did not converge: these gains are its best, not a converged tune",
+                  file=sys.stderr)
     live_options = [f"--{n}" for n in ("port", "speed", "wait") if getattr(args, n) is not None]
     if live_options and not args.live:
         raise CliError(f"{', '.join(live_options)} {'needs' if len(live_options) == 1 else 'need'} --live")

@@ -55,12 +55,21 @@ def _draw(ax, record: Mapping[str, Any], title: str) -> None:
     finite = [p[1] for r in record["restarts"] for p in (r.get("history") or []) if math.isfinite(p[1])]
     if finite and min(finite) > 0 and max(finite) / min(finite) > 20:
         ax.set_yscale("log")
+        ax.yaxis.set_minor_locator(_null_locator())  # decades only: minor ticks cost most of a log panel's drawing
+    # A fixed title height and legend corner: matplotlib's automatic ones measure every text
+    # of the panel; the best-so-far curves fall from the upper left, so the upper right is free.
     ax.set_title(f"{title}: {'converged' if record.get('converged') else 'not converged'}, "
-                 f"{record.get('evaluations', '?')} evaluations", fontsize=8)
+                 f"{record.get('evaluations', '?')} evaluations", fontsize=8, y=1.0)
     ax.set_xlabel("evaluations", fontsize=7)
     ax.set_ylabel("best cost so far", fontsize=7)
     ax.tick_params(labelsize=6)
-    ax.legend(fontsize=6)
+    ax.legend(fontsize=6, loc="upper right")
+
+
+def _null_locator():
+    from matplotlib.ticker import NullLocator
+
+    return NullLocator()
 
 
 def plot_convergence(record: Mapping[str, Any], path: str | Path, *, title: str = "search") -> str:
@@ -76,6 +85,18 @@ def plot_convergence(record: Mapping[str, Any], path: str | Path, *, title: str 
     return str(path)
 
 
+def _fixed_margins(fig, rows: int, columns: int, *, panel: tuple[float, float]) -> None:
+    """Margins of a grid of ``panel``-sized (inches) panels set in inches, room for each
+    panel's title, labels and tick labels: what ``tight_layout`` would find, without measuring
+    every text of every panel (most of the figure's drawing time with 30 panels)."""
+    w, h = panel
+    left, right, top, bottom, gap_x, gap_y = 0.6, 0.15, 0.3, 0.45, 0.75, 0.8  # inches
+    fig.subplots_adjust(left=left / (w * columns), right=1 - right / (w * columns),
+                        top=1 - top / (h * rows), bottom=bottom / (h * rows),
+                        wspace=gap_x / (w - (left + right + gap_x * (columns - 1)) / columns),
+                        hspace=gap_y / (h - (top + bottom + gap_y * (rows - 1)) / rows))
+
+
 def plot_all_convergence(data: Mapping[str, Any], path: str | Path, *, columns: int = 3) -> str:
     """Draw every search of gains-file ``data`` (``searches``), one panel each, to the PNG
     ``path``; returns the path. ``ValueError`` if ``data`` records no search."""
@@ -89,7 +110,7 @@ def plot_all_convergence(data: Mapping[str, Any], path: str | Path, *, columns: 
         _draw(ax, record, name)
     for ax in list(axes.flat)[len(found):]:
         ax.axis("off")
-    fig.tight_layout()
+    _fixed_margins(fig, rows, columns, panel=(4.2, 2.8))
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=DPI, format="png")

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj import files
-from ipmj.experiments import analysis, plugin_rows, readings, report, tunes
+from ipmj.experiments import analysis, plugin_rows, readings, report, tuning_report, tunes
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tuning_report import tuning_section
@@ -131,6 +131,25 @@ def _errata_job(_: object) -> dict[str, Any]:
         return report.clean(errata())
     except Exception as exc:  # the report still gets written, saying why
         return {"error": f"{type(exc).__name__}: {exc}"}
+
+
+def _convergence_job(path: str) -> str | None:
+    """The Tuning section's convergence figure drawn into ``path`` on a worker, beside the runs
+    (``tuning_report`` draws it itself where this returns None: no search records, or an error
+    it then reports)."""
+    try:
+        from ipmj.experiments.convergence import plot_all_convergence, searches
+        from ipmj.gainsets import tuned_gains
+
+        data = tuned_gains()
+        return plot_all_convergence(data, path) if searches(data) else None
+    except Exception:  # noqa: BLE001 - the report's own drawing says what went wrong
+        return None
+
+
+def _extents_job(args: tuple[float | None, tuple[tuple[str, str], ...]]) -> list[dict[str, Any]]:
+    """``readings.adaptation_extents`` (a handful of runs) on a worker, beside the table runs."""
+    return readings.adaptation_extents(*args)
 
 
 def _tuned_description() -> str:
@@ -327,8 +346,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     failure_logs = FailureLogs(stage) if logs == "default" else None
 
     def on_result(fn: Any, r: Any) -> list[tuple[Any, Any]]:
-        if fn is _errata_job:
-            extra["errata"] = r
+        if fn in (_errata_job, _convergence_job, _extents_job):
+            extra[fn.__name__] = r
             return []
         if fn is not run_job:
             return []
@@ -353,10 +372,13 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         return follow
 
     with Executor(jobs, backend=backend, address=address) as ex:
+        urgent = [(_errata_job, None), (_extents_job, (duration, readings.task_configurations(tdefs)))]
+        if figures:
+            urgent.append((_convergence_job, str(stage / tuning_report.FIGURE)))
         results = run_jobs(job_list, ex, progress=progress, description="runs and figures",
-                           urgent=[(_errata_job, None)], on_result=on_result)
+                           urgent=urgent, on_result=on_result)
         phases = {"runs_and_figures": time.perf_counter() - t_start}
-        errata = extra.get("errata")
+        errata = extra.get("_errata_job")
 
         table_json: dict[str, dict[str, Any]] = {}
         for t in tdefs:
@@ -391,7 +413,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     for j in claims["tuned_primary"]:
         j["over_tunes"] = over_tunes.get(j["id"])
     readings_doc = readings.section(readings.judge(tdefs, results, seeds=seeds, duration=duration),
-                                    readings.adaptation_extents(duration, readings.task_configurations(tdefs)))
+                                    extra["_extents_job"])
     made_videos = sorted(r["video"] for r in results.values() if r.get("video"))
     video_errors = sorted({r["video_error"] for r in results.values() if r.get("video_error")})
     for e in video_errors:
@@ -420,6 +442,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         "plugin": None if plugin is None else plugin_rows.judge(table_json, *plugin),
         "errata": errata,
         "summary_figures": summary_figures,
+        "tuning_figure": tuning_report.FIGURE if extra.get("_convergence_job") else None,
         "videos": made_videos,
         "video_errors": video_errors,
         "logs_dir": "logs" if log_dir else None,

@@ -25,8 +25,8 @@ FIGURE = "figures/tuning_convergence.png"
 def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
     """The section's markdown lines (with its ``##`` heading); draws ``out/FIGURE``.
 
-    ``doc``: the reproduction's results document (unused but for the report hook's signature);
-    ``out``: the folder REPORT.md is written to."""
+    ``doc``: the reproduction's results document (its ``tuning_figure``: the figure already
+    drawn beside the runs, not drawn again); ``out``: the folder REPORT.md is written to."""
     source = gainsets.tuned_gains_path() or f"the shipped ipmj/{gainsets.TUNED_GAINS_FILE}"
     try:
         data = gainsets.tuned_gains()
@@ -54,7 +54,8 @@ def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
                      f"{len(r.get('restarts', []))} | "
                      f"{f'{best:.4g}' if isinstance(best, (int, float)) else '—'} | "
                      f"{_seconds(r.get('wall_s'), '—')} |")
-    plot_all_convergence(data, Path(out) / FIGURE)
+    if not (doc.get("tuning_figure") == FIGURE and (Path(out) / FIGURE).is_file()):  # else drawn beside the runs
+        plot_all_convergence(data, Path(out) / FIGURE)
     lines += ["", f"![best cost so far against evaluations, one line per restart]({FIGURE})"]
     return lines
 

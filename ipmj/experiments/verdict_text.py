@@ -109,8 +109,12 @@ def _count_text(judged: list[dict[str, Any]]) -> str:
     by = _by_verdict(judged)
     shown = [v for v in (*VERDICTS, DEPENDS) if v in VERDICTS or by[v]]
     parts = [_counted(len(by[v]), v) + (f" ({', '.join(by[v])})" if by[v] else "") for v in shown]
-    tunes = max((j["over_tunes"]["tunes"] for j in judged if j.get("over_tunes")), default=0)
-    over = f" (over {tunes} independent tunes: holding or not only where every tune agrees)" if tunes else ""
+    counts = sorted({j["over_tunes"]["tunes"] for j in judged if j.get("over_tunes")})
+    many = "" if not counts else str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+    left = any(j["over_tunes"].get("left_out") for j in judged if j.get("over_tunes"))
+    over = (f" (over {many} independent tunes: holding or not only where every tune agrees"
+            + ("; a tune counted for a claim only where its searches for that claim converged" if left else "")
+            + ")") if counts else ""
     return f"of {len(judged)} claims{over} " + ", ".join(parts)
 
 
@@ -175,7 +179,7 @@ def conclusion(doc: dict[str, Any]) -> list[str]:
 def _cells(j: dict[str, Any]) -> str:
     """The direction and size cells of one claim's row (over the tunes where judged so)."""
     ot = j.get("over_tunes")
-    count = f" ({ot['text']})" if ot else ""
+    count = f" ({ot['text']}{'; ' + ot['left_out_text'] if ot.get('left_out_text') else ''})" if ot else ""
     return f"**{final_verdict(j)}**{count} | {final_magnitude(j) or '—'}"
 
 
@@ -217,7 +221,8 @@ def claims_section(claims: dict[str, list[dict[str, Any]]], primary: bool) -> li
                 lines.append(f"  - {BASELINE_TITLES[b]}, over {ot['tunes']} independent tunes: "
                              f"**{ot['verdict']}** ({ot['text']})" +
                              (f"; the paper's size: **{ot['magnitude']}**" if ot.get("magnitude") else "") +
-                             "; ratios across the tunes: " + _spreads(v, ot) + ".")
+                             f"; ratios across tunes {', '.join(map(str, ot['tune_ids']))}: " + _spreads(v, ot) +
+                             (f"; {ot['left_out_text']}" if ot.get("left_out_text") else "") + ".")
                 lines.append(f"  - {BASELINE_TITLES[b]}, tune 0 (the shipped gains): **{v['verdict']}**{size}.")
             else:
                 lines.append(f"  - {BASELINE_TITLES[b]}: **{v['verdict']}**{size}.")

@@ -38,6 +38,7 @@ than b's" (faster settling, less overshoot):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -77,11 +78,18 @@ def t_interval(values: Sequence[float], level: float = CONFIDENCE) -> tuple[floa
     mean = sum(values) / n
     if n == 1:
         return mean, math.nan, math.nan
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
+    half = _t_quantile(0.5 + level / 2, n - 1) * sd / math.sqrt(n)
+    return mean, mean - half, mean + half
+
+
+@functools.lru_cache(maxsize=64)
+def _t_quantile(p: float, df: int) -> float:
+    """Student-t's ``p`` quantile with ``df`` degrees of freedom (scipy; a report asks for the
+    same few hundreds of times)."""
     from scipy import stats
 
-    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
-    half = float(stats.t.ppf(0.5 + level / 2, n - 1)) * sd / math.sqrt(n)
-    return mean, mean - half, mean + half
+    return float(stats.t.ppf(p, df))
 
 
 def median_interval(values: Sequence[float], level: float = CONFIDENCE) -> tuple[float, float, float] | None:
