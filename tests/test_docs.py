@@ -164,6 +164,8 @@ def test_the_readme_is_short_and_its_pictures_and_links_exist():
              if not link.startswith(("http://", "https://"))]
     missing = [link for link in links if not (ROOT / link).exists()]
     assert links and not missing, missing
-    # The README's test command is the one CI runs, verbatim.
+    # The README's test command is the one CI runs, verbatim, and the one the site gives.
     (command,) = [b for info, b in (m.groups() for m in FENCE.finditer(text)) if "pytest" in b]
     assert command.strip() in (ROOT / ".ci" / "run").read_text()
+    site = (ROOT / "docs" / "getting-started.md").read_text()
+    assert [b for info, b in (m.groups() for m in FENCE.finditer(site)) if "pytest" in b] == [command]

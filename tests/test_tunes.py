@@ -110,7 +110,7 @@ def test_the_reproduction_judges_every_tuned_claim_over_the_tunes(own_tunes, tmp
 
 
 def test_a_small_search_of_a_non_zero_seed_reruns_to_its_gains():
-    # Seed 1's LQR hanging velocity search (ipmj/tunes/pending/tune_1.json, the smallest of a
+    # Seed 1's LQR hanging velocity search (ipmj/tunes/tune_1.json, the smallest of a
     # tune) rerun as `ipmj tune --seed 1` runs it: the same evaluations, restarts and stops
     # exactly, the gains and cost to 1e-9 relative (the file was written on another machine, or
     # may be: tests/test_tuning.py says why the discrete outcomes cannot flip).
@@ -121,11 +121,11 @@ def test_a_small_search_of_a_non_zero_seed_reruns_to_its_gains():
     import ipmj
     from ipmj.tuning import tune_one
 
-    data = json.loads((Path(ipmj.__file__).parent / "tunes" / "pending" / "tune_1.json").read_text())
+    data = json.loads((Path(ipmj.__file__).parent / "tunes" / "tune_1.json").read_text())
     assert data["cost"]["seed"] == 1 and "--seed 1" in data["command"]
     shipped = data["search"]["lqr"]["hanging"]["velocity"]
     res = tune_one("lqr", "hanging", "velocity", restarts=shipped["max_restarts"],
-                   evaluations=shipped["budget_evaluations"], seed=1, jobs=2)
+                   evaluations=shipped["budget_evaluations"], seed=1, jobs=1)
     assert (res["evaluations"], res["converged"]) == (shipped["evaluations"], True)
     assert [(r["evaluations"], r["stop"]) for r in res["restarts"]] == [(r["evaluations"], r["stop"])
                                                                       for r in shipped["restarts"]]
@@ -156,7 +156,7 @@ def partial_tunes(tmp_path, monkeypatch):
 
 def test_a_tune_counts_for_a_claim_only_where_its_searches_for_it_converged(partial_tunes):
     from ipmj.experiments.tables import CLAIMS, TABLES
-    from ipmj.experiments.tunes import claim_gaps, tune_tables
+    from ipmj.experiments.tunes import claim_gaps, gap_text, tune_tables
 
     claims = {c.id: c for c in CLAIMS}
     assert gainsets.tune_search_gap(1, "hybrid", "upright", "balance") == "did not converge"
@@ -169,6 +169,10 @@ def test_a_tune_counts_for_a_claim_only_where_its_searches_for_it_converged(part
     assert claim_gaps(1, claims["A-nominal-settling"]) == []
     assert claim_gaps(2, claims["A-mass-variation"]) == ["pid/hanging/position has no gains for it"]
     assert claim_gaps(2, claims["B-disturbance"]) == []
+    assert gap_text(1, claims["B-angle"]) == "hybrid upright balance did not converge"
+    (tmp := partial_tunes / "tune_3.json").write_text(json.dumps({"gains": {"hybrid": {"hanging": {}}}}))
+    assert gap_text(3, claims["B-nominal"]) == "no gains for hybrid, lqr, pid upright balance"
+    tmp.unlink()
     tdefs = [TABLES[t] for t in ("IV", "V", "X", "XI")]
     assert [t.id for t in tune_tables(tdefs, 1)] == ["IV"]  # X, XI: B claims; V: no claim
     assert [t.id for t in tune_tables(tdefs, 2)] == ["X"]  # B-angle needs XIII and XV as well
@@ -186,9 +190,9 @@ def test_the_reproduction_leaves_a_tune_out_of_the_claims_it_does_not_count_for(
     for j in doc["claims"]["tuned_primary"]:
         ot = j["over_tunes"]
         assert ot["tune_ids"] == [0, 1] and ot["tunes"] == 2 and len(ot["verdicts"]) == 2
-        assert ot["left_out"] == [{"tune": 2, "why": "pid/hanging/position has no gains for it"}]
+        assert ot["left_out"] == [{"tune": 2, "why": "no gains for pid hanging position"}]
         assert ot["verdicts"] == [j["verdict"]] * 2  # tune 1's hanging gains are tune 0's
-        assert ot["left_out_text"] == "tune 2 left out (pid/hanging/position has no gains for it)"
+        assert ot["left_out_text"] == "tune 2 left out (no gains for pid hanging position)"
         assert f"({ot['text']}; {ot['left_out_text']})" in report
         assert f"ratios across tunes 0, 1: " in report
     assert "a tune counted for a claim only where its searches for that claim converged" in report

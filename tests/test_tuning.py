@@ -196,7 +196,7 @@ def test_a_shipped_search_reruns_to_the_same_gains(monkeypatch):
     data = json.loads((Path(ipmj.__file__).with_name(TUNED_GAINS_FILE)).read_text())
     shipped = data["search"]["pid"]["hanging"]["velocity"]
     res = tune_one("pid", "hanging", "velocity", restarts=shipped["max_restarts"],
-                   evaluations=shipped["budget_evaluations"], seed=data["cost"]["seed"], jobs=2)
+                   evaluations=shipped["budget_evaluations"], seed=data["cost"]["seed"], jobs=1)
     assert (res["evaluations"], res["converged"]) == (shipped["evaluations"], True)
     assert [(r["evaluations"], r["generations"], r["stop"], r["stalled"]) for r in res["restarts"]] == \
         [(r["evaluations"], r["generations"], r["stop"], r["stalled"]) for r in shipped["restarts"]]

@@ -27,7 +27,7 @@ from ipmj.experiments.tables import CLAIMS, TABLES, ClaimDef, TableDef
 from ipmj.experiments.verdicts import over_tunes, over_tunes_magnitude
 from ipmj.gainsets import available_tunes, tune_search_gap
 
-__all__ = ["claim_tables", "extra_tunes", "table_gaps", "claim_gaps", "tune_tables", "jobs", "judge"]
+__all__ = ["claim_tables", "extra_tunes", "table_gaps", "claim_gaps", "gap_text", "tune_tables", "jobs", "judge"]
 
 
 def extra_tunes() -> tuple[int, ...]:
@@ -42,20 +42,39 @@ def claim_tables(tdefs: Sequence[TableDef]) -> list[TableDef]:
     return [t for t in tdefs if t.id in needed]
 
 
-def table_gaps(tune: int, t: TableDef) -> list[str]:
-    """Why tune ``tune`` does not count for table ``t``: one ``"hybrid/upright/balance did not
-    converge"`` per search behind it that does not count (none: it counts)."""
+def _gaps(tune: int, t: TableDef) -> list[tuple[str, str, str, str]]:
+    """``(family, configuration, task, why)`` of each search behind table ``t`` that does not
+    count in tune ``tune`` (``gainsets.tune_search_gap``)."""
     out = []
     for c in t.controllers_for("tuned"):
         why = tune_search_gap(tune, c, t.primary_configuration, t.task)
         if why is not None:
-            out.append(f"{c}/{t.primary_configuration}/{t.task} {why}")
+            out.append((c, t.primary_configuration, t.task, why))
     return out
+
+
+def table_gaps(tune: int, t: TableDef) -> list[str]:
+    """Why tune ``tune`` does not count for table ``t``: one ``"hybrid/upright/balance did not
+    converge"`` per search behind it that does not count (none: it counts)."""
+    return [f"{c}/{conf}/{task} {why}" for c, conf, task, why in _gaps(tune, t)]
 
 
 def claim_gaps(tune: int, claim: ClaimDef) -> list[str]:
     """Why tune ``tune`` does not count for ``claim`` (``table_gaps`` of its tables; none: it counts)."""
     return list(dict.fromkeys(g for tid in claim.tables for g in table_gaps(tune, TABLES[tid])))
+
+
+def gap_text(tune: int, claim: ClaimDef) -> str:
+    """``claim_gaps`` in one short phrase, the loops of one reason together: ``"hybrid upright
+    balance did not converge"``, ``"no gains for hybrid, lqr, pid upright balance"``."""
+    grouped: dict[tuple[str, str, str], list[str]] = {}
+    for tid in claim.tables:
+        for c, conf, task, why in _gaps(tune, TABLES[tid]):
+            families = grouped.setdefault((conf, task, why), [])
+            if c not in families:
+                families.append(c)
+    return "; ".join(f"{', '.join(fs)} {conf} {task} did not converge" if why == "did not converge"
+                     else f"no gains for {', '.join(fs)} {conf} {task}" for (conf, task, why), fs in grouped.items())
 
 
 def tune_tables(tdefs: Sequence[TableDef], tune: int) -> list[TableDef]:
@@ -101,8 +120,7 @@ def judge(tdefs: Sequence[TableDef], results: dict[tuple, dict[str, Any]], tuned
     out: dict[str, dict[str, Any]] = {}
     for j in tuned_primary:
         cid = j["id"]
-        left_out = [{"tune": s, "why": "; ".join(claim_gaps(s, claims[cid]))} for s in (0, *tunes)
-                    if claim_gaps(s, claims[cid])]
+        left_out = [{"tune": s, "why": gap_text(s, claims[cid])} for s in (0, *tunes) if claim_gaps(s, claims[cid])]
         counted = [s for s in (0, *tunes) if all(s != x["tune"] for x in left_out)]
         if not counted:
             out[cid] = None
