@@ -20,6 +20,8 @@ from ipmj.experiments.tables import (
     BASELINES, CLAIMS, CONFIGURATIONS, CONTROLLERS, GAIN_CONTROLLERS, GAINS, LOG_RULES, QUICK_HORIZON, QUICK_SEEDS,
     TABLES, paper_data, table,
 )
+from ipmj.experiments.verdict_text import final_verdict
+from ipmj.experiments.verdicts import DEPENDS
 from ipmj.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -201,10 +203,14 @@ def test_report_opens_with_its_conclusion(quick):
                            ("design_lqr", "the paper's LQR design on the correct model"),
                            ("paper", "the paper's printed gains")):
         judged = claims[f"{baseline}_primary"]
-        n = {v: sum(j["verdict"] == v for j in judged) for v in analysis.VERDICTS}
+        # each claim counted by its verdict as the report gives it (over the tunes that count for it)
+        n = {v: sum(final_verdict(j) == v for j in judged) for v in (*analysis.VERDICTS, DEPENDS)}
         assert text in conclusion
         for v, k in n.items():
-            assert re.search(rf"\b{k} (holds?|do(es)? not hold|(is|are) inconclusive)\b", conclusion), (baseline, v, k)
+            words = {"holds": "holds?", "does not hold": "do(es)? not hold", "inconclusive": "(is|are) inconclusive",
+                     DEPENDS: "depends? on the tune"}[v]
+            if k or v != DEPENDS:  # a verdict no claim got is said as 0, but for depends on the tune
+                assert re.search(rf"\b{k} {words}\b", conclusion), (baseline, v, k)
     assert "20 N" in conclusion and "3 paired noise seeds" in conclusion
     assert all(w not in report for w in ("not comparable",))
 
