@@ -120,8 +120,9 @@ def judge(tdefs: Sequence[TableDef], results: dict[tuple, dict[str, Any]], tuned
     out: dict[str, dict[str, Any]] = {}
     for j in tuned_primary:
         cid = j["id"]
-        left_out = [{"tune": s, "why": gap_text(s, claims[cid])} for s in (0, *tunes) if claim_gaps(s, claims[cid])]
-        counted = [s for s in (0, *tunes) if all(s != x["tune"] for x in left_out)]
+        gaps = {s: gap_text(s, claims[cid]) for s in (0, *tunes)}  # "" where the tune counts
+        left_out = [{"tune": s, "why": why} for s, why in gaps.items() if why]
+        counted = [s for s, why in gaps.items() if not why]
         if not counted:
             out[cid] = None
             continue
