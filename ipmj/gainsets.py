@@ -69,7 +69,7 @@ __all__ = [
     "FAMILIES", "GAIN_SETS", "DESIGN_FAMILIES", "TUNED_GAINS_FILE", "TUNED_GAINS_ENV", "FUZZY_SCALING", "MRAC_ADAPTATION",
     "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains", "CHANNEL_RECORDS",
     "check_family", "check_gain_set", "channels_for", "paper_gain_set", "paper_gains", "design_gain_set",
-    "tuned_gains", "tuned_gains_path", "parse_tuned_gains", "tuned_gain_sets", "resolve", "resolve_gains",
+    "tuned_gains", "tuned_gains_text", "tuned_gains_path", "parse_tuned_gains", "tuned_gain_sets", "resolve", "resolve_gains",
     "PLUGIN_GAIN_SETS", "PLUGIN_GAINS_ENV", "default_gain_set", "plugin_gains", "gains_file",
 ]
 
@@ -273,6 +273,11 @@ def _tuned_text(path: str | None) -> str:
     if path is None:
         return resources.files("ipmj").joinpath(TUNED_GAINS_FILE).read_text()
     return Path(path).read_text()
+
+
+def tuned_gains_text() -> str:
+    """The text of the tuned-gains data file (``tuned_gains_path``), read once per process."""
+    return _tuned_text(tuned_gains_path())
 
 
 def tuned_gains() -> dict[str, Any]:

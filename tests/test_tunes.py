@@ -109,11 +109,14 @@ def test_the_reproduction_judges_every_tuned_claim_over_the_tunes(own_tunes, tmp
     assert settling[1]["ratios"][1] != settling[1]["ratios"][0]  # hybrid/LQR under the other LQR
 
 
-def test_a_small_search_of_a_non_zero_seed_reruns_to_its_gains():
-    # Seed 1's LQR hanging velocity search (ipmj/tunes/tune_1.json, the smallest of a
-    # tune) rerun as `ipmj tune --seed 1` runs it: the same evaluations, restarts and stops
-    # exactly, the gains and cost to 1e-9 relative (the file was written on another machine, or
-    # may be: tests/test_tuning.py says why the discrete outcomes cannot flip).
+def test_a_non_zero_seed_reruns_to_its_shipped_first_restart():
+    # Seed 1's PID hanging velocity search (ipmj/tunes/tune_1.json, the smallest of a tune)
+    # as `ipmj tune --seed 1` runs it, its first restart alone (restarts=1 under the shipped
+    # budget: the same cap of that restart): its start, seed, generations, evaluations and stop
+    # exactly, its best and best-so-far history to 1e-9 relative (the file was written on
+    # another machine, or may be: tests/test_tuning.py says why the discrete outcomes cannot
+    # flip). A whole search's rerun is tests/test_tuning.py's (tune 0's); this one shows the
+    # seed reaching the search.
     from pathlib import Path
 
     from test_tuning import SHIPPED_RTOL, assert_close
@@ -123,17 +126,18 @@ def test_a_small_search_of_a_non_zero_seed_reruns_to_its_gains():
 
     data = json.loads((Path(ipmj.__file__).parent / "tunes" / "tune_1.json").read_text())
     assert data["cost"]["seed"] == 1 and "--seed 1" in data["command"]
-    shipped = data["search"]["lqr"]["hanging"]["velocity"]
-    res = tune_one("lqr", "hanging", "velocity", restarts=shipped["max_restarts"],
-                   evaluations=shipped["budget_evaluations"], seed=1, jobs=1)
-    assert (res["evaluations"], res["converged"]) == (shipped["evaluations"], True)
-    assert [(r["evaluations"], r["stop"]) for r in res["restarts"]] == [(r["evaluations"], r["stop"])
-                                                                      for r in shipped["restarts"]]
-    assert_close(res["gains"], data["gains"]["lqr"]["hanging"]["velocity"], where="gains")
-    assert math.isclose(res["cost"], shipped["cost"], rel_tol=SHIPPED_RTOL)
-    # tune 0's search of the same loop, seed 0: another seed, another path (its restarts differ)
-    tune0 = gainsets.tuned_gains()["search"]["lqr"]["hanging"]["velocity"]
-    assert [r["seed"] for r in tune0["restarts"]] != [r["seed"] for r in shipped["restarts"]]
+    shipped = data["search"]["pid"]["hanging"]["velocity"]
+    assert shipped["converged"] and len(shipped["restarts"]) == 2
+    res = tune_one("pid", "hanging", "velocity", restarts=1, evaluations=shipped["budget_evaluations"], seed=1,
+                   jobs=1)
+    (first,) = res["restarts"]
+    assert_close(first, shipped["restarts"][0], where="first restart")
+    assert math.isclose(res["cost"], shipped["restarts"][0]["best"], rel_tol=SHIPPED_RTOL)
+    assert not res["converged"]  # one restart cannot agree with another
+    # tune 0's search of the same loop, seed 0: another seed, another path
+    tune0 = gainsets.tuned_gains()["search"]["pid"]["hanging"]["velocity"]
+    assert tune0["restarts"][0]["seed"] != first["seed"]
+    assert not math.isclose(tune0["restarts"][0]["best"], first["best"], rel_tol=1e-6)
 
 
 @pytest.fixture

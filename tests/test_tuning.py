@@ -398,6 +398,47 @@ def test_tune_writes_a_file_with_the_search_records_and_gains_that_run(tmp_path)
     assert (tmp_path / "one.png").read_bytes()[:4] == (tmp_path / "all.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_the_shipped_convergence_figure_was_drawn_from_the_shipped_gains_by_this_code():
+    # It is copied into every reproduction only under its key; a stale one would be drawn anew
+    # each time, silently slower: this says how to draw it again.
+    from ipmj.experiments import convergence
+
+    shipped = Path(ipmj.__file__).parent / convergence.SHIPPED_FIGURE
+    text = (Path(ipmj.__file__).parent / TUNED_GAINS_FILE).read_text()
+    assert convergence.recorded_key(shipped) == convergence.figure_key(text), \
+        "ipmj/tuned_gains_convergence.png is stale: run `python -m ipmj.experiments.convergence`"
+
+
+def test_the_tuned_figure_is_the_shipped_one_copied_or_drawn_under_its_own_key(tmp_path, monkeypatch):
+    from ipmj import gainsets
+    from ipmj.experiments import convergence
+
+    shipped = Path(ipmj.__file__).parent / convergence.SHIPPED_FIGURE
+    assert convergence.tuned_figure(tmp_path / "a" / "shipped.png") == str(tmp_path / "a" / "shipped.png")
+    assert (tmp_path / "a" / "shipped.png").read_bytes() == shipped.read_bytes()
+    # another gains file (two of the shipped searches): drawn, under that file's key
+    data = json.loads(gainsets.tuned_gains_text())
+    data["search"] = {"pid": {"hanging": dict(data["search"]["pid"]["hanging"])}}
+    text = json.dumps(data)
+    (tmp_path / "mine.json").write_text(text)
+    monkeypatch.setenv(TUNED_GAINS_ENV, str(tmp_path / "mine.json"))
+    drawn = Path(convergence.tuned_figure(tmp_path / "mine.png"))
+    assert drawn.read_bytes() != shipped.read_bytes()
+    assert convergence.recorded_key(drawn) == convergence.figure_key(text) != convergence.recorded_key(shipped)
+    # a damaged key chunk, or no PNG, reads as no key (drawn again, never trusted)
+    blob = bytearray(drawn.read_bytes())
+    at = blob.index(convergence.KEY_FIELD.encode()) + len(convergence.KEY_FIELD) + 3
+    blob[at] ^= 1
+    (tmp_path / "damaged.png").write_bytes(bytes(blob))
+    assert convergence.recorded_key(tmp_path / "damaged.png") is None
+    (tmp_path / "text.png").write_text("not a PNG")
+    assert convergence.recorded_key(tmp_path / "text.png") is convergence.recorded_key(tmp_path / "none") is None
+    data.pop("search")
+    (tmp_path / "mine.json").write_text(json.dumps(data))
+    gainsets._tuned_text.cache_clear()
+    assert convergence.tuned_figure(tmp_path / "never.png") is None and not (tmp_path / "never.png").exists()
+
+
 def test_tune_refuses_a_tiny_budget(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["tune", "--budget", "1", "--out", str(tmp_path / "never-written.json")])

@@ -6,20 +6,72 @@ of the gains file (``ipmj.tuning``): its ``restarts``, each with a ``history`` o
 where the best improved and the last one). ``plot_convergence`` draws one search, one step line
 per restart; ``plot_all_convergence`` one panel per search of a gains file. Matplotlib's Agg
 backend; files written whole (``ipmj.files``).
+
+``tuned_figure`` gives the figure of the tuned gains in use. The shipped gains' figure ships
+too (``ipmj/tuned_gains_convergence.png``, drawn by ``python -m ipmj.experiments.convergence``):
+drawing its 30 panels costs every reproduction seconds of CPU. The PNG records the key it was
+drawn under (``figure_key``: the gains file's text and this module's code), so it is copied
+only where the gains file and the drawing code are the ones it was drawn from, and drawn
+anew otherwise.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import shutil
+import struct
+import sys
+import zlib
 from collections.abc import Mapping
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from ipmj.files import atomic_path
 
-__all__ = ["plot_convergence", "plot_all_convergence", "searches", "DPI"]
+__all__ = ["plot_convergence", "plot_all_convergence", "searches", "figure_key", "recorded_key", "tuned_figure",
+           "SHIPPED_FIGURE", "KEY_FIELD", "DPI"]
 
 DPI = 90
+#: The shipped tuned gains' convergence figure, in ``ipmj/``.
+SHIPPED_FIGURE = "tuned_gains_convergence.png"
+#: The PNG text field holding the key a figure was drawn under.
+KEY_FIELD = "ipmj-figure-key"
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def figure_key(gains_text: str) -> str:
+    """What ``plot_all_convergence``'s figure of a gains file depends on, as a SHA-256 hex
+    digest: the file's text and this module's source (its drawing code)."""
+    h = hashlib.sha256(gains_text.encode())
+    h.update(Path(__file__).read_bytes())
+    return h.hexdigest()
+
+
+def recorded_key(path: str | Path) -> str | None:
+    """The key a PNG was drawn under (its ``KEY_FIELD`` text chunk), or None: no such chunk,
+    not a PNG, or no file."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError:
+        return None
+    if not data.startswith(_PNG_SIGNATURE):
+        return None
+    at = len(_PNG_SIGNATURE)
+    while at + 8 <= len(data):
+        (length,), kind = struct.unpack(">I", data[at:at + 4]), data[at + 4:at + 8]
+        body = data[at + 8:at + 8 + length]
+        if kind == b"tEXt" and b"\0" in body:
+            name, text = body.split(b"\0", 1)
+            if name.decode("latin-1") == KEY_FIELD:
+                crc = data[at + 8 + length:at + 12 + length]
+                ok = len(crc) == 4 and struct.unpack(">I", crc)[0] == zlib.crc32(kind + body)
+                return text.decode("latin-1") if ok else None
+        if kind == b"IEND":
+            return None
+        at += 12 + length
+    return None
 
 
 def _plt():
@@ -97,9 +149,11 @@ def _fixed_margins(fig, rows: int, columns: int, *, panel: tuple[float, float]) 
                         hspace=gap_y / (h - (top + bottom + gap_y * (rows - 1)) / rows))
 
 
-def plot_all_convergence(data: Mapping[str, Any], path: str | Path, *, columns: int = 3) -> str:
+def plot_all_convergence(data: Mapping[str, Any], path: str | Path, *, columns: int = 3,
+                         key: str | None = None) -> str:
     """Draw every search of gains-file ``data`` (``searches``), one panel each, to the PNG
-    ``path``; returns the path. ``ValueError`` if ``data`` records no search."""
+    ``path`` (``key``, if given, recorded in it: ``recorded_key``); returns the path.
+    ``ValueError`` if ``data`` records no search."""
     found = searches(data)
     if not found:
         raise ValueError("data records no search (a gains file written by ipmj tune has \"search\" records)")
@@ -113,6 +167,53 @@ def plot_all_convergence(data: Mapping[str, Any], path: str | Path, *, columns: 
     _fixed_margins(fig, rows, columns, panel=(4.2, 2.8))
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=DPI, format="png")
+        fig.savefig(tmp, dpi=DPI, format="png", metadata={KEY_FIELD: key} if key else None)
     plt.close(fig)
     return str(path)
+
+
+def _shipped_figure() -> Path:
+    return Path(str(resources.files("ipmj").joinpath(SHIPPED_FIGURE)))
+
+
+def tuned_figure(path: str | Path) -> str | None:
+    """The convergence figure of the tuned gains in use (``ipmj.gainsets.tuned_gains_text``)
+    at ``path``: the shipped figure copied where it was drawn under this file's key, else drawn
+    (and keyed). None where the file records no search; its errors (unreadable, not JSON) raise."""
+    import json
+
+    from ipmj import gainsets
+
+    text = gainsets.tuned_gains_text()
+    data = json.loads(text)
+    if not searches(data):
+        return None
+    key = figure_key(text)
+    shipped = _shipped_figure()
+    if recorded_key(shipped) == key:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            shutil.copyfile(shipped, tmp)
+        return str(path)
+    return plot_all_convergence(data, path, key=key)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m ipmj.experiments.convergence``: draw the shipped gains' figure into ipmj/
+    (after a tune is shipped, or this module's drawing changed)."""
+    import json
+
+    from ipmj import gainsets
+
+    if argv if argv is not None else sys.argv[1:]:
+        print("usage: python -m ipmj.experiments.convergence  (no options: draws ipmj/" + SHIPPED_FIGURE + ")",
+              file=sys.stderr)
+        return 2
+    text = resources.files("ipmj").joinpath(gainsets.TUNED_GAINS_FILE).read_text()
+    out = plot_all_convergence(json.loads(text), _shipped_figure(), key=figure_key(text))
+    print(f"{out}: {len(searches(json.loads(text)))} searches, key {figure_key(text)[:12]}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

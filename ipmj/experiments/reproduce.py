@@ -134,15 +134,13 @@ def _errata_job(_: object) -> dict[str, Any]:
 
 
 def _convergence_job(path: str) -> str | None:
-    """The Tuning section's convergence figure drawn into ``path`` on a worker, beside the runs
-    (``tuning_report`` draws it itself where this returns None: no search records, or an error
-    it then reports)."""
+    """The Tuning section's convergence figure (``convergence.tuned_figure``: the shipped one
+    copied, or drawn) into ``path`` on a worker, beside the runs (``tuning_report`` draws it
+    itself where this returns None: no search records, or an error it then reports)."""
     try:
-        from ipmj.experiments.convergence import plot_all_convergence, searches
-        from ipmj.gainsets import tuned_gains
+        from ipmj.experiments.convergence import tuned_figure
 
-        data = tuned_gains()
-        return plot_all_convergence(data, path) if searches(data) else None
+        return tuned_figure(path)
     except Exception:  # noqa: BLE001 - the report's own drawing says what went wrong
         return None
 

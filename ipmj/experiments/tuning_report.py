@@ -3,7 +3,8 @@ converged, with the convergence curves (``ipmj.experiments.convergence``).
 
 It reads the gains file the reproduction used (``ipmj.gainsets.tuned_gains``: the shipped
 ``ipmj/tuned_gains.json`` or ``IPMJ_TUNED_GAINS``), draws every search's best-so-far cost
-against evaluations to ``figures/tuning_convergence.png`` and lists, per search, whether it
+against evaluations to ``figures/tuning_convergence.png`` (``convergence.tuned_figure``: the
+shipped gains' figure is copied) and lists, per search, whether it
 converged (``ipmj.tuning``'s rule), its evaluations, restarts and best cost. A file without
 search records (written by hand) gets a one-line section saying so.
 """
@@ -14,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj import gainsets
-from ipmj.experiments.convergence import plot_all_convergence, searches
+from ipmj.experiments.convergence import searches, tuned_figure
 
 __all__ = ["tuning_section", "FIGURE"]
 
@@ -55,7 +56,7 @@ def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
                      f"{f'{best:.4g}' if isinstance(best, (int, float)) else '—'} | "
                      f"{_seconds(r.get('wall_s'), '—')} |")
     if not (doc.get("tuning_figure") == FIGURE and (Path(out) / FIGURE).is_file()):  # else drawn beside the runs
-        plot_all_convergence(data, Path(out) / FIGURE)
+        tuned_figure(Path(out) / FIGURE)
     lines += ["", f"![best cost so far against evaluations, one line per restart]({FIGURE})"]
     return lines
 
