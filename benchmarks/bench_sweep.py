@@ -192,7 +192,7 @@ def memory_and_kill(runs: int, folder: Path) -> dict:
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small grids: a smoke test, not the measurement")
-    ap.add_argument("--runs", type=int, default=None, help="runs of the memory sweep (default 10000; 2000 quick)")
+    ap.add_argument("--runs", type=int, default=None, help="runs of the memory sweep (default 10000; 1000 quick)")
     ap.add_argument("--keep", default=None, help="keep the memory sweep's folder here")
     results_page.add_option(ap)
     args = ap.parse_args(argv)
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> dict:
 def measure(args) -> dict:
     """The throughput and the killed and resumed sweep, printed (``main``'s measurement)."""
     result = {"throughput": throughput(args.quick, 1 if args.quick else 3)}
-    runs = args.runs or (2000 if args.quick else 10_000)
+    runs = args.runs or (1000 if args.quick else 10_000)
     if args.keep:
         Path(args.keep).mkdir(parents=True, exist_ok=True)
         result["memory"] = memory_and_kill(runs, Path(args.keep))

@@ -94,7 +94,7 @@ def test_sweep_benchmark_prints_throughput_memory_and_the_resumed_table(capsys):
     t = result["throughput"]
     assert t["local1"] > 0 and t["local2"] > 0 and t["ray2"] > 0
     m = result["memory"]
-    assert m["complete"] and 0 < m["killed_at"] < m["runs"] and m["runs"] % 2000 == 0
+    assert m["complete"] and 0 < m["killed_at"] < m["runs"] and m["runs"] % 1000 == 0
     assert m["resumed"]["at90_mb"] > 0
 
 

@@ -82,8 +82,9 @@ def test_an_example_tunes_with_a_small_budget_and_runs_the_file(spec, tmp_path, 
 def test_reproduce_quick_table_vi_judges_the_pole_placement_against_the_tuned_controllers(tmp_path, capsys):
     spec = "examples.pole_placement:PolePlacement"
     out = tmp_path / "rep"
+    # One process (--jobs 1): the docs' own controller below runs on the workers.
     assert main(["reproduce", "--quick", "--tables", "VI", "--controller", spec, "--out", str(out),
-                 "--no-progress"]) == 0
+                 "--no-progress", "--jobs", "1"]) == 0
     printed = capsys.readouterr().out
     assert f"{spec} (default gains) against the tuned controllers and the design LQR: " in printed
     report = (out / "REPORT.md").read_text()
@@ -112,7 +113,7 @@ def test_reproduce_quick_table_vi_judges_the_pole_placement_against_the_tuned_co
 def test_reproduce_quick_adds_the_other_examples_to_one_table(spec, table, tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["reproduce", "--quick", "--tables", table, "--controller", spec, "--out", str(out),
-                 "--no-progress", "--logs", "none"]) == 0
+                 "--no-progress", "--logs", "none", "--jobs", "1"]) == 0
     doc = json.loads((out / "results.json").read_text())
     for conf in ("upright", "hanging"):
         entry = doc["tables"][table]["results"][conf]["plugin"]["controllers"][spec]

@@ -544,3 +544,27 @@ def test_merge_replaces_only_what_was_tuned():
     assert merged["merges"] == [{"command": "ipmj tune --merge",
                                  "combinations": ["pid/hanging/position", "lqr/upright/balance"]}]
     assert old["gains"]["pid"]["hanging"]["position"] == {"a": 1}  # the input is not changed
+
+
+def test_the_neighbourhood_of_a_shipped_optimum_recomputes_its_cost_and_refuses_bad_steps(capsys):
+    # The cost at the shipped gains is the shipped cost (to SHIPPED_RTOL: another machine's
+    # numbers); each step has two neighbours a line, their ratios to the best as computed.
+    from ipmj import gainsets
+    from ipmj.tuning import neighbourhood as nb
+
+    data = gainsets.tuned_gains()
+    shipped = data["search"]["pid"]["hanging"]["velocity"]
+    res = nb.neighbourhood("pid", "hanging", "velocity", data["gains"]["pid"]["hanging"]["velocity"],
+                           steps=(0.002, 0.05), lines=1)
+    assert math.isclose(res["best"], shipped["cost"], rel_tol=SHIPPED_RTOL)
+    assert [s["step"] for s in res["steps"]] == [0.002, 0.05] and all(len(s["costs"]) == 2 for s in res["steps"])
+    for s in res["steps"]:
+        assert s["ratios"] == [c / res["best"] for c in s["costs"]]
+        assert s["within"] == sum(abs(r - 1) <= 0.01 for r in s["ratios"])
+    assert res["steps"][1]["costs"] != res["steps"][0]["costs"]  # a larger step lands elsewhere
+    for bad in ({"steps": ()}, {"steps": (0.0,)}, {"lines": 0}):
+        with pytest.raises(ValueError, match="lines must be at least 1"):
+            nb.neighbourhood("pid", "hanging", "velocity", {}, **bad)
+    assert nb.main(["pid", "hanging", "velocity", "--lines", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "cost at the tuned gains: " in printed and printed.count(" within 1%") == len(nb.STEPS)

@@ -38,6 +38,8 @@ file. The parts, one module each:
   runs over ``--jobs`` processes, or the Ray backend, each worker's share stepped together in
   one MuJoCo model: ``ipmj.sim.simulate_batch``, the same runs bit for bit, at a higher
   throughput than one run at a time: ``benchmarks/bench_batch.py``), the gains file and ``merge``.
+- ``ipmj.tuning.neighbourhood``: how sharp an optimum is (its cost on random lines through
+  the best): whether a search that does not converge sits on a spike no restart can re-find.
 
 The gains file (``ipmj tune`` writes ``./tuned_gains.json``; the shipped
 ``ipmj/tuned_gains.json`` is only ever read; ``ipmj run --tuned-gains FILE`` uses another)
