@@ -13,7 +13,8 @@ the best is the least disturbed).
 
 Usage: python benchmarks/bench_batch.py [--quick] [--write-docs [DIR]]
 
-``--write-docs`` also writes this run's results page (``benchmarks/results_page.py``).
+``--quick`` (what the tests run): one turn of one generation, every run 1 s long: every path,
+not the measurement. ``--write-docs`` also writes this run's results page (``benchmarks/results_page.py``).
 """
 
 from __future__ import annotations
@@ -33,13 +34,18 @@ import results_page  # noqa: E402
 PROBLEMS = (("hybrid", "upright", "velocity"), ("lqr", "upright", "balance"))
 
 
-def _generation(family: str, configuration: str, task: str, seed: int = 0):
-    """A generation of candidates around the initial guess: ``(items, runs per candidate)``."""
+#: Horizon of every run with ``--quick``, s (short runs: every path, not the measurement).
+QUICK_HORIZON = 1.0
+
+
+def _generation(family: str, configuration: str, task: str, seed: int = 0, horizon: float | None = None):
+    """A generation of candidates around the initial guess: ``(items, runs per candidate)``,
+    the runs ``horizon`` s long (None: the tuner's own, ``ipmj.tuning.cost.horizon_for``)."""
     from ipmj.tuning import cost as tc
     from ipmj.tuning.problems import problem
     from ipmj.tuning.search import popsize
 
-    runs = tc.tuning_runs(family, configuration, task)
+    runs = tc.tuning_runs(family, configuration, task, horizon=horizon)
     prob = problem(family, configuration, task, horizon=runs[0][0].horizon)
     rng = np.random.default_rng(seed)
     points = [np.clip(prob.initial() + 0.3 * rng.standard_normal(prob.dimension), 0.0, 10.0)
@@ -47,14 +53,14 @@ def _generation(family: str, configuration: str, task: str, seed: int = 0):
     return [(s, prob.gains(u)) for u in points for s, _ in runs], len(runs)
 
 
-def in_process(repeats: int) -> dict[str, dict]:
+def in_process(repeats: int, horizon: float | None = None) -> dict[str, dict]:
     """Per problem: runs per second one at a time and batched, their ratio, and whether the
     runs were the same."""
     from ipmj.scenario import run_scenario, run_scenarios
 
     out = {}
     for family, configuration, task in PROBLEMS:
-        items, _ = _generation(family, configuration, task)
+        items, _ = _generation(family, configuration, task, horizon=horizon)
         scenarios, gains = [s for s, _ in items], [g for _, g in items]
         run_scenarios(scenarios[:2], gains=gains[:2])  # compile / load the engine, build the batch model
         run_scenarios(scenarios, gains=gains)
@@ -78,7 +84,7 @@ def in_process(repeats: int) -> dict[str, dict]:
     return out
 
 
-def on_workers(repeats: int, generations: int) -> dict[str, dict]:
+def on_workers(repeats: int, generations: int, horizon: float | None = None) -> dict[str, dict]:
     """Per problem: candidate evaluations per second on 2 workers each way, the ratio, and
     whether the costs were the same."""
     from ipmj.tuning import cost as tc
@@ -87,8 +93,8 @@ def on_workers(repeats: int, generations: int) -> dict[str, dict]:
     summary = {}
     with Evaluations(jobs=2) as ev:
         for family, configuration, task in PROBLEMS:
-            gens = [_generation(family, configuration, task, seed=k)[0] for k in range(generations)]
-            per = len(gens[0]) // _generation(family, configuration, task)[1]
+            gens = [_generation(family, configuration, task, seed=k, horizon=horizon)[0] for k in range(generations)]
+            per = len(gens[0]) // _generation(family, configuration, task, horizon=horizon)[1]
             ways = {"one at a time (batches of 4)": (tc.evaluate_singly, lambda items: [items[i:i + 4] for i in
                                                                                   range(0, len(items), 4)]),
                     "batched (split)": (tc.evaluate_batch, lambda items: split(items, 2))}
@@ -114,12 +120,14 @@ def on_workers(repeats: int, generations: int) -> dict[str, dict]:
 
 def main(argv: list[str] | None = None) -> dict[str, dict]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="one turn, fewer generations")
+    parser.add_argument("--quick", action="store_true", help=f"one turn, fewer generations, runs of {QUICK_HORIZON:g} s")
     results_page.add_option(parser)
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else 3
     with results_page.recorded(__file__, __doc__, argv, args.write_docs, quick=args.quick):
-        return {"in_process": in_process(repeats), "workers": on_workers(repeats, 1 if args.quick else 6)}
+        horizon = QUICK_HORIZON if args.quick else None
+        return {"in_process": in_process(repeats, horizon),
+                "workers": on_workers(repeats, 1 if args.quick else 6, horizon)}
 
 
 if __name__ == "__main__":

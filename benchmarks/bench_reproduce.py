@@ -9,11 +9,13 @@ evaluation and the report included. Goals on the 2-core reference machine: an ef
 0.6 or more (the full job's goal is its efficiency: its first goal of 20 s wall was set for a
 job of a quarter of today's runs), quick in 30 s.
 
-Usage: python benchmarks/bench_reproduce.py [--quick | --full-only] [--jobs N] [--keep DIR]
-                                            [--write-docs [DIR]]
+Usage: python benchmarks/bench_reproduce.py [--quick | --full-only] [--jobs N] [--tables T]
+                                            [--keep DIR] [--write-docs [DIR]]
 
-``--quick`` (what the tests run) times the quick reproduction alone: the same command, every
-table, family and worker path, fewer seeds and shorter runs. ``--write-docs`` also writes this
+``--quick`` times the quick reproduction alone: the same command, every table, family and
+worker path, fewer seeds and shorter runs. ``--tables`` (as ``ipmj reproduce --tables``) times
+a part of the job, against no goal: the tests run ``--quick --tables VI,XII``, every path of
+the job (a table of each kind, the independent tunes, the figures, the report) in less time. ``--write-docs`` also writes this
 run's results page (``benchmarks/results_page.py``).
 """
 
@@ -61,9 +63,9 @@ def ticks(run: dict) -> int:
     return round(run["end_time"] / CONTROL_PERIOD) + (run["status"] != "completed")
 
 
-def _run(name: str, out: Path, jobs: int) -> dict:
+def _run(name: str, out: Path, jobs: int, tables: str | None = None) -> dict:
     cmd = [sys.executable, "-m", "ipmj.cli", "reproduce", "--out", str(out), "--no-progress", "--no-logs",
-           "--jobs", str(jobs)]
+           "--jobs", str(jobs), *(["--tables", tables] if tables else [])]
     if name == "quick":
         cmd.append("--quick")
     t0 = time.perf_counter()
@@ -85,6 +87,8 @@ def main(argv=None) -> dict:
                        help="only time the quick reproduction (a smoke test of the whole job)")
     which.add_argument("--full-only", action="store_true", help="only time the full reproduction")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: the CPU count)")
+    p.add_argument("--tables", default=None, help="only these tables, e.g. IV,VI (as ipmj reproduce "
+                                                  "--tables): a part of the job, no goal")
     p.add_argument("--keep", default=None, help="keep the outputs under this folder instead of a temp one")
     results_page.add_option(p)
     args = p.parse_args(argv)
@@ -103,15 +107,16 @@ def measure(args) -> dict:
         if args.keep:
             out = Path(args.keep) / name
             shutil.rmtree(out, ignore_errors=True)
-            r = _run(name, out, jobs)
+            r = _run(name, out, jobs, args.tables)
         else:
             with tempfile.TemporaryDirectory(prefix=f"ipmj_bench_{name}_") as tmp:
-                r = _run(name, Path(tmp), jobs)
+                r = _run(name, Path(tmp), jobs, args.tables)
         bare = statistics.mean([before, bare_steps_per_second()])
         efficiency = r["ticks"] / r["wall_s"] / (jobs * bare)
         phases = ", ".join(f"{k} {v:.1f} s" for k, v in r["phases_s"].items())
         print(f"{name:5s}: {r['wall_s']:6.1f} s wall ({r['runs']} runs, K = {r['seeds']}; inside the job "
-              f"{r['job_s']:.1f} s: {phases})" + (f"; goal {GOALS_S[name]:.0f} s" if name in GOALS_S else ""))
+              f"{r['job_s']:.1f} s: {phases})" + (f"; goal {GOALS_S[name]:.0f} s" if name in GOALS_S and not args.tables
+                 else f"; tables {args.tables} only, no goal" if args.tables else ""))
         print(f"       {r['ticks']:,} ticks, {r['ticks'] / r['wall_s']:,.0f} ticks/s; bare mj_step "
               f"{bare:,.0f} steps/s per worker; efficiency {efficiency:.2f} (goal >= {GOAL_EFFICIENCY}); "
               f"the runs took {r['run_s']:.1f} s of worker time ({r['ticks'] / r['run_s']:,.0f} ticks/s each)")

@@ -80,9 +80,11 @@ def test_fuzzy_benchmark_prints_speed_up(capsys):
 
 
 def test_reproduce_benchmark_times_the_quick_reproduction(capsys):
-    result = load("bench_reproduce").main(["--quick", "--jobs", "2"])
+    # Two tables (one of VI.A, with the independent tunes; one of VI.B): every path of the job
+    # (the whole quick reproduction is tests/test_experiments.py's fixture).
+    result = load("bench_reproduce").main(["--quick", "--jobs", "2", "--tables", "VI,XII"])
     out = capsys.readouterr().out
-    assert set(result) == {"quick"} and "quick:" in out and "efficiency" in out
+    assert set(result) == {"quick"} and "quick:" in out and "efficiency" in out and "tables VI,XII only" in out
     r = result["quick"]
     assert r["runs"] > 0 and r["ticks"] > 0 and r["efficiency"] > 0
 

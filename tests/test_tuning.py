@@ -170,7 +170,7 @@ def test_a_shipped_search_reruns_to_the_same_gains(monkeypatch):
     search_module = importlib.import_module("ipmj.tuning.search")  # of the same names
 
     margins = {"rank": [], "stall": []}
-    real_stalled, real_population_cost = search_module.stalled, driver._population_cost
+    real_stalled, real_population_cost = search_module.stalled, driver.population_cost
 
     def watched_stalled(history, **kw):
         n = len(history)
@@ -192,7 +192,7 @@ def test_a_shipped_search_reruns_to_the_same_gains(monkeypatch):
         return ranked
 
     monkeypatch.setattr(search_module, "stalled", watched_stalled)
-    monkeypatch.setattr(driver, "_population_cost", watched_population_cost)
+    monkeypatch.setattr(driver, "population_cost", watched_population_cost)
     data = json.loads((Path(ipmj.__file__).with_name(TUNED_GAINS_FILE)).read_text())
     shipped = data["search"]["pid"]["hanging"]["velocity"]
     res = tune_one("pid", "hanging", "velocity", restarts=shipped["max_restarts"],

@@ -29,7 +29,7 @@ from ipmj.tuning import cost as tc
 from ipmj.tuning.problems import UNIT, problem
 from ipmj.tuning.search import MAX_RESTARTS, default_evaluations, search
 
-__all__ = ["Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "order", "tune_one", "tune_all", "merge", "write"]
+__all__ = ["Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "order", "population_cost", "tune_one", "tune_all", "merge", "write"]
 
 #: Where the evaluations run.
 BACKENDS = ("local", "ray")
@@ -116,7 +116,10 @@ class Evaluations:
         return self._pool.map(fn, batches, chunksize=1)
 
 
-def _population_cost(prob, runs, evaluations: Evaluations, best: dict[str, Any]):
+def population_cost(prob, runs, evaluations: Evaluations, best: dict[str, Any]):
+    """The cost function a search minimises: points of ``prob``'s box (a population, shapes
+    (n,)) -> their candidate costs over ``runs`` (``ipmj.tuning.cost.tuning_runs``), run on
+    ``evaluations``; ``best`` is updated in place with the lowest cost seen, its gains and indices."""
     weights = [w for _, w in runs]
 
     def cost(points: list[np.ndarray]) -> list[float]:
@@ -167,10 +170,10 @@ def tune_one(family: str, configuration: str, task: str, *, evaluations: int | N
     with contextlib.nullcontext(pool) if pool is not None else Evaluations(jobs=jobs, backend=backend,
                                                                            address=address) as ev:
         best: dict[str, Any] = {}  # the initial guess first: the result if no generation fits the cap
-        initial_cost = _population_cost(prob, runs, ev, best)([prob.initial()])[0]
+        initial_cost = population_cost(prob, runs, ev, best)([prob.initial()])[0]
         rng = _search_seed(seed, family, configuration, task)
         name = f"{family}/{configuration}/{task}"
-        result = search(_population_cost(prob, runs, ev, best), prob.initial(), rng, evaluations=cap,
+        result = search(population_cost(prob, runs, ev, best), prob.initial(), rng, evaluations=cap,
                         restarts=restarts, progress=progress and (lambda msg: progress(f"{name} {msg.strip()}")))
         workers = ev.jobs
     wall = time.perf_counter() - start

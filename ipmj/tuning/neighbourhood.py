@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ipmj.tuning import cost as tc
-from ipmj.tuning.driver import Evaluations, _population_cost
+from ipmj.tuning.driver import Evaluations, population_cost
 from ipmj.tuning.problems import UNIT, problem
 from ipmj.tuning.search import AGREEMENT
 
@@ -59,7 +59,7 @@ def neighbourhood(family: str, configuration: str, task: str, gains: dict[str, A
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     points = [u0] + [np.clip(u0 + sign * s * d, 0.0, UNIT) for s in steps for d in directions for sign in (1, -1)]
     with Evaluations(jobs=jobs) as ev:
-        costs = _population_cost(prob, runs, ev, {})(points)
+        costs = population_cost(prob, runs, ev, {})(points)
     best = costs[0]
     out = []
     for k, s in enumerate(steps):
