@@ -14,7 +14,8 @@ the best is the least disturbed).
 Usage: python benchmarks/bench_batch.py [--quick] [--write-docs [DIR]]
 
 ``--quick`` (what the tests run): one turn of one generation, every run 1 s long: every path,
-not the measurement. ``--write-docs`` also writes this run's results page (``benchmarks/results_page.py``).
+not the measurement. ``--write-docs`` also writes this run's results page
+(``benchmarks/results_page.py``).
 """
 
 from __future__ import annotations
@@ -93,8 +94,9 @@ def on_workers(repeats: int, generations: int, horizon: float | None = None) -> 
     summary = {}
     with Evaluations(jobs=2) as ev:
         for family, configuration, task in PROBLEMS:
-            gens = [_generation(family, configuration, task, seed=k, horizon=horizon)[0] for k in range(generations)]
-            per = len(gens[0]) // _generation(family, configuration, task, horizon=horizon)[1]
+            made = [_generation(family, configuration, task, seed=k, horizon=horizon) for k in range(generations)]
+            gens = [items for items, _ in made]
+            per = len(gens[0]) // made[0][1]  # candidates per generation
             ways = {"one at a time (batches of 4)": (tc.evaluate_singly, lambda items: [items[i:i + 4] for i in
                                                                                   range(0, len(items), 4)]),
                     "batched (split)": (tc.evaluate_batch, lambda items: split(items, 2))}
@@ -120,7 +122,8 @@ def on_workers(repeats: int, generations: int, horizon: float | None = None) -> 
 
 def main(argv: list[str] | None = None) -> dict[str, dict]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help=f"one turn, fewer generations, runs of {QUICK_HORIZON:g} s")
+    parser.add_argument("--quick", action="store_true",
+                        help=f"one turn, fewer generations, runs of {QUICK_HORIZON:g} s")
     results_page.add_option(parser)
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else 3

@@ -15,8 +15,8 @@ Usage: python benchmarks/bench_reproduce.py [--quick | --full-only] [--jobs N] [
 ``--quick`` times the quick reproduction alone: the same command, every table, family and
 worker path, fewer seeds and shorter runs. ``--tables`` (as ``ipmj reproduce --tables``) times
 a part of the job, against no goal: the tests run ``--quick --tables VI,XII``, every path of
-the job (a table of each kind, the independent tunes, the figures, the report) in less time. ``--write-docs`` also writes this
-run's results page (``benchmarks/results_page.py``).
+the job (a table of each kind, the independent tunes, the figures, the report) in less time.
+``--write-docs`` also writes this run's results page (``benchmarks/results_page.py``).
 """
 
 from __future__ import annotations
@@ -114,9 +114,12 @@ def measure(args) -> dict:
         bare = statistics.mean([before, bare_steps_per_second()])
         efficiency = r["ticks"] / r["wall_s"] / (jobs * bare)
         phases = ", ".join(f"{k} {v:.1f} s" for k, v in r["phases_s"].items())
+        if args.tables:
+            goal = f"; tables {args.tables} only, no goal"
+        else:
+            goal = f"; goal {GOALS_S[name]:.0f} s" if name in GOALS_S else ""
         print(f"{name:5s}: {r['wall_s']:6.1f} s wall ({r['runs']} runs, K = {r['seeds']}; inside the job "
-              f"{r['job_s']:.1f} s: {phases})" + (f"; goal {GOALS_S[name]:.0f} s" if name in GOALS_S and not args.tables
-                 else f"; tables {args.tables} only, no goal" if args.tables else ""))
+              f"{r['job_s']:.1f} s: {phases}){goal}")
         print(f"       {r['ticks']:,} ticks, {r['ticks'] / r['wall_s']:,.0f} ticks/s; bare mj_step "
               f"{bare:,.0f} steps/s per worker; efficiency {efficiency:.2f} (goal >= {GOAL_EFFICIENCY}); "
               f"the runs took {r['run_s']:.1f} s of worker time ({r['ticks'] / r['run_s']:,.0f} ticks/s each)")

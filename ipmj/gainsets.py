@@ -69,7 +69,8 @@ __all__ = [
     "FAMILIES", "GAIN_SETS", "DESIGN_FAMILIES", "TUNED_GAINS_FILE", "TUNED_GAINS_ENV", "FUZZY_SCALING", "MRAC_ADAPTATION",
     "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains", "CHANNEL_RECORDS",
     "check_family", "check_gain_set", "channels_for", "paper_gain_set", "paper_gains", "design_gain_set",
-    "tuned_gains", "tuned_gains_text", "tuned_gains_path", "parse_tuned_gains", "tuned_gain_sets", "resolve", "resolve_gains",
+    "tuned_gains", "tuned_gains_text", "tuned_gains_path", "parse_tuned_gains", "tuned_gain_sets", "resolve",
+    "resolve_gains",
     "PLUGIN_GAIN_SETS", "PLUGIN_GAINS_ENV", "default_gain_set", "plugin_gains", "gains_file",
 ]
 
@@ -282,7 +283,7 @@ def tuned_gains_text() -> str:
 
 def tuned_gains() -> dict[str, Any]:
     """The contents of the tuned-gains data file (``tuned_gains_path``; a fresh copy per call)."""
-    return json.loads(_tuned_text(tuned_gains_path()))
+    return json.loads(tuned_gains_text())
 
 
 def parse_tuned_gains(data: Any, source: str = TUNED_GAINS_FILE) -> Mapping[tuple[str, str, str], GainSet]:

@@ -198,20 +198,26 @@ def tuned_figure(path: str | Path) -> str | None:
     return plot_all_convergence(data, path, key=key)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m ipmj.experiments.convergence``: draw the shipped gains' figure into ipmj/
-    (after a tune is shipped, or this module's drawing changed)."""
+def _draw_shipped() -> tuple[str, int, str]:
+    """The shipped gains' figure drawn into ipmj/ under its key: (path, searches, key)."""
     import json
 
     from ipmj import gainsets
 
+    text = resources.files("ipmj").joinpath(gainsets.TUNED_GAINS_FILE).read_text()
+    data, key = json.loads(text), figure_key(text)
+    return plot_all_convergence(data, _shipped_figure(), key=key), len(searches(data)), key
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m ipmj.experiments.convergence``: draw the shipped gains' figure into ipmj/
+    (after a tune is shipped, or this module's drawing changed)."""
     if argv if argv is not None else sys.argv[1:]:
         print("usage: python -m ipmj.experiments.convergence  (no options: draws ipmj/" + SHIPPED_FIGURE + ")",
               file=sys.stderr)
         return 2
-    text = resources.files("ipmj").joinpath(gainsets.TUNED_GAINS_FILE).read_text()
-    out = plot_all_convergence(json.loads(text), _shipped_figure(), key=figure_key(text))
-    print(f"{out}: {len(searches(json.loads(text)))} searches, key {figure_key(text)[:12]}")
+    out, count, key = _draw_shipped()
+    print(f"{out}: {count} searches, key {key[:12]}")
     return 0
 
 

@@ -29,7 +29,8 @@ from ipmj.tuning import cost as tc
 from ipmj.tuning.problems import UNIT, problem
 from ipmj.tuning.search import MAX_RESTARTS, default_evaluations, search
 
-__all__ = ["Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "order", "population_cost", "tune_one", "tune_all", "merge", "write"]
+__all__ = ["Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "order", "population_cost", "tune_one", "tune_all",
+           "merge", "write"]
 
 #: Where the evaluations run.
 BACKENDS = ("local", "ray")
