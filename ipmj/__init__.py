@@ -11,16 +11,16 @@ The public API, importable from here::
 
 Names are loaded on first use (PEP 562), so ``import ipmj`` stays cheap for the command line:
 mujoco, python-control and scipy are imported only when a name that needs them is asked for.
+Nothing here or below loads OpenGL until a frame is rendered (``ipmj.render``).
 """
 
 from __future__ import annotations
 
-import os as _os
 from typing import Any
 
-# Offscreen rendering goes through EGL (Mesa's software EGL where there is no GPU). It must
-# be chosen before mujoco or dm_control is first imported, or dm_control probes GLFW/X11.
-_os.environ.setdefault("MUJOCO_GL", "egl")
+# ipmj sets no environment variable: importing it, building a plant or simulating loads no
+# OpenGL library (safe beside PyTorch); the backend is loaded at the first rendered frame
+# (``ipmj.render``).
 
 __version__ = "0.1.0"
 

@@ -72,6 +72,7 @@ __all__ = [
     "tuned_gains", "tuned_gains_text", "tuned_gains_path", "parse_tuned_gains", "tuned_gain_sets", "resolve",
     "resolve_gains",
     "PLUGIN_GAIN_SETS", "PLUGIN_GAINS_ENV", "default_gain_set", "plugin_gains", "gains_file",
+    "ENDINGS", "search_ending", "search_record", "ending_note",
 ]
 
 #: Gain sets (docs/design.md).
@@ -148,18 +149,59 @@ def _tune_json(path: str | None) -> Mapping[str, Any]:
     return json.loads(_tuned_text(path))
 
 
+#: How a search ended (its record's ``ended``, ``ipmj.tuning``): converged by the rule, at an
+#: isolated spike (``ipmj.tuning.neighbourhood``: no neighbour at 0.002 box units within 1% of
+#: its best, so no restart can agree with it), or neither (stopped at a cap).
+ENDINGS = ("converged", "spike", "not converged")
+
+
+def search_ending(record: Mapping[str, Any]) -> str:
+    """One of ``ENDINGS`` for a search record of ``ipmj tune``: its ``ended`` where it has one
+    (records written before it existed: ``converged`` true or false)."""
+    ended = record.get("ended")
+    if ended in ENDINGS:
+        return ended
+    return "converged" if record.get("converged") else "not converged"
+
+
+def search_record(tune: int, family: str, configuration: str, task_name: str) -> Mapping[str, Any] | None:
+    """Tune ``tune``'s search record of one loop, or None where its file has none."""
+    record = tune_data(tune).get("search", {}).get(family, {}).get(configuration, {}).get(task_name)
+    return record if isinstance(record, Mapping) else None
+
+
 def tune_search_gap(tune: int, family: str, configuration: str, task_name: str) -> str | None:
-    """Why tune ``tune``'s gains for one loop do not count as a converged tune of it, or None
+    """Why tune ``tune``'s gains for one loop do not count as a finished tune of it, or None
     where they do: ``"has no gains for it"``, or ``"did not converge"`` where the file's search
-    record (``ipmj tune`` writes one per search) says so. Gains without a search record (a
-    file of your own) count as given."""
+    record (``ipmj tune`` writes one per search) says it neither converged nor ended at a spike
+    (``search_ending``). Gains without a search record (a file of your own) count as given."""
     data = tune_data(tune)
     entry = data.get("gains", {}).get(family, {}).get(configuration, {}).get(task_name)
     if entry is None:
         return "has no gains for it"
-    record = data.get("search", {}).get(family, {}).get(configuration, {}).get(task_name)
-    if isinstance(record, Mapping) and record.get("converged") is False:
+    record = search_record(tune, family, configuration, task_name)
+    if record is not None and search_ending(record) == "not converged":
         return "did not converge"
+    return None
+
+
+def ending_note(tune: int, family: str, configuration: str, task_name: str) -> str | None:
+    """A one-line note on gains that are not a converged search's (``ipmj run`` prints it), or
+    None: tune ``tune``'s search of the loop ended at a spike, or did not converge."""
+    record = search_record(tune, family, configuration, task_name)
+    if record is None:
+        return None
+    ended = search_ending(record)
+    which = f"tune {tune}'s " if tune else "the tuned gains' "
+    name = f"{family}/{configuration}/{task_name}"
+    if ended == "spike":
+        spike = record.get("spike") or {}
+        ratios = spike.get("ratios") or []
+        span = f" (its neighbours cost x{min(ratios):.3f} to x{max(ratios):.3f} its best)" if ratios else ""
+        return (f"{which}{name} search ended at an isolated spike{span}: these gains are the best found, "
+                "not a converged optimum")
+    if ended == "not converged":
+        return f"{which}{name} search did not converge: these gains are its best, not a converged tune"
     return None
 
 

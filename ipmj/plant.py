@@ -2,7 +2,7 @@
 
 Two ways to get a model for given parameters, proven equal by the tests:
 
-- ``build_xml(params)`` rewrites the MJCF with dm_control's ``mjcf`` and MuJoCo compiles it:
+- ``build_xml(params)`` rewrites the shipped MJCF's text (``xml.etree``) and MuJoCo compiles it:
   used once per plant, and for the model attached to run logs;
 - ``CartPolePlant.set_params(params)`` edits an existing MjModel in place, far cheaper than a
   recompile (``benchmarks/bench_closed_loop.py`` measures a run's set-up), and recomputes
@@ -11,13 +11,15 @@ Two ways to get a model for given parameters, proven equal by the tests:
 
 from __future__ import annotations
 
+import copy
+import functools
 import importlib.resources
 import math
 import threading
+import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from pathlib import Path
 
-import ipmj  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 import mujoco
 import numpy as np
 
@@ -51,12 +53,58 @@ def model_path(name: str = "scene.xml") -> Path:
     return path
 
 
-def _vec(*values: float) -> list[float]:
-    return [float(v) for v in values]
+def _number(value: float) -> str:
+    """``value`` as MJCF text: Python's shortest exact repr (so the number reads back bit for
+    bit), a whole number without its ``.0``."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def _numbers(*values: float) -> str:
+    return " ".join(_number(v) for v in values)
+
+
+@functools.cache
+def _template(scene: bool) -> ET.Element:
+    """The shipped MJCF as one element tree, its ``<include>`` elements replaced by the
+    included file's top-level elements (what MuJoCo's include does). Parsed once."""
+    path = model_path("scene.xml" if scene else "cartpole.xml")
+    root = ET.parse(path).getroot()
+
+    def inline(parent: ET.Element) -> None:
+        for i, child in reversed(list(enumerate(parent))):
+            if child.tag == "include":
+                included = ET.parse(path.parent / child.get("file", "")).getroot()
+                inline(included)
+                parent[i:i + 1] = list(included)
+            else:
+                inline(child)
+
+    inline(root)
+    return root
+
+
+def _element(root: ET.Element, tag: str, name: str) -> ET.Element:
+    element = root.find(f".//{tag}[@name='{name}']")
+    if element is None:
+        raise ValueError(f"the MJCF has no {tag} named {name!r}")
+    return element
+
+
+def _set(element: ET.Element, attribute: str, value: str | None) -> None:
+    """Set ``attribute`` (None: remove it, so the default class's value applies)."""
+    if value is None:
+        element.attrib.pop(attribute, None)
+    else:
+        element.set(attribute, value)
 
 
 def build_xml(params: CartPoleParams = TABLE_I, *, scene: bool = True) -> str:
     """The MJCF (one self-contained string) of the cart-pole with ``params``.
+
+    The shipped file's text is edited as XML (``xml.etree``; no MuJoCo or dm_control call, so
+    no OpenGL is loaded) and its numbers written exactly (``repr``), so the string compiles
+    to the very model ``set_params`` makes.
 
     Args:
         params: physical parameters; M, m, l, g and the bob inertia are written into the
@@ -67,29 +115,30 @@ def build_xml(params: CartPoleParams = TABLE_I, *, scene: bool = True) -> str:
             is the shipped file's.
         scene: include the floor, lights and cameras of ``scene.xml`` (no effect on dynamics).
     """
-    from dm_control import mjcf
-
-    root = mjcf.from_path(str(model_path("scene.xml" if scene else "cartpole.xml")))
-    root.option.gravity = _vec(0.0, 0.0, -params.g)
-    root.find("body", "cart").inertial.mass = params.M
-    pole = root.find("body", "pole")
-    pole.inertial.mass = params.m
-    pole.inertial.pos = _vec(0.0, 0.0, params.l)
-    pole.inertial.diaginertia = _vec(params.bob_inertia, params.bob_inertia, params.bob_inertia)
-    rod = root.find("geom", "rod")
-    rod.pos = _vec(0.0, 0.0, params.l / 2)
-    rod.size = _vec(ROD_RADIUS, params.l / 2)
-    root.find("geom", "bob").pos = _vec(0.0, 0.0, params.l)
-    root.find("site", "bob_site").pos = _vec(0.0, 0.0, params.l)
-    slide, hinge = root.find("joint", "cart_slide"), root.find("joint", "pole_hinge")
-    slide.damping = params.cart_damping or None  # None: no attribute, the default class's 0
-    hinge.damping = params.pivot_damping or None
-    slide.frictionloss = params.cart_coulomb or None
-    motor = root.find("actuator", "cart_force")
+    root = copy.deepcopy(_template(scene))
+    option = root.find("option")
+    if option is None:
+        raise ValueError("the MJCF has no <option> element")
+    option.set("gravity", _numbers(0.0, 0.0, -params.g))
+    _element(root, "body", "cart").find("inertial").set("mass", _number(params.M))
+    pole = _element(root, "body", "pole").find("inertial")
+    pole.set("mass", _number(params.m))
+    pole.set("pos", _numbers(0.0, 0.0, params.l))
+    pole.set("diaginertia", _numbers(params.bob_inertia, params.bob_inertia, params.bob_inertia))
+    rod = _element(root, "geom", "rod")
+    rod.set("pos", _numbers(0.0, 0.0, params.l / 2))
+    rod.set("size", _numbers(ROD_RADIUS, params.l / 2))
+    _element(root, "geom", "bob").set("pos", _numbers(0.0, 0.0, params.l))
+    _element(root, "site", "bob_site").set("pos", _numbers(0.0, 0.0, params.l))
+    slide, hinge = _element(root, "joint", "cart_slide"), _element(root, "joint", "pole_hinge")
+    _set(slide, "damping", _number(params.cart_damping) if params.cart_damping else None)
+    _set(hinge, "damping", _number(params.pivot_damping) if params.pivot_damping else None)
+    _set(slide, "frictionloss", _number(params.cart_coulomb) if params.cart_coulomb else None)
+    motor = _element(root, "motor", "cart_force")
     limited = math.isfinite(params.force_limit)
-    motor.ctrllimited = "true" if limited else None
-    motor.ctrlrange = _vec(-params.force_limit, params.force_limit) if limited else None
-    return root.to_xml_string()
+    _set(motor, "ctrllimited", "true" if limited else None)
+    _set(motor, "ctrlrange", _numbers(-params.force_limit, params.force_limit) if limited else None)
+    return ET.tostring(root, encoding="unicode")
 
 
 def compile_xml(xml: str) -> mujoco.MjModel:

@@ -7,11 +7,14 @@ inside the control loop. Frames are sampled from the run every ``1/fps`` s (the 
 force at that time), a text overlay gives time, angle, position and controller, and the
 frames are encoded to H.264 (libx264, yuv420p) by the ffmpeg that imageio-ffmpeg bundles.
 
-``MUJOCO_GL`` defaults to ``egl`` (set by ``ipmj`` before mujoco is imported); Mesa's
-software EGL renders without a GPU; shadows are off (``models/scene.xml``), which makes its
-frames much cheaper (docs/design.md lists the costs measured). Where no OpenGL backend can be
-created, ``RenderError`` says so (``ipmj video`` also names the settings that work here:
-``ipmj.cli.gl``). Videos are written whole (``ipmj.files``).
+The OpenGL backend is chosen and loaded when the first frame is rendered, never before: a
+process that only simulates (a training loop beside PyTorch, whose own LLVM clashes with
+Mesa's) loads no OpenGL, EGL or LLVM library. It is the one ``MUJOCO_GL`` names (``egl``,
+``osmesa``, ``glfw``), else ``egl``: Mesa's software EGL renders without a GPU or a display.
+Shadows are off (``models/scene.xml``), which makes its frames much cheaper (docs/design.md
+lists the costs measured). Where no OpenGL backend can be created, ``RenderError`` says so
+(``ipmj video`` also names the settings that work here: ``ipmj.cli.gl``). Videos are written
+whole (``ipmj.files``).
 """
 
 from __future__ import annotations
@@ -20,10 +23,10 @@ import dataclasses
 import functools
 import math
 import os
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
-import ipmj  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 import mujoco
 import numpy as np
 
@@ -34,6 +37,9 @@ from ipmj.sim import Run
 __all__ = [
     "RenderError",
     "VideoInfo",
+    "BACKENDS",
+    "DEFAULT_BACKEND",
+    "backend",
     "gl_available",
     "load_model",
     "frame_indices",
@@ -68,25 +74,59 @@ class VideoInfo:
         return self.frames / self.fps
 
 
-def _backend() -> str:
-    return os.environ.get("MUJOCO_GL", "(unset)")
+#: The offscreen OpenGL backends of mujoco on Linux.
+BACKENDS = ("egl", "osmesa", "glfw")
+#: The backend of a process whose ``MUJOCO_GL`` names none (unset, or ``disable``: what the
+#: non-rendering ``ipmj`` commands import mujoco with).
+DEFAULT_BACKEND = "egl"
+_CONTEXT_LOCK = threading.Lock()
+
+
+def backend() -> str:
+    """The backend the next frame renders with: ``MUJOCO_GL`` where it names one of
+    ``BACKENDS``, else ``DEFAULT_BACKEND``."""
+    setting = os.environ.get("MUJOCO_GL", "").strip().lower()
+    return setting if setting in BACKENDS else DEFAULT_BACKEND
+
+
+@functools.cache
+def _context_class(name: str) -> type:
+    # Importing a backend's module loads its libraries (libEGL, libOSMesa, GLFW's GL): here,
+    # at the first frame, and not when mujoco is imported.
+    if name == "egl":
+        from mujoco.egl import GLContext
+    elif name == "osmesa":
+        from mujoco.osmesa import GLContext
+    else:
+        from mujoco.glfw import GLContext
+    return GLContext
 
 
 def _renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
-    if not hasattr(mujoco, "GLContext"):
-        # mujoco picks its backend once, when first imported; under MUJOCO_GL=disable (what
-        # the non-rendering ipmj commands set) it has none for the rest of the process.
-        raise RenderError(
-            "mujoco was imported with OpenGL disabled (MUJOCO_GL=disable when it was first imported); "
-            "render in a process whose MUJOCO_GL names a backend (egl, osmesa, glfw) at that import")
+    name = backend()
     try:
-        return mujoco.Renderer(model, height=height, width=width)
+        context = _context_class(name)
+        # mujoco.Renderer makes its context from the class its module holds, which mujoco set
+        # from MUJOCO_GL when it was imported (none under MUJOCO_GL=disable): it is given the
+        # chosen backend's for this construction alone.
+        from mujoco.rendering.classic import gl_context
+
+        with _CONTEXT_LOCK:
+            missing = object()
+            saved = getattr(gl_context, "GLContext", missing)
+            gl_context.GLContext = context
+            try:
+                return mujoco.Renderer(model, height=height, width=width)
+            finally:
+                if saved is missing:
+                    del gl_context.GLContext
+                else:
+                    gl_context.GLContext = saved
     except Exception as exc:  # noqa: BLE001 - any failure to get a context means no backend
         raise RenderError(
-            f"cannot create an OpenGL context with MUJOCO_GL={_backend()}: {type(exc).__name__}: {exc}. "
+            f"cannot create an OpenGL context with MUJOCO_GL={name}: {type(exc).__name__}: {exc}. "
             "Install an EGL driver (Mesa's libegl1 and libgl1-mesa-dri render without a GPU) "
-            "or set MUJOCO_GL=osmesa; MUJOCO_GL is read when mujoco is first imported, so import "
-            "ipmj before mujoco."
+            "or set MUJOCO_GL=osmesa (with libosmesa6)."
         ) from exc
 
 

@@ -70,7 +70,17 @@ def test_video_under_an_unusable_setting_names_those_that_render(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_rendering_after_gl_was_disabled_says_why(monkeypatch):
-    monkeypatch.delattr(mujoco, "GLContext")  # as after `import mujoco` under MUJOCO_GL=disable
-    ok, why = render.gl_available.__wrapped__()  # the uncached check
-    assert not ok and why.startswith("mujoco was imported with OpenGL disabled")
+def test_rendering_after_gl_was_disabled_loads_the_backend_then():
+    # Under MUJOCO_GL=disable mujoco's Renderer has no context class; ipmj's first frame
+    # loads the backend it chooses (egl here) and renders all the same, in a fresh process.
+    code = ("import os; os.environ['MUJOCO_GL'] = 'disable'; import mujoco; "
+            "from mujoco.rendering.classic import gl_context; assert not hasattr(gl_context, 'GLContext'); "
+            "from ipmj import render; print(render.backend(), render.gl_available())")
+    env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    name, verdict = done.stdout.strip().split(" ", 1)
+    assert name == "egl"
+    # As in this process (where mujoco chose its backend from MUJOCO_GL): a frame, or where this
+    # machine has no EGL the same clean error.
+    assert verdict.startswith(f"({render.gl_available()[0]}, ")

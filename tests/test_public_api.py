@@ -37,13 +37,13 @@ def test_unknown_name_is_an_attribute_error():
         ipmj.simulat  # noqa: B018
 
 
-def test_import_is_cheap_and_sets_gl_first():
-    # `import ipmj` alone must not pull in mujoco (the CLI's parser stays fast), and it must
-    # choose MUJOCO_GL before anything does.
-    code = ("import os, sys; os.environ.pop('MUJOCO_GL', None); import ipmj; "
-            "print('mujoco' in sys.modules, 'control' in sys.modules, os.environ['MUJOCO_GL'])")
+def test_import_is_cheap_and_changes_no_environment_variable():
+    # `import ipmj` alone must not pull in mujoco (the CLI's parser stays fast), and it leaves
+    # the user's environment as it was (MUJOCO_GL included: no backend is chosen on import).
+    code = ("import os, sys; os.environ.pop('MUJOCO_GL', None); before = dict(os.environ); import ipmj; "
+            "print('mujoco' in sys.modules, 'control' in sys.modules, dict(os.environ) == before)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "False", "egl"]
+    assert out.stdout.split() == ["False", "False", "True"]
 
 
 def _first_python_block(text: str) -> str:

@@ -2,7 +2,8 @@
 settings render here.
 
 ``import mujoco`` loads the OpenGL backend that ``MUJOCO_GL`` names (and fails if that backend
-is missing or the value is not one mujoco knows), although only rendering uses it. So every
+is missing or the value is not one mujoco knows), although only rendering uses it (ipmj's own
+frames load theirs at the first frame: ``ipmj.render``). So every
 command but ``video`` and ``reproduce --videos`` runs with ``MUJOCO_GL=disable`` in force
 when mujoco is first imported (``gl_off``; its worker processes inherit it), and works
 whatever ``MUJOCO_GL`` says. The rendering commands first try the setting in a child process
@@ -29,15 +30,13 @@ _OFF = "disable"
 #: Seconds a probe may take (an import of mujoco and one 16x16 frame take about one).
 PROBE_TIMEOUT = 60.0
 
+# ipmj's own first frame (ipmj.render: the backend MUJOCO_GL names, else egl).
 _PROBE = """
 import mujoco
-m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><light pos='0 0 1'/><geom type='sphere' size='0.1'/></worldbody></mujoco>")
-d = mujoco.MjData(m)
-r = mujoco.Renderer(m, height=16, width=16)
-mujoco.mj_forward(m, d)
-r.update_scene(d)
-r.render()
-r.close()
+from ipmj.render import gl_available
+ok, why = gl_available()
+if not ok:
+    raise SystemExit(why)
 print("rendered")
 """
 

@@ -36,6 +36,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from ipmj import log
+    from ipmj.gainsets import FAMILIES
     from ipmj.live import DEFAULT_WAIT
     from ipmj.scenario import Scenario
 
@@ -49,13 +50,12 @@ def _run(args: argparse.Namespace) -> int:
                             tune=args.tune)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    if scenario.tune:
-        from ipmj.gainsets import tune_search_gap
+    if scenario.gains == "tuned" and scenario.controller in FAMILIES:
+        from ipmj.gainsets import ending_note
 
-        if tune_search_gap(scenario.tune, scenario.controller, scenario.configuration, scenario.task) is not None:
-            print(f"ipmj run: note: tune {scenario.tune}'s {scenario.controller}/{scenario.configuration}/"
-                  f"{scenario.task} search did not converge: these gains are its best, not a converged tune",
-                  file=sys.stderr)
+        note = ending_note(scenario.tune, scenario.controller, scenario.configuration, scenario.task)
+        if note is not None:
+            print(f"ipmj run: note: {note}", file=sys.stderr)
     live_options = [f"--{n}" for n in ("port", "speed", "wait") if getattr(args, n) is not None]
     if live_options and not args.live:
         raise CliError(f"{', '.join(live_options)} {'needs' if len(live_options) == 1 else 'need'} --live")
@@ -125,7 +125,8 @@ def _simulate_and_write(args: argparse.Namespace, scenario, json_path: Path, log
             print(f"  {measure}: not settled (settling time, overshoot and steady-state error undefined)")
             continue
         print(f"  {measure}: settling time {ts:.3f} s, overshoot {idx['overshoot_pct']:.3f} %"
-              + (f", steady-state error {idx['steady_state_error']:.4g}" if "steady_state_error" in idx else ""))
+              + (f", steady-state error {idx['steady_state_error']:.4g}" if "steady_state_error" in idx else "")
+              + (f", peak force {idx['peak_force']:.4g} N" if "peak_force" in idx else ""))
     print(f"  indices: {json_path}\n  log: {log_path}")
     return 0 if run.status in ("completed", "fell") else 1
 
@@ -206,6 +207,7 @@ def register(sub: Any) -> None:
     from ipmj.conditions import CONDITIONS
     from ipmj.gainsets import FAMILIES, GAIN_SETS
     from ipmj.readings import DEFAULT_READING, READINGS
+    from ipmj.params import ACTUATOR_LIMIT
     from ipmj.references import TASKS
     from ipmj.cli.sweep import add_backend_options
     from ipmj.scenario import ENGINES
@@ -229,9 +231,10 @@ def register(sub: Any) -> None:
                    help=f"viscous friction of the hinge, N m s/rad, 0 to {PIVOT_DAMPING.maximum:g} (default 0)")
     p.add_argument("--cart-coulomb", type=CART_COULOMB, default=0.0, metavar="F",
                    help=f"dry friction of the cart, N, 0 to {CART_COULOMB.maximum:g} (default 0)")
-    p.add_argument("--force-limit", type=FORCE_LIMIT, default=math.inf, metavar="N",
+    p.add_argument("--force-limit", type=FORCE_LIMIT, default=ACTUATOR_LIMIT, metavar="N",
                    help=f"largest force the motor applies, N, {FORCE_LIMIT.minimum:g} to {FORCE_LIMIT.maximum:g} "
-                        "or none (default none)")
+                        f"or none (default {ACTUATOR_LIMIT:g}: the limit the tuned gains were tuned under and the "
+                        "reproduction runs with)")
     p.add_argument("--sensor-noise", type=SENSOR_NOISE, default=(0.0,) * 4, metavar="S",
                    help="standard deviation of the measurement noise: one number or four "
                         "(theta rad, theta_dot rad/s, x m, x_dot m/s), comma-separated (default 0)")

@@ -13,12 +13,19 @@ randomness is one ``numpy.random.Generator`` seeded with ``seed``, drawn on acro
 from __future__ import annotations
 
 import collections
+import warnings
 from typing import Any
 
 import numpy as np
-from dm_control.mujoco import Physics
-from dm_control.mujoco.wrapper import MjData
-from dm_control.rl import control
+
+with warnings.catch_warnings():
+    # dm_control picks its renderer when first imported, from MUJOCO_GL (GLFW where it is
+    # unset: no OpenGL library until a frame; its failed display probe on a headless machine
+    # is only a warning). To render frames through physics.render(), set MUJOCO_GL=egl.
+    warnings.filterwarnings("ignore", message=".*DISPLAY environment variable is missing")
+    from dm_control.mujoco import Physics
+    from dm_control.mujoco.wrapper import MjData
+    from dm_control.rl import control
 from dm_env import specs
 
 from ipmj.envs.core import OBSERVATION_NAMES, TASK_NAMES, EnvOptions, Episode

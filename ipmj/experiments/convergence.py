@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj.files import atomic_path
+from ipmj.gainsets import search_ending
 
 __all__ = ["plot_convergence", "plot_all_convergence", "searches", "figure_key", "recorded_key", "tuned_figure",
            "SHIPPED_FIGURE", "KEY_FIELD", "DPI"]
@@ -110,7 +111,7 @@ def _draw(ax, record: Mapping[str, Any], title: str) -> None:
         ax.yaxis.set_minor_locator(_null_locator())  # decades only: minor ticks cost most of a log panel's drawing
     # A fixed title height and legend corner: matplotlib's automatic ones measure every text
     # of the panel; the best-so-far curves fall from the upper left, so the upper right is free.
-    ax.set_title(f"{title}: {'converged' if record.get('converged') else 'not converged'}, "
+    ax.set_title(f"{title}: {search_ending(record)}, "
                  f"{record.get('evaluations', '?')} evaluations", fontsize=8, y=1.0)
     ax.set_xlabel("evaluations", fontsize=7)
     ax.set_ylabel("best cost so far", fontsize=7)

@@ -4,8 +4,9 @@ converged, with the convergence curves (``ipmj.experiments.convergence``).
 It reads the gains file the reproduction used (``ipmj.gainsets.tuned_gains``: the shipped
 ``ipmj/tuned_gains.json`` or ``IPMJ_TUNED_GAINS``), draws every search's best-so-far cost
 against evaluations to ``figures/tuning_convergence.png`` (``convergence.tuned_figure``: the
-shipped gains' figure is copied) and lists, per search, whether it
-converged (``ipmj.tuning``'s rule), its evaluations, restarts and best cost. A file without
+shipped gains' figure is copied) and lists, per search, how it ended
+(``ipmj.gainsets.search_ending``: converged by ``ipmj.tuning``'s rule, an isolated spike, or
+not converged), its evaluations, restarts and best cost. A file without
 search records (written by hand) gets a one-line section saying so.
 """
 
@@ -37,21 +38,24 @@ def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
     lines = ["## Tuning", ""]
     if not found:
         return lines + [f"The tuned gains ({source}) record no search: they were not written by `ipmj tune`."]
-    conv = sum(1 for _, r in found if r.get("converged"))
+    endings = [gainsets.search_ending(r) for _, r in found]
+    conv, spikes = endings.count("converged"), endings.count("spike")
     cost = data.get("cost", {})
     lines += [
         f"The `tuned` gain sets ({source}) come from `{data.get('command', 'ipmj tune')}`: "
         f"{cost.get('optimizer', 'CMA-ES')}, {data.get('workers', '?')} workers, "
         f"{_seconds(data.get('wall_s'))} s wall time. {conv} of {len(found)} searches converged "
-        f"({cost.get('convergence', 'ipmj.tuning')}).",
+        f"({cost.get('convergence', 'ipmj.tuning')})"
+        + (f"; {spikes} ended at an isolated spike (no neighbour at 0.002 box units within 1% of its best, "
+           "along 6 random lines: `ipmj.tuning.neighbourhood`), shipped as the best found" if spikes else "") + ".",
         *_merges(data),
         "",
-        "| search | converged | evaluations | restarts | best cost | wall time (s) |",
+        "| search | ended | evaluations | restarts | best cost | wall time (s) |",
         "|---|---|---|---|---|---|",
     ]
     for name, r in found:
         best = r.get("cost")
-        lines.append(f"| {name} | {'yes' if r.get('converged') else '**no**'} | {r.get('evaluations', '?')} | "
+        lines.append(f"| {name} | {_ending(r)} | {r.get('evaluations', '?')} | "
                      f"{len(r.get('restarts', []))} | "
                      f"{f'{best:.4g}' if isinstance(best, (int, float)) else '—'} | "
                      f"{_seconds(r.get('wall_s'), '—')} |")
@@ -59,6 +63,16 @@ def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
         tuned_figure(Path(out) / FIGURE)
     lines += ["", f"![best cost so far against evaluations, one line per restart]({FIGURE})"]
     return lines
+
+
+def _ending(record: dict[str, Any]) -> str:
+    """The table's cell of how a search ended: converged, a spike with its neighbours' cost
+    ratios, or **not converged**."""
+    ended = gainsets.search_ending(record)
+    if ended == "spike":
+        ratios = (record.get("spike") or {}).get("ratios") or []
+        return (f"spike (neighbours x{min(ratios):.2f}-x{max(ratios):.2f} its cost)" if ratios else "spike")
+    return "converged" if ended == "converged" else "**not converged**"
 
 
 def _seconds(value: Any, missing: str = "?") -> str:

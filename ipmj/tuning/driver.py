@@ -183,7 +183,10 @@ def tune_one(family: str, configuration: str, task: str, *, evaluations: int | N
                  f"{result['evaluations']} evaluations, {len(result['restarts'])} restarts, "
                  f"{'converged' if result['converged'] else 'NOT converged'} ({wall:.0f} s)")
     return {"gains": best["gains"], "cost": best["cost"], "initial_cost": initial_cost,
-            "converged": result["converged"], "evaluations": result["evaluations"],
+            "converged": result["converged"],
+            # How it ended (ipmj.gainsets.ENDINGS); a spike is marked later, by ipmj.tuning.neighbourhood.
+            "ended": "converged" if result["converged"] else "not converged",
+            "evaluations": result["evaluations"],
             "runs": result["evaluations"] * len(runs), "budget_evaluations": cap, "max_restarts": restarts,
             "horizon_s": runs[0][0].horizon, "dimension": prob.dimension, "parameters": prob.names,
             # Parameters that ended within 1% of the box's edge: their optimum may lie beyond the bounds.

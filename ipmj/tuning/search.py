@@ -29,7 +29,18 @@ Convergence, as the issue states it:
   four later restarts all stalled within 0.3% of a best that had not moved for half the
   search "not converged".) It then stops; else another restart runs, until ``restarts``
   restarts or ``evaluations`` cost evaluations (the caps: then ``converged`` is false). The
-  first restart may use at most half of the evaluations, so that a second always has room.
+  first restart may use at most half of the evaluations, so that a second always has room;
+- and, since issue 32, the best has survived a *box restart* (``confirmed``): restarts started
+  near the best re-find whatever is there, a plateau too, and agree with it (seed 5's LQR
+  hanging searches "converged" on a plateau 84% and 35 times above every other seed). So once
+  the two clauses above hold, one restart starts from a point drawn uniformly over the whole
+  box, with the first restart's step size ``SIGMA0`` and its cap. If it stalls no more than
+  ``AGREEMENT`` below the best, the best stands and the search has converged; if it finds a
+  better point, that point is the best and the local restarts go on around it (then another
+  box restart), until the caps.
+
+Each restart's record says how it started (``kind``: ``initial``, ``local`` or ``box``,
+``restart_kind`` reads older records) and CMA-ES's largest step at its stop (``step_end``).
 """
 
 from __future__ import annotations
@@ -44,8 +55,9 @@ from ipmj.tuning.problems import UNIT
 
 __all__ = [
     "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "CAP_DIMENSION", "SIGMA0",
-    "RESTART_SIGMA", "START_SPREAD", "MAX_RESTARTS",
-    "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "has_converged", "search", "decimate",
+    "RESTART_SIGMA", "START_SPREAD", "MAX_RESTARTS", "RESTART_KINDS",
+    "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "restart_kind", "confirmed", "locally_converged",
+    "has_converged", "search", "decimate",
 ]
 
 #: Fraction of a restart's evaluations over which its best must still improve.
@@ -66,6 +78,8 @@ RESTART_SIGMA = 0.05
 #: Most restarts of a search (the hybrid's upright velocity search agreed at its 15th: its
 #: landscape is rugged, ``ipmj.tuning``).
 MAX_RESTARTS = 16
+#: How a restart starts: from the initial guess, near the best so far, or anywhere in the box.
+RESTART_KINDS = ("initial", "local", "box")
 #: Most points of a recorded best-so-far history.
 HISTORY_POINTS = 300
 
@@ -116,11 +130,37 @@ def agreeing(restarts: Sequence[dict[str, Any]], *, tolerance: float = AGREEMENT
                for i in order[1:])
 
 
-def has_converged(restarts: Sequence[dict[str, Any]], history: Sequence[float]) -> bool:
-    """The issue's rule for a search: its own best-so-far ``history`` (one entry per evaluation,
-    over all its restarts) improved by less than ``STALL_TOLERANCE`` over its last
-    ``STALL_WINDOW`` of evaluations, and two of its ``restarts`` agree (``agreeing``)."""
+def restart_kind(record: dict[str, Any]) -> str:
+    """One of ``RESTART_KINDS`` for a restart record (its ``kind``; records written before it
+    existed say it in ``start``)."""
+    kind = record.get("kind")
+    if kind in RESTART_KINDS:
+        return kind
+    start = str(record.get("start", ""))
+    return "initial" if start == "initial guess" else "box" if start.startswith("uniform") else "local"
+
+
+def confirmed(restarts: Sequence[dict[str, Any]]) -> bool:
+    """Whether a box restart (``restart_kind``) ran no earlier than the best restart: the best
+    was found before it and it did not beat it, or it found the best itself."""
+    if not restarts:
+        return False
+    k = min(range(len(restarts)), key=lambda i: restarts[i]["best"])
+    return any(restart_kind(r) == "box" for r in restarts[k:])
+
+
+def locally_converged(restarts: Sequence[dict[str, Any]], history: Sequence[float]) -> bool:
+    """The rule before issue 32: the search's best-so-far ``history`` stalled and two of its
+    ``restarts`` agree (``agreeing``). Restarts near a plateau pass it too (module docstring)."""
     return agreeing(restarts) and stalled(history)
+
+
+def has_converged(restarts: Sequence[dict[str, Any]], history: Sequence[float]) -> bool:
+    """The rule for a search (module docstring): its own best-so-far ``history`` (one entry per
+    evaluation, over all its restarts) improved by less than ``STALL_TOLERANCE`` over its last
+    ``STALL_WINDOW`` of evaluations, two of its ``restarts`` agree (``agreeing``), and a box
+    restart since the best did not beat it (``confirmed``)."""
+    return locally_converged(restarts, history) and confirmed(restarts)
 
 
 def decimate(history: Sequence[float], offset: int = 0, points: int = HISTORY_POINTS) -> list[list[float]]:
@@ -158,15 +198,25 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
     records: list[dict[str, Any]] = []
     best_x, best = np.asarray(x0, dtype=float), math.inf
     converged = False
+    first_cap = None
     for r in range(restarts):
         room = evaluations - len(history)
         if room < lam:  # no room for one more generation
             break
-        cap = max(lam, room // 2) if r == 0 else room
-        start = np.asarray(x0, dtype=float) if r == 0 else \
-            np.clip(best_x + START_SPREAD * rng.standard_normal(n), 0.0, UNIT)
+        # A box restart once the local rule holds without one since the best (module docstring).
+        kind = "initial" if r == 0 else "box" if locally_converged(records, history) else "local"
+        if kind == "initial":
+            cap = first_cap = max(lam, room // 2)
+            start = np.asarray(x0, dtype=float)
+        elif kind == "box":
+            cap = min(room, first_cap)
+            start = rng.uniform(0.0, UNIT, n)
+        else:
+            cap = room
+            start = np.clip(best_x + START_SPREAD * rng.standard_normal(n), 0.0, UNIT)
+        sigma0 = RESTART_SIGMA if kind == "local" else SIGMA0
         seed = int(rng.integers(1, 2**31 - 1))
-        es = cma.CMAEvolutionStrategy(start.tolist(), SIGMA0 if r == 0 else RESTART_SIGMA, {
+        es = cma.CMAEvolutionStrategy(start.tolist(), sigma0, {
             "seed": seed, "bounds": [0.0, UNIT], "popsize": lam, "verbose": -9, "maxfevals": math.inf,
             "tolfun": 0.0, "tolfunhist": 0.0, "tolx": 1e-9, "tolflatfitness": 10})
         own: list[float] = []
@@ -188,16 +238,21 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
             if stop:
                 why = "cma: " + ", ".join(sorted(stop))
                 break
-        record = {"start": "initial guess" if r == 0 else f"best so far + N(0, {START_SPREAD}^2) per coordinate",
-                  "sigma0": SIGMA0 if r == 0 else RESTART_SIGMA, "seed": seed, "popsize": lam,
+        record = {"kind": kind,
+                  "start": {"initial": "initial guess", "box": "uniform over the box",
+                            "local": f"best so far + N(0, {START_SPREAD}^2) per coordinate"}[kind],
+                  "sigma0": sigma0, "seed": seed, "popsize": lam,
                   "generations": generations, "evaluations": len(own),
+                  # CMA-ES's largest step at the stop, box units (its step size times the widest
+                  # axis of its covariance): it contracts in a basin, not on a plateau.
+                  "step_end": float(max(es.result.stds)) if generations else None,
                   "best": own[-1] if own else math.inf, "stalled": bool(own) and stalled(own) and
                   generations >= MIN_GENERATIONS, "stop": why,
                   "history": decimate(own, offset=len(history) - len(own)) if own else []}
         records.append(record)
         if progress:
-            progress(f"  restart {r + 1}: best {record['best']:.6g} after {record['evaluations']} evaluations "
-                     f"({why})")
+            progress(f"  restart {r + 1} ({kind}): best {record['best']:.6g} after {record['evaluations']} "
+                     f"evaluations ({why})")
         if has_converged(records, history):
             converged = True
             break
