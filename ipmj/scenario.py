@@ -27,7 +27,7 @@ from ipmj.conditions import condition as get_condition
 from ipmj import gainsets
 from ipmj.gainsets import check_family, check_gain_set, check_tune, default_gain_set, resolve_gains
 from ipmj.plugins import is_plugin, load as load_plugin, spec_stem, versions as plugin_versions
-from ipmj.params import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration, field_values
+from ipmj.params import TABLE_I, CartPoleParams, check_configuration, field_values
 from ipmj.plant import CartPolePlant, shared_plant
 from ipmj.readings import DEFAULT_READING, check_reading
 from ipmj.references import task as get_task
@@ -58,9 +58,8 @@ class Scenario:
         cart_damping: viscous friction of the cart on its rail, N s/m (default 0).
         pivot_damping: viscous friction of the hinge, N m s/rad (default 0).
         cart_coulomb: dry friction of the cart on its rail, N (default 0).
-        force_limit: largest force the motor applies, N (default ``ACTUATOR_LIMIT``, 20 N: the
-            limit the tuned gains were tuned under and the reproduction runs with, so that a
-            default run is the reproduction's; ``math.inf``: none).
+        force_limit: largest force the motor applies, N (default ``math.inf``: none; ``ipmj run``
+            defaults to ``ACTUATOR_LIMIT``, the limit the tuned gains were tuned under).
         sensor_noise: (4,) standard deviation of the measurement noise per channel
             ``[theta rad, theta_dot rad/s, x m, x_dot m/s]`` (default zeros; a number: all four).
         quantization: (4,) measurement resolution per channel, same units (default zeros: none).
@@ -86,7 +85,7 @@ class Scenario:
     cart_damping: float = 0.0
     pivot_damping: float = 0.0
     cart_coulomb: float = 0.0
-    force_limit: float = ACTUATOR_LIMIT
+    force_limit: float = math.inf
     sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     quantization: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     delay: float = 0.0
@@ -213,8 +212,7 @@ class Scenario:
         return stem
 
 
-#: The plant options a scenario may set, with the plant's defaults (``CartPoleParams``'s: a
-#: scenario's own default force limit, ``ACTUATOR_LIMIT``, is a limit set, named in its stem).
+#: The plant options a scenario may set, with their defaults (``CartPoleParams``'s).
 PLANT_OPTIONS: dict[str, float] = {"cart_damping": 0.0, "pivot_damping": 0.0, "cart_coulomb": 0.0,
                                    "force_limit": math.inf}
 #: The sensor options (``ipmj.sensors``) with their defaults.

@@ -54,8 +54,15 @@ def test_the_report_says_how_the_tuned_gains_were_found_and_draws_their_converge
         return
     converged = sum(1 for _, r in found if r.get("converged"))
     assert f"{converged} of {len(found)} searches converged" in section
-    for name, record in found:  # one row per search, its convergence said as the file says it
-        assert f"| {name} | {'yes' if record.get('converged') else '**no**'} | {record['evaluations']} |" in section
+    for name, record in found:  # one row per search, how it ended said as the file says it
+        ended = gainsets.search_ending(record)
+        cell = {"converged": "converged", "not converged": "**not converged**"}.get(ended)
+        if cell is None:  # a spike, with its neighbours' cost ratios
+            ratios = record["spike"]["ratios"]
+            cell = f"spike (neighbours x{min(ratios):.2f}-x{max(ratios):.2f} its cost)"
+        assert f"| {name} | {cell} | {record['evaluations']} |" in section
+    spikes = sum(1 for _, r in found if gainsets.search_ending(r) == "spike")
+    assert (f"; {spikes} ended at an isolated spike" in section) == (spikes > 0)
     for merge in gainsets.tuned_gains().get("merges", []):  # every later merge, with its command
         assert f": `{merge['command']}`" in section
     assert (out / "figures" / "tuning_convergence.png").stat().st_size > 10_000

@@ -131,6 +131,8 @@ def test_a_non_zero_seed_reruns_to_its_shipped_first_restart():
     res = tune_one("pid", "hanging", "velocity", restarts=1, evaluations=shipped["budget_evaluations"], seed=1,
                    jobs=1)
     (first,) = res["restarts"]
+    # Fields the record gained since (issue 32): how it started, CMA-ES's step at its stop.
+    assert first.pop("kind") == "initial" and 0 < first.pop("step_end") < 2.0
     assert_close(first, shipped["restarts"][0], where="first restart")
     assert math.isclose(res["cost"], shipped["restarts"][0]["best"], rel_tol=SHIPPED_RTOL)
     assert not res["converged"]  # one restart cannot agree with another

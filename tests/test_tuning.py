@@ -19,6 +19,7 @@ from ipmj.scenario import Scenario, run_scenario
 from ipmj.references import TASKS
 from ipmj.tuning import (
     TUNED_FAMILIES, INFEASIBLE, NOISE_SEEDS, agreeing, default_evaluations, has_converged, merge, order, problem, run_cost, search,
+    locally_converged, restart_kind,
     stalled, tune_one, tuning_runs,
 )
 from ipmj.tuning.cost import evaluate_batch, horizon_for
@@ -61,10 +62,32 @@ def test_a_stalled_restart_must_agree_with_the_best_within_one_percent():
 def test_a_search_converges_only_when_its_own_best_has_stalled_too():
     rec = lambda best: {"best": best, "stalled": True}  # noqa: E731
     agree = [rec(1.000), rec(1.005)]
-    assert has_converged(agree, [2.0] * 60 + [1.0] * 40)  # flat over the search's last 30%
+    # The local clauses (the box restart is the next test's).
+    assert locally_converged(agree, [2.0] * 60 + [1.0] * 40)  # flat over the search's last 30%
     # Two restarts agree, but the search's best still fell 0.5% in its last 30%: go on.
-    assert not has_converged(agree, [2.0] * 60 + [1.005] * 20 + [1.0] * 20)
-    assert not has_converged([rec(1.0), rec(1.05)], [1.0] * 100)  # stalled, but disagreeing
+    assert not locally_converged(agree, [2.0] * 60 + [1.005] * 20 + [1.0] * 20)
+    assert not locally_converged([rec(1.0), rec(1.05)], [1.0] * 100)  # stalled, but disagreeing
+    assert not has_converged(agree + [rec(1.005)], [1.0] * 100)  # no box restart yet
+
+
+def test_local_agreement_converges_only_after_a_box_restart_did_not_beat_the_best():
+    # Issue 32: restarts started near the best re-find a plateau and agree with it. The best
+    # must survive a restart from a uniform point of the box (kind "box").
+    rec = lambda best, kind: {"best": best, "stalled": True, "kind": kind}  # noqa: E731
+    flat = [2.0] * 60 + [1.0] * 40
+    local = [rec(1.000, "initial"), rec(1.005, "local")]
+    assert locally_converged(local, flat) and not has_converged(local, flat)
+    assert has_converged(local + [rec(1.3, "box")], flat)  # the box restart stalled higher: the best stands
+    assert has_converged(local + [rec(0.995, "box")], flat)  # it found the best itself, within 1%
+    assert not has_converged(local + [rec(0.5, "box")], flat)  # it beat the best: no agreement with it
+    # A box restart before the search came within 1% of its best confirms nothing; one after
+    # which the best improved by less than 1% does.
+    assert not has_converged([rec(1.3, "initial"), rec(1.4, "box"), rec(1.0, "local"), rec(1.004, "local")], flat)
+    assert has_converged([rec(1.0, "initial"), rec(1.2, "box"), rec(0.995, "local"), rec(0.999, "local")], flat)
+    assert has_converged([rec(1.3, "initial"), rec(0.6, "box"), rec(0.598, "local")], flat)  # the box found it
+    # Older records say how they started in "start".
+    assert [restart_kind({"start": s}) for s in ("initial guess", "best so far + N(0, 0.05^2) per coordinate",
+                                                  "uniform over the box")] == ["initial", "local", "box"]
 
 
 def test_search_converges_on_a_smooth_cost_and_stops():
@@ -75,7 +98,10 @@ def test_search_converges_on_a_smooth_cost_and_stops():
         return [1.0 + float(np.sum((p - 3.0) ** 2)) for p in points]
 
     res = search(cost, np.full(3, 7.0), np.random.default_rng(1), evaluations=4000)
-    assert res["converged"] and len(res["restarts"]) == 2 and all(r["stalled"] for r in res["restarts"])
+    # The initial restart, a local one that agrees, then a box restart that does not beat them.
+    assert res["converged"] and len(res["restarts"]) == 3 and all(r["stalled"] for r in res["restarts"])
+    assert [r["kind"] for r in res["restarts"]] == ["initial", "local", "box"]
+    assert res["restarts"][2]["start"] == "uniform over the box" and res["restarts"][2]["sigma0"] == 2.0
     assert res["best"] == pytest.approx(1.0, abs=1e-3) and np.allclose(res["x"], 3.0, atol=0.05)
     assert res["evaluations"] == sum(calls) == sum(r["evaluations"] for r in res["restarts"]) < 4000
     assert res["restarts"][0]["start"] == "initial guess" and res["restarts"][1]["start"] != "initial guess"
@@ -104,9 +130,9 @@ def test_restarts_that_disagree_run_to_the_cap_and_say_so():
 
 
 #: The shipped search that did not converge by the rule, at the default caps nor at 20000
-#: evaluations (issue 21 stays open on it; docs/reproduction.md, "The tuned gains"): its best gains ship,
-#: recorded as not converged. MRAC's upright position search converged at larger caps.
-NOT_CONVERGED = ["fuzzy/upright/position"]
+#: evaluations: its best is an isolated spike (ipmj.tuning.neighbourhood), and it ships as the
+#: best found, marked so (issue 32). MRAC's upright position search converged at larger caps.
+SPIKES = ["fuzzy/upright/position"]
 
 
 def test_every_shipped_search_converged_within_its_box():
@@ -119,7 +145,16 @@ def test_every_shipped_search_converged_within_its_box():
                for t, rec in per_t.items()]
     assert sorted((f, c, t) for f, c, t, _ in records) == sorted(
         (f, c, t) for f in TUNED_FAMILIES for c in ("upright", "hanging") for t in TASKS) and len(records) == 30
-    assert sorted(f"{f}/{c}/{t}" for f, c, t, rec in records if not rec["converged"]) == NOT_CONVERGED
+    assert sorted(f"{f}/{c}/{t}" for f, c, t, rec in records if not rec["converged"]) == SPIKES
+    from ipmj.gainsets import search_ending
+
+    assert {f"{f}/{c}/{t}": search_ending(rec) for f, c, t, rec in records if not rec["converged"]} == \
+        {name: "spike" for name in SPIKES}
+    for f, c, t, rec in records:
+        if search_ending(rec) == "spike":  # the neighbourhood's figures, by the rule's numbers
+            spike = rec["spike"]
+            assert (spike["step"], spike["lines"], spike["within"], len(spike["ratios"])) == (0.002, 6, 0, 12)
+            assert min(spike["ratios"]) > 1.01
     for f, c, t, rec in records:
         if f not in ("mrac", "hybrid"):
             continue
@@ -197,12 +232,17 @@ def test_a_shipped_search_reruns_to_the_same_gains(monkeypatch):
     shipped = data["search"]["pid"]["hanging"]["velocity"]
     res = tune_one("pid", "hanging", "velocity", restarts=shipped["max_restarts"],
                    evaluations=shipped["budget_evaluations"], seed=data["cost"]["seed"], jobs=1)
-    assert (res["evaluations"], res["converged"]) == (shipped["evaluations"], True)
-    assert [(r["evaluations"], r["generations"], r["stop"], r["stalled"]) for r in res["restarts"]] == \
+    # Under issue 32's rule the rerun is the shipped search, then one box restart: the check of
+    # the shipped search under that rule. It did not beat the best, so the same gains converged.
+    n = len(shipped["restarts"])
+    box = res["restarts"][n:]
+    assert [r["kind"] for r in box] == ["box"] and box[0]["best"] > shipped["cost"] * (1 - search_module.AGREEMENT)
+    assert (res["evaluations"], res["converged"]) == (shipped["evaluations"] + box[0]["evaluations"], True)
+    assert [(r["evaluations"], r["generations"], r["stop"], r["stalled"]) for r in res["restarts"][:n]] == \
         [(r["evaluations"], r["generations"], r["stop"], r["stalled"]) for r in shipped["restarts"]]
     assert_close(res["gains"], data["gains"]["pid"]["hanging"]["velocity"], where="gains")
     assert math.isclose(res["cost"], shipped["cost"], rel_tol=SHIPPED_RTOL)
-    assert_close([r["best"] for r in res["restarts"]], [r["best"] for r in shipped["restarts"]], where="bests")
+    assert_close([r["best"] for r in res["restarts"][:n]], [r["best"] for r in shipped["restarts"]], where="bests")
     assert margins["rank"] and margins["stall"]
     assert min(margins["rank"]) > 1e-11 and min(margins["stall"]) > 1e-7, (min(margins["rank"]), min(margins["stall"]))
     best = min(r["best"] for r in res["restarts"])

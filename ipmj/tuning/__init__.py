@@ -29,8 +29,10 @@ file. The parts, one module each:
   a local optimum, not a global one); and the convergence rule: a restart stops when its best
   improved by less than 0.1% over its last 30% of evaluations (after at least 60
   generations); a search has converged when its own best improved by less than 0.1% over its
-  last 30% of evaluations and another restart that stalled agrees with the best within 1%.
-  Caps: ``--restarts`` (16) and ``--budget`` evaluations per search (default
+  last 30% of evaluations, another restart that stalled agrees with the best within 1%, and
+  a restart from a uniform point of the whole box (the first restart's step size) did not
+  beat the best by more than 1% (issue 32: local restarts agree with a plateau as readily as
+  with an optimum). Caps: ``--restarts`` (16) and ``--budget`` evaluations per search (default
   ``default_evaluations(n)``: 500 generations of the default population, times (n / 6)^2
   beyond six parameters, as CMA-ES's covariance learning grows: 37500 evaluations for the
   hybrid's 15, 13888 for its 10).
@@ -39,7 +41,8 @@ file. The parts, one module each:
   one MuJoCo model: ``ipmj.sim.simulate_batch``, the same runs bit for bit, at a higher
   throughput than one run at a time: ``benchmarks/bench_batch.py``), the gains file and ``merge``.
 - ``ipmj.tuning.neighbourhood``: how sharp an optimum is (its cost on random lines through
-  the best): whether a search that does not converge sits on a spike no restart can re-find.
+  the best): whether a search that does not converge sits on a spike no restart can re-find
+  (the spike rule: such a search is done, and its record says ``ended: "spike"``).
 
 The gains file (``ipmj tune`` writes ``./tuned_gains.json``; the shipped
 ``ipmj/tuned_gains.json`` is only ever read; ``ipmj run --tuned-gains FILE`` uses another)
@@ -71,12 +74,15 @@ from ipmj.tuning.driver import (
     BACKENDS, PRIMARY, TUNED_FAMILIES, Evaluations, merge, order, tune_all, tune_one, write,
 )
 from ipmj.tuning.problems import Parameter, TuningProblem, problem
-from ipmj.tuning.search import MAX_RESTARTS, agreeing, default_evaluations, has_converged, search, stalled
+from ipmj.tuning.search import (
+    MAX_RESTARTS, agreeing, confirmed, default_evaluations, has_converged, locally_converged, restart_kind, search,
+    stalled,
+)
 
 __all__ = [
     "TuningProblem", "Parameter", "problem", "run_cost", "tuning_runs", "conditions_for", "tune_one", "tune_all",
     "merge", "write", "order", "Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "search", "stalled",
-    "has_converged",
+    "has_converged", "locally_converged", "confirmed", "restart_kind",
     "agreeing", "default_evaluations", "MAX_RESTARTS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "NOT_SETTLED_PENALTY",
     "INFEASIBLE", "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS",
 ]

@@ -176,8 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.family}/{args.configuration}/{args.task}, {args.lines} random lines (seed {args.seed}):")
     print("\n".join(summary_lines(result)))
     spike = is_spike(result, lines=args.lines)
-    print(f"spike rule: {'an isolated spike' if spike else 'not a spike'} (no neighbour at {SPIKE_STEP} box units "
-          f"within {AGREEMENT:.0%} along {args.lines} lines {'holds' if spike else 'fails'})")
+    print(f"spike rule: {'an isolated spike' if spike else 'not a spike'} ("
+          f"{'no' if spike else 'a'} neighbour at {SPIKE_STEP} box units agrees with the best to {AGREEMENT:.0%})")
     if args.mark:
         if not spike:
             print(f"{ap.prog}: not marked: the best is not an isolated spike", file=sys.stderr)

@@ -36,8 +36,9 @@ Convergence, as the issue states it:
   the two clauses above hold, one restart starts from a point drawn uniformly over the whole
   box, with the first restart's step size ``SIGMA0`` and its cap. If it stalls no more than
   ``AGREEMENT`` below the best, the best stands and the search has converged; if it finds a
-  better point, that point is the best and the local restarts go on around it (then another
-  box restart), until the caps.
+  better point, that point is the best and the local restarts go on around it until two
+  agree again (a box restart before the search came within 1% of its final best confirms
+  nothing: then another one runs), until the caps.
 
 Each restart's record says how it started (``kind``: ``initial``, ``local`` or ``box``,
 ``restart_kind`` reads older records) and CMA-ES's largest step at its stop (``step_end``).
@@ -140,13 +141,19 @@ def restart_kind(record: dict[str, Any]) -> str:
     return "initial" if start == "initial guess" else "box" if start.startswith("uniform") else "local"
 
 
-def confirmed(restarts: Sequence[dict[str, Any]]) -> bool:
-    """Whether a box restart (``restart_kind``) ran no earlier than the best restart: the best
-    was found before it and it did not beat it, or it found the best itself."""
+def confirmed(restarts: Sequence[dict[str, Any]], *, tolerance: float = AGREEMENT) -> bool:
+    """Whether a box restart (``restart_kind``) ran once the search was within ``tolerance``
+    of its final best: the best so far then (that restart's own included) was within it. A box
+    restart that found a far better point confirms the point it found, not the one before."""
     if not restarts:
         return False
-    k = min(range(len(restarts)), key=lambda i: restarts[i]["best"])
-    return any(restart_kind(r) == "box" for r in restarts[k:])
+    final = min(r["best"] for r in restarts)
+    so_far = math.inf
+    for r in restarts:
+        so_far = min(so_far, r["best"])
+        if restart_kind(r) == "box" and so_far - final <= tolerance * abs(final):
+            return True
+    return False
 
 
 def locally_converged(restarts: Sequence[dict[str, Any]], history: Sequence[float]) -> bool:

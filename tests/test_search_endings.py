@@ -1,0 +1,96 @@
+"""How a search ends (issue 32): converged by the rule (with its box restart), at an isolated
+spike (``ipmj.tuning.neighbourhood``'s rule), or not at all; what ``ipmj run`` notes of it;
+and a default run under the 20 N limit the tuned gains and the reproduction use."""
+
+from __future__ import annotations
+
+import json
+import pytest
+
+from ipmj import gainsets
+from ipmj.cli import main
+from ipmj.params import ACTUATOR_LIMIT
+from ipmj.tuning import neighbourhood as nb
+from ipmj.tuning.search import agreeing, confirmed, has_converged, locally_converged
+
+#: Seed 5's LQR hanging position search under the rule of issue 32, as `ipmj tune --seed 5`
+#: ran it (ipmj/tunes/pending/README.md): its first three restarts, and the box restart after them.
+SEED_5_PLATEAU = [
+    {"kind": "initial", "best": 0.632603, "stalled": True},
+    {"kind": "local", "best": 0.667245, "stalled": True},
+    {"kind": "local", "best": 0.632571, "stalled": True},
+]
+SEED_5_BOX = {"kind": "box", "best": 0.344319, "stalled": True}
+
+
+def test_the_rule_refuses_seed_5s_lqr_plateau():
+    flat = [1.0] * 100  # the search's best-so-far had stalled: the first clause holds
+    # Under the rule before issue 32 the plateau converged: two restarts agree within 1%...
+    assert locally_converged(SEED_5_PLATEAU, flat)
+    # ...but they started on it. No box restart has tested it: not converged.
+    assert not confirmed(SEED_5_PLATEAU) and not has_converged(SEED_5_PLATEAU, flat)
+    # The box restart found a point 46% lower: the plateau is refuted, and no restart agrees yet.
+    after = SEED_5_PLATEAU + [SEED_5_BOX]
+    assert confirmed(after) and not agreeing(after) and not has_converged(after, flat)
+
+
+def _result(ratios_at_spike_step: list[float], best: float = 1.0) -> dict:
+    steps = [{"step": s, "costs": [best * r for r in ratios_at_spike_step], "ratios": ratios_at_spike_step,
+              "within": sum(1 for r in ratios_at_spike_step if abs(r - 1) <= 0.01)} for s in nb.STEPS]
+    return {"best": best, "steps": steps}
+
+
+def test_the_spike_rule_needs_every_neighbour_at_its_step_above_one_percent():
+    assert nb.is_spike(_result([1.02] * 12))
+    assert not nb.is_spike(_result([1.02] * 11 + [1.009]))  # one neighbour agrees within 1%
+    assert not nb.is_spike(_result([1.02] * 10))  # fewer than 6 lines
+    with pytest.raises(ValueError, match="no step of 0.002"):
+        nb.is_spike({"best": 1.0, "steps": [{"step": 0.05, "ratios": [2.0] * 12, "within": 0}]})
+    record = nb.spike_record(_result([1.5] * 12, best=0.9), lines=6, seed=0, command="cmd")
+    assert (record["step"], record["within"], record["median_ratio"], record["best"]) == (0.002, 0, 1.5, 0.9)
+
+
+def test_mark_spike_marks_only_an_unconverged_search():
+    data = {"gains": {}, "search": {"fuzzy": {"upright": {"position": {"converged": False},
+                                                          "velocity": {"converged": True}}}}}
+    spike = nb.spike_record(_result([1.5] * 12), lines=6, seed=0, command="cmd")
+    marked = nb.mark_spike(data, "fuzzy", "upright", "position", spike)
+    assert gainsets.search_ending(marked["search"]["fuzzy"]["upright"]["position"]) == "spike"
+    assert gainsets.search_ending(data["search"]["fuzzy"]["upright"]["position"]) == "not converged"  # a copy
+    with pytest.raises(ValueError, match="converged: it needs no spike"):
+        nb.mark_spike(data, "fuzzy", "upright", "velocity", spike)
+    with pytest.raises(ValueError, match="no search record of fuzzy/hanging/position"):
+        nb.mark_spike(data, "fuzzy", "hanging", "position", spike)
+
+
+def test_a_spike_counts_as_ended_and_ipmj_run_notes_it(tmp_path, capsys):
+    assert gainsets.search_ending(gainsets.search_record(0, "fuzzy", "upright", "position")) == "spike"
+    assert gainsets.tune_search_gap(0, "fuzzy", "upright", "position") is None
+    assert main(["run", "--controller", "fuzzy", "--configuration", "upright", "--task", "position",
+                 "--duration", "0.5", "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("ipmj run: note: the tuned gains' fuzzy/upright/position search ended at an isolated "
+                          "spike (its neighbours cost x1.074 to x1.691 its best)"), err
+    # A converged search: no note.
+    assert main(["run", "--controller", "fuzzy", "--configuration", "upright", "--task", "velocity",
+                 "--duration", "0.5", "--out", str(tmp_path)]) == 0
+    assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize("family", gainsets.FAMILIES)
+def test_ipmj_run_with_default_options_peaks_at_no_more_than_20_n(family, tmp_path, capsys):
+    assert main(["run", "--controller", family, "--configuration", "hanging", "--task", "position",
+                 "--out", str(tmp_path)]) == 0
+    (result,) = [json.loads(p.read_text()) for p in tmp_path.glob("*.json")]
+    assert result["scenario"]["force_limit"] == ACTUATOR_LIMIT
+    peak = result["measures"]["cart position"]["peak_force"]
+    assert 0 < peak <= ACTUATOR_LIMIT
+    assert f"peak force {peak:.4g} N" in capsys.readouterr().out
+
+
+def test_force_limit_none_lifts_the_limit(tmp_path, capsys):
+    assert main(["run", "--controller", "lqr", "--configuration", "hanging", "--task", "position",
+                 "--force-limit", "none", "--out", str(tmp_path)]) == 0
+    (result,) = [json.loads(p.read_text()) for p in tmp_path.glob("*.json")]
+    assert result["scenario"]["force_limit"] is None
+    assert result["measures"]["cart position"]["peak_force"] > 100  # the tuned LQR unsaturated
