@@ -21,7 +21,7 @@ def _run(tmp_path, *extra: str) -> int:
 
 @pytest.mark.parametrize("engine", ["native", "python"])
 def test_run_writes_files_named_by_the_scenario_stem(engine, tmp_path, capsys):
-    assert _run(tmp_path, "--duration", "0.5", "--engine", engine) == 0
+    assert _run(tmp_path, "--duration", "0.5", "--engine", engine, "--force-limit", "none") == 0
     stem = Scenario("pid", "position", "nominal", "hanging", "paper", 0, duration=0.5).stem
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"{stem}.json", f"{stem}.mcap"]
     data = json.loads((tmp_path / f"{stem}.json").read_text())
@@ -109,14 +109,16 @@ def test_run_with_every_plant_option_names_its_files_by_them_and_replays_exactly
     assert "largest difference in force_applied: 0\n" in out
 
 
-def test_plant_options_default_to_none_and_a_limit_of_none_is_no_limit(tmp_path):
+def test_plant_options_default_to_none_but_the_actuator_limit_and_a_limit_of_none_is_no_limit(tmp_path):
+    # ipmj run's default is the 20 N limit the tuned gains and the reproduction use (issue 32).
     assert _run(tmp_path, "--duration", "0.25") == 0
-    assert _run(tmp_path, "--duration", "0.25", "--force-limit", "none", "--cart-damping", "0") == 0
-    assert [p.name for p in tmp_path.glob("*.json")] == [f"{Scenario('pid', 'position', 'nominal', 'hanging', 'paper', 0, 0.25).stem}.json"]
+    assert _run(tmp_path, "--duration", "0.25", "--force-limit", "20", "--cart-damping", "0") == 0
+    assert [p.name for p in tmp_path.glob("*.json")] == [
+        f"{Scenario('pid', 'position', 'nominal', 'hanging', 'paper', 0, 0.25, force_limit=20.0).stem}.json"]
     for flags in (["--cart-damping", "0.5"], ["--pivot-damping", "0.01"], ["--cart-coulomb", "1"],
-                  ["--force-limit", "10"], ["--force-limit", "10", "--cart-coulomb", "1"]):
+                  ["--force-limit", "10"], ["--force-limit", "10", "--cart-coulomb", "1"], ["--force-limit", "none"]):
         assert _run(tmp_path, "--duration", "0.25", *flags) == 0
-    assert len(list(tmp_path.glob("*.mcap"))) == len(list(tmp_path.glob("*.json"))) == 6
+    assert len(list(tmp_path.glob("*.mcap"))) == len(list(tmp_path.glob("*.json"))) == 7
 
 
 @pytest.mark.parametrize("flag,value,message", [

@@ -32,7 +32,7 @@ Convergence, as the issue states it:
   first restart may use at most half of the evaluations, so that a second always has room;
 - and, since issue 32, the best has survived a *box restart* (``confirmed``): restarts started
   near the best re-find whatever is there, a plateau too, and agree with it (seed 5's LQR
-  hanging searches "converged" on a plateau 84% and 35 times above every other seed). So once
+  hanging searches did: ``ipmj/tunes/README.md``). So once
   the two clauses above hold, one restart starts from a point drawn uniformly over the whole
   box, with the first restart's step size ``SIGMA0`` and its cap. If it stalls no more than
   ``AGREEMENT`` below the best, the best stands and the search has converged; if it finds a
