@@ -27,7 +27,7 @@ from ipmj.conditions import condition as get_condition
 from ipmj import gainsets
 from ipmj.gainsets import check_family, check_gain_set, check_tune, default_gain_set, resolve_gains
 from ipmj.plugins import is_plugin, load as load_plugin, spec_stem, versions as plugin_versions
-from ipmj.params import TABLE_I, CartPoleParams, check_configuration, field_values
+from ipmj.params import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration, field_values
 from ipmj.plant import CartPolePlant, shared_plant
 from ipmj.readings import DEFAULT_READING, check_reading
 from ipmj.references import task as get_task
@@ -58,8 +58,9 @@ class Scenario:
         cart_damping: viscous friction of the cart on its rail, N s/m (default 0).
         pivot_damping: viscous friction of the hinge, N m s/rad (default 0).
         cart_coulomb: dry friction of the cart on its rail, N (default 0).
-        force_limit: largest force the motor applies, N (default ``math.inf``: none; ``ipmj run``
-            defaults to ``ACTUATOR_LIMIT``, the limit the tuned gains were tuned under).
+        force_limit: largest force the motor applies, N (default ``ACTUATOR_LIMIT``, 20 N: the
+            limit the tuned gains were tuned under and the reproduction runs with, so that a
+            default run is the reproduction's; ``math.inf``: none).
         sensor_noise: (4,) standard deviation of the measurement noise per channel
             ``[theta rad, theta_dot rad/s, x m, x_dot m/s]`` (default zeros; a number: all four).
         quantization: (4,) measurement resolution per channel, same units (default zeros: none).
@@ -85,7 +86,7 @@ class Scenario:
     cart_damping: float = 0.0
     pivot_damping: float = 0.0
     cart_coulomb: float = 0.0
-    force_limit: float = math.inf
+    force_limit: float = ACTUATOR_LIMIT
     sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     quantization: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     delay: float = 0.0
@@ -161,7 +162,8 @@ class Scenario:
         if unknown:
             raise ValueError(f"unknown scenario fields {sorted(unknown)}; allowed: {sorted(known)}")
         d = dict(d)
-        if "force_limit" in d and d["force_limit"] is None:
+        # A record without a force limit predates the option (and the limit by default): no limit.
+        if d.get("force_limit", None) is None:
             d["force_limit"] = math.inf
         return cls(**d)
 
@@ -212,9 +214,11 @@ class Scenario:
         return stem
 
 
-#: The plant options a scenario may set, with their defaults (``CartPoleParams``'s).
+#: The plant options a scenario may set, with a scenario's defaults: ``CartPoleParams``'s, but
+#: the force limit, ``ACTUATOR_LIMIT`` (a default run is the reproduction's; ``math.inf``, no
+#: limit, is then an option set, ``_flinf`` in a stem).
 PLANT_OPTIONS: dict[str, float] = {"cart_damping": 0.0, "pivot_damping": 0.0, "cart_coulomb": 0.0,
-                                   "force_limit": math.inf}
+                                   "force_limit": ACTUATOR_LIMIT}
 #: The sensor options (``ipmj.sensors``) with their defaults.
 SENSOR_OPTIONS: dict[str, Any] = {"sensor_noise": (0.0,) * 4, "quantization": (0.0,) * 4, "delay": 0.0}
 #: The control period of every scenario, s (the sensor delay is a whole number of them).

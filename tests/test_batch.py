@@ -82,7 +82,7 @@ def test_a_batch_in_which_mujoco_warned_runs_again_one_run_at_a_time():
     # An LQR of enormous positive feedback and no force limit blows up (MuJoCo's warnings
     # belong to the whole mjData): the batch is rerun alone, and every run is simulate's.
     base = Scenario(controller="lqr", task="balance", condition="disturbance", configuration="upright",
-                    duration=2.0, gains="design")
+                    duration=2.0, gains="design", force_limit=math.inf)
     spec = scenario_run(base)
     specs = [spec, dataclasses.replace(spec, controller=_exploding(spec.controller)),
              dataclasses.replace(spec, seed=3)]

@@ -21,7 +21,7 @@ def _run(tmp_path, *extra: str) -> int:
 
 @pytest.mark.parametrize("engine", ["native", "python"])
 def test_run_writes_files_named_by_the_scenario_stem(engine, tmp_path, capsys):
-    assert _run(tmp_path, "--duration", "0.5", "--engine", engine, "--force-limit", "none") == 0
+    assert _run(tmp_path, "--duration", "0.5", "--engine", engine) == 0
     stem = Scenario("pid", "position", "nominal", "hanging", "paper", 0, duration=0.5).stem
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"{stem}.json", f"{stem}.mcap"]
     data = json.loads((tmp_path / f"{stem}.json").read_text())

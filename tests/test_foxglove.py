@@ -56,11 +56,14 @@ def _decoded(path: Path, topic: str, cls) -> list[tuple[int, object]]:
 def runs(tmp_path_factory) -> dict[str, tuple[object, Path]]:
     """Logged runs: upright (a varied mass and length), hanging (velocity task), and one that falls."""
     out = tmp_path_factory.mktemp("foxglove")
+    # No force limit: the runs (and the fall) these tests were written on.
     cases = {
         "upright_varied": Scenario(controller="lqr", condition="mass_length_variation", configuration="upright",
-                                   task="position", duration=2.0),
-        "hanging_velocity": Scenario(controller="pid", configuration="hanging", task="velocity", duration=2.0),
-        "fell": Scenario(controller="hybrid", gains="paper", configuration="upright", task="position"),
+                                   task="position", duration=2.0, force_limit=math.inf),
+        "hanging_velocity": Scenario(controller="pid", configuration="hanging", task="velocity", duration=2.0,
+                                     force_limit=math.inf),
+        "fell": Scenario(controller="hybrid", gains="paper", configuration="upright", task="position",
+                         force_limit=math.inf),
     }
     done = {}
     for name, sc in cases.items():

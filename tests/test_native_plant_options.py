@@ -99,7 +99,8 @@ def test_the_analytic_plant_records_its_limit_too():
 
 
 def test_without_a_limit_the_applied_force_is_commanded_plus_disturbance():
-    s = Scenario("pid", "position", "disturbance", "hanging", "tuned", 2, duration=1.0, cart_damping=0.5)
+    s = Scenario("pid", "position", "disturbance", "hanging", "tuned", 2, duration=1.0, cart_damping=0.5,
+                 force_limit=math.inf)
     run = run_scenario(s)
     assert math.isinf(run.metadata["params"]["force_limit"] or math.inf)
     total = run.force_commanded + run.disturbance

@@ -265,7 +265,7 @@ def test_cli_run_takes_a_reading_and_names_its_files_by_it(tmp_path, capsys):
     from ipmj.cli import main
 
     assert main(["run", "--controller", "pid", "--gains", "paper", "--configuration", "hanging",
-                 "--duration", "0.5", "--reading", VELOCITY_LOOP, "--force-limit", "none", "--out", str(tmp_path)]) == 0
+                 "--duration", "0.5", "--reading", VELOCITY_LOOP, "--out", str(tmp_path)]) == 0
     stem = "position_nominal_hanging_paper_pid_s0_d0.5_table2-velocity-loop"
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"{stem}.json", f"{stem}.mcap"]
     assert "reading table2-velocity-loop" in capsys.readouterr().out

@@ -10,6 +10,8 @@ import math
 
 import pytest
 
+from ipmj.params import ACTUATOR_LIMIT
+
 from ipmj.conditions import CONDITIONS
 from ipmj.gainsets import FAMILIES, GAIN_SETS
 from ipmj.evaluation import MEASURES, measures_for
@@ -110,8 +112,10 @@ def test_plant_options_are_in_the_stem_only_when_not_default():
     assert s.key == ("position", "nominal", "upright", "tuned", "lqr", 0, 30.0, ("cart_damping", 0.5),
                      ("pivot_damping", 0.01), ("cart_coulomb", 1.0), ("force_limit", 10.0))
     assert s.key_text.endswith("/cart_damping=0.5/pivot_damping=0.01/cart_coulomb=1.0/force_limit=10.0")
-    defaults = Scenario("lqr", "position", cart_damping=0, pivot_damping=-0.0, cart_coulomb=0.0, force_limit=math.inf)
+    # A scenario's default force limit is the actuator limit (issue 32): no limit is an option set.
+    defaults = Scenario("lqr", "position", cart_damping=0, pivot_damping=-0.0, cart_coulomb=0.0, force_limit=20)
     assert defaults == Scenario("lqr", "position") and defaults.stem == "position_nominal_upright_tuned_lqr_s0"
+    assert Scenario("lqr", "position", force_limit=math.inf).stem == "position_nominal_upright_tuned_lqr_s0_flinf"
     assert defaults.key == Scenario("lqr", "position").key and len(defaults.key) == 7
     assert Scenario("lqr", "position", duration=2, pivot_damping=0.002).stem.endswith("_s0_d2_pd0.002")
 
@@ -136,13 +140,15 @@ def test_plant_options_round_trip_through_json_and_old_metadata_loads(force_limi
     assert Scenario.from_dict(json.loads(text)) == s
     old = {k: v for k, v in Scenario("pid", "velocity").as_dict().items() if k not in PLANT_OPTIONS}
     loaded = Scenario.from_dict(old)
-    assert loaded == Scenario("pid", "velocity") and loaded.plant_options == PLANT_OPTIONS
+    # A record from before the plant options had no limit, and loads as such (not the default's).
+    assert loaded == Scenario("pid", "velocity", force_limit=math.inf)
+    assert loaded.plant_options == {**PLANT_OPTIONS, "force_limit": math.inf}
 
 
-def test_plant_option_defaults_are_the_parameters_defaults():
+def test_plant_option_defaults_are_the_parameters_defaults_but_the_actuator_limit():
     defaults = {f.name: f.default for f in dataclasses.fields(CartPoleParams)}
     assert set(PLANT_OPTIONS) == {"cart_damping", "pivot_damping", "cart_coulomb", "force_limit"}
-    assert PLANT_OPTIONS == {k: defaults[k] for k in PLANT_OPTIONS}
+    assert PLANT_OPTIONS == {**{k: defaults[k] for k in PLANT_OPTIONS}, "force_limit": ACTUATOR_LIMIT}
     assert Scenario("lqr", "position").plant_options == PLANT_OPTIONS
 
 
@@ -171,4 +177,4 @@ def test_run_scenario_applies_the_options_and_designs_on_the_nominal_model():
     assert run.metadata["scenario"] == s.as_dict()
     # The next scenario without options takes the plant back to the condition's parameters.
     run_scenario(Scenario("lqr", "position", "nominal", "upright", duration=0.2), plant=plant)
-    assert plant.params == TABLE_I
+    assert plant.params == TABLE_I.replace(force_limit=ACTUATOR_LIMIT)

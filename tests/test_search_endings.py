@@ -10,6 +10,7 @@ import pytest
 from ipmj import gainsets
 from ipmj.cli import main
 from ipmj.params import ACTUATOR_LIMIT
+from ipmj.scenario import Scenario
 from ipmj.tuning import neighbourhood as nb
 from ipmj.tuning.search import agreeing, confirmed, has_converged, locally_converged
 
@@ -75,6 +76,12 @@ def test_a_spike_counts_as_ended_and_ipmj_run_notes_it(tmp_path, capsys):
     assert main(["run", "--controller", "fuzzy", "--configuration", "upright", "--task", "velocity",
                  "--duration", "0.5", "--out", str(tmp_path)]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_a_default_scenario_is_under_the_actuator_limit():
+    assert Scenario(controller="lqr", task="position", configuration="hanging").force_limit == ACTUATOR_LIMIT == 20.0
+    assert Scenario(controller="lqr", task="position", configuration="hanging").stem == \
+        "position_nominal_hanging_tuned_lqr_s0"  # the default: not named in the stem
 
 
 @pytest.mark.parametrize("family", gainsets.FAMILIES)

@@ -156,7 +156,7 @@ def test_cli_run_with_every_sensor_option_replays_exactly(tmp_path, capsys):
     from ipmj.cli import main
 
     assert main(["run", "--controller", "pid", "--gains", "paper", "--task", "position", "--configuration",
-                 "hanging", "--out", str(tmp_path), "--duration", "1", *SENSOR_FLAGS, "--force-limit", "none"]) == 0
+                 "hanging", "--out", str(tmp_path), "--duration", "1", *SENSOR_FLAGS]) == 0
     s = Scenario("pid", "position", "nominal", "hanging", "paper", 0, duration=1.0,
                  sensor_noise=(0.001, 0.01, 0.0005, 0.005), quantization=0.0005, delay=0.002)
     assert s.stem == "position_nominal_hanging_paper_pid_s0_d1_sn0.001x0.01x0.0005x0.005_q0.0005_dl0.002"

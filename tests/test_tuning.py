@@ -348,7 +348,8 @@ def test_every_tuning_run_has_the_actuator_limit_and_the_task_conditions():
     s = tuning_runs("pid", "hanging", "position", horizon=0.5)[0][0]
     (cost, info), = evaluate_batch([(s, gains)])
     assert info["peak_force"] == pytest.approx(ACTUATOR_LIMIT)
-    free = run_scenario(Scenario("pid", "position", configuration="hanging", duration=0.5), gains=gains)
+    free = run_scenario(Scenario("pid", "position", configuration="hanging", duration=0.5, force_limit=math.inf),
+                        gains=gains)
     assert np.abs(free.force_applied).max() > 10 * ACTUATOR_LIMIT
 
 
