@@ -400,3 +400,16 @@ def test_a_plugin_failing_mid_run_in_a_reproduction_is_an_error_row_and_the_rest
     row = next(x for x in report.splitlines() if x.startswith(f"| default | `{spec}` |"))
     assert "error" in row
     assert all(c["verdict"] in ("does not hold", "inconclusive") for c in doc["plugin"]["comparisons"])
+
+
+def test_an_overshoot_comparison_says_each_side_s_overshoot():
+    # The plug-in section's "why" cell (issue 32): an overshoot comparison gives overshoots.
+    from ipmj.experiments import analysis
+    from ipmj.experiments.tables import TABLES
+
+    tdef = TABLES["IV"]
+    assert not tdef.noisy
+    entry = {"settled": True, "ours": {"settling_time": 0.3114, "overshoot_pct": 0.5234}, "state": "settled"}
+    assert analysis.says(tdef, "mine", entry, "overshoot_pct") == "mine overshot 0.523 %"
+    assert analysis.says(tdef, "mine", entry, "settling_time") == analysis.says(tdef, "mine", entry) == \
+        "mine settled in 0.311 s"

@@ -202,13 +202,16 @@ def outcomes(tdef: TableDef, entry: dict[str, Any], index: str) -> list[float | 
     return list(entry["seeds"]["outcomes"][index]) if tdef.noisy else [entry["outcome"][index]]
 
 
-def says(tdef: TableDef, name: str, entry: dict[str, Any]) -> str:
-    """What one side of a comparison did, in words (``hybrid settled in 1.23 s``)."""
+def says(tdef: TableDef, name: str, entry: dict[str, Any], index: str = "settling_time") -> str:
+    """What one side of a comparison did, in words: in the comparison's ``index``
+    (``hybrid settled in 1.23 s``, ``hybrid overshot 0.52 %``)."""
     if tdef.noisy:
         s = entry["seeds"]
         parts = [f"{n} {what}" for n, what in ((s["fell"], "fell"), (s["not_settled"], "did not settle"),
                                                  (s["errors"], "could not be made")) if n]
         return f"{name}: " + (", ".join(parts) + f" of {s['k']}" if parts else f"all {s['k']} seeds settled")
+    if entry["settled"] and index == "overshoot_pct":
+        return f"{name} overshot {entry['ours']['overshoot_pct']:.3g} %"
     if entry["settled"]:
         return f"{name} settled in {entry['ours']['settling_time']:.3f} s"
     return f"{name} {'did not settle' if entry['state'] == NOT_SETTLED else entry['status_text']}"

@@ -86,7 +86,7 @@ def judge(table_json: Mapping[str, Mapping[str, Any]], spec: str, gains: str) ->
                 comparisons.append({
                     "table": tid, "index": index, "rival": rival, "rival_gains": rival_gains, "configuration": conf,
                     "claim": f"{spec} {words} {_rival_name(rival, rival_gains)} in Table {tid}", **d,
-                    "sides": f"{analysis.says(tdef, spec, mine)}; {analysis.says(tdef, rival, theirs)}",
+                    "sides": f"{analysis.says(tdef, spec, mine, index)}; {analysis.says(tdef, rival, theirs, index)}",
                 })
     return {"spec": spec, "gains": gains, "comparisons": comparisons}
 
