@@ -58,7 +58,7 @@ __all__ = [
     "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "CAP_DIMENSION", "SIGMA0",
     "RESTART_SIGMA", "START_SPREAD", "MAX_RESTARTS", "RESTART_KINDS",
     "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "restart_kind", "confirmed", "locally_converged",
-    "has_converged", "search", "decimate",
+    "has_converged", "restart", "search", "decimate",
 ]
 
 #: Fraction of a restart's evaluations over which its best must still improve.
@@ -183,6 +183,56 @@ def decimate(history: Sequence[float], offset: int = 0, points: int = HISTORY_PO
     return [[offset + i + 1, float(history[i])] for i in keep]
 
 
+#: What a restart record's ``start`` says of each kind.
+_START_TEXT = {"initial": "initial guess", "box": "uniform over the box",
+               "local": f"best so far + N(0, {START_SPREAD}^2) per coordinate"}
+
+
+def restart(cost: Callable[[list[np.ndarray]], list[float]], start: np.ndarray, *, kind: str, sigma0: float,
+            cap: int, seed: int, offset: int = 0) -> tuple[dict[str, Any], list[float], np.ndarray]:
+    """One CMA-ES restart from ``start`` (shape (n,), n >= 2) with step size ``sigma0`` (box
+    units), CMA-ES seeded with ``seed``, until it stalls, CMA-ES stops or ``cap`` evaluations.
+
+    Returns its record (``kind``, start, step sizes, seed, population, generations,
+    evaluations, best, stall, stop, its best-so-far history decimated with evaluations
+    counted from ``offset + 1``), its best-so-far history (one entry per evaluation) and its
+    best point (n,)."""
+    import cma
+
+    lam = popsize(len(start))
+    es = cma.CMAEvolutionStrategy(np.asarray(start, dtype=float).tolist(), sigma0, {
+        "seed": seed, "bounds": [0.0, UNIT], "popsize": lam, "verbose": -9, "maxfevals": math.inf,
+        "tolfun": 0.0, "tolfunhist": 0.0, "tolx": 1e-9, "tolflatfitness": 10})
+    own: list[float] = []
+    best_x = np.asarray(start, dtype=float)
+    generations, why = 0, "cap"
+    while len(own) + lam <= cap:
+        xs = es.ask()
+        fs = [float(f) for f in cost([np.asarray(x) for x in xs])]
+        es.tell(xs, fs)
+        generations += 1
+        for x, f in zip(xs, fs):
+            if not own or f < own[-1]:
+                best_x = np.asarray(x, dtype=float)
+            own.append(min(f, own[-1]) if own else f)
+        if generations >= MIN_GENERATIONS and stalled(own):
+            why = "stalled"
+            break
+        stop = {k: v for k, v in es.stop().items() if k != "maxfevals"}
+        if stop:
+            why = "cma: " + ", ".join(sorted(stop))
+            break
+    record = {"kind": kind, "start": _START_TEXT[kind], "sigma0": sigma0, "seed": seed, "popsize": lam,
+              "generations": generations, "evaluations": len(own),
+              # CMA-ES's largest step at the stop, box units (its step size times the widest
+              # axis of its covariance): it contracts in a basin, not on a plateau.
+              "step_end": float(max(es.result.stds)) if generations else None,
+              "best": own[-1] if own else math.inf, "stalled": bool(own) and stalled(own) and
+              generations >= MIN_GENERATIONS, "stop": why,
+              "history": decimate(own, offset=offset) if own else []}
+    return record, own, best_x
+
+
 def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng: np.random.Generator, *,
            evaluations: int, restarts: int = MAX_RESTARTS,
            progress: Callable[[str], None] | None = None) -> dict[str, Any]:
@@ -190,11 +240,8 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
 
     Returns ``{"x", "best", "converged", "evaluations", "restarts": [...], "history"}``:
     the best point (n,) and cost, the convergence flag (module docstring), the evaluations used,
-    per restart its start, seed, population, evaluations, best, stall and stop reason and its
-    decimated best-so-far history, and the search's decimated best-so-far history.
+    per restart its record (``restart``), and the search's decimated best-so-far history.
     """
-    import cma
-
     if len(x0) == 1:  # cma cannot search one dimension: a second coordinate that cost never sees
         result = search(lambda xs: cost([x[:1] for x in xs]), np.array([x0[0], 0.5 * UNIT]), rng,
                         evaluations=evaluations, restarts=restarts, progress=progress)
@@ -221,45 +268,17 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
         else:
             cap = room
             start = np.clip(best_x + START_SPREAD * rng.standard_normal(n), 0.0, UNIT)
-        sigma0 = RESTART_SIGMA if kind == "local" else SIGMA0
         seed = int(rng.integers(1, 2**31 - 1))
-        es = cma.CMAEvolutionStrategy(start.tolist(), sigma0, {
-            "seed": seed, "bounds": [0.0, UNIT], "popsize": lam, "verbose": -9, "maxfevals": math.inf,
-            "tolfun": 0.0, "tolfunhist": 0.0, "tolx": 1e-9, "tolflatfitness": 10})
-        own: list[float] = []
-        generations, why = 0, "cap"
-        while len(own) + lam <= cap:
-            xs = es.ask()
-            fs = [float(f) for f in cost([np.asarray(x) for x in xs])]
-            es.tell(xs, fs)
-            generations += 1
-            for x, f in zip(xs, fs):
-                if f < best:
-                    best, best_x = f, np.asarray(x, dtype=float)
-                own.append(min(f, own[-1]) if own else f)
-                history.append(min(f, history[-1]) if history else f)
-            if generations >= MIN_GENERATIONS and stalled(own):
-                why = "stalled"
-                break
-            stop = {k: v for k, v in es.stop().items() if k != "maxfevals"}
-            if stop:
-                why = "cma: " + ", ".join(sorted(stop))
-                break
-        record = {"kind": kind,
-                  "start": {"initial": "initial guess", "box": "uniform over the box",
-                            "local": f"best so far + N(0, {START_SPREAD}^2) per coordinate"}[kind],
-                  "sigma0": sigma0, "seed": seed, "popsize": lam,
-                  "generations": generations, "evaluations": len(own),
-                  # CMA-ES's largest step at the stop, box units (its step size times the widest
-                  # axis of its covariance): it contracts in a basin, not on a plateau.
-                  "step_end": float(max(es.result.stds)) if generations else None,
-                  "best": own[-1] if own else math.inf, "stalled": bool(own) and stalled(own) and
-                  generations >= MIN_GENERATIONS, "stop": why,
-                  "history": decimate(own, offset=len(history) - len(own)) if own else []}
+        record, own, x = restart(cost, start, kind=kind, sigma0=RESTART_SIGMA if kind == "local" else SIGMA0,
+                                 cap=cap, seed=seed, offset=len(history))
+        if own and own[-1] < best:
+            best, best_x = own[-1], x
+        before = history[-1] if history else math.inf
+        history.extend(min(f, before) for f in own)
         records.append(record)
         if progress:
             progress(f"  restart {r + 1} ({kind}): best {record['best']:.6g} after {record['evaluations']} "
-                     f"evaluations ({why})")
+                     f"evaluations ({record['stop']})")
         if has_converged(records, history):
             converged = True
             break
