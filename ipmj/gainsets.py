@@ -157,7 +157,11 @@ ENDINGS = ("converged", "spike", "not converged")
 
 def search_ending(record: Mapping[str, Any]) -> str:
     """One of ``ENDINGS`` for a search record of ``ipmj tune``: its ``ended`` where it has one
-    (records written before it existed: ``converged`` true or false)."""
+    (records written before it existed: ``converged`` true or false), but ``not converged``
+    where a box restart of ``ipmj.tuning.check`` beat its best (its ``check``)."""
+    check = record.get("check")
+    if isinstance(check, Mapping) and check.get("verdict") == "beaten":
+        return "not converged"
     ended = record.get("ended")
     if ended in ENDINGS:
         return ended

@@ -101,3 +101,34 @@ def test_force_limit_none_lifts_the_limit(tmp_path, capsys):
     (result,) = [json.loads(p.read_text()) for p in tmp_path.glob("*.json")]
     assert result["scenario"]["force_limit"] is None
     assert result["measures"]["cart position"]["peak_force"] > 100  # the tuned LQR unsaturated
+
+
+def test_a_check_that_beat_the_best_ends_the_search_not_converged():
+    record = {"converged": True, "ended": "converged", "restarts": []}
+    assert gainsets.search_ending(record) == "converged"
+    assert gainsets.search_ending({**record, "check": {"verdict": "confirmed"}}) == "converged"
+    assert gainsets.search_ending({**record, "check": {"verdict": "beaten"}}) == "not converged"
+
+
+def test_check_runs_one_box_restart_and_records_its_verdict(tmp_path, capsys):
+    # A small search of a tiny budget, then its check: one box restart from another stream of
+    # the same seed, with the first restart's cap, its verdict against the recorded best.
+    from ipmj.tuning import check
+
+    gains_file = tmp_path / "gains.json"
+    assert main(["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "velocity",
+                 "--budget", "40", "--horizon", "1", "--jobs", "1", "--out", str(gains_file)]) == 0
+    data = json.loads(gains_file.read_text())
+    record = data["search"]["pid"]["hanging"]["velocity"]
+    assert not check.needs_check(record)  # a search of 40 evaluations did not converge: nothing to check
+    assert check.main([str(gains_file), "--searches", "pid/hanging/velocity"]) == 0
+    entry = json.loads(gains_file.read_text())["search"]["pid"]["hanging"]["velocity"]["check"]
+    assert entry["kind"] == "box" and entry["sigma0"] == 2.0 and entry["evaluations"] <= 20  # cap: half of 40
+    assert entry["verdict"] == ("confirmed" if entry["best"] >= 0.99 * record["cost"] else "beaten")
+    assert entry["recorded_best"] == record["cost"] and entry["command"].endswith("--searches pid/hanging/velocity")
+    # The same check again: the same restart, bit for bit (its seed is the search's).
+    again = check.check_search("pid", "hanging", "velocity", record, seed=0)
+    assert (again["seed"], again["best"], again["evaluations"]) == (entry["seed"], entry["best"], entry["evaluations"])
+    assert "1 searches checked" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        check.main([str(gains_file), "--searches", "pid/hanging/nope"])

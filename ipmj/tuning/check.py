@@ -1,0 +1,117 @@
+"""Check a shipped search under the convergence rule of issue 32: one box restart.
+
+Searches written before the box restart (``ipmj.tuning.search``) converged by agreement alone,
+which a plateau passes too. Their record is enough where it holds a box restart run once the
+search was within 1% of its best (``search.confirmed``); otherwise ``check_search`` runs one: a
+CMA-ES restart from a uniform point of the box with the first restart's step size and cap,
+under the search's own cost (``ipmj.tuning.cost``), from a Generator seeded with the tune's
+seed, the search's combination and ``CHECK_STREAM``. If it stalls no more than 1% below the
+recorded best, the search is ``confirmed``; else ``beaten``, and the search must be rerun (its
+record then ends ``not converged``: ``ipmj.gainsets.search_ending``).
+
+``python -m ipmj.tuning.check FILE [--searches F/C/T ...] [--jobs N]`` checks the searches of
+a gains file (all that need it, or those named) and writes each verdict into its record's
+``check``: the restart's record, the verdict and the command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ipmj.tuning import cost as tc
+from ipmj.tuning.driver import Evaluations, _search_seed, population_cost, write
+from ipmj.tuning.problems import UNIT, problem
+from ipmj.tuning.search import AGREEMENT, SIGMA0, confirmed, popsize, restart
+
+__all__ = ["CHECK_STREAM", "VERDICTS", "needs_check", "check_search", "main"]
+
+#: The last entry of a check's Generator seed: its stream, apart from the search's own.
+CHECK_STREAM = 32
+#: A check's verdicts.
+VERDICTS = ("confirmed", "beaten")
+
+
+def needs_check(record: dict[str, Any]) -> bool:
+    """Whether a converged search's record is not enough under the rule: it holds no box
+    restart run once the search was within 1% of its best, and no check yet."""
+    return bool(record.get("converged")) and not confirmed(record.get("restarts", [])) and "check" not in record
+
+
+def check_search(family: str, configuration: str, task: str, record: dict[str, Any], *,
+                 seed: int, jobs: int = 1, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """One box restart of that search (module docstring). Returns the ``check`` entry: the
+    restart's record (without its history), its verdict and its wall time, s."""
+    runs = tc.tuning_runs(family, configuration, task, horizon=record.get("horizon_s"))
+    prob = problem(family, configuration, task, horizon=runs[0][0].horizon)
+    n = prob.dimension
+    if n < 2:
+        raise ValueError(f"the {family}/{configuration}/{task} search has one parameter: CMA-ES needs two")
+    lam = popsize(n)
+    cap = max(lam, int(record["budget_evaluations"]) // 2)  # the first restart's cap
+    rng = _check_seed(seed, family, configuration, task)
+    start = rng.uniform(0.0, UNIT, n)
+    t0 = time.perf_counter()
+    with Evaluations(jobs=jobs) as ev:
+        found, _, _ = restart(population_cost(prob, runs, ev, {}), start, kind="box", sigma0=SIGMA0, cap=cap,
+                              seed=int(rng.integers(1, 2**31 - 1)))
+    best = float(record["cost"])
+    verdict = "confirmed" if found["best"] >= best * (1 - AGREEMENT) else "beaten"
+    found.pop("history", None)
+    out = {**found, "verdict": verdict, "recorded_best": best, "wall_s": round(time.perf_counter() - t0, 3)}
+    if progress:
+        progress(f"{family}/{configuration}/{task}: box restart {found['best']:.6g} after {found['evaluations']} "
+                 f"evaluations against the best {best:.6g}: {verdict} ({out['wall_s']:.0f} s)")
+    return out
+
+
+def _check_seed(seed: int, family: str, configuration: str, task: str) -> np.random.Generator:
+    # The search's own seed sequence, one entry longer: another stream of the same search.
+    own = _search_seed(seed, family, configuration, task).bit_generator.seed_seq.entropy
+    return np.random.default_rng([*own, CHECK_STREAM])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m ipmj.tuning.check FILE [--searches F/C/T ...] [--jobs N]``: check the
+    searches of a gains file that need it (or those named), writing each verdict into it."""
+    ap = argparse.ArgumentParser(prog="python -m ipmj.tuning.check", description=__doc__.splitlines()[0])
+    ap.add_argument("file", help="a gains file of ipmj tune (ipmj/tuned_gains.json, ipmj/tunes/tune_S.json)")
+    ap.add_argument("--searches", nargs="+", metavar="F/C/T", default=None,
+                    help="the searches to check, family/configuration/task (default: every one that needs it)")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    args = ap.parse_args(argv)
+    path = Path(args.file)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        ap.error(f"cannot read {path}: {exc}")
+    seed = int(data.get("cost", {}).get("seed", 0))
+    records = {f"{f}/{c}/{t}": r for f, by_c in data.get("search", {}).items() for c, by_t in by_c.items()
+               for t, r in by_t.items()}
+    names = args.searches or [k for k, r in records.items() if needs_check(r) and "same_problem_as" not in r]
+    unknown = [k for k in names if k not in records]
+    if unknown:
+        ap.error(f"{path} has no search {', '.join(unknown)}; it has {', '.join(sorted(records))}")
+    command = "python -m ipmj.tuning.check " + shlex.join(argv if argv is not None else sys.argv[1:])
+    for name in names:
+        f, c, t = name.split("/")
+        entry = check_search(f, c, t, records[name], seed=seed, jobs=args.jobs, progress=print)
+        entry["command"] = command
+        records[name]["check"] = entry
+        for alias in (k for k, r in records.items() if r.get("same_problem_as") == name):
+            records[alias]["check"] = entry  # the same search, shared (ipmj.tuning.driver.tune_all)
+        write(data, path)  # after each: a long run keeps what it found
+    print(f"{len(names)} searches checked in {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
