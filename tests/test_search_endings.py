@@ -35,6 +35,19 @@ def test_the_rule_refuses_seed_5s_lqr_plateau():
     assert confirmed(after) and not agreeing(after) and not has_converged(after, flat)
 
 
+def test_the_shipped_seed_5_lqr_hanging_searches_are_that_search_under_the_new_rule():
+    # ipmj/tunes/tune_5.json: the same first restarts as above, the box restart after them, and
+    # convergence where every other seed's LQR lands (0.344 and 0.0414), not on the plateaus.
+    data = gainsets.tune_data(5)
+    position = data["search"]["lqr"]["hanging"]["position"]
+    assert [(r["kind"], round(r["best"], 6)) for r in position["restarts"][:4]] == \
+        [(r["kind"], r["best"]) for r in SEED_5_PLATEAU + [SEED_5_BOX]]
+    assert position["converged"] and 0.343 < position["cost"] < 0.345
+    velocity = data["search"]["lqr"]["hanging"]["velocity"]
+    assert velocity["converged"] and 0.0413 < velocity["cost"] < 0.0416
+    assert any(r["kind"] == "box" for r in velocity["restarts"])
+
+
 def _result(ratios_at_spike_step: list[float], best: float = 1.0) -> dict:
     steps = [{"step": s, "costs": [best * r for r in ratios_at_spike_step], "ratios": ratios_at_spike_step,
               "within": sum(1 for r in ratios_at_spike_step if abs(r - 1) <= 0.01)} for s in nb.STEPS]
