@@ -176,15 +176,18 @@ def search_record(tune: int, family: str, configuration: str, task_name: str) ->
 
 def tune_search_gap(tune: int, family: str, configuration: str, task_name: str) -> str | None:
     """Why tune ``tune``'s gains for one loop do not count as a finished tune of it, or None
-    where they do: ``"has no gains for it"``, or ``"did not converge"`` where the file's search
+    where they do: ``"has no gains for it"``, ``"did not converge"`` where the file's search
     record (``ipmj tune`` writes one per search) says it neither converged nor ended at a spike
-    (``search_ending``). Gains without a search record (a file of your own) count as given."""
+    (``search_ending``), or that a box restart of ``ipmj.tuning.check`` beat its best. Gains without a search record (a file of your own) count as given."""
     data = tune_data(tune)
     entry = data.get("gains", {}).get(family, {}).get(configuration, {}).get(task_name)
     if entry is None:
         return "has no gains for it"
     record = search_record(tune, family, configuration, task_name)
     if record is not None and search_ending(record) == "not converged":
+        check = record.get("check") or {}
+        if check.get("verdict") == "beaten":
+            return f"was beaten by a box restart ({check['best']:.4g} against {check['recorded_best']:.4g})"
         return "did not converge"
     return None
 

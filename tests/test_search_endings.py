@@ -121,6 +121,10 @@ def test_a_check_that_beat_the_best_ends_the_search_not_converged():
     assert gainsets.search_ending(record) == "converged"
     assert gainsets.search_ending({**record, "check": {"verdict": "confirmed"}}) == "converged"
     assert gainsets.search_ending({**record, "check": {"verdict": "beaten"}}) == "not converged"
+    # Tune 1's hybrid hanging position search, as shipped: its check beat it, so tune 1 is left
+    # out of the claims resting on it, with the reason.
+    assert gainsets.tune_search_gap(1, "hybrid", "hanging", "position") == \
+        "was beaten by a box restart (0.2999 against 0.3405)"
 
 
 def test_check_runs_one_box_restart_and_records_its_verdict(tmp_path, capsys):
