@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from ipmj.tuning import cost as tc
-from ipmj.tuning.driver import Evaluations, _search_seed, population_cost, write
+from ipmj.tuning.driver import Evaluations, search_generator, population_cost, write
 from ipmj.tuning.problems import UNIT, problem
 from ipmj.tuning.search import AGREEMENT, SIGMA0, confirmed, popsize, restart
 
@@ -75,7 +75,7 @@ def check_search(family: str, configuration: str, task: str, record: dict[str, A
 
 def _check_seed(seed: int, family: str, configuration: str, task: str) -> np.random.Generator:
     # The search's own seed sequence, one entry longer: another stream of the same search.
-    own = _search_seed(seed, family, configuration, task).bit_generator.seed_seq.entropy
+    own = search_generator(seed, family, configuration, task).bit_generator.seed_seq.entropy
     return np.random.default_rng([*own, CHECK_STREAM])
 
 

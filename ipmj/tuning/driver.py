@@ -29,7 +29,8 @@ from ipmj.tuning import cost as tc
 from ipmj.tuning.problems import UNIT, problem
 from ipmj.tuning.search import MAX_RESTARTS, default_evaluations, search
 
-__all__ = ["Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "order", "population_cost", "tune_one", "tune_all",
+__all__ = ["Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "order", "population_cost", "search_generator",
+           "tune_one", "tune_all",
            "merge", "write"]
 
 #: Where the evaluations run.
@@ -141,7 +142,9 @@ def population_cost(prob, runs, evaluations: Evaluations, best: dict[str, Any]):
     return cost
 
 
-def _search_seed(seed: int, family: str, configuration: str, task: str) -> np.random.Generator:
+def search_generator(seed: int, family: str, configuration: str, task: str) -> np.random.Generator:
+    """The seeded Generator of one search of tune ``seed`` (``ipmj.tuning.check`` draws its
+    box restart from another stream of it)."""
     # One Generator per search, from the tune's seed and the combination alone: a search's
     # result does not depend on which other combinations were tuned with it, nor in what order.
     # A plug-in spec: a number of its own from its text (crc32: the same in every process).
@@ -172,7 +175,7 @@ def tune_one(family: str, configuration: str, task: str, *, evaluations: int | N
                                                                            address=address) as ev:
         best: dict[str, Any] = {}  # the initial guess first: the result if no generation fits the cap
         initial_cost = population_cost(prob, runs, ev, best)([prob.initial()])[0]
-        rng = _search_seed(seed, family, configuration, task)
+        rng = search_generator(seed, family, configuration, task)
         name = f"{family}/{configuration}/{task}"
         result = search(population_cost(prob, runs, ev, best), prob.initial(), rng, evaluations=cap,
                         restarts=restarts, progress=progress and (lambda msg: progress(f"{name} {msg.strip()}")))
