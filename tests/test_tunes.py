@@ -221,7 +221,9 @@ def test_every_shipped_tune_names_its_seed_commands_and_each_search_s_outcome():
                 for task in by_task:
                     record = data["search"][family][conf][task]
                     assert isinstance(record["converged"], bool) and record["wall_s"] > 0 and record["evaluations"] > 0
-                    assert (gainsets.tune_search_gap(tune, family, conf, task) is None) == record["converged"]
+                    # A search counts where it ended (converged or a spike) and no check beat it.
+                    assert (gainsets.tune_search_gap(tune, family, conf, task) is None) == \
+                        (gainsets.search_ending(record) != "not converged")
 
 
 def test_ipmj_run_notes_a_tune_s_search_that_did_not_converge(partial_tunes, tmp_path, capsys):
