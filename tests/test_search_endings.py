@@ -125,6 +125,11 @@ def test_a_check_that_beat_the_best_ends_the_search_not_converged():
     # out of the claims resting on it, with the reason.
     assert gainsets.tune_search_gap(1, "hybrid", "hanging", "position") == \
         "was beaten by a box restart (0.2999 against 0.3405)"
+    from ipmj.experiments.tables import CLAIMS
+    from ipmj.experiments.tunes import gap_text
+
+    claim = next(c for c in CLAIMS if c.id == "A-nominal-settling")
+    assert gap_text(1, claim) == "hybrid hanging position was beaten by a box restart (0.2999 against 0.3405)"
 
 
 def test_check_runs_one_box_restart_and_records_its_verdict(tmp_path, capsys):

@@ -66,15 +66,16 @@ def claim_gaps(tune: int, claim: ClaimDef) -> list[str]:
 
 def gap_text(tune: int, claim: ClaimDef) -> str:
     """``claim_gaps`` in one short phrase, the loops of one reason together: ``"hybrid upright
-    balance did not converge"``, ``"no gains for hybrid, lqr, pid upright balance"``."""
+    balance did not converge"``, ``"no gains for hybrid, lqr, pid upright balance"``, ``"hybrid
+    hanging position was beaten by a box restart (0.2999 against 0.3405)"``."""
     grouped: dict[tuple[str, str, str], list[str]] = {}
     for tid in claim.tables:
         for c, conf, task, why in _gaps(tune, TABLES[tid]):
             families = grouped.setdefault((conf, task, why), [])
             if c not in families:
                 families.append(c)
-    return "; ".join(f"{', '.join(fs)} {conf} {task} did not converge" if why == "did not converge"
-                     else f"no gains for {', '.join(fs)} {conf} {task}" for (conf, task, why), fs in grouped.items())
+    return "; ".join(f"no gains for {', '.join(fs)} {conf} {task}" if why == "has no gains for it"
+                     else f"{', '.join(fs)} {conf} {task} {why}" for (conf, task, why), fs in grouped.items())
 
 
 def tune_tables(tdefs: Sequence[TableDef], tune: int) -> list[TableDef]:
