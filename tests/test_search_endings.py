@@ -17,11 +17,11 @@ from ipmj.tuning.search import agreeing, confirmed, has_converged, locally_conve
 #: Seed 5's LQR hanging position search under the rule of issue 32, as `ipmj tune --seed 5`
 #: ran it (ipmj/tunes/pending/README.md): its first three restarts, and the box restart after them.
 SEED_5_PLATEAU = [
-    {"kind": "initial", "best": 0.632603, "stalled": True},
-    {"kind": "local", "best": 0.667245, "stalled": True},
-    {"kind": "local", "best": 0.632571, "stalled": True},
+    {"kind": "initial", "best": 0.632603, "stalled": True, "generations": 60, "stop": "stalled"},
+    {"kind": "local", "best": 0.667245, "stalled": True, "generations": 60, "stop": "stalled"},
+    {"kind": "local", "best": 0.632571, "stalled": True, "generations": 60, "stop": "stalled"},
 ]
-SEED_5_BOX = {"kind": "box", "best": 0.344319, "stalled": True}
+SEED_5_BOX = {"kind": "box", "best": 0.344319, "stalled": True, "generations": 99, "stop": "stalled"}
 
 
 def test_the_rule_refuses_seed_5s_lqr_plateau():
@@ -29,10 +29,10 @@ def test_the_rule_refuses_seed_5s_lqr_plateau():
     # Under the rule before issue 32 the plateau converged: two restarts agree within 1%...
     assert locally_converged(SEED_5_PLATEAU, flat)
     # ...but they started on it. No box restart has tested it: not converged.
-    assert not confirmed(SEED_5_PLATEAU) and not has_converged(SEED_5_PLATEAU, flat)
+    assert not confirmed(SEED_5_PLATEAU, dimension=4) and not has_converged(SEED_5_PLATEAU, flat, dimension=4)
     # The box restart found a point 46% lower: the plateau is refuted, and no restart agrees yet.
     after = SEED_5_PLATEAU + [SEED_5_BOX]
-    assert confirmed(after) and not agreeing(after) and not has_converged(after, flat)
+    assert confirmed(after, dimension=4) and not agreeing(after) and not has_converged(after, flat, dimension=4)
 
 
 def test_the_shipped_seed_5_lqr_hanging_searches_are_that_search_under_the_new_rule():

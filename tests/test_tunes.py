@@ -133,6 +133,7 @@ def test_a_non_zero_seed_reruns_to_its_shipped_first_restart():
     (first,) = res["restarts"]
     # Fields the record gained since (issue 32): how it started, CMA-ES's step at its stop.
     assert first.pop("kind") == "initial" and 0 < first.pop("step_end") < 2.0
+    assert first.pop("min_generations") == 60
     assert_close(first, shipped["restarts"][0], where="first restart")
     assert math.isclose(res["cost"], shipped["restarts"][0]["best"], rel_tol=SHIPPED_RTOL)
     assert not res["converged"]  # one restart cannot agree with another

@@ -19,7 +19,7 @@ from ipmj.scenario import Scenario, run_scenario
 from ipmj.references import TASKS
 from ipmj.tuning import (
     TUNED_FAMILIES, INFEASIBLE, NOISE_SEEDS, agreeing, default_evaluations, has_converged, merge, order, problem, run_cost, search,
-    locally_converged, restart_kind,
+    locally_converged, restart_kind, box_generations, full_test,
     stalled, tune_one, tuning_runs,
 )
 from ipmj.tuning.cost import evaluate_batch, horizon_for
@@ -67,24 +67,35 @@ def test_a_search_converges_only_when_its_own_best_has_stalled_too():
     # Two restarts agree, but the search's best still fell 0.5% in its last 30%: go on.
     assert not locally_converged(agree, [2.0] * 60 + [1.005] * 20 + [1.0] * 20)
     assert not locally_converged([rec(1.0), rec(1.05)], [1.0] * 100)  # stalled, but disagreeing
-    assert not has_converged(agree + [rec(1.005)], [1.0] * 100)  # no box restart yet
+    assert not has_converged(agree + [rec(1.005)], [1.0] * 100, dimension=4)  # no box restart yet
 
 
 def test_local_agreement_converges_only_after_a_box_restart_did_not_beat_the_best():
     # Issue 32: restarts started near the best re-find a plateau and agree with it. The best
-    # must survive a restart from a uniform point of the box (kind "box").
-    rec = lambda best, kind: {"best": best, "stalled": True, "kind": kind}  # noqa: E731
+    # must survive a restart from a uniform point of the box (kind "box"), run for CMA-ES's own
+    # stagnation horizon (200 generations for 4 parameters).
+    assert box_generations(4) == 200 and box_generations(10) == 416 and box_generations(15) == 584
+    rec = lambda best, kind, gens=200: {"best": best, "stalled": True, "kind": kind,  # noqa: E731
+                                        "generations": gens, "stop": "stalled"}
     flat = [2.0] * 60 + [1.0] * 40
+    conv = lambda rs: has_converged(rs, flat, dimension=4)  # noqa: E731
     local = [rec(1.000, "initial"), rec(1.005, "local")]
-    assert locally_converged(local, flat) and not has_converged(local, flat)
-    assert has_converged(local + [rec(1.3, "box")], flat)  # the box restart stalled higher: the best stands
-    assert has_converged(local + [rec(0.995, "box")], flat)  # it found the best itself, within 1%
-    assert not has_converged(local + [rec(0.5, "box")], flat)  # it beat the best: no agreement with it
+    assert locally_converged(local, flat) and not conv(local)
+    assert conv(local + [rec(1.3, "box")])  # the box restart stalled higher: the best stands
+    assert conv(local + [rec(0.995, "box")])  # it found the best itself, within 1%
+    assert not conv(local + [rec(0.5, "box")])  # it beat the best: no agreement with it
+    # A box restart that stalled higher before its horizon is no test (tunes 1 and 5's hybrid
+    # hanging position); one that stopped there by CMA-ES's own stop is, and one that re-found
+    # the best is, however soon.
+    assert not conv(local + [rec(1.3, "box", gens=199)])
+    assert conv(local + [{**rec(1.3, "box", gens=120), "stop": "cma: tolx"}])
+    assert conv(local + [rec(0.999, "box", gens=60)])
+    assert full_test(rec(1.3, "box", gens=416), 10) and not full_test(rec(1.3, "box", gens=415), 10)
     # A box restart before the search came within 1% of its best confirms nothing; one after
     # which the best improved by less than 1% does.
-    assert not has_converged([rec(1.3, "initial"), rec(1.4, "box"), rec(1.0, "local"), rec(1.004, "local")], flat)
-    assert has_converged([rec(1.0, "initial"), rec(1.2, "box"), rec(0.995, "local"), rec(0.999, "local")], flat)
-    assert has_converged([rec(1.3, "initial"), rec(0.6, "box"), rec(0.598, "local")], flat)  # the box found it
+    assert not conv([rec(1.3, "initial"), rec(1.4, "box"), rec(1.0, "local"), rec(1.004, "local")])
+    assert conv([rec(1.0, "initial"), rec(1.2, "box"), rec(0.995, "local"), rec(0.999, "local")])
+    assert conv([rec(1.3, "initial"), rec(0.6, "box"), rec(0.598, "local")])  # the box found it
     # Older records say how they started in "start".
     assert [restart_kind({"start": s}) for s in ("initial guess", "best so far + N(0, 0.05^2) per coordinate",
                                                   "uniform over the box")] == ["initial", "local", "box"]
@@ -98,8 +109,10 @@ def test_search_converges_on_a_smooth_cost_and_stops():
         return [1.0 + float(np.sum((p - 3.0) ** 2)) for p in points]
 
     res = search(cost, np.full(3, 7.0), np.random.default_rng(1), evaluations=4000)
-    # The initial restart, a local one that agrees, then a box restart that does not beat them.
-    assert res["converged"] and len(res["restarts"]) == 3 and all(r["stalled"] for r in res["restarts"])
+    # The initial restart, a local one that agrees, then a box restart that does not beat them
+    # (it runs past the others' 60 generations, to CMA-ES's own stop on the flat optimum).
+    assert res["converged"] and len(res["restarts"]) == 3 and all(r["stalled"] for r in res["restarts"][:2])
+    assert res["restarts"][2]["generations"] > 60 and res["restarts"][2]["min_generations"] == 174
     assert [r["kind"] for r in res["restarts"]] == ["initial", "local", "box"]
     assert res["restarts"][2]["start"] == "uniform over the box" and res["restarts"][2]["sigma0"] == 2.0
     assert res["best"] == pytest.approx(1.0, abs=1e-3) and np.allclose(res["x"], 3.0, atol=0.05)
@@ -232,16 +245,22 @@ def test_a_shipped_search_reruns_to_the_same_gains(monkeypatch):
     shipped = data["search"]["pid"]["hanging"]["velocity"]
     res = tune_one("pid", "hanging", "velocity", restarts=shipped["max_restarts"],
                    evaluations=shipped["budget_evaluations"], seed=data["cost"]["seed"], jobs=1)
-    # Under issue 32's rule the rerun is the shipped search, then one box restart: the check of
-    # the shipped search under that rule. It did not beat the best, so the same gains converged.
+    # Under issue 32's rule the rerun is the shipped search, then one box restart (of CMA-ES's
+    # 174-generation stagnation horizon): the check of the shipped search under that rule. It
+    # re-found the best, 6e-7 lower than the shipped one: the same optimum, so the search
+    # converged on the same gains, to the box restart's last digits (1e-6 relative).
     n = len(shipped["restarts"])
     box = res["restarts"][n:]
-    assert [r["kind"] for r in box] == ["box"] and box[0]["best"] > shipped["cost"] * (1 - search_module.AGREEMENT)
+    assert [r["kind"] for r in box] == ["box"] and box[0]["generations"] >= 174
+    assert shipped["cost"] * (1 - 1e-5) < box[0]["best"] < shipped["cost"] * (1 + search_module.AGREEMENT)
     assert (res["evaluations"], res["converged"]) == (shipped["evaluations"] + box[0]["evaluations"], True)
     assert [(r["evaluations"], r["generations"], r["stop"], r["stalled"]) for r in res["restarts"][:n]] == \
         [(r["evaluations"], r["generations"], r["stop"], r["stalled"]) for r in shipped["restarts"]]
-    assert_close(res["gains"], data["gains"]["pid"]["hanging"]["velocity"], where="gains")
-    assert math.isclose(res["cost"], shipped["cost"], rel_tol=SHIPPED_RTOL)
+    shipped_gains = data["gains"]["pid"]["hanging"]["velocity"]
+    for key in ("kp", "ki", "kd"):
+        got, want = res["gains"]["channels"]["velocity"][key], shipped_gains["channels"]["velocity"][key]
+        assert math.isclose(got, want, rel_tol=1e-6, abs_tol=1e-9), (key, got, want)
+    assert math.isclose(res["cost"], min(shipped["cost"], box[0]["best"]), rel_tol=SHIPPED_RTOL)
     assert_close([r["best"] for r in res["restarts"][:n]], [r["best"] for r in shipped["restarts"]], where="bests")
     assert margins["rank"] and margins["stall"]
     assert min(margins["rank"]) > 1e-11 and min(margins["stall"]) > 1e-7, (min(margins["rank"]), min(margins["stall"]))

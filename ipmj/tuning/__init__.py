@@ -76,13 +76,13 @@ from ipmj.tuning.driver import (
 from ipmj.tuning.problems import Parameter, TuningProblem, problem
 from ipmj.tuning.search import (
     MAX_RESTARTS, agreeing, confirmed, default_evaluations, has_converged, locally_converged, restart_kind, search,
-    stalled,
+    stalled, box_generations, full_test,
 )
 
 __all__ = [
     "TuningProblem", "Parameter", "problem", "run_cost", "tuning_runs", "conditions_for", "tune_one", "tune_all",
     "merge", "write", "order", "Evaluations", "BACKENDS", "PRIMARY", "TUNED_FAMILIES", "search", "stalled",
-    "has_converged", "locally_converged", "confirmed", "restart_kind",
+    "has_converged", "locally_converged", "confirmed", "restart_kind", "box_generations", "full_test",
     "agreeing", "default_evaluations", "MAX_RESTARTS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "NOT_SETTLED_PENALTY",
     "INFEASIBLE", "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS",
 ]

@@ -3,15 +3,17 @@
 Searches written before the box restart (``ipmj.tuning.search``) converged by agreement alone,
 which a plateau passes too. Their record is enough where it holds a box restart run once the
 search was within 1% of its best (``search.confirmed``); otherwise ``check_search`` runs one: a
-CMA-ES restart from a uniform point of the box with the first restart's step size and cap,
-under the search's own cost (``ipmj.tuning.cost``), from a Generator seeded with the tune's
+CMA-ES restart from a uniform point of the box with the first restart's step size and cap, its
+stall tested from CMA-ES's stagnation horizon on (``search.box_generations``), under the search's own cost (``ipmj.tuning.cost``), from a Generator seeded with the tune's
 seed, the search's combination and ``CHECK_STREAM``. If it stalls no more than 1% below the
 recorded best, the search is ``confirmed``; else ``beaten``, and the search must be rerun (its
 record then ends ``not converged``: ``ipmj.gainsets.search_ending``).
 
 ``python -m ipmj.tuning.check FILE [--searches F/C/T ...] [--jobs N]`` checks the searches of
 a gains file (all that need it, or those named) and writes each verdict into its record's
-``check``: the restart's record, the verdict and the command.
+``check``: the restart's record, the verdict and the command. A check that stopped before that
+horizon (those run before it existed) tested nothing unless it re-found the best: such a
+search needs another, and the earlier one moves to ``earlier_checks``.
 """
 
 from __future__ import annotations
@@ -30,9 +32,9 @@ import numpy as np
 from ipmj.tuning import cost as tc
 from ipmj.tuning.driver import Evaluations, search_generator, population_cost, write
 from ipmj.tuning.problems import UNIT, problem
-from ipmj.tuning.search import AGREEMENT, SIGMA0, confirmed, popsize, restart
+from ipmj.tuning.search import AGREEMENT, SIGMA0, confirmed, full_test, popsize, restart
 
-__all__ = ["CHECK_STREAM", "VERDICTS", "needs_check", "check_search", "main"]
+__all__ = ["CHECK_STREAM", "VERDICTS", "needs_check", "check_holds", "check_search", "main"]
 
 #: The last entry of a check's Generator seed: its stream, apart from the search's own.
 CHECK_STREAM = 32
@@ -40,10 +42,25 @@ CHECK_STREAM = 32
 VERDICTS = ("confirmed", "beaten")
 
 
+def _dimension(record: dict[str, Any]) -> int:
+    return int(record.get("dimension", len(record.get("parameters", [])) or 2))
+
+
+def check_holds(check: dict[str, Any] | None, dimension: int) -> bool:
+    """Whether a ``check`` entry decides its search: it beat the best, re-found it (within 1%),
+    or ran as a full test (``search.full_test``) for a search of ``dimension`` parameters."""
+    if not check:
+        return False
+    return (check.get("verdict") == "beaten" or check["best"] <= check["recorded_best"] * (1 + AGREEMENT)
+            or full_test(check, dimension))
+
+
 def needs_check(record: dict[str, Any]) -> bool:
     """Whether a converged search's record is not enough under the rule: it holds no box
-    restart run once the search was within 1% of its best, and no check yet."""
-    return bool(record.get("converged")) and not confirmed(record.get("restarts", [])) and "check" not in record
+    restart that confirms its best (``search.confirmed``), and no check that decides it."""
+    n = _dimension(record)
+    return (bool(record.get("converged")) and not confirmed(record.get("restarts", []), dimension=n)
+            and not check_holds(record.get("check"), n))
 
 
 def check_search(family: str, configuration: str, task: str, record: dict[str, Any], *,
@@ -105,9 +122,13 @@ def main(argv: list[str] | None = None) -> int:
         f, c, t = name.split("/")
         entry = check_search(f, c, t, records[name], seed=seed, jobs=args.jobs, progress=print)
         entry["command"] = command
+        if "check" in records[name]:
+            records[name].setdefault("earlier_checks", []).append(records[name].pop("check"))
         records[name]["check"] = entry
         for alias in (k for k, r in records.items() if r.get("same_problem_as") == name):
-            records[alias]["check"] = entry  # the same search, shared (ipmj.tuning.driver.tune_all)
+            records[alias]["check"] = entry
+            if "earlier_checks" in records[name]:
+                records[alias]["earlier_checks"] = records[name]["earlier_checks"]  # the same search, shared (ipmj.tuning.driver.tune_all)
         write(data, path)  # after each: a long run keeps what it found
     print(f"{len(names)} searches checked in {path}")
     return 0

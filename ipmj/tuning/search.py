@@ -39,6 +39,13 @@ Convergence, as the issue states it:
   better point, that point is the best and the local restarts go on around it until two
   agree again (a box restart before the search came within 1% of its final best confirms
   nothing: then another one runs), until the caps.
+- A box restart is a test only if it runs as long as CMA-ES itself would before calling a
+  search stagnant: its stall test starts at ``box_generations`` (CMA-ES's ``tolstagnation``,
+  ``100 + 100 n^1.5 / popsize`` generations: 416 for the hybrid's 10 parameters). From 60, as
+  the other restarts, the hybrid's hanging position box restarts of tunes 1 and 5 stalled at
+  0.367 after 600 evaluations, and "confirmed" 0.3405 and 0.3403 that restarts of 3830-4550
+  evaluations beat at 0.2999-0.3095 (``ipmj/tunes/pending/README.md``). A box restart that
+  stopped sooner confirms only a best it reached itself (``full_test``).
 
 Each restart's record says how it started (``kind``: ``initial``, ``local`` or ``box``,
 ``restart_kind`` reads older records) and CMA-ES's largest step at its stop (``step_end``).
@@ -57,7 +64,7 @@ from ipmj.tuning.problems import UNIT
 __all__ = [
     "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "CAP_DIMENSION", "SIGMA0",
     "RESTART_SIGMA", "START_SPREAD", "MAX_RESTARTS", "RESTART_KINDS",
-    "HISTORY_POINTS", "popsize", "default_evaluations", "stalled", "agreeing", "restart_kind", "confirmed", "locally_converged",
+    "HISTORY_POINTS", "popsize", "default_evaluations", "box_generations", "full_test", "stalled", "agreeing", "restart_kind", "confirmed", "locally_converged",
     "has_converged", "restart", "search", "decimate",
 ]
 
@@ -109,6 +116,18 @@ def default_evaluations(dimension: int) -> int:
     return int(popsize(dimension) * CAP_GENERATIONS * max(1.0, (dimension / CAP_DIMENSION) ** 2))
 
 
+def box_generations(dimension: int) -> int:
+    """Generations a box restart of ``dimension`` parameters runs before its stall is tested:
+    CMA-ES's own stagnation horizon, ``int(100 + 100 n^1.5 / popsize(n))`` (module docstring)."""
+    return int(100 + 100 * dimension ** 1.5 / popsize(dimension))
+
+
+def full_test(record: dict[str, Any], dimension: int) -> bool:
+    """Whether a restart record ran as a full test of the best: for ``box_generations``, or
+    until CMA-ES's own stop (not the stall test, nor a cap, before them)."""
+    return record["generations"] >= box_generations(dimension) or str(record.get("stop", "")).startswith("cma:")
+
+
 def stalled(history: Sequence[float], *, window: float = STALL_WINDOW, tolerance: float = STALL_TOLERANCE) -> bool:
     """Whether the best-so-far ``history`` (one entry per evaluation, non-increasing) improved
     by less than ``tolerance`` (relative) over its last ``window`` of evaluations."""
@@ -141,17 +160,20 @@ def restart_kind(record: dict[str, Any]) -> str:
     return "initial" if start == "initial guess" else "box" if start.startswith("uniform") else "local"
 
 
-def confirmed(restarts: Sequence[dict[str, Any]], *, tolerance: float = AGREEMENT) -> bool:
+def confirmed(restarts: Sequence[dict[str, Any]], *, dimension: int, tolerance: float = AGREEMENT) -> bool:
     """Whether a box restart (``restart_kind``) ran once the search was within ``tolerance``
-    of its final best: the best so far then (that restart's own included) was within it. A box
-    restart that found a far better point confirms the point it found, not the one before."""
+    of its final best (the best so far then, that restart's own included, was within it), and
+    either reached that best itself or ran as a full test (``full_test``, for a search of
+    ``dimension`` parameters). A box restart that found a far better point confirms the point
+    it found, not the one before."""
     if not restarts:
         return False
     final = min(r["best"] for r in restarts)
     so_far = math.inf
     for r in restarts:
         so_far = min(so_far, r["best"])
-        if restart_kind(r) == "box" and so_far - final <= tolerance * abs(final):
+        if restart_kind(r) == "box" and so_far - final <= tolerance * abs(final) and (
+                r["best"] - final <= tolerance * abs(final) or full_test(r, dimension)):
             return True
     return False
 
@@ -162,12 +184,12 @@ def locally_converged(restarts: Sequence[dict[str, Any]], history: Sequence[floa
     return agreeing(restarts) and stalled(history)
 
 
-def has_converged(restarts: Sequence[dict[str, Any]], history: Sequence[float]) -> bool:
+def has_converged(restarts: Sequence[dict[str, Any]], history: Sequence[float], *, dimension: int) -> bool:
     """The rule for a search (module docstring): its own best-so-far ``history`` (one entry per
     evaluation, over all its restarts) improved by less than ``STALL_TOLERANCE`` over its last
     ``STALL_WINDOW`` of evaluations, two of its ``restarts`` agree (``agreeing``), and a box
-    restart since the best did not beat it (``confirmed``)."""
-    return locally_converged(restarts, history) and confirmed(restarts)
+    restart since the best did not beat it (``confirmed``; ``dimension``: the search's parameters)."""
+    return locally_converged(restarts, history) and confirmed(restarts, dimension=dimension)
 
 
 def decimate(history: Sequence[float], offset: int = 0, points: int = HISTORY_POINTS) -> list[list[float]]:
@@ -191,7 +213,8 @@ _START_TEXT = {"initial": "initial guess", "box": "uniform over the box",
 def restart(cost: Callable[[list[np.ndarray]], list[float]], start: np.ndarray, *, kind: str, sigma0: float,
             cap: int, seed: int, offset: int = 0) -> tuple[dict[str, Any], list[float], np.ndarray]:
     """One CMA-ES restart from ``start`` (shape (n,), n >= 2) with step size ``sigma0`` (box
-    units), CMA-ES seeded with ``seed``, until it stalls, CMA-ES stops or ``cap`` evaluations.
+    units), CMA-ES seeded with ``seed``, until it stalls (tested from ``MIN_GENERATIONS`` on, a
+    box restart's from ``box_generations``), CMA-ES stops or ``cap`` evaluations.
 
     Returns its record (``kind``, start, step sizes, seed, population, generations,
     evaluations, best, stall, stop, its best-so-far history decimated with evaluations
@@ -206,6 +229,7 @@ def restart(cost: Callable[[list[np.ndarray]], list[float]], start: np.ndarray, 
     own: list[float] = []
     best_x = np.asarray(start, dtype=float)
     generations, why = 0, "cap"
+    min_generations = box_generations(len(start)) if kind == "box" else MIN_GENERATIONS
     while len(own) + lam <= cap:
         xs = es.ask()
         fs = [float(f) for f in cost([np.asarray(x) for x in xs])]
@@ -215,7 +239,7 @@ def restart(cost: Callable[[list[np.ndarray]], list[float]], start: np.ndarray, 
             if not own or f < own[-1]:
                 best_x = np.asarray(x, dtype=float)
             own.append(min(f, own[-1]) if own else f)
-        if generations >= MIN_GENERATIONS and stalled(own):
+        if generations >= min_generations and stalled(own):
             why = "stalled"
             break
         stop = {k: v for k, v in es.stop().items() if k != "maxfevals"}
@@ -228,7 +252,7 @@ def restart(cost: Callable[[list[np.ndarray]], list[float]], start: np.ndarray, 
               # axis of its covariance): it contracts in a basin, not on a plateau.
               "step_end": float(max(es.result.stds)) if generations else None,
               "best": own[-1] if own else math.inf, "stalled": bool(own) and stalled(own) and
-              generations >= MIN_GENERATIONS, "stop": why,
+              generations >= min_generations, "min_generations": min_generations, "stop": why,
               "history": decimate(own, offset=offset) if own else []}
     return record, own, best_x
 
@@ -279,7 +303,7 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
         if progress:
             progress(f"  restart {r + 1} ({kind}): best {record['best']:.6g} after {record['evaluations']} "
                      f"evaluations ({record['stop']})")
-        if has_converged(records, history):
+        if has_converged(records, history, dimension=n):
             converged = True
             break
     return {"x": best_x, "best": best, "converged": converged, "evaluations": len(history), "restarts": records,

@@ -1,0 +1,42 @@
+"""The Lagrange model of ``ipmj.dynamics`` in CasADi's symbols: one 1 ms control tick.
+
+``tick_function`` is ``ipmj.dynamics.rk4_step`` (the scheme MuJoCo's RK4 integrator runs) with
+the force held over the tick, written in CasADi's ``SX`` so that IPOPT gets exact derivatives:
+the same equations, operation for operation (``tests/test_bounds.py`` checks it against
+``rk4_step`` to 1e-13). The force is the applied one: the optimiser bounds it by the limit
+itself, so no clip appears here.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ipmj.dynamics import hinge_offset
+from ipmj.params import CartPoleParams
+
+__all__ = ["state_derivative", "tick_function"]
+
+
+def state_derivative(state: ca.SX, force: ca.SX, params: CartPoleParams, configuration: str) -> ca.SX:
+    """``d/dt [theta, theta_dot, x, x_dot]`` (4,) for the applied ``force`` (N): Cramer's rule on
+    ``H [x_ddot, q_ddot] = [F, 0] - b + p`` (``ipmj.dynamics.accelerations``)."""
+    theta_dot, x_dot = state[1], state[3]
+    q = state[0] + hinge_offset(configuration)
+    s, c = ca.sin(q), ca.cos(q)
+    ml = params.m * params.l
+    h00, h01, h11 = params.M + params.m, ml * c, params.pendulum_inertia
+    r0 = force + ml * theta_dot**2 * s - params.cart_damping * x_dot
+    r1 = params.m * params.g * params.l * s - params.pivot_damping * theta_dot
+    det = h00 * h11 - h01 * h01
+    return ca.vertcat(theta_dot, (h00 * r1 - h01 * r0) / det, x_dot, (h11 * r0 - h01 * r1) / det)
+
+
+def tick_function(params: CartPoleParams, configuration: str, dt: float) -> ca.Function:
+    """``tick(state (4,), force) -> next state (4,)``: one classical Runge-Kutta step of ``dt``
+    seconds with the force held (``ipmj.dynamics.rk4_step``)."""
+    state, force = ca.SX.sym("state", 4), ca.SX.sym("force")
+    k1 = state_derivative(state, force, params, configuration)
+    k2 = state_derivative(state + 0.5 * dt * k1, force, params, configuration)
+    k3 = state_derivative(state + 0.5 * dt * k2, force, params, configuration)
+    k4 = state_derivative(state + dt * k3, force, params, configuration)
+    return ca.Function("tick", [state, force], [state + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)])

@@ -1,0 +1,116 @@
+"""What a bound is a bound on: one task's settling time on one plant under one force limit.
+
+The run the bound speaks of starts, as every ipmj run does, at rest at the configuration's
+equilibrium, with the task's step at t = 0. The force is piecewise constant over the 1 ms
+control tick and within the limit; the pendulum stays within the task's fall limit and the cart
+within its track. "Settled" is ipmj's own definition (``ipmj.metrics.settling_time``): the 2%
+band of the step around the reference, entered at a sample and not left at any later one. A
+record needs an end: the output must stay in the band for ``hold`` seconds after it settles
+(``ipmj.bounds.time_optimal`` shows a longer hold does not change the bound).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from ipmj.conditions import condition as get_condition
+from ipmj.metrics import settling_time
+from ipmj.params import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration, field_values
+from ipmj.references import Task, task as get_task
+
+__all__ = ["BoundSpec", "CONTROL_TICK", "DEFAULT_HOLD"]
+
+#: The control tick, s: the force is held over it.
+CONTROL_TICK = 0.001
+#: Seconds the output must stay in the band after it settles (the record's end).
+DEFAULT_HOLD = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class BoundSpec:
+    """Attributes:
+        task: ``position``, ``velocity`` or ``balance`` (``ipmj.references.TASKS``).
+        configuration: ``upright`` or ``hanging``.
+        force_limit: largest force on the cart, N (positive, finite).
+        condition: a condition of ``ipmj.conditions`` whose plant the bound is on (its
+            parameter variation); ``disturbance`` adds random force, which no bound of a
+            deterministic plant speaks of, so it is refused.
+        params: the plant's parameters (default: Table I under the condition's variation);
+            dry friction (``cart_coulomb``) has no smooth model and must be 0.
+        band: relative half-width of the settling band (0.02: ipmj's 2%).
+        hold: s the output stays in the band after settling.
+    """
+
+    task: str
+    configuration: str
+    force_limit: float = ACTUATOR_LIMIT
+    condition: str = "nominal"
+    params: CartPoleParams | None = None
+    band: float = 0.02
+    hold: float = DEFAULT_HOLD
+
+    def __post_init__(self) -> None:
+        get_task(self.task)
+        check_configuration(self.configuration)
+        cond = get_condition(self.condition)
+        if self.condition == "disturbance":
+            raise ValueError("condition must be one without random force (nominal, mass_variation, "
+                             "mass_length_variation): a bound is on a deterministic plant; got 'disturbance'")
+        limit = self.force_limit
+        if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not (0 < limit < math.inf):
+            raise ValueError(f"force_limit must be a positive finite number of newtons, got {limit!r}")
+        object.__setattr__(self, "force_limit", float(limit))
+        params = cond.params(TABLE_I) if self.params is None else self.params
+        if not isinstance(params, CartPoleParams):
+            raise ValueError(f"params must be a CartPoleParams, got {type(params).__name__}")
+        if params.cart_coulomb != 0.0:
+            raise ValueError(f"cart_coulomb must be 0 for a bound (dry friction has no smooth model); "
+                             f"got {params.cart_coulomb!r}")
+        object.__setattr__(self, "params", params.replace(force_limit=float(limit)))
+        if not (0 < self.band < 1):
+            raise ValueError(f"band must be in (0, 1), got {self.band!r}")
+        if not (isinstance(self.hold, (int, float)) and 0 < self.hold <= 10):
+            raise ValueError(f"hold must be a number of seconds in (0, 10], got {self.hold!r}")
+
+    @property
+    def task_def(self) -> Task:
+        return get_task(self.task)
+
+    @property
+    def output_index(self) -> int:
+        """Index of the settling output in the paper-order state."""
+        return self.task_def.output_index
+
+    @property
+    def reference(self) -> float:
+        """The step's final value (m or m/s)."""
+        return float(self.task_def.reference.amplitude)
+
+    @property
+    def band_width(self) -> float:
+        """Half-width of the band, in the output's unit: ``band`` times the step."""
+        step = self.task_def.reference
+        return self.band * abs(step.amplitude - step.initial)
+
+    @property
+    def hold_ticks(self) -> int:
+        return int(round(self.hold / CONTROL_TICK))
+
+    def settling_ticks(self, outputs: np.ndarray) -> int | None:
+        """Ticks to settle of the output sampled at ticks 0, 1, ... (ipmj's definition, against
+        the reference: ``ipmj.metrics.settling_time``), or None if the last sample is outside."""
+        y = np.asarray(outputs, dtype=float)
+        t = CONTROL_TICK * np.arange(y.size)
+        step = self.task_def.reference
+        s = settling_time(t, y, final_value=step.amplitude, initial_value=step.initial, band=self.band)
+        return None if math.isinf(s) else int(round(s / CONTROL_TICK))
+
+    def key(self) -> dict[str, Any]:
+        """What the bound depends on, as JSON data (the cache's key)."""
+        return {"task": self.task, "configuration": self.configuration, "force_limit": self.force_limit,
+                "plant": field_values(self.params), "band": self.band, "hold": self.hold,
+                "tick": CONTROL_TICK}

@@ -1,0 +1,78 @@
+"""Lower bounds on the settling time: relaxations that no controller can beat.
+
+Both rest on the horizontal momentum of cart and pendulum, ``P = (M + m) xc_dot`` (``xc``: the
+centre of mass), which only the cart's force changes: ``dP/dt = F - b x_dot`` and, without
+cart damping (``b = 0``), ``|dP/dt| <= F_max``. The hinge's torque and damping are internal to
+the pair and leave ``P`` alone. With cart damping no bound is given (its force can brake and
+push, and nothing here bounds it).
+
+- **A step in cart position** (``position``, ``balance``). The cart is at most ``d = m l /
+  (M + m)`` (times ``sin`` of the fall limit, capped at 1) from the centre of mass. To be in the
+  band at ``T`` and stay there, ``xc`` must reach ``r - w - d`` at ``T`` (``w``: the band's
+  half-width) and never pass ``r + w + d`` after. The centre of mass is a double integrator
+  with ``|xc_ddot| <= A = F_max / (M + m)``; the least time from rest to a point ``x >= a``
+  from which it can still stop before ``b`` is ``sqrt(2 a / A)`` when ``2 a <= b`` (it need
+  not brake), else ``(2 sqrt(A b) - sqrt(2 A (b - a))) / A`` (full push to ``sqrt(A b)``,
+  full brake to the speed that stops it at ``b``).
+- **A step in cart velocity** (``velocity``). Momentum alone does not bound the cart's speed:
+  the pendulum can push back on the cart. Energy adds what does. With ``v`` the largest cart
+  speed up to ``t``, the work done is at most ``F_max t v``, and the kinetic energy at most that
+  plus what the pendulum can release falling to its limit, ``E0 = m g l (1 - cos limit)`` on
+  the upright cart, 0 on the hanging one (it starts at its lowest). Writing ``P = M x_dot + m
+  u`` (``u``: the bob's horizontal speed) and ``1/2 M x_dot^2 + 1/2 m u^2 <= F_max t v + E0``
+  with ``|P| <= F_max t`` gives ``x_dot <= s / M + sqrt(m (M + m) s^2 + 2 m M (M + m) E0) /
+  (M (M + m))`` at ``s = F_max t``: to reach the band's edge ``v* = r - w``, ``s >= (M + m) v*
+  - sqrt(m (M + m) v*^2 + 2 m E0)``.
+
+The bound is a time in s; a settling time is a whole number of ticks, at least the bound.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from ipmj.bounds.problem import BoundSpec
+
+__all__ = ["LowerBound", "lower_bound", "double_integrator_time"]
+
+
+@dataclasses.dataclass(frozen=True)
+class LowerBound:
+    """Attributes: time, s (None where no relaxation applies); argument: which relaxation, in
+    words; why_none: why there is none."""
+
+    time: float | None
+    argument: str
+    why_none: str = ""
+
+
+def double_integrator_time(a: float, b: float, accel: float) -> float:
+    """Least time for a double integrator from rest at 0, ``|x_ddot| <= accel``, to reach some
+    ``x >= a`` with a speed from which it stops at or before ``b >= a`` (module docstring)."""
+    if a <= 0:
+        return 0.0
+    if b < a:
+        raise ValueError(f"the far edge b={b!r} must be at least a={a!r}")
+    if 2 * a <= b:
+        return math.sqrt(2 * a / accel)
+    return (2 * math.sqrt(accel * b) - math.sqrt(2 * accel * (b - a))) / accel
+
+
+def lower_bound(spec: BoundSpec) -> LowerBound:
+    """The relaxation's bound on ``spec``'s settling time (module docstring)."""
+    p = spec.params
+    if p.cart_damping != 0.0:
+        return LowerBound(None, "", "the momentum relaxation needs cart_damping 0")
+    total = p.M + p.m
+    limit = spec.task_def.angle_limit
+    r, w = spec.reference, spec.band_width
+    if spec.task_def.output == "position":
+        d = p.m * p.l / total * (1.0 if limit >= math.pi / 2 else math.sin(limit))
+        t = double_integrator_time(r - w - d, r + w + d, spec.force_limit / total)
+        return LowerBound(t, "momentum: the centre of mass under |F| <= F_max, the cart within m l / (M + m) of it")
+    e0 = p.m * p.g * p.l * (1.0 - math.cos(min(limit, math.pi))) if spec.configuration == "upright" else 0.0
+    v = r - w
+    s = total * v - math.sqrt(p.m * total * v * v + 2.0 * p.m * e0)
+    return LowerBound(max(s, 0.0) / spec.force_limit,
+                      "momentum and energy: |P| <= F_max t, kinetic energy <= F_max t v_max + E0")
