@@ -47,6 +47,7 @@ nav:
   - The physics: physics.md
   - Controllers and the loop: controllers.md
   - Reproducing the paper: reproduction.md
+  - The physical limit: physical-limit.md
   - Your own controller: own-controller.md
   - Learning environments: learning.md
   - Sweeps and Ray clusters: sweeps.md
@@ -61,6 +62,7 @@ nav:
       - Sweeps: benchmarks/bench_sweep.md
       - Logging: benchmarks/bench_logging.md
       - Environments: benchmarks/bench_envs.md
+      - Time-optimal bounds: benchmarks/bench_bound.md
       - Figures once in docstrings: figures-from-docstrings.md
   - Design: design.md
   - API reference: api.md

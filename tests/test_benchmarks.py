@@ -114,3 +114,10 @@ def test_envs_benchmark_prints_steps_per_second_and_the_ratio_to_gymnasium(capsy
     out = capsys.readouterr().out
     assert "ratio vector/gymnasium: " in out and "InvertedPendulum-v5 in a SyncVectorEnv of 8" in out
     assert all(result[k] > 0 for k in ("single", "vector", "gymnasium", "ratio"))
+
+
+def test_bound_benchmark_prints_the_time_of_a_bound_and_its_ratio(capsys):
+    result = load("bench_bound").main(["--quick"])
+    out = capsys.readouterr().out
+    assert "ratio bound/goal: " in out and "time-optimal settling time 0.018 s" in out
+    assert result["ticks"] == {"velocity": 18} and result["ratio"] > 0

@@ -200,3 +200,19 @@ def test_bad_specs_name_the_parameter_and_what_is_allowed():
         BoundSpec("position", "hanging", condition="disturbance")
     with pytest.raises(ValueError, match="task must be one of"):
         BoundSpec("swing", "hanging")
+
+
+def test_the_relaxation_proves_a_claimed_time_impossible_and_a_trajectory_proves_one_possible():
+    from ipmj.experiments.physical_limit import IMPOSSIBLE, NOT_SHOWN, POSSIBLE, feasibility
+
+    position = cache.bound(BoundSpec("position", "hanging"))
+    # The paper's "hybrid at 54% of PID's settling time" against a tuned PID at 0.340 s (Table
+    # IV) asks for 0.184 s: below what momentum allows any controller under 20 N.
+    assert feasibility(0.54 * 0.340, position["lower"], position["settling_time"]) == IMPOSSIBLE
+    assert 0.54 * 0.340 < position["lower"]
+    # Its 67% of LQR's 0.907 s upright (Table X) asks for 0.608 s: a trajectory settles sooner.
+    balance = cache.bound(BoundSpec("balance", "upright"))
+    assert feasibility(0.67 * 0.907, balance["lower"], balance["settling_time"]) == POSSIBLE
+    assert balance["replay_settling_time"] <= 0.67 * 0.907
+    # Between the two bounds neither is shown.
+    assert feasibility(0.3, balance["lower"], balance["settling_time"]) == NOT_SHOWN

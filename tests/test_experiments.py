@@ -379,7 +379,8 @@ def test_a_completed_rerun_replaces_everything_consistently(quick, tmp_path):
     assert main(["reproduce", "--quick", "--tables", "IV", "--jobs", "1", "--logs", "none", "--out", str(out),
                  "--no-progress"]) == 0
     # Only what this job made: Table IV's files, no logs; the user's file untouched.
-    assert sorted(p.name for p in out.iterdir()) == ["REPORT.md", "figures", "notes.txt", "results.json", "tables"]
+    assert sorted(p.name for p in out.iterdir()) == ["REPORT.md", "bounds.json", "figures", "notes.txt", "results.json",
+                                                     "tables"]
     assert sorted(p.name for p in (out / "tables").iterdir()) == ["table_04.csv", "table_04.json"]
     assert sorted(p.name for p in (out / "figures").iterdir()) == [
         "summary_A_position.png", "table_04_hanging.png", "table_04_upright.png", "tuning_convergence.png"]
@@ -659,3 +660,45 @@ def test_the_tuned_panel_draws_the_design_lqr_beside_the_tuned_controllers(quick
     design = next(r for r in doc["runs"] if r["scenario"]["gains"] == "design" and r["scenario"]["seed"] == 0
                   and r["key"] == TABLES["IV"].scenario("lqr", "hanging", "design", 0, QUICK_HORIZON).key_text)
     assert panels["tuned"]["lqr (design)"]["status_text"] == analysis.status_text(design)
+
+
+def test_every_primary_table_of_a_step_has_a_time_optimal_row_and_a_ratio_column(quick):
+    # Issue 33: the bound of the table's task and plant (ipmj.bounds), and each settling time
+    # over it; a table of the pendulum angle says why it has none.
+    out, doc = quick
+    report = (out / "REPORT.md").read_text()
+    for tid, tj in doc["tables"].items():
+        tdef = TABLES[tid]
+        section = report.split(f"### Table {tid}: ", 1)[1].split("\n### ", 1)[0]
+        if tdef.measure == "pendulum angle":
+            assert "none" in tj["bound"] and "| time-optimal |" not in section
+            continue
+        bound = tj["bound"]
+        assert 0 < bound["lower"] < bound["settling_time"] and "Ts ours/time-optimal" in section
+        row = next(line for line in section.splitlines() if line.startswith("| time-optimal |"))
+        assert f"{bound['settling_time']:.3f}, lower bound {bound['lower']:.3f}" in row
+        hybrid = tj["results"][tdef.primary_configuration]["tuned"]["controllers"]["hybrid"]
+        line = next(line for line in section.splitlines() if line.startswith("| tuned | hybrid |"))
+        assert f" {hybrid['ours']['settling_time'] / bound['settling_time']:.2f} |" in line
+    assert json.loads((out / "bounds.json").read_text())["bounds"]  # the bounds, kept in the output
+
+
+def test_the_report_opens_with_each_claims_size_ours_and_its_feasibility(quick):
+    from ipmj.experiments.physical_limit import FEASIBILITY
+
+    out, doc = quick
+    report = (out / "REPORT.md").read_text()
+    opening = report.split("## Conclusion", 1)[0]
+    assert "| claim | the paper's size | ours over the tunes | feasible under the limit? |" in opening
+    for j in doc["claims"]["tuned_primary"]:
+        assert f"| {j['id']} |" in opening
+        for c in j["comparisons"]:
+            if c["index"] == "settling_time" and c.get("paper_pct_text") is not None:
+                f = c["feasibility"]
+                assert f["verdict"] in FEASIBILITY
+                assert f["target_s"] == pytest.approx(c["paper_pct_text"] / 100 * f["rival_s"])
+                assert f"{c['table']} Ts {c['a']}/{c['b']}: {f['verdict']}" in opening
+    # The conclusion names the sizes physics rules out (the quick run's rivals: hanging position).
+    conclusion = report.split("## Conclusion", 1)[1].split("\n## ", 1)[0]
+    assert "Physics rules out" in conclusion
+    assert "## The physical limit" in report

@@ -154,3 +154,30 @@ def test_check_runs_one_box_restart_and_records_its_verdict(tmp_path, capsys):
     assert "1 searches checked" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         check.main([str(gains_file), "--searches", "pid/hanging/nope"])
+
+
+def test_a_beaten_search_continues_from_its_checks_point(tmp_path, capsys):
+    # A search whose check beat it goes on from the check's point (ipmj.tuning.continuation):
+    # the check becomes its box restart, local restarts follow, and the record is replaced. A
+    # small search, its recorded best made worse by hand so that its check beats it.
+    from ipmj.tuning import check
+
+    gains_file = tmp_path / "gains.json"
+    assert main(["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "velocity",
+                 "--budget", "200", "--horizon", "1", "--jobs", "1", "--out", str(gains_file)]) == 0
+    data = json.loads(gains_file.read_text())
+    record = data["search"]["pid"]["hanging"]["velocity"]
+    shipped_restarts = [r["seed"] for r in record["restarts"]]
+    record["cost"] *= 1.5
+    gains_file.write_text(json.dumps(data))
+    assert check.main([str(gains_file), "--searches", "pid/hanging/velocity", "--continue"]) == 0
+    data = json.loads(gains_file.read_text())
+    record = data["search"]["pid"]["hanging"]["velocity"]
+    assert "check" not in record and record["continued"]["check_best"] < record["continued"]["from_cost"]
+    kinds = [r["kind"] for r in record["restarts"]]
+    assert [r["seed"] for r in record["restarts"][:len(shipped_restarts)]] == shipped_restarts
+    assert kinds[len(shipped_restarts)] == "box" and len(kinds) > len(shipped_restarts) + 1  # then on
+    assert record["cost"] <= record["continued"]["check_best"]
+    assert record["ended"] == ("converged" if record["converged"] else "not converged")
+    assert data["gains"]["pid"]["hanging"]["velocity"]["channels"]["velocity"]["kp"] > 0
+    assert "continued from" in capsys.readouterr().out

@@ -21,7 +21,7 @@ from typing import Any
 
 from ipmj.bounds.problem import BoundSpec
 
-__all__ = ["SHIPPED", "FILE_NAME", "key_hash", "bound", "report_specs", "main"]
+__all__ = ["SHIPPED", "FILE_NAME", "key_hash", "bound", "store", "compute", "report_specs", "read", "main"]
 
 #: The bound file's name in an output folder.
 FILE_NAME = "bounds.json"
@@ -34,7 +34,7 @@ def key_hash(spec: BoundSpec) -> str:
     return hashlib.sha256(json.dumps(spec.key(), sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _read(path: Path | None) -> dict[str, Any]:
+def read(path: Path | None) -> dict[str, Any]:
     if path is None or not path.is_file():
         return {}
     try:
@@ -50,6 +50,13 @@ def _write(path: Path, entries: dict[str, Any]) -> None:
     with os.fdopen(fd, "w") as f:
         f.write(text)
     os.replace(tmp, path)
+
+
+def store(path: Path, spec: BoundSpec, entry: dict[str, Any]) -> None:
+    """Write ``entry``, the bound of ``spec``, into the bound file ``path``."""
+    entries = read(path)
+    entries[key_hash(spec)] = entry
+    _write(path, entries)
 
 
 def compute(spec: BoundSpec, *, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
@@ -69,14 +76,12 @@ def bound(spec: BoundSpec, path: Path | None = None, *, progress: Callable[[str]
     written into ``path`` (module docstring)."""
     key = key_hash(spec)
     for source in (path, shipped):
-        entry = _read(source).get(key)
+        entry = read(source).get(key)
         if entry is not None and entry.get("key") == spec.key():
             return entry
     entry = compute(spec, progress=progress)
     if path is not None:
-        entries = _read(path)
-        entries[key] = entry
-        _write(path, entries)
+        store(path, spec, entry)
     return entry
 
 

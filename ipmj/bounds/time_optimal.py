@@ -185,7 +185,7 @@ def time_optimal(spec: BoundSpec, *, weights=START_WEIGHTS, max_time: float = 3.
     most = int(round(max_time / CONTROL_TICK))
     # The relaxation proves every tick before its bound infeasible: lo is infeasible.
     lo = 0 if low.time is None else max(0, math.ceil(low.time / CONTROL_TICK - 1e-9) - 1)
-    n = min(most, max(2 * (lo + 1), lo + 50))
+    n = min(most, max(math.ceil(2.5 * (lo + 1)), lo + 50))  # the upright floor is 2.3 times its relaxation's
     solves: list[dict[str, Any]] = []
     best: dict[str, Any] | None = None
     any_solved = False

@@ -36,16 +36,19 @@ GAIN_TITLES = {"paper": "paper's gains", "tuned": "tuned gains"}
 
 
 def response_spec(tdef: Any, configuration: str, panels: dict[str, dict[str, Any]], path: str,
-                  seed_note: str = "", horizon: float = 1.0) -> dict[str, Any]:
+                  seed_note: str = "", horizon: float = 1.0, bound: dict[str, Any] | None = None) -> dict[str, Any]:
     """Spec of a response figure of ``tdef``: one panel per gain set.
 
     ``panels``: gains -> controller -> ``{"trajectory": {...} | None, "status_text": str,
-    "settling_time": float | None}``.
+    "settling_time": float | None}``. ``bound``: the time-optimal trajectory (``t``, ``y``,
+    ``force``, ``settling_time``: ``ipmj.experiments.physical_limit.bound_trajectory``), drawn in
+    the tuned panel and, with its force profile, in a panel of its own.
     """
     return {
         "kind": "response", "path": path, "table": tdef.id, "title": tdef.title,
         "measure": tdef.measure, "reference": tdef.reference, "configuration": configuration,
         "paper_figure": tdef.paper_figure, "panels": panels, "seed_note": seed_note, "horizon": horizon,
+        "bound": bound,
     }
 
 
@@ -81,7 +84,9 @@ def _response(spec: dict[str, Any], path: Path) -> None:
     plt = _plt()
     key, ylabel = SIGNALS[spec["measure"]]
     panels = spec["panels"]
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 3.8), squeeze=False)
+    bound = spec.get("bound")
+    fig, axes = plt.subplots(1, len(panels) + (1 if bound else 0), figsize=(5.2 * (len(panels) + bool(bound)), 3.8),
+                             squeeze=False)
     # Fixed margins: a layout engine would draw the figure twice.
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.86, wspace=0.25)
     for ax, (gains, runs) in zip(axes[0], panels.items()):
@@ -119,15 +124,34 @@ def _response(spec: dict[str, Any], path: Path) -> None:
         if span < full:
             ax.text(0.99, 0.01, f"first {span:.2g} s of {full:g} s (twice the slowest settling)",
                     transform=ax.transAxes, ha="right", va="bottom", fontsize=6, color="0.4")
+        if bound and gains == "tuned":
+            ax.plot(bound["t"], bound["y"], color="k", ls=":", lw=1.2,
+                    label=f"time-optimal (Ts {bound['settling_time']:.3f} s)")
         ax.set_title(GAIN_TITLES.get(gains, gains))
         ax.set_xlabel("time t (s)")
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="best")
+    if bound:
+        _bound_panel(axes[0][-1], bound, ylabel)
     fig.suptitle(f"Table {spec['table']} ({spec['paper_figure']} of the paper): {spec['title']}; "
                  f"{spec['configuration']} configuration{spec['seed_note']}", fontsize=9)
     fig.savefig(path, dpi=DPI, format="png")  # the temporary name says nothing of the format
     plt.close(fig)
+
+
+def _bound_panel(ax: Any, bound: dict[str, Any], ylabel: str) -> None:
+    """The time-optimal trajectory's force profile (N) and its output, on a twin axis."""
+    ax.step(bound["t"], bound["force"], where="post", color="tab:red", lw=1.0, label="force (N)")
+    ax.set_ylabel("force (N)", color="tab:red")
+    ax.set_xlabel("time t (s)")
+    ax.axvline(bound["settling_time"], color="0.4", ls="--", lw=0.8)
+    ax.set_xlim(0, min(bound["t"][-1], max(0.05, 2.5 * bound["settling_time"])))
+    twin = ax.twinx()
+    twin.plot(bound["t"], bound["y"], color="k", lw=1.2)
+    twin.set_ylabel(ylabel)
+    ax.set_title(f"time-optimal under the limit: settles in {bound['settling_time']:.3f} s")
+    ax.grid(True, alpha=0.3)
 
 
 _SOURCES = (("paper", "paper (reported)"), ("tuned", "ours, tuned gains"), ("paper_gains", "ours, paper's gains"))

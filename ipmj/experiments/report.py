@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj import files
+from ipmj.experiments import physical_limit
 from ipmj.experiments.analysis import NOT_SETTLED
 from ipmj.experiments.readings import render as render_readings
 from ipmj.experiments.tables import (
@@ -85,18 +86,23 @@ def _indices(tdef: TableDef) -> list[str]:
     return [INDEX_KEYS[k] for k in tdef.paper_indices]
 
 
-def markdown_table(tdef: TableDef, by_gains: dict[str, dict[str, Any]]) -> str:
+def markdown_table(tdef: TableDef, by_gains: dict[str, dict[str, Any]], bound: dict[str, Any] | None = None) -> str:
     """The table for one configuration: paper beside ours, one row per (gains, controller).
 
-    ``by_gains``: gains -> ``analysis.table_result``.
+    ``by_gains``: gains -> ``analysis.table_result``. ``bound``: the table's physical limit
+    (``ipmj.experiments.physical_limit.table_bounds``): with one, a ``time-optimal`` row and a
+    column of each settling time divided by it.
     """
     idx = _indices(tdef)
     noisy = tdef.noisy
+    has_bound = bound is not None and "settling_time" in bound
     head = ["gains", "controller"]
     for k in idx:
         unit = tdef.unit if k == "steady_state_error" else ""
         name = _SHORT[k] + (f" ({unit})" if unit else "")
         head += [f"{name} paper", f"{name} ours", "ours/paper"]
+        if k == "settling_time" and has_bound:
+            head.append("Ts ours/time-optimal")
     k_seeds = None
     if noisy:
         any_entry = next(iter(next(iter(by_gains.values()))["controllers"].values()))
@@ -116,6 +122,8 @@ def markdown_table(tdef: TableDef, by_gains: dict[str, dict[str, Any]]) -> str:
                 ours = e["text"][k] if (e["status"] == "completed" or k == "settling_time") else "—"
                 ratio = _ratio(e["ratio"][k]) if e["settled"] else "—"
                 row += [_num(e["paper"].get(pk)), ours, ratio]
+                if k == "settling_time" and has_bound:
+                    row.append(f"{e['ours']['settling_time'] / bound['settling_time']:.2f}" if e["settled"] else "—")
             if noisy:
                 s = e["seeds"]
                 row += [_stat(s["indices"][k]) for k in idx]
@@ -126,6 +134,17 @@ def markdown_table(tdef: TableDef, by_gains: dict[str, dict[str, Any]]) -> str:
                     extra.append(f"{s['errors']} errors")
                 row.append(f"{s['fell']}/{s['k']}" + (f" ({', '.join(extra)})" if extra else ""))
             lines.append("| " + " | ".join(row) + " |")
+    if has_bound:
+        row = ["time-optimal", f"bound on {bound['note']}"]
+        for k in idx:
+            if k == "settling_time":
+                lower = bound.get("lower")
+                low = f", lower bound {lower:.3f}" if lower is not None else ""
+                row += ["—", f"{bound['settling_time']:.3f}{low}", "—", "1.00"]
+            else:
+                row += ["—", "—", "—"]
+        row += ["—"] * (len(head) - len(row))
+        lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
 
@@ -240,6 +259,12 @@ def write_report(out: Path, doc: dict[str, Any], *, sections: Sequence[ReportSec
         '# Reproduction of "Hybrid Fuzzy Control of Nonlinear Inverted Pendulum System" on MuJoCo',
         "",
     ]
+    opening = physical_limit.opening_table(doc)
+    if opening:
+        lines += ["The paper's claims at a glance: its size of each improvement, ours over the independent tunes "
+                  "(the range of our ratio a/b), and whether physics allows the paper's size against our tuned rival "
+                  "under the actuator limit (the time-optimal bounds of [The physical limit](#the-physical-limit)).",
+                  "", *opening, ""]
     lines += conclusion(doc)
     lines += [
         "",
@@ -303,6 +328,7 @@ def write_report(out: Path, doc: dict[str, Any], *, sections: Sequence[ReportSec
         extra = section(doc, out)
         if extra:
             lines += [""] + list(extra)
+    lines += ["", *physical_limit.limit_section(doc)]
     lines += ["", "## Tables (primary configuration)", ""]
     for tid, tj in tables.items():
         tdef = TABLES[tid]
@@ -312,7 +338,7 @@ def write_report(out: Path, doc: dict[str, Any], *, sections: Sequence[ReportSec
                   f"`{tdef.condition}`; the paper's {tdef.paper_figure}; printed caption: "
                   f"\"{tdef.caption_as_printed}\". Files: [{tj['files']['csv']}]({tj['files']['csv']}), "
                   f"[{tj['files']['json']}]({tj['files']['json']}).", ""]
-        lines.append(markdown_table(tdef, tj["results"][conf]))
+        lines.append(markdown_table(tdef, tj["results"][conf], tj.get("bound")))
         if tj.get("figure"):
             lines += ["", f"![Table {tid}]({tj['figure']})"]
         lines.append("")

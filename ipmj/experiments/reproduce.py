@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj import files
-from ipmj.experiments import analysis, plugin_rows, readings, report, tuning_report, tunes
+from ipmj.experiments import analysis, physical_limit, plugin_rows, readings, report, tuning_report, tunes
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tuning_report import tuning_section
@@ -54,7 +54,7 @@ FIGURE_GAINS = ("paper", "tuned")
 #: Drawn beside the tuned controllers: the paper's LQR design on the correct model (a baseline).
 FIGURE_EXTRA = {"tuned": (("lqr", "design"),)}
 #: What a reproduction writes into its folder, and replaces there whole (REPORT.md last).
-OUTPUTS = ("REPORT.md", "results.json", "tables", "figures", "logs", "videos")
+OUTPUTS = ("REPORT.md", "results.json", "bounds.json", "tables", "figures", "logs", "videos")
 
 
 def plan(tdefs: Sequence[TableDef], *, seeds: int, duration: float | None, log_dir: str | None,
@@ -278,7 +278,8 @@ def reproduce(
         plugin = (controller, "tuned" if plugin_gains is not None else "default")
     settings = {"quick": quick, "jobs": jobs, "seeds": seeds, "videos": videos, "logs": logs,
                 "figures": figures, "progress": progress, "command": command or "ipmj reproduce",
-                "backend": backend, "address": address, "plugin": plugin}
+                "backend": backend, "address": address, "plugin": plugin,
+                "previous_bounds": out / "bounds.json"}
     with gains_file(plugin_gains, plugin=True):
         if plugin is not None:
             _check_plugin(plugin, tdefs)  # before any run: a spec or gains that cannot be used
@@ -314,8 +315,10 @@ def _check_replaceable(out: Path) -> None:
 
 def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick: bool, jobs: int, seeds: int,
                     videos: bool, logs: str, figures: bool, progress: bool, command: str, backend: str = "local",
-                    address: str | None = None, plugin: tuple[str, str] | None = None) -> dict[str, Any]:
-    """The reproduction written into ``stage`` (an empty folder); returns results.json's document."""
+                    address: str | None = None, plugin: tuple[str, str] | None = None,
+                    previous_bounds: Path | None = None) -> dict[str, Any]:
+    """The reproduction written into ``stage`` (an empty folder); returns results.json's document.
+    ``previous_bounds``: the output's bound file before this run (its bounds are not recomputed)."""
     duration = QUICK_HORIZON if quick else None
     log_dir = None if logs == "none" else str(stage / "logs")
     video_dir = str(stage / "videos") if videos else None
@@ -326,6 +329,11 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     if plugin is not None:
         job_list += plugin_rows.jobs(tdefs, *plugin, seeds=seeds, duration=duration, log_dir=log_dir,
                                      all_logs=logs == "all")
+
+    # The physical limit of each table (ipmj.bounds): cached, else computed here, first.
+    bounds = physical_limit.table_bounds(tdefs, stage / "bounds.json", previous=previous_bounds)
+    trajectories = {t.id: physical_limit.bound_trajectory(t, bounds[t.id]) for t in tdefs
+                    if "settling_time" in bounds[t.id]}
 
     # Response figures: each is drawn as soon as the runs it shows are in, overlapping the
     # runs still to come; the summaries (which need every table) and the errata go last/first.
@@ -365,7 +373,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
                     note = ", noise seed 0" if t.noisy else ""
                     horizon = QUICK_HORIZON if quick else TASKS[t.task].duration
                     spec = response_spec(t, conf, _panels(t, done, conf, duration, plugin),
-                                         str(stage / figure_paths[(tid, conf)]), note, horizon)
+                                         str(stage / figure_paths[(tid, conf)]), note, horizon,
+                                         bound=trajectories.get(tid) if conf == t.primary_configuration else None)
                     follow.append((make_figure, spec))
         return follow
 
@@ -390,6 +399,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
                 for conf in CONFIGURATIONS:
                     table_json[t.id]["results"][conf][plugin_rows.ROW] = plugin_rows.table_result(
                         t, results, *plugin, configuration=conf, seeds=seeds, duration=duration)
+            table_json[t.id]["bound"] = {k: v for k, v in bounds[t.id].items() if k != "forces"}
             if figures:
                 table_json[t.id]["figure"] = figure_paths[(t.id, t.primary_configuration)]
                 table_json[t.id]["figure_other"] = figure_paths[(t.id, other_configuration(t.primary_configuration))]
@@ -410,6 +420,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     over_tunes = tunes.judge(tdefs, results, claims["tuned_primary"], seeds=seeds, duration=duration)
     for j in claims["tuned_primary"]:
         j["over_tunes"] = over_tunes.get(j["id"])
+    physical_limit.judge_feasibility(claims["tuned_primary"], table_json, bounds)
     readings_doc = readings.section(readings.judge(tdefs, results, seeds=seeds, duration=duration),
                                     extra["_extents_job"])
     made_videos = sorted(r["video"] for r in results.values() if r.get("video"))

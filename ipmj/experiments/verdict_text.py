@@ -169,7 +169,10 @@ def conclusion(doc: dict[str, Any]) -> list[str]:
         by = {v: sum(c["verdict"] == v for c in comps) for v in VERDICTS}
         text += (f" Of the {len(comps)} comparisons behind the tuned verdicts, " +
                  ", ".join(_counted(n, v) for v, n in by.items()) + ".")
-    lines.append(text + quick)
+    from ipmj.experiments.physical_limit import ruled_out_text
+
+    ruled = ruled_out_text(claims["tuned_primary"])
+    lines.append(text + quick + (" " + ruled if ruled else ""))
     mags = _decided_magnitudes(claims["tuned_primary"])
     if mags:
         lines += ["", f"Magnitudes (tuned; ours a/b, the paper's in parentheses, where the direction is decided): {mags}."]

@@ -13,7 +13,9 @@ record then ends ``not converged``: ``ipmj.gainsets.search_ending``).
 a gains file (all that need it, or those named) and writes each verdict into its record's
 ``check``: the restart's record, the verdict and the command. A check that stopped before that
 horizon (those run before it existed) tested nothing unless it re-found the best: such a
-search needs another, and the earlier one moves to ``earlier_checks``.
+search needs another, and the earlier one moves to ``earlier_checks``. With ``--continue``, a
+search its check beats goes on from the check's point under the rule
+(``ipmj.tuning.continuation``) and its record is replaced by the continued search's.
 """
 
 from __future__ import annotations
@@ -78,12 +80,14 @@ def check_search(family: str, configuration: str, task: str, record: dict[str, A
     start = rng.uniform(0.0, UNIT, n)
     t0 = time.perf_counter()
     with Evaluations(jobs=jobs) as ev:
-        found, _, _ = restart(population_cost(prob, runs, ev, {}), start, kind="box", sigma0=SIGMA0, cap=cap,
+        found, _, x = restart(population_cost(prob, runs, ev, {}), start, kind="box", sigma0=SIGMA0, cap=cap,
                               seed=int(rng.integers(1, 2**31 - 1)))
     best = float(record["cost"])
     verdict = "confirmed" if found["best"] >= best * (1 - AGREEMENT) else "beaten"
-    found.pop("history", None)
-    out = {**found, "verdict": verdict, "recorded_best": best, "wall_s": round(time.perf_counter() - t0, 3)}
+    # Its best point (box units) and history: a beaten search continues from them
+    # (``ipmj.tuning.continuation``).
+    out = {**found, "x": [float(v) for v in x], "verdict": verdict, "recorded_best": best,
+           "wall_s": round(time.perf_counter() - t0, 3)}
     if progress:
         progress(f"{family}/{configuration}/{task}: box restart {found['best']:.6g} after {found['evaluations']} "
                  f"evaluations against the best {best:.6g}: {verdict} ({out['wall_s']:.0f} s)")
@@ -104,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--searches", nargs="+", metavar="F/C/T", default=None,
                     help="the searches to check, family/configuration/task (default: every one that needs it)")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    ap.add_argument("--continue", dest="resume", action="store_true",
+                    help="continue each search its check beats, from the check's point, under the rule "
+                         "(ipmj.tuning.continuation), and write the continued search in its place")
     args = ap.parse_args(argv)
     path = Path(args.file)
     try:
@@ -120,12 +127,29 @@ def main(argv: list[str] | None = None) -> int:
     command = "python -m ipmj.tuning.check " + shlex.join(argv if argv is not None else sys.argv[1:])
     for name in names:
         f, c, t = name.split("/")
-        entry = check_search(f, c, t, records[name], seed=seed, jobs=args.jobs, progress=print)
-        entry["command"] = command
-        if "check" in records[name]:
-            records[name].setdefault("earlier_checks", []).append(records[name].pop("check"))
-        records[name]["check"] = entry
-        for alias in (k for k, r in records.items() if r.get("same_problem_as") == name):
+        old = records[name].get("check")
+        if args.resume and old and old.get("verdict") == "beaten" and "x" in old:
+            entry = old  # its point is recorded: continue from it
+        else:
+            entry = check_search(f, c, t, records[name], seed=seed, jobs=args.jobs, progress=print)
+            entry["command"] = command
+            if "check" in records[name]:
+                records[name].setdefault("earlier_checks", []).append(records[name].pop("check"))
+            records[name]["check"] = entry
+        if args.resume and entry["verdict"] == "beaten":
+            from ipmj.tuning.continuation import continue_search
+
+            gains = data["gains"][f][c][t]
+            continued = continue_search(f, c, t, records[name], gains, seed=seed, jobs=args.jobs, progress=print)
+            continued["continued"]["command"] = command
+            data["search"][f][c][t] = records[name] = continued
+            data["gains"][f][c][t] = continued.pop("gains")
+        for alias in [k for k, r in records.items() if r.get("same_problem_as") == name]:
+            fa, ca, ta = alias.split("/")
+            if "continued" in records[name]:  # the same search, continued: shared again
+                data["search"][fa][ca][ta] = records[alias] = {**records[name], "same_problem_as": name}
+                data["gains"][fa][ca][ta] = data["gains"][f][c][t]
+                continue
             records[alias]["check"] = entry
             if "earlier_checks" in records[name]:
                 records[alias]["earlier_checks"] = records[name]["earlier_checks"]  # the same search, shared (ipmj.tuning.driver.tune_all)

@@ -65,7 +65,7 @@ __all__ = [
     "STALL_WINDOW", "STALL_TOLERANCE", "AGREEMENT", "MIN_GENERATIONS", "CAP_GENERATIONS", "CAP_DIMENSION", "SIGMA0",
     "RESTART_SIGMA", "START_SPREAD", "MAX_RESTARTS", "RESTART_KINDS",
     "HISTORY_POINTS", "popsize", "default_evaluations", "box_generations", "full_test", "stalled", "agreeing", "restart_kind", "confirmed", "locally_converged",
-    "has_converged", "restart", "search", "decimate",
+    "has_converged", "restart", "search", "decimate", "undecimate",
 ]
 
 #: Fraction of a restart's evaluations over which its best must still improve.
@@ -205,6 +205,22 @@ def decimate(history: Sequence[float], offset: int = 0, points: int = HISTORY_PO
     return [[offset + i + 1, float(history[i])] for i in keep]
 
 
+def undecimate(pairs: Sequence[Sequence[float]], evaluations: int) -> list[float]:
+    """A best-so-far history of ``evaluations`` entries (one per evaluation) from its
+    ``decimate`` pairs: the best recorded at or before each evaluation (where the record was
+    thinned, improvements between its points show at the next one: the stall test then sees the
+    search as less stalled than it was, never more)."""
+    out: list[float] = []
+    marks = sorted((int(e), float(b)) for e, b in pairs)
+    j, current = 0, math.inf
+    for i in range(1, evaluations + 1):
+        while j < len(marks) and marks[j][0] <= i:
+            current = min(current, marks[j][1])
+            j += 1
+        out.append(current if math.isfinite(current) else (marks[0][1] if marks else math.inf))
+    return out
+
+
 #: What a restart record's ``start`` says of each kind.
 _START_TEXT = {"initial": "initial guess", "box": "uniform over the box",
                "local": f"best so far + N(0, {START_SPREAD}^2) per coordinate"}
@@ -259,8 +275,13 @@ def restart(cost: Callable[[list[np.ndarray]], list[float]], start: np.ndarray, 
 
 def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng: np.random.Generator, *,
            evaluations: int, restarts: int = MAX_RESTARTS,
-           progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+           progress: Callable[[str], None] | None = None, prior: dict[str, Any] | None = None) -> dict[str, Any]:
     """Minimise ``cost`` (points of [0, UNIT]^n -> costs, a population at a time) from ``x0``.
+
+    ``prior`` continues a search that stopped: ``{"restarts", "history", "x", "best",
+    "first_cap"}``, its restart records, its best-so-far per evaluation, its best point and
+    cost, and its first restart's cap (``ipmj.tuning.check`` continues a search whose check beat
+    it); ``evaluations`` and ``restarts`` then count those too.
 
     Returns ``{"x", "best", "converged", "evaluations", "restarts": [...], "history"}``:
     the best point (n,) and cost, the convergence flag (module docstring), the evaluations used,
@@ -272,12 +293,13 @@ def search(cost: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, rng:
         return {**result, "x": result["x"][:1]}
     n = len(x0)
     lam = popsize(n)
-    history: list[float] = []
-    records: list[dict[str, Any]] = []
-    best_x, best = np.asarray(x0, dtype=float), math.inf
+    history: list[float] = list(prior["history"]) if prior else []
+    records: list[dict[str, Any]] = [dict(r) for r in prior["restarts"]] if prior else []
+    best_x, best = (np.asarray(prior["x"], dtype=float), float(prior["best"])) if prior else \
+        (np.asarray(x0, dtype=float), math.inf)
     converged = False
-    first_cap = None
-    for r in range(restarts):
+    first_cap = prior["first_cap"] if prior else None
+    for r in range(len(records), restarts):
         room = evaluations - len(history)
         if room < lam:  # no room for one more generation
             break
