@@ -10,13 +10,23 @@ out of range.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import json
+import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from ipmj.params import CartPoleParams
 
-__all__ = ["load_plant", "plant_name"]
+__all__ = ["load_plant", "plant_name", "PLANT_ENV", "plant_file", "active_plant", "BODY"]
+
+#: The environment variable through which a run (and the workers of a reproduction) meets a
+#: plant file's plant in place of Table I (``plant_file``).
+PLANT_ENV = "IPMJ_PLANT_FILE"
+#: The fields of a plant file that make its body (the scenario's plant options are the rest).
+BODY = ("M", "m", "l", "g", "bob_inertia")
 
 
 def _data(path: Path) -> dict[str, Any]:
@@ -50,3 +60,37 @@ def plant_name(path: str | Path) -> str:
     data = _data(Path(path))
     name = data.get("name")
     return str(name) if isinstance(name, str) and name else Path(path).stem
+
+
+@contextlib.contextmanager
+def plant_file(path: str | os.PathLike | None) -> Iterator[None]:
+    """Within the block (and in the worker processes started in it, which inherit the
+    environment) every scenario's run meets the plant of ``path`` (``ipmj.scenario``); None: no
+    change. ``ValueError`` at once if the file fails validation."""
+    if path is None:
+        yield
+        return
+    load_plant(path)
+    saved = os.environ.get(PLANT_ENV)
+    os.environ[PLANT_ENV] = str(Path(path).resolve())
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop(PLANT_ENV, None)
+        else:
+            os.environ[PLANT_ENV] = saved
+
+
+def active_plant() -> tuple[CartPoleParams, str, str] | None:
+    """The plant of ``plant_file``'s block: (parameters, name, path), or None outside one."""
+    path = os.environ.get(PLANT_ENV)
+    if not path:
+        return None
+    stat = os.stat(path)
+    return _cached(path, stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=8)
+def _cached(path: str, mtime: int, size: int) -> tuple[CartPoleParams, str, str]:
+    return load_plant(path), plant_name(path), path

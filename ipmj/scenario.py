@@ -346,14 +346,29 @@ def scenario_run(scenario: Scenario, *, gains: dict[str, Any] | None = None,
         controller = build_controller(scenario.controller, g, task_name=scenario.task,
                                       configuration=scenario.configuration, params=design_params,
                                       reading=scenario.reading)
+    friction: dict[str, float] = {}
+    from_file = None
+    if params is None:  # a plant file's plant, inside ipmj.plant_files.plant_file
+        from ipmj.plant_files import BODY, active_plant
+
+        active = active_plant()
+        if active is not None:
+            body, name, path = active
+            from_file = {"name": name, "path": path}
+            params = {k: getattr(body, k) for k in BODY}
+            # Its friction where the scenario gives none.
+            friction = {k: getattr(body, k) for k in ("cart_damping", "pivot_damping", "cart_coulomb")
+                        if not getattr(scenario, k) and getattr(body, k)}
     extra = {} if params is None else {"plant_params": {k: float(v) for k, v in params.items()}}
+    if from_file is not None:
+        extra["plant_file"] = from_file
     if is_plugin(scenario.controller):
         extra["plugin"] = plugin_versions(scenario.controller)
         _check_compiled_step(scenario, controller)
     if set(extra.get("plant_params", {})) & set(PLANT_OPTIONS):
         raise ValueError(f"params must not set the plant options {sorted(PLANT_OPTIONS)} (the scenario's own), "
                          f"got {sorted(params)}")
-    changes = {**extra.get("plant_params", {}), **scenario.plant_options}
+    changes = {**extra.get("plant_params", {}), **scenario.plant_options, **friction}
     return RunSpec(
         params=_plant_params(tuple(cond.variation.factors.items()), tuple(changes.items())),
         controller=controller, reference=t.reference, duration=scenario.horizon, disturbance=cond.disturbance,

@@ -121,3 +121,9 @@ def test_bound_benchmark_prints_the_time_of_a_bound_and_its_ratio(capsys):
     out = capsys.readouterr().out
     assert "ratio bound/goal: " in out and "time-optimal settling time 0.018 s" in out
     assert result["ticks"] == {"velocity": 18} and result["ratio"] > 0
+
+
+def test_identify_benchmark_prints_its_time_and_ratio(capsys):
+    result = load("bench_identify").main(["--quick"])
+    assert "ratio identify/goal: " in capsys.readouterr().out
+    assert result["ratio"] > 0 and max(result["errors"].values()) < 0.05

@@ -13,25 +13,9 @@ import dataclasses
 import numpy as np
 
 from ipmj.bounds.problem import CONTROL_TICK, BoundSpec
-from ipmj.controllers.base import ControllerBase
+from ipmj.controllers.open_loop import ForceSequence
 
-__all__ = ["ForceSequence", "Replay", "replay"]
-
-
-class ForceSequence(ControllerBase):
-    """Plays ``forces`` (N, one per 1 ms tick) open loop; 0 after the last."""
-
-    name = "force_sequence"
-
-    def __init__(self, forces: np.ndarray):
-        self.forces = np.asarray(forces, dtype=float).copy()
-
-    def __call__(self, t: float, state: np.ndarray, reference: float) -> float:
-        k = int(round(t / CONTROL_TICK))
-        return float(self.forces[k]) if k < self.forces.size else 0.0
-
-    def describe(self) -> dict:
-        return {"name": self.name, "ticks": int(self.forces.size)}
+__all__ = ["Replay", "replay"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from ipmj.cli import assess, bound, faults, gl, logs, reproduce, runs, sweep
+from ipmj.cli import assess, bound, faults, gl, identify, logs, reproduce, runs, sweep
 from ipmj.cli.options import OneLineParser
 
 __all__ = ["OneLineParser", "build_parser", "main"]
@@ -21,7 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The parser of every sub-command; each sets ``func``, the command to call with the options."""
     parser = OneLineParser(prog="ipmj", description="MuJoCo cart-pole testbed")
     sub = parser.add_subparsers(dest="command", required=True)
-    for module in (assess, runs, logs, reproduce, sweep, bound):
+    for module in (assess, runs, logs, reproduce, sweep, bound, identify):
         module.register(sub)
     return parser
 
@@ -50,4 +50,4 @@ def main(argv: Sequence[str] | None = None) -> int:
         return faults.run_command(prog, run, sweep=output_folders)
 
 
-_COMMANDS = ("assess", "run", "tune", "log", "video", "replay", "reproduce", "sweep", "bound")
+_COMMANDS = ("assess", "run", "tune", "log", "video", "replay", "reproduce", "sweep", "bound", "identify", "excite")

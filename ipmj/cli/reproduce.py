@@ -41,6 +41,9 @@ def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
                         + "; ".join(f"{k}: {v}" for k, v in LOG_RULES.items()) + " (default: default)")
     p.add_argument("--no-logs", dest="logs", action="store_const", const="none", help="the same as --logs none")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
+    p.add_argument("--plant", default=None, metavar="FILE",
+                   help="every table on the plant of FILE (ipmj identify writes one: ipmj.plant_files) in place "
+                        "of Table I, its name in the report")
     add_backend_options(p)
 
 
@@ -53,6 +56,24 @@ def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv
     controller = getattr(args, "controller", None)
     if getattr(args, "gains", None) is not None and controller is None:
         raise CliError("--gains FILE is the gains of --controller SPEC; pass --controller too")
+    from ipmj.plant_files import plant_file
+
+    try:
+        plant_context = plant_file(getattr(args, "plant", None))
+        plant_context.__enter__()
+    except (OSError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+    try:
+        return _reproduce(args, prog, tables, argv)
+    finally:
+        plant_context.__exit__(None, None, None)
+
+
+def _reproduce(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv: Sequence[str]) -> dict:
+    from ipmj.backends import BackendUnavailable
+    from ipmj.experiments.reproduce import command_line, reproduce
+
+    controller = getattr(args, "controller", None)
     with use_tuned_gains(args.tuned_gains):
         try:
             return reproduce(args.out, tables=tables, quick=args.quick, jobs=args.jobs, seeds=args.seeds,
@@ -120,6 +141,8 @@ def _argv_of(args: argparse.Namespace) -> list[str]:
         out += ["--tables", ",".join(args.tables)]
     if args.tuned_gains is not None:
         out += ["--tuned-gains", str(args.tuned_gains)]
+    if getattr(args, "plant", None) is not None:
+        out += ["--plant", str(args.plant)]
     if getattr(args, "controller", None) is not None:
         out += ["--controller", args.controller]
     if getattr(args, "gains", None) is not None:

@@ -40,16 +40,21 @@ def _run(args: argparse.Namespace) -> int:
     from ipmj.live import DEFAULT_WAIT
     from ipmj.scenario import Scenario
 
+    plant = _plant_file(args)
+    options = {"cart_damping": args.cart_damping, "pivot_damping": args.pivot_damping,
+               "cart_coulomb": args.cart_coulomb}
+    if plant is not None:  # the file's friction, where the command line gives none
+        options = {k: v or getattr(plant["params"], k) for k, v in options.items()}
     try:
         scenario = Scenario(controller=args.controller, task=args.task, condition=args.condition,
                             configuration=args.configuration, gains=args.gains, seed=args.seed,
-                            duration=args.duration, cart_damping=args.cart_damping,
-                            pivot_damping=args.pivot_damping, cart_coulomb=args.cart_coulomb,
+                            duration=args.duration, **options,
                             force_limit=args.force_limit, sensor_noise=args.sensor_noise,
                             quantization=args.quantization, delay=args.delay, reading=args.reading,
                             tune=args.tune)
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    args.plant_data = plant
     if scenario.gains == "tuned" and scenario.controller in FAMILIES:
         from ipmj.gainsets import ending_note
 
@@ -60,7 +65,8 @@ def _run(args: argparse.Namespace) -> int:
     if live_options and not args.live:
         raise CliError(f"{', '.join(live_options)} {'needs' if len(live_options) == 1 else 'need'} --live")
     out = output_folder(args.out)
-    json_path, log_path = out / f"{scenario.stem}.json", out / f"{scenario.stem}.mcap"
+    stem = scenario.stem + ("" if plant is None else f"_plant-{plant['slug']}")
+    json_path, log_path = out / f"{stem}.json", out / f"{stem}.mcap"
     try:
         log.check_writable(log_path)
     except ValueError as exc:
@@ -94,12 +100,17 @@ def _simulate_and_write(args: argparse.Namespace, scenario, json_path: Path, log
     from ipmj.scenario import run_scenario
 
     out = json_path.parent
+    plant = getattr(args, "plant_data", None)
+    body = None if plant is None else {k: getattr(plant["params"], k) for k in ("M", "m", "l", "g", "bob_inertia")}
     try:
-        run = run_scenario(scenario, engine=args.engine)
+        run = run_scenario(scenario, engine=args.engine, params=body)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     result = {"scenario": scenario.as_dict(), "status": run.status, "reason": run.reason,
               "end_time": run.end_time, "log": str(log_path), "measures": {}}
+    if plant is not None:  # the run's log records the plant file's contents
+        run.metadata["plant_file"] = result["plant_file"] = {"name": plant["name"], "path": plant["path"],
+                                                             "contents": plant["contents"]}
     for measure in measures_for(scenario.task):
         result["measures"][measure] = evaluate(run, task(scenario.task), measure)["indices"]
     # Both renamed into place only once both are whole (the JSON first, the log last).
@@ -114,6 +125,8 @@ def _simulate_and_write(args: argparse.Namespace, scenario, json_path: Path, log
         if not isinstance(cause, OSError):
             raise
         raise OSError(cause.errno, cause.strerror, str(out)) from None
+    if plant is not None:
+        print(f"plant: {plant['name']} (from {plant['path']})")
     shown_reading = "" if scenario.reading == DEFAULT_READING else f", reading {scenario.reading}"
     print(f"{scenario.controller} ({scenario.gains} gains{shown_reading}), task {scenario.task}, {scenario.condition}, "
           f"{scenario.configuration}: {run.status}" + (f" at t = {run.end_time:.3f} s: {run.reason}" if run.reason else ""))
@@ -129,6 +142,25 @@ def _simulate_and_write(args: argparse.Namespace, scenario, json_path: Path, log
               + (f", peak force {idx['peak_force']:.4g} N" if "peak_force" in idx else ""))
     print(f"  indices: {json_path}\n  log: {log_path}")
     return 0 if run.status in ("completed", "fell") else 1
+
+
+def _plant_file(args: argparse.Namespace) -> dict[str, Any] | None:
+    """``--plant FILE``: its parameters, name, a file-name-safe form of it and its contents."""
+    path = getattr(args, "plant", None)
+    if path is None:
+        return None
+    import re
+
+    from ipmj.plant_files import load_plant, plant_name
+
+    try:
+        params = load_plant(path)
+        name = plant_name(path)
+        contents = json.loads(Path(path).read_text())
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    return {"params": params, "name": name, "path": str(path), "contents": contents,
+            "slug": re.sub(r"[^A-Za-z0-9_.-]+", "-", name)[:40] or "plant"}
 
 
 def _read_tuned_file(path: Path) -> dict[str, Any]:
@@ -231,6 +263,9 @@ def register(sub: Any) -> None:
                    help=f"viscous friction of the hinge, N m s/rad, 0 to {PIVOT_DAMPING.maximum:g} (default 0)")
     p.add_argument("--cart-coulomb", type=CART_COULOMB, default=0.0, metavar="F",
                    help=f"dry friction of the cart, N, 0 to {CART_COULOMB.maximum:g} (default 0)")
+    p.add_argument("--plant", default=None, metavar="FILE",
+                   help="a plant file (ipmj identify writes one: ipmj.plant_files) in place of Table I; its "
+                        "friction unless --cart-damping, --pivot-damping or --cart-coulomb gives one")
     p.add_argument("--force-limit", type=FORCE_LIMIT, default=ACTUATOR_LIMIT, metavar="N",
                    help=f"largest force the motor applies, N, {FORCE_LIMIT.minimum:g} to {FORCE_LIMIT.maximum:g} "
                         f"or none (default {ACTUATOR_LIMIT:g}: the limit the tuned gains were tuned under and the "

@@ -34,8 +34,14 @@ def _spec(tdef: TableDef):
     from ipmj.bounds import BoundSpec
     from ipmj.experiments.tables import FORCE_LIMIT
 
+    from ipmj.conditions import condition as get_condition
+    from ipmj.plant_files import active_plant
+
     condition = "nominal" if tdef.condition == "disturbance" else tdef.condition
-    return BoundSpec(tdef.task, tdef.primary_configuration, force_limit=FORCE_LIMIT, condition=condition)
+    active = active_plant()  # a plant file's plant (ipmj reproduce --plant), under the condition's variation
+    params = None if active is None else get_condition(condition).params(active[0])
+    return BoundSpec(tdef.task, tdef.primary_configuration, force_limit=FORCE_LIMIT, condition=condition,
+                     params=params)
 
 
 def table_bounds(tdefs, path: Path | None, *, previous: Path | None = None) -> dict[str, dict[str, Any]]:
@@ -49,7 +55,11 @@ def table_bounds(tdefs, path: Path | None, *, previous: Path | None = None) -> d
         if t.measure == "pendulum angle":
             out[t.id] = {"none": "the angle's band is relative to its own largest excursion: no floor to compute"}
             continue
-        spec = _spec(t)
+        try:
+            spec = _spec(t)
+        except ValueError as exc:  # a plant a bound cannot be computed on (dry friction)
+            out[t.id] = {"none": str(exc)}
+            continue
         entry = None
         if previous is not None and previous.is_file():
             entry = cache.read(previous).get(cache.key_hash(spec))

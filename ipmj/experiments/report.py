@@ -255,10 +255,18 @@ def write_report(out: Path, doc: dict[str, Any], *, sections: Sequence[ReportSec
     limit = meta.get("force_limit")
     limit_text = f"{limit:g} N" if limit is not None else "none"
     quick = f" (quick: {meta['horizons'].get('position', 0):g} s horizons, {k} seeds — a smoke test, not the paper protocol)"
+    plant = meta.get("plant")
     lines: list[str] = [
-        '# Reproduction of "Hybrid Fuzzy Control of Nonlinear Inverted Pendulum System" on MuJoCo',
+        '# Reproduction of "Hybrid Fuzzy Control of Nonlinear Inverted Pendulum System" on MuJoCo'
+        + (f", on the plant {plant['name']}" if plant else ""),
         "",
     ]
+    if plant:
+        p = plant["params"]
+        lines += [f"Every table runs on the plant **{plant['name']}** (`{plant['path']}`) in place of Table I: "
+                  f"M = {p['M']:.4g} kg, m = {p['m']:.4g} kg, l = {p['l']:.4g} m, cart damping "
+                  f"{p['cart_damping']:.4g} N s/m, pivot damping {p['pivot_damping']:.4g} N m s/rad, dry friction "
+                  f"{p['cart_coulomb']:.4g} N. The controllers keep the gains tuned on Table I's plant.", ""]
     opening = physical_limit.opening_table(doc)
     if opening:
         lines += ["The paper's claims at a glance: its size of each improvement, ours over the independent tunes "

@@ -150,6 +150,15 @@ def _extents_job(args: tuple[float | None, tuple[tuple[str, str], ...]]) -> list
     return readings.adaptation_extents(*args)
 
 
+def _plant_meta() -> dict[str, Any] | None:
+    """The plant file every run met (``ipmj.plant_files.plant_file``), or None: Table I."""
+    from ipmj.params import field_values
+    from ipmj.plant_files import active_plant
+
+    active = active_plant()
+    return None if active is None else {"name": active[1], "path": active[2], "params": field_values(active[0])}
+
+
 def _tuned_description() -> str:
     try:
         from ipmj.gainsets import tuned_gains
@@ -437,7 +446,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
             "baselines": BASELINES,
             "horizons": horizons, "runs": len(results), "wall_s": time.perf_counter() - t_start,
             "phases_s": phases,
-            "tables": [t.id for t in tdefs], "tuned_gains": _tuned_description(),
+            "tables": [t.id for t in tdefs], "tuned_gains": _tuned_description(), "plant": _plant_meta(),
             "tunes": [0, *tunes.extra_tunes()],
             "interval": "95% Student-t interval of the mean over the seeds that settled",
             "verdicts": "ipmj.experiments.verdicts: paired 95% intervals under noise, a resolution without",

@@ -1,0 +1,146 @@
+"""Your rig (issue 35): ``ipmj excite``, ``ipmj identify`` and ``--plant FILE``.
+
+The reference is the plant the data came from: MuJoCo runs of the excitation on plants other
+than Table I, seen through sensor noise, quantisation and a 1-tick delay. The estimates must
+lie within the issue's tolerances of the true values, and each true value inside its 95%
+interval (an interval whose level is a promise: this test checks it on these seeds).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from ipmj.cli import main
+from ipmj.identification import IdentificationError, identify, read_recording
+from ipmj.identification.excitation import multisine, simulate
+from ipmj.params import TABLE_I
+from ipmj.sensors import SensorModel
+
+#: Two rigs unlike Table I (heavier and lighter, longer and shorter, with friction).
+RIGS = {
+    "heavy": {"M": 1.5, "m": 0.25, "l": 0.42, "cart_damping": 0.8, "pivot_damping": 0.004, "cart_coulomb": 0.6},
+    "light": {"M": 0.9, "m": 0.15, "l": 0.30, "cart_damping": 0.3, "pivot_damping": 0.002, "cart_coulomb": 0.3},
+}
+#: The sensors: noise and resolution on the angle (rad) and the cart (m), one tick of delay.
+NOISE, QUANTIZATION, DELAY = "1e-3,0,1e-4,0", "0.0015,0,1e-5,0", "0.001"
+#: The issue's tolerances, relative.
+TOLERANCE = {"M": 0.02, "m": 0.02, "l": 0.02, "cart_damping": 0.10, "cart_coulomb": 0.10}
+
+
+def _check(values: dict, intervals: dict, truth: dict) -> None:
+    for name, true in truth.items():
+        if name in TOLERANCE:
+            assert abs(values[name] / true - 1) <= TOLERANCE[name], (name, values[name], true)
+        lo, hi = intervals[name]
+        assert lo <= true <= hi, (name, true, lo, hi)
+
+
+@pytest.fixture(scope="module")
+def heavy_log(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("rig")
+    (folder / "true.json").write_text(json.dumps({"name": "heavy rig", "params": RIGS["heavy"]}))
+    assert main(["excite", "--configuration", "hanging", "--duration", "20", "--out", str(folder / "excite.csv"),
+                 "--simulate", str(folder / "run.mcap"), "--plant", str(folder / "true.json"),
+                 "--sensor-noise", NOISE, "--quantization", QUANTIZATION, "--delay", DELAY]) == 0
+    return folder
+
+
+def test_ipmj_identify_recovers_a_rig_from_the_log_of_its_excitation(heavy_log, capsys):
+    plant = heavy_log / "plant.json"
+    assert main(["identify", str(heavy_log / "run.mcap"), "--configuration", "hanging", "--out", str(plant)]) == 0
+    doc = json.loads(plant.read_text())
+    _check(doc["params"], doc["intervals"], RIGS["heavy"])
+    assert doc["delay_samples"] == 1 and doc["data"]["samples"] == 20000 and len(doc["data"]["sha256"]) == 64
+    assert max(doc["fit"]["nrmse_held_back"].values()) < 0.05  # it predicts what it was not fitted to
+    assert doc["command"].startswith("ipmj identify ") and (heavy_log / "plant.png").read_bytes()[:4] == b"\x89PNG"
+    out = capsys.readouterr().out
+    assert "M = 1.5" in out and "95% [" in out
+
+
+def test_a_second_rig_from_a_csv_with_its_own_column_names_and_degrees(tmp_path):
+    truth = RIGS["light"]
+    forces = multisine(20.0, seed=3)
+    run = simulate(forces, params=TABLE_I.replace(**truth),
+                   sensors=SensorModel((1e-3, 0, 1e-4, 0), (0.0015, 0, 1e-5, 0), 1), seed=4)
+    s = run.measured_state
+    path = tmp_path / "rig.csv"
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["time", "cart", "angle_deg", "u"])
+        for t, x, th, u in zip(run.time, s[:, 2], s[:, 0], run.force_applied):
+            w.writerow([repr(float(t)), repr(float(x)), repr(math.degrees(th)), repr(float(u))])
+    plant = tmp_path / "plant.json"
+    assert main(["identify", str(path), "--configuration", "hanging", "--out", str(plant), "--degrees",
+                 "--columns", "t=time,x=cart,theta=angle_deg,force=u"]) == 0
+    doc = json.loads(plant.read_text())
+    _check(doc["params"], doc["intervals"], truth)
+    # A known mass held: the others are identified around it.
+    rec = read_recording(path, configuration="hanging", columns={"t": "time", "x": "cart", "theta": "angle_deg",
+                                                                   "force": "u"}, degrees=True)
+    held = identify(rec, fixed={"M": 0.9})
+    assert held.values["M"] == 0.9 and held.intervals["M"] == (0.9, 0.9) and abs(held.values["l"] / 0.3 - 1) < 0.02
+
+
+def test_ipmj_run_and_reproduce_run_on_the_identified_plant_and_name_it(heavy_log, tmp_path, capsys):
+    plant = heavy_log / "true.json"
+    assert main(["run", "--controller", "lqr", "--task", "position", "--configuration", "hanging",
+                 "--plant", str(plant), "--duration", "2", "--out", str(tmp_path / "runs")]) == 0
+    assert "plant: heavy rig" in capsys.readouterr().out
+    (result,) = (tmp_path / "runs").glob("*.json")
+    data = json.loads(result.read_text())
+    assert data["plant_file"]["name"] == "heavy rig" and data["plant_file"]["contents"]["params"]["M"] == 1.5
+    from ipmj.log.reader import read
+
+    run = read(next((tmp_path / "runs").glob("*.mcap")))
+    assert run.metadata["plant_file"]["contents"]["name"] == "heavy rig" and run.metadata["plant_params"]["M"] == 1.5
+    out = tmp_path / "repro"
+    assert main(["reproduce", "--quick", "--plant", str(plant), "--tables", "IV", "--jobs", "1", "--logs", "none",
+                 "--no-progress", "--out", str(out)]) == 0
+    report = (out / "REPORT.md").read_text()
+    assert report.splitlines()[0].endswith("on the plant heavy rig") and "M = 1.5 kg" in report
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["meta"]["plant"]["name"] == "heavy rig" and "cart_coulomb must be 0" in doc["tables"]["IV"]["bound"]["none"]
+
+
+def _csv(path, t, x, theta, force):
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "x", "theta", "force"])
+        w.writerows(zip(t, x, theta, force))
+    return path
+
+
+def test_an_uninformative_recording_is_refused_naming_what_cannot_be_separated(tmp_path):
+    t = 1e-3 * np.arange(5000)
+    force = np.sin(2 * np.pi * t)
+    still = _csv(tmp_path / "still.csv", t, np.sin(t), np.zeros_like(t), force)  # the pendulum at rest
+    with pytest.raises(IdentificationError, match="cannot separate m and l .*the pendulum never moved"):
+        identify(read_recording(still, configuration="hanging"))
+    parked = _csv(tmp_path / "parked.csv", t, np.zeros_like(t), 0.1 * np.sin(5 * t), force)  # the cart never moved
+    with pytest.raises(IdentificationError, match="cannot separate M, cart_damping and cart_coulomb"):
+        identify(read_recording(parked, configuration="hanging"))
+
+
+@pytest.mark.parametrize("rows, extra, message", [
+    ("t,x,angle,force\n", [], "missing column theta (column 'theta')"),
+    ("t,x,theta,force\n0,0,0,0\n0,0,0,0\n", [], "time does not increase"),
+    ("t,x,theta,force\n0,0,nan,0\n0.001,0,0,0\n", [], "theta is not finite at sample 0"),
+    ("t,x,theta,force\n0,0,0,0\n0.001,0,0,0\n", [], "too few"),
+    ("t,x,theta,force\n0,0,0,0\n", ["--fix", "mass=1"], "--fix takes NAME=VALUE with NAME one of"),
+])
+def test_bad_input_gets_one_line_and_status_2(rows, extra, message, tmp_path, capsys):
+    data = tmp_path / "data.csv"
+    if "too few" not in message and "does not increase" not in message and "not finite" not in message:
+        pass
+    data.write_text(rows if "not increase" not in message else rows + "".join(
+        f"{0.001 * k},0,0,0\n" for k in range(1, 3000)))
+    if "not finite" in message:
+        data.write_text(rows + "".join(f"{0.001 * k},0,0,0\n" for k in range(2, 3000)))
+    assert main(["identify", str(data), "--configuration", "hanging", "--out", str(tmp_path / "p.json"), *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
