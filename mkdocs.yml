@@ -48,6 +48,7 @@ nav:
   - Controllers and the loop: controllers.md
   - Reproducing the paper: reproduction.md
   - The physical limit: physical-limit.md
+  - Your rig: your-rig.md
   - Your own controller: own-controller.md
   - Learning environments: learning.md
   - Sweeps and Ray clusters: sweeps.md
@@ -63,6 +64,7 @@ nav:
       - Logging: benchmarks/bench_logging.md
       - Environments: benchmarks/bench_envs.md
       - Time-optimal bounds: benchmarks/bench_bound.md
+      - Identification: benchmarks/bench_identify.md
       - Figures once in docstrings: figures-from-docstrings.md
   - Design: design.md
   - API reference: api.md

@@ -216,3 +216,13 @@ def test_the_relaxation_proves_a_claimed_time_impossible_and_a_trajectory_proves
     assert balance["replay_settling_time"] <= 0.67 * 0.907
     # Between the two bounds neither is shown.
     assert feasibility(0.3, balance["lower"], balance["settling_time"]) == NOT_SHOWN
+
+
+def test_several_limits_print_a_line_each_and_draw_the_floor_against_the_limit(tmp_path, capsys):
+    assert main(["bound", "--task", "velocity", "--configuration", "hanging", "--force-limit", "20", "40",
+                 "--out", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in lines] == ["20 N", "40 N"]
+    values = [float(line.rsplit(": ", 1)[1].removesuffix(" s")) for line in lines]
+    assert values[1] < values[0]  # more force, sooner
+    assert (tmp_path / "bound_velocity_hanging.png").read_bytes()[:4] == b"\x89PNG"
