@@ -144,3 +144,31 @@ def test_bad_input_gets_one_line_and_status_2(rows, extra, message, tmp_path, ca
     assert main(["identify", str(data), "--configuration", "hanging", "--out", str(tmp_path / "p.json"), *extra]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_ipmj_tune_and_the_environments_take_the_plant_file(heavy_log, tmp_path):
+    plant = heavy_log / "true.json"
+    argv = ["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "velocity", "--budget", "30",
+            "--horizon", "1", "--jobs", "1"]
+    assert main([*argv, "--plant", str(plant), "--out", str(tmp_path / "on_rig.json")]) == 0
+    assert main([*argv, "--out", str(tmp_path / "on_table_i.json")]) == 0
+    on_rig = json.loads((tmp_path / "on_rig.json").read_text())
+    on_table_i = json.loads((tmp_path / "on_table_i.json").read_text())
+    assert on_rig["plant"]["name"] == "heavy rig" and "plant" not in on_table_i
+    # The same seeded search on another plant: other costs from its first evaluation on.
+    assert on_rig["search"]["pid"]["hanging"]["velocity"]["initial_cost"] != \
+        on_table_i["search"]["pid"]["hanging"]["velocity"]["initial_cost"]
+    import gymnasium
+
+    import ipmj.envs  # noqa: F401  (registers the environments)
+    from ipmj.envs.core import EnvOptions
+
+    env = gymnasium.make("ipmj/CartPoleBalance-v0", configuration="hanging", task="position", plant=str(plant))
+    env.reset(seed=0)
+    env.step(np.array([0.5], dtype=np.float32))
+    env.close()
+    params = EnvOptions(plant=str(plant), cart_damping=0.1).plant_params("mass_variation")
+    assert (params.m, params.l, params.cart_damping, params.cart_coulomb) == (0.25, 0.42, 0.1, 0.6)
+    assert params.M == pytest.approx(1.5 * 1.2)  # the condition's variation on the rig's cart
+    with pytest.raises(ValueError, match="cannot read plant file"):
+        EnvOptions(plant=str(tmp_path / "missing.json"))

@@ -223,10 +223,27 @@ def cmd_tune(args: argparse.Namespace) -> int:
         _read_tuned_file(out)
     _check_tunable(args.controllers, args.configurations, args.tasks)
     command = shlex.join(["ipmj", *getattr(args, "argv", ["tune"])])
-    data = tuning.tune_all(families=args.controllers, configurations=args.configurations, tasks=args.tasks,
-                           evaluations=args.budget, restarts=args.restarts, horizon=args.horizon, seed=args.seed,
-                           jobs=args.jobs, command=command,
-                           progress=lambda msg: print(msg, file=sys.stderr, flush=True), **backend)
+    from ipmj.plant_files import active_plant, plant_file
+
+    try:
+        context = plant_file(getattr(args, "plant", None))
+        context.__enter__()
+    except (OSError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+    try:
+        plant = active_plant()
+        if plant is not None:
+            print(f"tuning on the plant {plant[1]} (from {plant[2]})", file=sys.stderr)
+        data = tuning.tune_all(families=args.controllers, configurations=args.configurations, tasks=args.tasks,
+                               evaluations=args.budget, restarts=args.restarts, horizon=args.horizon,
+                               seed=args.seed, jobs=args.jobs, command=command,
+                               progress=lambda msg: print(msg, file=sys.stderr, flush=True), **backend)
+        if plant is not None:
+            from ipmj.params import field_values
+
+            data["plant"] = {"name": plant[1], "path": plant[2], "params": field_values(plant[0])}
+    finally:
+        context.__exit__(None, None, None)
     if args.merge and out.exists():  # read again: the file as it is now, not as it was
         data = tuning.merge(_read_tuned_file(out), data, command=command)
     tuning.write(data, out)
@@ -307,6 +324,9 @@ def register(sub: Any) -> None:
                         "ipmj.plugins)")
     p.add_argument("--configurations", nargs="+", choices=("upright", "hanging"), default=["upright", "hanging"])
     p.add_argument("--tasks", nargs="+", choices=tuple(TASKS), default=list(TASKS))
+    p.add_argument("--plant", default=None, metavar="FILE",
+                   help="tune on the plant of FILE (ipmj identify writes one: ipmj.plant_files) in place of "
+                        "Table I; the gains file records it")
     p.add_argument("--budget", type=BUDGET, default=None,
                    help=f"most cost evaluations per search, {BUDGET.minimum} to {BUDGET.maximum} "
                         "(default: scaled to the search's dimension, ipmj.tuning.default_evaluations)")

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -44,7 +45,7 @@ import numpy as np
 
 from ipmj.conditions import CONDITIONS, condition as get_condition
 from ipmj.dynamics import wrap_angle
-from ipmj.params import TABLE_I, check_configuration
+from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 from ipmj.plant import CartPolePlant
 from ipmj.recorder import Recorder, assemble_run
 from ipmj.references import TASKS, Step, Task
@@ -66,7 +67,7 @@ TRACKING_MARGIN = 0.3
 #: Angle from upright (rad) at which its reward term is 0.1.
 ANGLE_MARGIN = 0.5
 _OPTIONS = ("task", "configuration", "condition", "cart_damping", "pivot_damping", "cart_coulomb", "sensor_noise",
-            "quantization", "delay", "force_limit", "control_period", "horizon", "action_scale")
+            "quantization", "delay", "force_limit", "control_period", "horizon", "action_scale", "plant")
 #: How an action is read: ``normalized``, a fraction of the force limit in [-1, 1] (what
 #: Gymnasium's checker and most learning libraries expect); ``newtons``, the force itself.
 ACTION_SCALES = ("normalized", "newtons")
@@ -90,8 +91,17 @@ class EnvOptions:
     control_period: float = 0.01
     horizon: float | None = None
     action_scale: str = "normalized"
+    #: The plant in place of Table I: a plant file's path (``ipmj.plant_files``, what ``ipmj
+    #: identify`` writes) or a ``CartPoleParams``; its friction where the options give none.
+    plant: Any = None
 
     def __post_init__(self) -> None:
+        if self.plant is not None and not isinstance(self.plant, CartPoleParams):
+            if not isinstance(self.plant, (str, os.PathLike)):
+                raise ValueError(f"plant must be a plant file's path or a CartPoleParams, got {self.plant!r}")
+            from ipmj.plant_files import load_plant
+
+            object.__setattr__(self, "plant", load_plant(self.plant))
         if self.action_scale not in ACTION_SCALES:
             raise ValueError(f"action_scale must be one of {', '.join(ACTION_SCALES)}, got {self.action_scale!r}")
         if self.task not in TASK_NAMES:
@@ -154,9 +164,12 @@ class EnvOptions:
                            delay_ticks(self.delay, float(self.control_period)))
 
     def plant_params(self, condition_name: str):
-        """Table I with the plant options, then the condition's variation (as a scenario's)."""
-        base = TABLE_I.replace(cart_damping=self.cart_damping, pivot_damping=self.pivot_damping,
-                               cart_coulomb=self.cart_coulomb, force_limit=float(self.force_limit))
+        """Table I (or ``plant``) with the plant options, then the condition's variation (as a
+        scenario's)."""
+        body = TABLE_I if self.plant is None else self.plant
+        base = body.replace(cart_damping=self.cart_damping or body.cart_damping,
+                            pivot_damping=self.pivot_damping or body.pivot_damping,
+                            cart_coulomb=self.cart_coulomb or body.cart_coulomb, force_limit=float(self.force_limit))
         return base.scaled(**dict(get_condition(condition_name).variation.factors))
 
 
