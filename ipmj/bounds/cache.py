@@ -99,14 +99,14 @@ def report_specs() -> list[BoundSpec]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m ipmj.bounds.cache``: compute the report's bounds into ``SHIPPED``."""
+    """``python -m ipmj.bounds.cache``: compute the report's bounds anew into ``SHIPPED``."""
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m ipmj.bounds.cache", description=main.__doc__)
     ap.parse_args(argv)
     keep: dict[str, Any] = {}
-    for spec in report_specs():
-        entry = bound(spec, SHIPPED, shipped=None, progress=lambda line: print(line, file=sys.stderr))
+    for spec in report_specs():  # each computed anew: this is the shipped file's regeneration
+        entry = compute(spec, progress=lambda line: print(line, file=sys.stderr))
         keep[key_hash(spec)] = entry
         print(f"{spec.task} {spec.configuration} {spec.condition}: {entry['settling_time']:.3f} s "
               f"(lower {entry['lower']:.4f} s, {entry['wall_s']:.1f} s)")

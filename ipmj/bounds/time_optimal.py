@@ -231,7 +231,7 @@ def _next_tick(lo: int, hi: int, misses: list[tuple[int, float]]) -> int:
         (n1, r1), (n2, r2) = misses[-2], misses[-1]
         if r1 > r2 > 0 and n2 != n1:
             root = math.ceil(n2 + r2 * (n2 - n1) / (r1 - r2))
-            if lo < root < hi - 1:
+            if lo < root <= hi - 1:
                 return int(root)
     return (lo + hi) // 2
 
