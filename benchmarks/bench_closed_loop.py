@@ -55,8 +55,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside
 import results_page  # noqa: E402
 
 GOAL_RATIO = 1.15
-#: The plug-ins measured by default: a compiled step through MuJoCo's callback.
-PLUGINS = ("examples.sliding_mode:SlidingMode",)
+#: The plug-ins measured by default, each a compiled step through MuJoCo's callback: an example's,
+#: and ipmj's MPC (``mpc``: ``ipmj.mpc.plugin``, its QP solved every 10 ms by the compiled solver).
+PLUGINS = ("examples.sliding_mode:SlidingMode", "mpc")
 GOAL_SETUP_STEPS = 100.0
 
 

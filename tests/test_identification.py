@@ -107,6 +107,37 @@ def test_ipmj_run_and_reproduce_run_on_the_identified_plant_and_name_it(heavy_lo
     assert doc["meta"]["plant"]["name"] == "heavy rig" and "cart_coulomb must be 0" in doc["tables"]["IV"]["bound"]["none"]
 
 
+def test_ipmj_sweep_centres_its_axes_on_the_plant_file(heavy_log, tmp_path):
+    # The axes vary the file's plant: the cell at the file's own M is the run on the file's
+    # plant (its friction included), and the file is part of the grid (a resume elsewhere is refused).
+    from ipmj.scenario import Scenario, run_scenario
+    from ipmj.sweep.results import read_rows
+
+    plant, out = heavy_log / "true.json", tmp_path / "sweep"
+    argv = ["sweep", "--controller", "lqr", "--task", "position", "--configuration", "hanging", "--axis",
+            "M=1.5:2.5:2", "--duration", "1.5", "--jobs", "1", "--no-progress", "--out", str(out)]
+    assert main([*argv, "--plant", str(plant)]) == 0
+    assert json.loads((out / "sweep.json").read_text())["plant"]["l"] == 0.42
+    row = next(r for r in read_rows(out / "results.csv") if float(r["M"]) == 1.5)
+    rig = RIGS["heavy"]
+    s = Scenario(controller="lqr", task="position", configuration="hanging", duration=1.5, seed=int(row["seed"]),
+                 **{k: rig[k] for k in ("cart_damping", "pivot_damping", "cart_coulomb")})
+    run = run_scenario(s, params={"M": 1.5, "m": rig["m"], "l": rig["l"], "g": TABLE_I.g,
+                                  "bob_inertia": TABLE_I.bob_inertia})
+    assert float(row["end_time"]) == run.end_time and row["status"] == run.status
+    from ipmj.evaluation import evaluate
+    from ipmj.references import task
+
+    indices = evaluate(run, task("position"), "cart position")["indices"]
+    assert float(row["control_effort"]) == pytest.approx(indices["control_effort"], rel=1e-12)
+    # Table I at the same M is another plant: the file's m, l and friction made this row.
+    table_i = run_scenario(Scenario(controller="lqr", task="position", configuration="hanging", duration=1.5,
+                                    seed=int(row["seed"])), params={"M": 1.5})
+    other = evaluate(table_i, task("position"), "cart position")["indices"]["control_effort"]
+    assert abs(other / float(row["control_effort"]) - 1) > 1e-3
+    assert main(argv) == 2  # the same folder without the plant: another grid
+
+
 def _csv(path, t, x, theta, force):
     with path.open("w", newline="") as f:
         w = csv.writer(f)
@@ -135,8 +166,6 @@ def test_an_uninformative_recording_is_refused_naming_what_cannot_be_separated(t
 ])
 def test_bad_input_gets_one_line_and_status_2(rows, extra, message, tmp_path, capsys):
     data = tmp_path / "data.csv"
-    if "too few" not in message and "does not increase" not in message and "not finite" not in message:
-        pass
     data.write_text(rows if "not increase" not in message else rows + "".join(
         f"{0.001 * k},0,0,0\n" for k in range(1, 3000)))
     if "not finite" in message:

@@ -53,8 +53,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         gains = args.gains
         if gains is None and all(c in FAMILIES for c in controllers):
             gains = "tuned"  # as before plug-ins: a sweep of the families resumes as it was
+        plant = None
+        if args.plant is not None:  # the grid's centre: the axes vary its parameters
+            from ipmj.plant_files import BODY, load_plant
+
+            params = load_plant(args.plant)
+            plant = tuple((k, float(getattr(params, k))) for k in (*BODY, "cart_damping", "pivot_damping",
+                                                                   "cart_coulomb"))
         grid = Grid(controllers, args.task, args.configuration, args.condition, gains,
-                    args.seeds, float(duration), args.force_limit, tuple(args.axis))
+                    args.seeds, float(duration), args.force_limit, tuple(args.axis), plant)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     out = output_folder(args.out)
@@ -105,6 +112,9 @@ def register(sub: Any) -> None:
     p.add_argument("--force-limit", type=FORCE_LIMIT, default=ACTUATOR_LIMIT, metavar="N",
                    help=f"largest force the motor applies, N, or none (default {ACTUATOR_LIMIT:g}: the "
                         "reproduction's and the tuning's)")
+    p.add_argument("--plant", default=None, metavar="FILE",
+                   help="a plant file (ipmj identify's plant.json: ipmj.plant_files) as the grid's centre: the axes "
+                        "vary its parameters, its friction holds where no axis varies it (default Table I)")
     p.add_argument("--out", required=True, help="output folder (resumed if it holds this sweep)")
     p.add_argument("--jobs", type=JOBS, default=None,
                    help=f"workers, 1 to {JOBS.maximum} (default: the CPU count, {os.cpu_count()}; with --address "

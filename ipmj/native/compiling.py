@@ -2,8 +2,9 @@
 
 numba's own cache (``cache=True``) is keyed by the defining file of each function only: a
 compiled callback would survive an edit of a law it calls from another module. So every
-compiled function of this package is cached under a directory named after a hash of all of
-this package's sources and numba's version (``cache_directory``): any edit compiles afresh.
+compiled function of this package (and of ``ipmj.mpc``, whose compiled step it calls) is cached
+under a directory named after a hash of both packages' sources and numba's version
+(``cache_directory``): any edit compiles afresh.
 
 The cache lives under ``NUMBA_CACHE_DIR`` if set, else in this package's ``__pycache__`` if it
 is writable, else in ``~/.cache/ipmj``.
@@ -23,15 +24,18 @@ import numba
 __all__ = ["cache_directory", "njit", "cached", "OPTIONS"]
 
 _PACKAGE = Path(__file__).resolve().parent
+#: The packages whose compiled functions are cached here (their sources make the hash).
+_SOURCES = (_PACKAGE, _PACKAGE.parent / "mpc")
 
 
 @functools.lru_cache(maxsize=1)
 def source_hash() -> str:
-    """16 hex digits over numba's version and every ``*.py`` file of ``ipmj.native``."""
+    """16 hex digits over numba's version and every ``*.py`` file of ``ipmj.native`` and ``ipmj.mpc``."""
     h = hashlib.sha256(numba.__version__.encode())
-    for path in sorted(_PACKAGE.glob("*.py")):
-        h.update(path.name.encode())
-        h.update(path.read_bytes())
+    for folder in _SOURCES:
+        for path in sorted(folder.glob("*.py")):
+            h.update(f"{folder.name}/{path.name}".encode())
+            h.update(path.read_bytes())
     return h.hexdigest()[:16]
 
 

@@ -3,7 +3,9 @@
 An axis ``NAME=START:STOP:COUNT`` takes ``COUNT`` evenly spaced values of one parameter of
 the plant the controllers run on, both ends included (``numpy.linspace``). The grid is
 controllers x axis values x seeds; the controllers are designed on the nominal model (Table
-I) whatever the axes, as the paper's are: the axes vary the plant, not the design.
+I) whatever the axes, as the paper's are: the axes vary the plant, not the design. A grid with
+a ``plant`` (a plant file's parameters, ``ipmj sweep --plant FILE``) has that plant at its
+centre: the axes vary its parameters, and its friction holds where no axis varies it.
 
 A run's seed comes from its coordinates alone (the seed index and the axis values, not the
 controller, so that the controllers of one cell meet the same noise): the rows of a sweep do
@@ -186,6 +188,8 @@ class Grid:
     duration: float
     force_limit: float
     axes: tuple[Axis, ...]
+    #: A plant file's plant as ``((field, value), ...)`` of ``CartPoleParams`` (None: Table I).
+    plant: tuple[tuple[str, float], ...] | None = None
 
     def __post_init__(self) -> None:
         from ipmj.scenario import Scenario
@@ -204,6 +208,10 @@ class Grid:
             raise ValueError(f"seeds must be a whole number of at least 1, got {self.seeds!r}")
         if self.n_runs > MAX_RUNS:
             raise ValueError(f"the grid has {self.n_runs} runs; at most {MAX_RUNS} are allowed")
+        if self.plant is not None:
+            from ipmj.params import CartPoleParams
+
+            CartPoleParams.from_mapping(dict(self.plant))  # ValueError naming a bad field
         for c in self.controllers:  # names checked now, not in a worker
             Scenario(controller=c, task=self.task, condition=self.condition, configuration=self.configuration,
                      gains=self.gains, duration=self.duration, force_limit=self.force_limit)
@@ -255,17 +263,20 @@ class Grid:
         return {"controllers": list(self.controllers), "task": self.task, "configuration": self.configuration,
                 "condition": self.condition, "gains": self.gains, "seeds": self.seeds, "duration": self.duration,
                 "force_limit": None if math.isinf(self.force_limit) else self.force_limit,
-                "axes": [a.as_dict() for a in self.axes], "gains_data": json.loads(json.dumps(gains))}
+                "axes": [a.as_dict() for a in self.axes], "gains_data": json.loads(json.dumps(gains)),
+                **({} if self.plant is None else {"plant": dict(self.plant)})}
 
     @classmethod
     def from_definition(cls, d: dict[str, Any]) -> "Grid":
         axes = tuple(Axis(a["name"], a["start"], a["stop"], a["count"]) for a in d["axes"])
         fl = d.get("force_limit")
+        plant = d.get("plant")
         return cls(tuple(d["controllers"]), d["task"], d["configuration"], d["condition"], d["gains"], d["seeds"],
-                   d["duration"], math.inf if fl is None else fl, axes)
+                   d["duration"], math.inf if fl is None else fl, axes,
+                   None if plant is None else tuple((k, float(v)) for k, v in plant.items()))
 
     def spec(self) -> dict[str, Any]:
         """What a worker needs to run any cell (small, picklable)."""
         return {"task": self.task, "configuration": self.configuration, "condition": self.condition,
                 "gains": self.gains, "duration": self.duration, "force_limit": self.force_limit,
-                "axes": self.axis_names}
+                "axes": self.axis_names, "plant": None if self.plant is None else dict(self.plant)}

@@ -19,6 +19,7 @@ from typing import Any
 
 from ipmj.backends import map_batches, open_pool
 from ipmj.files import write_text
+from ipmj.plant_files import BODY
 from ipmj.sweep.grid import PARAM_AXES, Cell, Grid
 from ipmj.sweep.results import TABLE_NAME, ResultsTable, index_columns
 from ipmj.gainsets import default_gain_set
@@ -57,10 +58,16 @@ def _scenario(spec: dict[str, Any], cell: Cell, seed: int):
         if name in options:
             options[name] = (options[name],) * 4
     options.setdefault("force_limit", spec["force_limit"])
+    plant = spec.get("plant") or {}  # a plant file's plant: the grid's centre
+    for name in ("cart_damping", "pivot_damping", "cart_coulomb"):
+        if plant.get(name) and name not in options:
+            options[name] = plant[name]
+    params = {k: plant[k] for k in BODY if k in plant}
+    params.update({k: v for k, v in axes.items() if k in PARAM_AXES})
     s = Scenario(controller=cell.controller, task=spec["task"], condition=spec["condition"],
                  configuration=spec["configuration"], gains=spec["gains"], seed=seed, duration=spec["duration"],
                  **options)
-    return s, {k: v for k, v in axes.items() if k in PARAM_AXES}
+    return s, params
 
 
 def _failed(row: dict[str, Any], exc: Exception, t0: float) -> dict[str, Any]:

@@ -1,0 +1,7 @@
+"""Linear model predictive control of the cart-pole (issue 34): the condensed QP
+(``formulation``), its exact box-QP solver (``box_qp``), the compiled tick (``step``) and the
+layouts they share (``layout``). The controller is ``ipmj.controllers.mpc.MPCController``."""
+
+from ipmj.mpc.formulation import MPCDesign, design_mpc
+
+__all__ = ["MPCDesign", "design_mpc"]

@@ -1,0 +1,166 @@
+"""Model predictive control (issue 34, its core): the condensed QP, its exact solver, the tick.
+
+References: OSQP (the field's QP solver) on random box-constrained QPs, by the optimality
+conditions; python-control's ``dlqr`` for the unconstrained MPC's first force (the terminal
+cost makes the horizon's tail the infinite one's); and the Python object with OSQP for the
+compiled step on the native engine, over runs with the force limit active.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ipmj.controllers.mpc import MPCController
+from ipmj.dynamics import linearise
+from ipmj.mpc import design_mpc
+from ipmj.mpc.box_qp import kkt_residual, solve_box_qp
+from ipmj.mpc.layout import workspace_size
+from ipmj.params import TABLE_I
+from ipmj.plant import CartPolePlant
+from ipmj.references import task as get_task
+from ipmj.sim import simulate
+from ipmj.build import build_controller
+from ipmj.disturbances import StepDisturbance
+from ipmj.gainsets import resolve
+
+
+def _osqp(H, g, lo, hi):
+    import osqp
+    import scipy.sparse as sp
+
+    prob = osqp.OSQP()
+    prob.setup(sp.csc_matrix(np.triu(H)), g, sp.identity(len(g), format="csc"), lo, hi, verbose=False,
+               eps_abs=1e-10, eps_rel=1e-10, polishing=True, max_iter=200_000)
+    res = prob.solve(raise_error=False)
+    assert res.info.status == "solved"
+    return res.x
+
+
+def test_the_active_set_solver_meets_the_optimality_conditions_and_osqps_solution():
+    # Random strictly convex QPs, boxes that bind some coordinates, warm starts inside and out;
+    # badly scaled ones (``spread``) too, where OSQP's own answer is the less accurate.
+    rng = np.random.default_rng(34)
+    for trial in range(40):
+        n = int(rng.integers(1, 41))
+        spread = 1.0 if trial < 30 else 3.0
+        a = rng.normal(size=(n, n)) * np.exp(rng.uniform(-spread, spread, n))
+        H = a @ a.T + 1e-3 * np.eye(n)
+        g = rng.normal(size=n) * 10 ** rng.uniform(-1, 4)
+        hi = rng.uniform(0.1, 5.0, n)
+        lo = -rng.uniform(0.1, 5.0, n)
+        u = rng.uniform(-10, 10, n)  # a warm start, outside the box too
+        iterations = solve_box_qp(H.ravel(), g, lo, hi, u, np.zeros(workspace_size(n)), 500)
+        assert iterations > 0
+        scale = 1.0 + np.abs(g).max()
+        assert kkt_residual(H, g, lo, hi, u) <= 1e-9 * scale
+        reference = _osqp(H, g, lo, hi)
+        assert kkt_residual(H, g, lo, hi, u) <= kkt_residual(H, g, lo, hi, reference) + 1e-12 * scale
+        if spread == 1.0:
+            assert np.max(np.abs(u - reference)) <= 1e-6
+
+
+def test_a_solver_at_its_cap_says_so():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(20, 20))
+    H, g = a @ a.T + np.eye(20), 100 * rng.normal(size=20)
+    u = np.zeros(20)
+    assert solve_box_qp(H.ravel(), g, -np.ones(20), np.ones(20), u, np.zeros(workspace_size(20)), 2) == -2
+
+
+@pytest.mark.parametrize("configuration, velocity", [("hanging", False), ("upright", False), ("hanging", True)])
+def test_the_unconstrained_first_force_is_the_discrete_lqrs(configuration, velocity):
+    import control
+
+    lin = linearise(TABLE_I, configuration)
+    d = design_mpc(lin, velocity=velocity, q_diag=(1.0, 0.1, 2300.0, 18.0), q_integral=1.0, r=0.015, horizon=40,
+                   period_ticks=10, force_limit=np.inf)
+    nz = d.A.shape[0]
+    q = np.diag([1.0, 0.1, 2300.0, 18.0] + ([] if velocity else [1.0]))
+    k, _, _ = control.dlqr(d.A, d.B, q, 0.015)
+    z0 = np.random.default_rng(2).normal(size=nz)
+    first = np.linalg.solve(d.H, -d.G @ z0)[0]
+    assert first == pytest.approx(float(-(np.asarray(k) @ z0)[0]), rel=1e-9)
+    assert np.allclose(d.K, np.asarray(k).ravel(), rtol=1e-9)
+
+
+@pytest.mark.parametrize("configuration, task_name", [("hanging", "position"), ("upright", "balance"),
+                                                      ("hanging", "velocity")])
+def test_the_two_engines_forces_agree_with_the_limit_active(configuration, task_name):
+    # The compiled step (native engine, active-set solver) against the Python object with OSQP.
+    t = get_task(task_name)
+    velocity = task_name == "velocity"
+    d = design_mpc(linearise(TABLE_I, configuration), velocity=velocity, q_diag=(1.0, 0.1, 230000.0, 180.0),
+                   q_integral=1.0, r=0.015, horizon=30, period_ticks=10, force_limit=20.0)
+    plant = CartPolePlant(configuration=configuration)
+    kw = dict(reference=t.reference, duration=3.0, force_limit=20.0, angle_limit=t.angle_limit)
+    python = simulate(plant, MPCController(d, velocity=velocity, solver="osqp"), engine="python", **kw)
+    native = simulate(plant, MPCController(d, velocity=velocity), engine="native", **kw)
+    assert python.status == native.status == "completed" and len(python) == len(native) == 3000
+    assert np.sum(np.abs(native.force_applied) >= 20.0 - 1e-9) >= 10  # the constraint is active (a period)
+    assert np.max(np.abs(python.force_applied - native.force_applied)) <= 1e-6
+    # The active-set solver from Python is the compiled step itself: bit for bit.
+    same = simulate(plant, MPCController(d, velocity=velocity, solver="active_set"), engine="python", **kw)
+    assert np.array_equal(same.force_applied, native.force_applied)
+
+
+def test_integral_action_leaves_no_offset_under_a_constant_force():
+    # A constant force the model leaves out (2 N on the cart from the start): state feedback
+    # (the design LQR's) stops short of the reference, the MPC's integral state does not.
+    t = get_task("position")
+    push = StepDisturbance(2.0, 0.0)
+    plant = CartPolePlant(configuration="hanging")
+    d = design_mpc(linearise(TABLE_I, "hanging"), velocity=False, q_diag=(1.0, 0.1, 230000.0, 180.0),
+                   q_integral=1.0, r=0.015, horizon=30, period_ticks=10, force_limit=20.0)
+    kw = dict(reference=t.reference, duration=20.0, force_limit=20.0, disturbance=push)
+    mpc = simulate(plant, MPCController(d), **kw)
+    state_feedback = build_controller("lqr", resolve("lqr", "design", "position", "hanging"), task_name="position",
+                                      configuration="hanging")
+    stuck = simulate(plant, state_feedback, **kw)
+    offset = abs(stuck.state[-1, 2] - 0.3)
+    assert offset > 1e-2 and abs(mpc.state[-1, 2] - 0.3) < 1e-3 * offset
+
+
+@pytest.mark.parametrize("kw, message", [
+    ({"horizon": 0}, "horizon must be a whole number of at least 1, got 0"),
+    ({"horizon": 2.5}, "horizon must be a whole number"),
+    ({"period_ticks": 0}, "period_ticks must be a whole number of at least 1"),
+    ({"r": 0.0}, "r must be a finite weight > 0"),
+    ({"q_diag": (1.0, -1.0, 1.0, 1.0)}, "q_diag must be 4 finite weights >= 0"),
+    ({"force_limit": 0.0}, "force_limit must be positive"),
+    ({"q_diag": (0.0, 0.0, 0.0, 0.0), "q_integral": 0.0}, "give no stabilising Riccati solution"),
+])
+def test_bad_designs_name_the_argument(kw, message):
+    args = dict(velocity=False, q_diag=(1.0, 0.1, 2300.0, 18.0), q_integral=1.0, r=0.015, horizon=30,
+                period_ticks=10, force_limit=20.0)
+    args.update(kw)
+    with pytest.raises(ValueError, match=message):
+        design_mpc(linearise(TABLE_I, "hanging"), **args)
+
+
+def test_an_unsolved_qp_ends_the_run_as_error_with_the_reason():
+    d = design_mpc(linearise(TABLE_I, "upright"), velocity=False, q_diag=(1.0, 0.1, 230000.0, 180.0),
+                   q_integral=1.0, r=0.015, horizon=30, period_ticks=10, force_limit=20.0)
+    t = get_task("balance")
+    plant = CartPolePlant(configuration="upright")
+    for engine, solver in (("native", "active_set"), ("python", "active_set")):
+        c = MPCController(d, solver=solver)
+        c.parameters[4] = 1.0  # an iteration cap of 1: the first QP with the limit active is left unsolved
+        run = simulate(plant, c, reference=t.reference, duration=1.0, engine=engine, force_limit=20.0)
+        assert run.status == "error" and run.end_time < 0.1, (engine, run.reason)
+        assert ("non-finite" in run.reason) if engine == "native" else ("did not solve the QP" in run.reason)
+
+
+def test_ipmj_run_takes_the_mpc_in_every_configuration_and_task(tmp_path, capsys):
+    import json
+
+    from ipmj.cli import main
+
+    for configuration in ("hanging", "upright"):
+        for task_name in ("position", "velocity", "balance"):
+            assert main(["run", "--controller", "mpc", "--task", task_name, "--configuration", configuration,
+                         "--duration", "3", "--out", str(tmp_path)]) == 0
+    results = [json.loads(p.read_text()) for p in tmp_path.glob("*.json")]
+    assert len(results) == 6 and all(r["status"] == "completed" for r in results)
+    for r in results:
+        assert all(m["peak_force"] <= 20.0 for m in r["measures"].values() if m)
