@@ -86,8 +86,8 @@ def _whole(name: str, value, minimum: int = 1) -> int:
 def design_mpc(lin: LinearModel, *, velocity: bool, q_diag, q_integral: float, r: float, horizon: int,
                period_ticks: int, force_limit: float) -> MPCDesign:
     """The condensed MPC of ``lin`` (module docstring). ``velocity``: a velocity reference (no
-    integral state); ``q_diag`` (4,) the error state's weights, ``q_integral`` the integral's
-    (1/(m^2 s^2)... of its units: s^-2 m^-2 per the integral's m s), ``r`` the force's (1/N^2);
+    integral state); ``q_diag`` (4,) the error state's weights (per squared unit of each state),
+    ``q_integral`` the integral's (per (m s)^2), ``r`` the force's (per N^2);
     ``horizon`` steps of ``period_ticks`` ticks; ``force_limit`` N. ``ValueError`` naming the
     bad argument: weights not positive (``r``) or negative (the state's), a horizon or period
     not a positive whole number, a model the weights cannot stabilise (no Riccati solution)."""
@@ -122,12 +122,14 @@ def design_mpc(lin: LinearModel, *, velocity: bool, q_diag, q_integral: float, r
     nz = a.shape[0]
     phi = np.zeros((horizon * nz, nz))
     gamma = np.zeros((horizon * nz, horizon))
-    power = np.eye(nz)
-    for i in range(horizon):  # z_{i+1} = A^{i+1} z_0 + sum_j A^{i-j} B u_j
+    power, pushed = np.eye(nz), [b.ravel()]  # pushed[k] = A^k B
+    for _ in range(1, horizon):
+        pushed.append(a @ pushed[-1])
+    for i in range(horizon):  # z_{i+1} = A^{i+1} z_0 + sum_{j<=i} A^{i-j} B u_j
         power = a @ power
         phi[i * nz:(i + 1) * nz] = power
         for j in range(i + 1):
-            gamma[i * nz:(i + 1) * nz, j] = (np.linalg.matrix_power(a, i - j) @ b).ravel()
+            gamma[i * nz:(i + 1) * nz, j] = pushed[i - j]
     qbar = scipy.linalg.block_diag(*([qz] * (horizon - 1) + [p]))
     hess = gamma.T @ qbar @ gamma + float(r) * np.eye(horizon)
     hess = 0.5 * (hess + hess.T)
