@@ -52,7 +52,7 @@ def test_the_report_says_how_the_tuned_gains_were_found_and_draws_their_converge
     if not found:  # a gains file not written by ipmj tune (no search records) is said to be one
         assert "record no search" in section
         return
-    converged = sum(1 for _, r in found if r.get("converged"))
+    converged = sum(1 for _, r in found if gainsets.search_ending(r) == "converged")  # a beaten check: not
     assert f"{converged} of {len(found)} searches converged" in section
     for name, record in found:  # one row per search, how it ended said as the file says it
         ended = gainsets.search_ending(record)

@@ -5,7 +5,11 @@ and a default run under the 20 N limit the tuned gains and the reproduction use.
 from __future__ import annotations
 
 import json
+from pathlib import Path
+
 import pytest
+
+import ipmj
 
 from ipmj import gainsets
 from ipmj.cli import main
@@ -134,7 +138,8 @@ def test_a_check_that_beat_the_best_ends_the_search_not_converged():
 
 def test_check_runs_one_box_restart_and_records_its_verdict(tmp_path, capsys):
     # A small search of a tiny budget, then its check: one box restart from another stream of
-    # the same seed, with the first restart's cap, its verdict against the recorded best.
+    # the same seed, its cap given (by default at least twice the stagnation horizon: check_cap),
+    # its verdict against the recorded best.
     from ipmj.tuning import check
 
     gains_file = tmp_path / "gains.json"
@@ -143,13 +148,14 @@ def test_check_runs_one_box_restart_and_records_its_verdict(tmp_path, capsys):
     data = json.loads(gains_file.read_text())
     record = data["search"]["pid"]["hanging"]["velocity"]
     assert not check.needs_check(record)  # a search of 40 evaluations did not converge: nothing to check
-    assert check.main([str(gains_file), "--searches", "pid/hanging/velocity"]) == 0
+    assert check.check_cap(record, 3) == 2 * 7 * 174  # popsize 7, the horizon's 174 generations
+    assert check.main([str(gains_file), "--searches", "pid/hanging/velocity", "--cap", "20"]) == 0
     entry = json.loads(gains_file.read_text())["search"]["pid"]["hanging"]["velocity"]["check"]
-    assert entry["kind"] == "box" and entry["sigma0"] == 2.0 and entry["evaluations"] <= 20  # cap: half of 40
+    assert entry["kind"] == "box" and entry["sigma0"] == 2.0 and entry["evaluations"] <= 20
     assert entry["verdict"] == ("confirmed" if entry["best"] >= 0.99 * record["cost"] else "beaten")
     assert entry["recorded_best"] == record["cost"] and entry["command"].endswith("--searches pid/hanging/velocity")
     # The same check again: the same restart, bit for bit (its seed is the search's).
-    again = check.check_search("pid", "hanging", "velocity", record, seed=0)
+    again = check.check_search("pid", "hanging", "velocity", record, seed=0, cap=20)
     assert (again["seed"], again["best"], again["evaluations"]) == (entry["seed"], entry["best"], entry["evaluations"])
     assert "1 searches checked" in capsys.readouterr().out
     with pytest.raises(SystemExit):
@@ -170,7 +176,7 @@ def test_a_beaten_search_continues_from_its_checks_point(tmp_path, capsys):
     shipped_restarts = [r["seed"] for r in record["restarts"]]
     record["cost"] *= 1.5
     gains_file.write_text(json.dumps(data))
-    assert check.main([str(gains_file), "--searches", "pid/hanging/velocity", "--continue"]) == 0
+    assert check.main([str(gains_file), "--searches", "pid/hanging/velocity", "--continue", "--cap", "100"]) == 0
     data = json.loads(gains_file.read_text())
     record = data["search"]["pid"]["hanging"]["velocity"]
     assert "check" not in record and record["continued"]["check_best"] < record["continued"]["from_cost"]
@@ -181,3 +187,23 @@ def test_a_beaten_search_continues_from_its_checks_point(tmp_path, capsys):
     assert record["ended"] == ("converged" if record["converged"] else "not converged")
     assert data["gains"]["pid"]["hanging"]["velocity"]["channels"]["velocity"]["kp"] > 0
     assert "continued from" in capsys.readouterr().out
+
+
+def test_the_check_table_says_what_decides_each_shipped_search(capsys):
+    # ipmj/tunes/README.md's table: a full-horizon check, a check that re-found the best, a
+    # search's own box restart, a beaten search continued, and a search nothing decides yet.
+    from ipmj.tuning import check_table
+
+    tunes = Path(ipmj.__file__).parent / "tunes"
+    assert check_table.main([str(tunes / "tune_2.json"), "--searches", "hybrid/upright/balance",
+                             "hybrid/hanging/position", "lqr/hanging/velocity"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 5 and out[0].startswith("| file | search | ended |")
+    rows = {line.split(" | ")[1]: line for line in out[2:]}
+    assert "check confirmed (2.236, a full test, 613 generations)" in rows["hybrid/upright/balance"]
+    assert rows["hybrid/hanging/position"].endswith("| its own box restart |")
+    assert "a full test, 200 generations" in rows["lqr/hanging/velocity"]
+    record = {"cost": 1.0, "dimension": 3, "restarts": [], "check": {
+        "best": 1.5, "recorded_best": 1.0, "generations": 60, "stop": "stalled", "verdict": "confirmed"}}
+    assert check_table.how_decided(record).startswith("**not decided**: its check stopped at 60 generations")
+    assert check_table.how_decided({"cost": 1.0, "dimension": 3, "restarts": []}) == "**not checked**"

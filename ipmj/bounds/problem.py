@@ -5,8 +5,9 @@ equilibrium, with the task's step at t = 0. The force is piecewise constant over
 control tick and within the limit; the pendulum stays within the task's fall limit and the cart
 within its track. "Settled" is ipmj's own definition (``ipmj.metrics.settling_time``): the 2%
 band of the step around the reference, entered at a sample and not left at any later one. A
-record needs an end: the output must stay in the band for ``hold`` seconds after it settles
-(``ipmj.bounds.time_optimal`` shows a longer hold does not change the bound).
+record needs an end: the output must stay in the band for ``hold`` seconds after it settles,
+and on the upright cart the record ends at rest (``ipmj.bounds.time_optimal``), so that a longer
+hold cannot lower the bound.
 """
 
 from __future__ import annotations

@@ -5,7 +5,12 @@ For a settling tick ``n``, the question "can the output be in the band at every 
 model (``ipmj.bounds.model``): states ``X`` (4, K+1), forces ``U`` (K,) within the limit, one
 RK4 tick between samples, the fall limit and the track on every sample, and the band on the
 samples ``k >= n`` softened by slacks ``S >= 0`` whose sum is minimised (the program is always
-feasible, and IPOPT ends at a minimum, not in restoration, where ``n`` is too soon). It is
+feasible, and IPOPT ends at a minimum, not in restoration, where ``n`` is too soon). On the
+upright cart the last sample must be at rest too (the pendulum still at the top, the cart still
+for a position, moving at the reference for a velocity), softened by one more slack: a state
+the plant can keep for ever, so the bound does not depend on how long the record runs on
+(without it the program ends the record with the pendulum on its way down). The hanging
+pendulum may swing on: the cart holds it in the band with a small force. It is
 built once for the search's longest ``K = n_max + hold`` with the mask of softened samples a
 parameter, so every tick of the search reuses one solver, warm-started.
 
@@ -140,11 +145,18 @@ class SettlingProgram:
         opti.subject_to(slack >= 0)
         opti.subject_to(y - spec.reference <= w + slack)
         opti.subject_to(spec.reference - y <= w + slack)
+        rest = opti.variable()
+        opti.subject_to(rest >= 0)
+        # At rest at the end (upright only): these are 0 there.
+        self.still = ([0, 1] + ([3] if spec.output_index == 2 else [])) if spec.configuration == "upright" else []
+        for i in self.still:
+            opti.subject_to(x[i, ticks] <= rest)
+            opti.subject_to(-x[i, ticks] <= rest)
         # The band's slacks from the tick asked for, and at EARLY their earlier ones: of the
         # trajectories that settle by the tick, one that enters the band as soon as it can.
-        opti.minimize(ca.dot(mask, slack) + EARLY * ca.dot(1 - mask, slack))
+        opti.minimize(ca.dot(mask, slack) + EARLY * ca.dot(1 - mask, slack) + rest)
         opti.solver("ipopt", {"print_time": False, "expand": True}, dict(IPOPT_OPTIONS))
-        self.opti, self.x, self.u, self.slack, self.mask = opti, x, u, slack, mask
+        self.opti, self.x, self.u, self.slack, self.mask, self.rest = opti, x, u, slack, mask, rest
 
     def solve(self, n: int, start: tuple[np.ndarray, np.ndarray]) -> dict[str, Any]:
         """Solve for settling tick ``n`` from ``start`` (states (K+1, 4), forces (K,)). Returns
@@ -157,6 +169,7 @@ class SettlingProgram:
         y = states[:, self.spec.output_index]
         w = self.spec.band_width * (1.0 - MARGIN)
         opti.set_initial(self.slack, np.maximum(np.abs(y - self.spec.reference) - w, 0.0) + 1e-3)
+        opti.set_initial(self.rest, float(np.max(np.abs(states[-1, self.still]), initial=0.0)) + 1e-3)
         try:
             sol = opti.solve()
             status = "solved"
@@ -164,7 +177,8 @@ class SettlingProgram:
             sol = opti.debug
             status = str(opti.stats().get("return_status", "failed"))
         slack = np.asarray(sol.value(self.slack)).ravel()
-        return {"n": n, "slack": float(np.dot(slack, np.arange(self.ticks + 1) >= n)), "status": status,
+        rest = max(float(sol.value(self.rest)), 0.0)
+        return {"n": n, "slack": float(np.dot(slack, np.arange(self.ticks + 1) >= n)) + rest, "status": status,
                 "iterations": int(opti.stats().get("iter_count", -1)),
                 "states": np.asarray(sol.value(self.x)).T.copy(), "forces": np.asarray(sol.value(self.u)).ravel().copy()}
 

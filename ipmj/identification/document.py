@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 
-from ipmj.identification.estimate import Identified, _hinge, _start
+from ipmj.identification.estimate import Identified, hinge_angle, rest_state
 from ipmj.identification.recording import Recording
 from ipmj.params import TABLE_I, field_values
 
@@ -42,11 +42,11 @@ def draw_fit(rec: Recording, found: Identified, path: Path) -> None:
 
     from ipmj.identification.plant_fit import simulate_on_plant
 
-    sim = simulate_on_plant(rec.configuration, found.values, rec.force, _start(rec))
+    sim = simulate_on_plant(rec.configuration, found.values, rec.force, rest_state(rec))
     d = found.delay
     n = len(rec.t) - d
     t = rec.t[d:]
-    q = _hinge(rec)
+    q = hinge_angle(rec)
     offset = math.pi if rec.configuration == "hanging" else 0.0
     held = rec.t[0] + (1 - found.fit["held_back"]) * (rec.t[-1] - rec.t[0])
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)

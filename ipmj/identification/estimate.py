@@ -31,7 +31,7 @@ from ipmj.identification.model import COULOMB_SPEED, PARAMETERS, simulate
 from ipmj.identification.recording import Recording
 
 __all__ = ["SMOOTHING", "MAX_DELAY", "HELD_BACK", "IdentificationError", "Identified", "equation_error",
-           "output_error", "identify"]
+           "hinge_angle", "rest_state", "output_error", "identify"]
 
 #: Window of the Savitzky-Golay differentiator, s.
 SMOOTHING = 0.05
@@ -74,7 +74,8 @@ def _derivatives(y: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.n
         scipy.signal.savgol_filter(y, window, 3, deriv=2, delta=dt)
 
 
-def _hinge(rec: Recording) -> np.ndarray:
+def hinge_angle(rec: Recording) -> np.ndarray:
+    """The hinge angle of the model, rad (n,): the recording's theta, plus pi when hanging."""
     return rec.theta + (math.pi if rec.configuration == "hanging" else 0.0)
 
 
@@ -82,7 +83,7 @@ def equation_error(rec: Recording, *, g: float = 9.8, fixed: dict[str, float] | 
     """The first estimate (by name) and the delay (samples) that fits best (module docstring)."""
     fixed = dict(fixed or {})
     dt = rec.period
-    q, qd, qdd = _derivatives(_hinge(rec), dt)
+    q, qd, qdd = _derivatives(hinge_angle(rec), dt)
     x, xd, xdd = _derivatives(rec.x, dt)
     _check_excitation(rec, xd, qd)
     best = None
@@ -150,17 +151,17 @@ def _check_excitation(rec: Recording, xd: np.ndarray, qd: np.ndarray) -> None:
 
 def _residuals(values: np.ndarray, rec: Recording, delay: int, end: int, g: float, sx: float, sq: float,
                coulomb_speed: float = COULOMB_SPEED):
-    sim = simulate(values, rec.force[:end], _start(rec), g=g, dt=rec.period, coulomb_speed=coulomb_speed)
-    q_meas, x_meas = _hinge(rec), rec.x
+    sim = simulate(values, rec.force[:end], rest_state(rec), g=g, dt=rec.period, coulomb_speed=coulomb_speed)
+    q_meas, x_meas = hinge_angle(rec), rec.x
     n = end - delay
     return np.concatenate([(sim[:n, 2] - x_meas[delay:delay + n]) / sx, (sim[:n, 0] - q_meas[delay:delay + n]) / sq])
 
 
-def _start(rec: Recording) -> np.ndarray:
+def rest_state(rec: Recording) -> np.ndarray:
     """The state at the first sample, ``[q, q_dot, x, x_dot]``: at rest (a recording starts with
     the rig at rest: ``ipmj excite`` fades its force in), where the first ``REST`` s sit."""
     n = max(1, int(round(REST / rec.period)))
-    return np.array([float(np.median(_hinge(rec)[:n])), 0.0, float(np.median(rec.x[:n])), 0.0])
+    return np.array([float(np.median(hinge_angle(rec)[:n])), 0.0, float(np.median(rec.x[:n])), 0.0])
 
 
 def output_error(rec: Recording, first: dict[str, float], delay: int, *, g: float = 9.8,
@@ -169,7 +170,7 @@ def output_error(rec: Recording, first: dict[str, float], delay: int, *, g: floa
     fixed = dict(fixed or {})
     free = [n for n in PARAMETERS if n not in fixed]
     end = int(round(len(rec.t) * (1 - HELD_BACK)))
-    sx, sq = float(np.std(rec.x[:end])), float(np.std(_hinge(rec)[:end]))
+    sx, sq = float(np.std(rec.x[:end])), float(np.std(hinge_angle(rec)[:end]))
     x0 = np.array([max(first[n], 1e-9 if n in ("M", "m", "l") else 0.0) for n in free])
     scale = np.maximum(np.abs(x0), 1e-3)
 
@@ -195,7 +196,7 @@ def output_error(rec: Recording, first: dict[str, float], delay: int, *, g: floa
     intervals = {nm: (values[nm] - h, values[nm] + h) for nm, h in zip(free, half_width)}
     for nm, v in fixed.items():
         intervals[nm] = (v, v)
-    whole = simulate(full(fit.x), rec.force, _start(rec), g=g, dt=rec.period)
+    whole = simulate(full(fit.x), rec.force, rest_state(rec), g=g, dt=rec.period)
     m_all = len(rec.t) - delay
 
     def nrmse(sim, meas, part):
@@ -204,7 +205,7 @@ def output_error(rec: Recording, first: dict[str, float], delay: int, *, g: floa
 
     fitted, held = slice(0, end - delay), slice(end - delay, m_all)
     fitq = {"x": [nrmse(whole[:m_all, 2], rec.x[delay:], part) for part in (fitted, held)],
-            "theta": [nrmse(whole[:m_all, 0], _hinge(rec)[delay:], part) for part in (fitted, held)]}
+            "theta": [nrmse(whole[:m_all, 0], hinge_angle(rec)[delay:], part) for part in (fitted, held)]}
     return Identified(values=values, intervals=intervals, first=dict(first), delay=delay,
                       fit={"nrmse_fitted": {k_: v[0] for k_, v in fitq.items()},
                            "nrmse_held_back": {k_: v[1] for k_, v in fitq.items()},
@@ -243,7 +244,7 @@ def identify(rec: Recording, *, fixed: dict[str, float] | None = None, g: float 
     if not on_plant:
         return fits[0]
     end = int(round(len(rec.t) * (1 - HELD_BACK)))
-    start, hinge = _start(rec), _hinge(rec)
+    start, hinge = rest_state(rec), hinge_angle(rec)
     # The analytic model's dry friction blurs the delay too: the plant decides between the two
     # delays it fits best.
     refined = [(f, refine_on_plant(rec, f.values, f.delay, fixed=fixed, end=end, start=start, hinge=hinge))

@@ -3,8 +3,9 @@
 Searches written before the box restart (``ipmj.tuning.search``) converged by agreement alone,
 which a plateau passes too. Their record is enough where it holds a box restart run once the
 search was within 1% of its best (``search.confirmed``); otherwise ``check_search`` runs one: a
-CMA-ES restart from a uniform point of the box with the first restart's step size and cap, its
-stall tested from CMA-ES's stagnation horizon on (``search.box_generations``), under the search's own cost (``ipmj.tuning.cost``), from a Generator seeded with the tune's
+CMA-ES restart from a uniform point of the box with the first restart's step size and cap (at least
+twice the stagnation horizon), its stall tested from CMA-ES's stagnation horizon on
+(``search.box_generations``), under the search's own cost (``ipmj.tuning.cost``), from a Generator seeded with the tune's
 seed, the search's combination and ``CHECK_STREAM``. If it stalls no more than 1% below the
 recorded best, the search is ``confirmed``; else ``beaten``, and the search must be rerun (its
 record then ends ``not converged``: ``ipmj.gainsets.search_ending``).
@@ -34,9 +35,9 @@ import numpy as np
 from ipmj.tuning import cost as tc
 from ipmj.tuning.driver import Evaluations, search_generator, population_cost, write
 from ipmj.tuning.problems import UNIT, problem
-from ipmj.tuning.search import AGREEMENT, SIGMA0, confirmed, full_test, popsize, restart
+from ipmj.tuning.search import AGREEMENT, SIGMA0, box_generations, confirmed, full_test, popsize, restart
 
-__all__ = ["CHECK_STREAM", "VERDICTS", "needs_check", "check_holds", "check_search", "main"]
+__all__ = ["CHECK_STREAM", "VERDICTS", "needs_check", "check_holds", "check_cap", "check_search", "main"]
 
 #: The last entry of a check's Generator seed: its stream, apart from the search's own.
 CHECK_STREAM = 32
@@ -65,17 +66,26 @@ def needs_check(record: dict[str, Any]) -> bool:
             and not check_holds(record.get("check"), n))
 
 
+def check_cap(record: dict[str, Any], dimension: int) -> int:
+    """The evaluations a check of ``record`` (a search of ``dimension`` parameters) may use: its
+    first restart's cap, but at least twice the stagnation horizon's (``box_generations``): a
+    check capped before its stall may be tested would decide nothing (``full_test``)."""
+    lam = popsize(dimension)
+    return max(lam, int(record["budget_evaluations"]) // 2, 2 * lam * box_generations(dimension))
+
+
 def check_search(family: str, configuration: str, task: str, record: dict[str, Any], *,
-                 seed: int, jobs: int = 1, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """One box restart of that search (module docstring). Returns the ``check`` entry: the
-    restart's record (without its history), its verdict and its wall time, s."""
+                 seed: int, jobs: int = 1, cap: int | None = None,
+                 progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """One box restart of that search (module docstring), of at most ``cap`` evaluations
+    (default ``check_cap``). Returns the ``check`` entry: the restart's record (without its
+    history), its verdict and its wall time, s."""
     runs = tc.tuning_runs(family, configuration, task, horizon=record.get("horizon_s"))
     prob = problem(family, configuration, task, horizon=runs[0][0].horizon)
     n = prob.dimension
     if n < 2:
         raise ValueError(f"the {family}/{configuration}/{task} search has one parameter: CMA-ES needs two")
-    lam = popsize(n)
-    cap = max(lam, int(record["budget_evaluations"]) // 2)  # the first restart's cap
+    cap = check_cap(record, n) if cap is None else int(cap)
     rng = _check_seed(seed, family, configuration, task)
     start = rng.uniform(0.0, UNIT, n)
     t0 = time.perf_counter()
@@ -108,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--searches", nargs="+", metavar="F/C/T", default=None,
                     help="the searches to check, family/configuration/task (default: every one that needs it)")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    ap.add_argument("--cap", type=int, default=None, metavar="N",
+                    help="most evaluations of each check (default: check_cap, which lets it be a full test; "
+                         "a smaller cap may decide nothing)")
     ap.add_argument("--continue", dest="resume", action="store_true",
                     help="continue each search its check beats, from the check's point, under the rule "
                          "(ipmj.tuning.continuation), and write the continued search in its place")
@@ -131,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume and old and old.get("verdict") == "beaten" and "x" in old:
             entry = old  # its point is recorded: continue from it
         else:
-            entry = check_search(f, c, t, records[name], seed=seed, jobs=args.jobs, progress=print)
+            entry = check_search(f, c, t, records[name], seed=seed, jobs=args.jobs, cap=args.cap, progress=print)
             entry["command"] = command
             if "check" in records[name]:
                 records[name].setdefault("earlier_checks", []).append(records[name].pop("check"))
