@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj import gainsets
+from ipmj.tuning.check_table import how_decided
 from ipmj.experiments.convergence import searches, tuned_figure
 
 __all__ = ["tuning_section", "FIGURE"]
@@ -50,15 +51,20 @@ def tuning_section(doc: dict[str, Any], out: Path) -> list[str]:
            "along 6 random lines: `ipmj.tuning.neighbourhood`), shipped as the best found" if spikes else "") + ".",
         *_merges(data),
         "",
-        "| search | ended | evaluations | restarts | best cost | wall time (s) |",
-        "|---|---|---|---|---|---|",
+        "The last column says what, under issue 32's rule, tells the search's end from a plateau: a box "
+        "restart of its own, or a check (`python -m ipmj.tuning.check`: one box restart run to CMA-ES's "
+        "stagnation horizon, or one that re-found the best); a search nothing decides yet converged by "
+        "the rule it ran under (`ipmj/tunes/README.md`).",
+        "",
+        "| search | ended | evaluations | restarts | best cost | wall time (s) | decided by |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, r in found:
         best = r.get("cost")
         lines.append(f"| {name} | {_ending(r)} | {r.get('evaluations', '?')} | "
                      f"{len(r.get('restarts', []))} | "
                      f"{f'{best:.4g}' if isinstance(best, (int, float)) else '—'} | "
-                     f"{_seconds(r.get('wall_s'), '—')} |")
+                     f"{_seconds(r.get('wall_s'), '—')} | {how_decided(r) if 'restarts' in r else '—'} |")
     if not (doc.get("tuning_figure") == FIGURE and (Path(out) / FIGURE).is_file()):  # else drawn beside the runs
         tuned_figure(Path(out) / FIGURE)
     lines += ["", f"![best cost so far against evaluations, one line per restart]({FIGURE})"]
