@@ -153,7 +153,7 @@ def test_check_runs_one_box_restart_and_records_its_verdict(tmp_path, capsys):
     entry = json.loads(gains_file.read_text())["search"]["pid"]["hanging"]["velocity"]["check"]
     assert entry["kind"] == "box" and entry["sigma0"] == 2.0 and entry["evaluations"] <= 20
     assert entry["verdict"] == ("confirmed" if entry["best"] >= 0.99 * record["cost"] else "beaten")
-    assert entry["recorded_best"] == record["cost"] and entry["command"].endswith("--searches pid/hanging/velocity")
+    assert entry["recorded_best"] == record["cost"] and entry["command"].endswith("--searches pid/hanging/velocity --cap 20")
     # The same check again: the same restart, bit for bit (its seed is the search's).
     again = check.check_search("pid", "hanging", "velocity", record, seed=0, cap=20)
     assert (again["seed"], again["best"], again["evaluations"]) == (entry["seed"], entry["best"], entry["evaluations"])
@@ -207,3 +207,35 @@ def test_the_check_table_says_what_decides_each_shipped_search(capsys):
         "best": 1.5, "recorded_best": 1.0, "generations": 60, "stop": "stalled", "verdict": "confirmed"}}
     assert check_table.how_decided(record).startswith("**not decided**: its check stopped at 60 generations")
     assert check_table.how_decided({"cost": 1.0, "dimension": 3, "restarts": []}) == "**not checked**"
+
+
+def test_a_check_completes_a_search_that_lacked_only_a_box_restart_after_its_best():
+    # Restarts that agree and a stalled history, then the restarts ran out: the rule's one
+    # missing piece is a box restart after the best. A check that ran as a full test and did not
+    # beat the best completes it; a weak or a beating check does not, nor one of a search whose
+    # restarts never agreed.
+    from ipmj.tuning import check
+    from ipmj.tuning.search import box_generations, decimate
+
+    history = [2.0] * 10 + [1.0] * 990
+    restarts = [{"kind": "initial", "best": 1.0, "stalled": True, "generations": 80},
+                {"kind": "local", "best": 1.005, "stalled": True, "generations": 60}]
+
+    def record(check_entry):
+        return {"cost": 1.0, "dimension": 3, "ended": "not converged", "converged": False, "evaluations": 1000,
+                "history": decimate(history), "restarts": [dict(r) for r in restarts], "check": check_entry}
+
+    full = {"best": 1.3, "recorded_best": 1.0, "generations": box_generations(3), "stop": "stalled",
+            "verdict": "confirmed"}
+    done = record(full)
+    assert check.completes(done) and done["ended"] == "converged" and done["converged_by"] == "check"
+    assert gainsets.search_ending(done) == "converged"
+    assert not check.completes(record({**full, "generations": 60}))  # before the horizon, not re-found
+    assert not check.completes(record({**full, "best": 0.9, "verdict": "beaten"}))
+    apart = record(full)
+    apart["restarts"][1]["best"] = 1.2  # no two restarts agree
+    assert not check.completes(apart)
+    # Each check of a search runs from its own stream: the count of checks before it.
+    assert check.check_index({"restarts": []}) == 0
+    assert check.check_index({"check": full, "earlier_checks": [full]}) == 2
+    assert check.check_index({"continued": {"earlier_checks": [full]}, "check": full}) == 3

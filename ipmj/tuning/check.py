@@ -14,9 +14,11 @@ record then ends ``not converged``: ``ipmj.gainsets.search_ending``).
 a gains file (all that need it, or those named) and writes each verdict into its record's
 ``check``: the restart's record, the verdict and the command. A check that stopped before that
 horizon (those run before it existed) tested nothing unless it re-found the best: such a
-search needs another, and the earlier one moves to ``earlier_checks``. With ``--continue``, a
-search its check beats goes on from the check's point under the rule
-(``ipmj.tuning.continuation``) and its record is replaced by the continued search's.
+search needs another, and the earlier one moves to ``earlier_checks``; each check runs from a
+stream of its own (``check_index``). With ``--continue``, a search its check beats goes on
+from the check's point under the rule (``ipmj.tuning.continuation``) and its record is replaced
+by the continued search's. A search that ran out of restarts with only the box restart after
+its best missing is completed by a check that confirms it (``completes``).
 """
 
 from __future__ import annotations
@@ -35,9 +37,11 @@ import numpy as np
 from ipmj.tuning import cost as tc
 from ipmj.tuning.driver import Evaluations, search_generator, population_cost, write
 from ipmj.tuning.problems import UNIT, problem
-from ipmj.tuning.search import AGREEMENT, SIGMA0, box_generations, confirmed, full_test, popsize, restart
+from ipmj.tuning.search import (AGREEMENT, SIGMA0, box_generations, confirmed, full_test, locally_converged, popsize,
+                                restart, undecimate)
 
-__all__ = ["CHECK_STREAM", "VERDICTS", "needs_check", "check_holds", "check_cap", "check_search", "main"]
+__all__ = ["CHECK_STREAM", "VERDICTS", "needs_check", "check_holds", "check_cap", "check_index", "completes",
+           "check_search", "main"]
 
 #: The last entry of a check's Generator seed: its stream, apart from the search's own.
 CHECK_STREAM = 32
@@ -74,19 +78,36 @@ def check_cap(record: dict[str, Any], dimension: int) -> int:
     return max(lam, int(record["budget_evaluations"]) // 2, 2 * lam * box_generations(dimension))
 
 
+def completes(record: dict[str, Any]) -> bool:
+    """Mark ``record`` converged where only a box restart after its best was missing: it ended
+    ``not converged`` (its restarts ran out), its restarts agree and its history stalled
+    (``search.locally_converged``), and its ``check``, a box restart run after it, ran as a test
+    that did not beat the best (``check_holds``, verdict ``confirmed``): the rule, completed by
+    the check (``converged_by: "check"``). Returns whether it did."""
+    check = record.get("check") or {}
+    if record.get("ended") != "not converged" or check.get("verdict") != "confirmed":
+        return False
+    history = undecimate(record.get("history", []), int(record["evaluations"]))
+    if not (check_holds(check, _dimension(record)) and locally_converged(record.get("restarts", []), history)):
+        return False
+    record.update(ended="converged", converged=True, converged_by="check")
+    return True
+
+
 def check_search(family: str, configuration: str, task: str, record: dict[str, Any], *,
-                 seed: int, jobs: int = 1, cap: int | None = None,
+                 seed: int, jobs: int = 1, cap: int | None = None, index: int = 0,
                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """One box restart of that search (module docstring), of at most ``cap`` evaluations
-    (default ``check_cap``). Returns the ``check`` entry: the restart's record (without its
-    history), its verdict and its wall time, s."""
+    (default ``check_cap``), from the stream of check ``index`` (``check_index``). Returns the
+    ``check`` entry: the restart's record (without its history), its verdict and its wall
+    time, s."""
     runs = tc.tuning_runs(family, configuration, task, horizon=record.get("horizon_s"))
     prob = problem(family, configuration, task, horizon=runs[0][0].horizon)
     n = prob.dimension
     if n < 2:
         raise ValueError(f"the {family}/{configuration}/{task} search has one parameter: CMA-ES needs two")
     cap = check_cap(record, n) if cap is None else int(cap)
-    rng = _check_seed(seed, family, configuration, task)
+    rng = _check_seed(seed, family, configuration, task, index)
     start = rng.uniform(0.0, UNIT, n)
     t0 = time.perf_counter()
     with Evaluations(jobs=jobs) as ev:
@@ -104,10 +125,21 @@ def check_search(family: str, configuration: str, task: str, record: dict[str, A
     return out
 
 
-def _check_seed(seed: int, family: str, configuration: str, task: str) -> np.random.Generator:
-    # The search's own seed sequence, one entry longer: another stream of the same search.
+def check_index(record: dict[str, Any]) -> int:
+    """How many checks of ``record``'s search ran before: its ``check`` and ``earlier_checks``,
+    and, for a continued search, the check it continued from and that one's earlier ones.
+    Check ``k`` runs from its own stream (``_check_seed``): each check is a fresh box restart."""
+    n = len(record.get("earlier_checks", [])) + (1 if record.get("check") else 0)
+    if "continued" in record:
+        n += 1 + len(record["continued"].get("earlier_checks", []))
+    return n
+
+
+def _check_seed(seed: int, family: str, configuration: str, task: str, index: int = 0) -> np.random.Generator:
+    # The search's own seed sequence, one entry longer (another stream of the same search); a
+    # later check (``index`` > 0) one more: another box restart again.
     own = search_generator(seed, family, configuration, task).bit_generator.seed_seq.entropy
-    return np.random.default_rng([*own, CHECK_STREAM])
+    return np.random.default_rng([*own, CHECK_STREAM] + ([index] if index else []))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,11 +176,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume and old and old.get("verdict") == "beaten" and "x" in old:
             entry = old  # its point is recorded: continue from it
         else:
-            entry = check_search(f, c, t, records[name], seed=seed, jobs=args.jobs, cap=args.cap, progress=print)
+            entry = check_search(f, c, t, records[name], seed=seed, jobs=args.jobs, cap=args.cap,
+                                 index=check_index(records[name]), progress=print)
             entry["command"] = command
             if "check" in records[name]:
                 records[name].setdefault("earlier_checks", []).append(records[name].pop("check"))
             records[name]["check"] = entry
+        completes(records[name])
         if args.resume and entry["verdict"] == "beaten":
             from ipmj.tuning.continuation import continue_search
 

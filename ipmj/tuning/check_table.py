@@ -34,7 +34,12 @@ def how_decided(record: dict[str, Any]) -> str:
     check = record.get("check")
     if "continued" in record:
         c = record["continued"]
-        return f"check beat it ({c['check_best']:.4g} against {c['from_cost']:.4g}); continued from there"
+        text = f"check beat it ({c['check_best']:.4g} against {c['from_cost']:.4g}); continued from there"
+        if check and record.get("converged_by") == "check":
+            text += f"; a later check confirmed it ({check['best']:.4g}, {check['generations']} generations)"
+        elif check and check.get("verdict") == "beaten":
+            text += f"; a later check beat it ({check['best']:.4g})"
+        return text
     if check and check.get("verdict") == "beaten":
         return f"check beat it ({check['best']:.4g} against {check['recorded_best']:.4g})"
     if confirmed(record.get("restarts", []), dimension=n):
