@@ -239,3 +239,24 @@ def test_a_check_completes_a_search_that_lacked_only_a_box_restart_after_its_bes
     assert check.check_index({"restarts": []}) == 0
     assert check.check_index({"check": full, "earlier_checks": [full]}) == 2
     assert check.check_index({"continued": {"earlier_checks": [full]}, "check": full}) == 3
+
+
+def test_an_unconverged_search_its_check_confirms_continues_from_its_own_best(tmp_path, capsys):
+    # A search that ran out of restarts, and a check that did not beat it: with --continue the
+    # search goes on from its own best (not the check's point), the check one of its restarts.
+    # Its recorded best made better by hand (x0.5) so that the check confirms it.
+    from ipmj.tuning import check
+
+    gains_file = tmp_path / "gains.json"
+    assert main(["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "velocity",
+                 "--budget", "120", "--horizon", "1", "--jobs", "1", "--out", str(gains_file)]) == 0
+    data = json.loads(gains_file.read_text())
+    record = data["search"]["pid"]["hanging"]["velocity"]
+    shipped = len(record["restarts"])
+    record.update(cost=record["cost"] * 0.5, ended="not converged", converged=False)
+    gains_file.write_text(json.dumps(data))
+    assert check.main([str(gains_file), "--searches", "pid/hanging/velocity", "--continue", "--cap", "60"]) == 0
+    record = json.loads(gains_file.read_text())["search"]["pid"]["hanging"]["velocity"]
+    assert record["continued"]["check_best"] >= 0.99 * record["continued"]["from_cost"]  # it confirmed
+    assert [r["kind"] for r in record["restarts"]][shipped] == "box" and len(record["restarts"]) > shipped + 1
+    assert "continued from" in capsys.readouterr().out

@@ -154,8 +154,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="most evaluations of each check (default: check_cap, which lets it be a full test; "
                          "a smaller cap may decide nothing)")
     ap.add_argument("--continue", dest="resume", action="store_true",
-                    help="continue each search its check beats, from the check's point, under the rule "
-                         "(ipmj.tuning.continuation), and write the continued search in its place")
+                    help="continue each search its check beats (from the check's point), or that did not converge "
+                         "and its check confirms, under the rule (ipmj.tuning.continuation), and write the "
+                         "continued search in its place")
     args = ap.parse_args(argv)
     path = Path(args.file)
     try:
@@ -173,7 +174,9 @@ def main(argv: list[str] | None = None) -> int:
     for name in names:
         f, c, t = name.split("/")
         old = records[name].get("check")
-        if args.resume and old and old.get("verdict") == "beaten" and "x" in old:
+        waiting = old and "x" in old and (old.get("verdict") == "beaten" or (
+            old.get("verdict") == "confirmed" and records[name].get("ended") == "not converged"))
+        if args.resume and waiting:
             entry = old  # its point is recorded: continue from it
         else:
             entry = check_search(f, c, t, records[name], seed=seed, jobs=args.jobs, cap=args.cap,
@@ -183,7 +186,8 @@ def main(argv: list[str] | None = None) -> int:
                 records[name].setdefault("earlier_checks", []).append(records[name].pop("check"))
             records[name]["check"] = entry
         completes(records[name])
-        if args.resume and entry["verdict"] == "beaten":
+        unfinished = entry["verdict"] == "confirmed" and records[name].get("ended") == "not converged"
+        if args.resume and (entry["verdict"] == "beaten" or unfinished):
             from ipmj.tuning.continuation import continue_search
 
             gains = data["gains"][f][c][t]

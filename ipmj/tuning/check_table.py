@@ -33,8 +33,16 @@ def how_decided(record: dict[str, Any]) -> str:
     n = _dimension(record)
     check = record.get("check")
     if "continued" in record:
-        c = record["continued"]
-        text = f"check beat it ({c['check_best']:.4g} against {c['from_cost']:.4g}); continued from there"
+        steps, c = [], record["continued"]
+        while c:
+            if c["check_best"] < c["from_cost"] * 0.99:
+                steps.append(f"a check beat it ({c['check_best']:.4g} against {c['from_cost']:.4g}): continued "
+                             "from the check's point")
+            else:
+                steps.append(f"a check confirmed {c['from_cost']:.4g} ({c['check_best']:.4g}) before it converged: "
+                             "continued from there")
+            c = c.get("previous")
+        text = "; then ".join(reversed(steps))
         if check and record.get("converged_by") == "check":
             text += f"; a later check confirmed it ({check['best']:.4g}, {check['generations']} generations)"
         elif check and check.get("verdict") == "beaten":

@@ -1,8 +1,8 @@
 """Continue a search that its check beat: the check's box restart becomes one of its restarts.
 
 A check (``ipmj.tuning.check``) is a box restart of the search's own cost from another stream of
-its seed. Where it beat the search's best, the search as the rule runs it would have gone on
-from there: local restarts around the new best until two agree (``ipmj.tuning.search``). So
+its seed. Where it beat the search's best (or confirmed the best of a search that ran out of
+restarts before it converged), the search as the rule runs it would have gone on from there: local restarts around the new best until two agree (``ipmj.tuning.search``). So
 ``continue_search`` rebuilds the search's state from its record (its restarts, its best-so-far
 history per evaluation from the decimated one, its best point from its gains), appends the check
 as a box restart, and runs ``search`` on from that state, with a Generator from a stream of its
@@ -35,9 +35,11 @@ def continue_search(family: str, configuration: str, task: str, record: dict[str
     must hold the check's point ``x`` (module docstring). Returns the new record, its ``gains``
     included (``ipmj.tuning.driver.tune_one``'s shape)."""
     check = record.get("check") or {}
-    if check.get("verdict") != "beaten" or "x" not in check:
-        raise ValueError(f"{family}/{configuration}/{task}: only a search whose check beat it, with the check's "
-                         "point recorded, can be continued")
+    beaten = check.get("verdict") == "beaten" and "x" in check
+    unfinished = check.get("verdict") == "confirmed" and record.get("ended") == "not converged"
+    if not (beaten or unfinished):
+        raise ValueError(f"{family}/{configuration}/{task}: only a search whose check beat it (the check's point "
+                         "recorded), or one that did not converge and whose check confirmed it, can be continued")
     runs = tc.tuning_runs(family, configuration, task, horizon=record.get("horizon_s"))
     prob = problem(family, configuration, task, horizon=runs[0][0].horizon)
     n = prob.dimension
@@ -47,10 +49,15 @@ def continue_search(family: str, configuration: str, task: str, record: dict[str
     history += [min(history[-1], float(b)) for b in undecimate(box.pop("history", []) or [[1, box["best"]]],
                                                                int(box["evaluations"]))]
     lam = popsize(n)
-    prior = {"restarts": [*record["restarts"], box], "history": history, "x": np.asarray(check["x"], dtype=float),
-             "best": float(check["best"]), "first_cap": max(lam, int(record["budget_evaluations"]) // 2)}
+    # From the check's point where it beat the search, else from the search's own best.
+    x0, best0 = (check["x"], check["best"]) if beaten else (prob.point(gains), record["cost"])
+    prior = {"restarts": [*record["restarts"], box], "history": history, "x": np.asarray(x0, dtype=float),
+             "best": float(best0), "first_cap": max(lam, int(record["budget_evaluations"]) // 2)}
+    depth, earlier = 0, record.get("continued")
+    while earlier:  # a continuation continued: a stream of its own again
+        depth, earlier = depth + 1, earlier.get("previous")
     own = search_generator(seed, family, configuration, task).bit_generator.seed_seq.entropy
-    rng = np.random.default_rng([*own, CONTINUE_STREAM])
+    rng = np.random.default_rng([*own, CONTINUE_STREAM] + ([depth] if depth else []))
     start = time.perf_counter()
     name = f"{family}/{configuration}/{task}"
     with Evaluations(jobs=jobs) as ev:
@@ -75,4 +82,5 @@ def continue_search(family: str, configuration: str, task: str, record: dict[str
             "wall_s": round(float(record.get("wall_s", 0.0)) + float(check.get("wall_s", 0.0)) + wall, 3),
             "workers": workers,
             "continued": {"from_cost": record["cost"], "check_best": check["best"], "wall_s": round(wall, 3),
-                          "earlier_checks": record.get("earlier_checks", [])}}
+                          "earlier_checks": record.get("earlier_checks", []),
+                          **({"previous": record["continued"]} if "continued" in record else {})}}
