@@ -136,17 +136,24 @@ def test_bounds_are_computed_once_per_plant_task_and_limit(tmp_path, monkeypatch
 
 @pytest.mark.parametrize("argv, message", [
     (["--task", "spin"], "invalid choice: 'spin'"),
-    (["--force-limit", "0"], "must be a number from 0.01 to 10000 N"),
-    (["--force-limit", "-5"], "must be a number from 0.01 to 10000 N"),
+    (["--force-limit", "0"], "a number from 0.01 to 10000 N"),
+    (["--force-limit", "-5"], "a number from 0.01 to 10000 N"),
     (["--condition", "disturbance"], "invalid choice: 'disturbance'"),
 ])
 def test_bad_input_gets_one_line_and_status_2(argv, message, capsys):
+    # (--force-limit none is refused after parsing: test_no_limit_is_no_bound.)
     # A repeated option's last value counts: --task spin replaces --task velocity.
     with pytest.raises(SystemExit) as exc:  # the parser's error
         main(["bound", "--task", "velocity", "--configuration", "hanging", *argv])
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_no_limit_is_no_bound(capsys):
+    assert main(["bound", "--task", "velocity", "--configuration", "hanging", "--force-limit", "none"]) == 2
+    err = capsys.readouterr().err
+    assert "a bound needs a limit" in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("text, message", [

@@ -39,8 +39,8 @@ def test_no_controller_module_imports_mujoco():
 def test_controllers_hold_control_laws_only():
     # Gain sets and the building of controllers from them live above (ipmj.gainsets,
     # ipmj.build): a controller module imports only other controllers and, for LQR's
-    # design, the linear model.
-    allowed = ("ipmj.controllers", "ipmj.dynamics")
+    # design, the linear model; the MPC, its condensed QP and its solver (ipmj.mpc).
+    allowed = ("ipmj.controllers", "ipmj.dynamics", "ipmj.mpc")
     imports = {}
     for path in sorted(CONTROLLERS_DIR.glob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
@@ -235,8 +235,8 @@ def test_paper_gains_are_verbatim(family):
 
 
 def test_build_controller_refuses_bad_input():
-    with pytest.raises(ValueError, match="controller 'mpc' is neither one of hybrid"):
-        build_controller("mpc", {}, task_name="position", configuration="upright")
+    with pytest.raises(ValueError, match="controller 'smc' is neither one of hybrid"):
+        build_controller("smc", {}, task_name="position", configuration="upright")
     with pytest.raises(ValueError, match="gain set is for 'pid', not 'lqr'"):
         build_controller("lqr", {"family": "pid"}, task_name="position", configuration="upright")
     with pytest.raises(ValueError, match="unknown channel 'yaw'"):

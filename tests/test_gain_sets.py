@@ -92,8 +92,8 @@ def test_cli_run_accepts_every_controller_and_gain_set(family, gains, tmp_path, 
 
 
 def test_cli_run_bad_options_exit_with_one_line(capsys):
-    assert main(["run", "--controller", "mpc"]) == 2  # neither a family nor a plug-in spec (issue 22)
-    assert capsys.readouterr().err.startswith("ipmj run: error: controller 'mpc' is neither one of hybrid")
+    assert main(["run", "--controller", "smc"]) == 2  # neither a family nor a plug-in spec (issue 22)
+    assert capsys.readouterr().err.startswith("ipmj run: error: controller 'smc' is neither one of hybrid")
     with pytest.raises(SystemExit):
         main(["run", "--duration", "-3"])
     assert "must be a number from 0.001 s (one control tick) to 600 s" in capsys.readouterr().err  # issue 11

@@ -120,13 +120,19 @@ def test_force_limit_none_lifts_the_limit(tmp_path, capsys):
     assert result["measures"]["cart position"]["peak_force"] > 100  # the tuned LQR unsaturated
 
 
-def test_a_check_that_beat_the_best_ends_the_search_not_converged():
+def test_a_check_that_beat_the_best_ends_the_search_not_converged(tmp_path, monkeypatch):
     record = {"converged": True, "ended": "converged", "restarts": []}
     assert gainsets.search_ending(record) == "converged"
     assert gainsets.search_ending({**record, "check": {"verdict": "confirmed"}}) == "converged"
     assert gainsets.search_ending({**record, "check": {"verdict": "beaten"}}) == "not converged"
-    # Tune 1's hybrid hanging position search, as shipped: its check beat it, so tune 1 is left
-    # out of the claims resting on it, with the reason.
+    # Tune 1's hybrid hanging position search as it was before it was continued: its check beat
+    # it, so tune 1 was left out of the claims resting on it, with the reason.
+    data = json.loads((Path(ipmj.__file__).parent / "tunes" / "tune_1.json").read_text())
+    searched = data["search"]["hybrid"]["hanging"]["position"]
+    searched.update(cost=0.3405, converged=True, ended="converged",
+                    check={"best": 0.2999, "recorded_best": 0.3405, "verdict": "beaten", "generations": 455})
+    (tmp_path / "tune_1.json").write_text(json.dumps(data))
+    monkeypatch.setenv(gainsets.TUNES_ENV, str(tmp_path))
     assert gainsets.tune_search_gap(1, "hybrid", "hanging", "position") == \
         "was beaten by a box restart (0.2999 against 0.3405)"
     from ipmj.experiments.tables import CLAIMS

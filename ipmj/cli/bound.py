@@ -15,12 +15,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ipmj.cli.options import CliError, FloatRange, one_line, output_folder
+from ipmj.cli.options import FORCE_LIMIT, CliError, FloatRange, one_line, output_folder
 
-__all__ = ["register", "cmd_bound", "BOUND_LIMIT"]
-
-#: ``--force-limit``'s type: a positive number of newtons (a bound needs a limit).
-BOUND_LIMIT = FloatRange(0.01, 10_000.0, "N")
+__all__ = ["register", "cmd_bound"]
 #: ``--hold``'s type: s after settling that the output stays in the band.
 HOLD = FloatRange(0.05, 10.0, "s")
 
@@ -40,6 +37,9 @@ def cmd_bound(args: argparse.Namespace) -> int:
         if args.condition != "nominal":
             params = _condition_params(args.condition, params)
     limits = list(dict.fromkeys(args.force_limit))
+    if any(math.isinf(f) for f in limits):
+        raise CliError("--force-limit none: a bound needs a limit, a number of N (without one any settling "
+                       "time can be reached)")
     try:
         hold = {} if args.hold is None else {"hold": args.hold}
         specs = [BoundSpec(args.task, args.configuration, force_limit=f, condition=args.condition, params=params,
@@ -127,7 +127,7 @@ def register(sub: Any) -> None:
     p.add_argument("--configuration", choices=CONFIGURATIONS, required=True)
     p.add_argument("--condition", choices=tuple(c for c in CONDITIONS if c != "disturbance"), default="nominal",
                    help="the plant's parameter variation (default nominal; a bound is on a noise-free plant)")
-    p.add_argument("--force-limit", type=BOUND_LIMIT, nargs="+", default=[ACTUATOR_LIMIT], metavar="N",
+    p.add_argument("--force-limit", type=FORCE_LIMIT, nargs="+", default=[ACTUATOR_LIMIT], metavar="N",
                    help=f"force limits, N (default {ACTUATOR_LIMIT:g}); several draw the floor against the limit")
     p.add_argument("--plant", default=None, metavar="FILE",
                    help="a plant file (JSON of CartPoleParams fields: ipmj.plant_files) instead of Table I")

@@ -18,12 +18,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ipmj.cli.options import DELAY, QUANTIZATION, SENSOR_NOISE, CliError, FloatRange, one_line
+from ipmj.cli.options import DELAY, DURATION, QUANTIZATION, SEED, SENSOR_NOISE, CliError, FloatRange, one_line
 
 __all__ = ["register", "cmd_identify", "cmd_excite"]
 
 AMPLITUDE = FloatRange(0.1, 1000.0, "N")
-EXCITE_DURATION = FloatRange(5.0, 3600.0, "s")
+#: The shortest excitation, s: a second's fade in and out around the multisine.
+MIN_EXCITE_S = 5.0
 
 
 def _fixed(items: list[str] | None) -> dict[str, float]:
@@ -92,6 +93,9 @@ def cmd_excite(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not out.parent.is_dir():
         raise CliError(f"cannot write {one_line(str(out))}: folder {one_line(str(out.parent))} does not exist")
+    if args.duration < MIN_EXCITE_S:
+        raise CliError(f"--duration must be at least {MIN_EXCITE_S:g} s (a second's fade in and out around the "
+                       f"multisine), got {args.duration:g}")
     forces = multisine(args.duration, amplitude=args.amplitude, seed=args.seed)
     write_csv(out, forces)
     print(f"excitation: {len(forces)} samples at 1 ms, peak {abs(forces).max():.3g} N -> {out}")
@@ -135,9 +139,10 @@ def register(sub: Any) -> None:
 
     e = sub.add_parser("excite", help="a designed excitation (multisine) for a rig to play, as CSV")
     e.add_argument("--configuration", choices=CONFIGURATIONS, default="hanging")
-    e.add_argument("--duration", type=EXCITE_DURATION, default=30.0, metavar="S", help="s (default 30)")
+    e.add_argument("--duration", type=DURATION, default=30.0, metavar="S",
+                   help=f"s, at least {MIN_EXCITE_S:g} (the fades in and out; default 30)")
     e.add_argument("--amplitude", type=AMPLITUDE, default=6.0, metavar="N", help="peak force, N (default 6)")
-    e.add_argument("--seed", type=int, default=0, help="of the multisine's phases (default 0)")
+    e.add_argument("--seed", type=SEED, default=0, help="of the multisine's phases (default 0)")
     e.add_argument("--out", required=True, metavar="excite.csv")
     e.add_argument("--simulate", default=None, metavar="LOG.mcap",
                    help="also play it on the MuJoCo plant and log the run (for ipmj identify)")
