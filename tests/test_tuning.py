@@ -211,7 +211,9 @@ def test_a_shipped_search_reruns_to_the_same_gains(monkeypatch):
     # where evaluations and restarts were the same): CMA-ES ranks each generation, and no two
     # different costs were closer than 1e-11 relative; each stall test's improvement was at
     # least 1e-7 relative away from its 0.1% threshold, every restart's best 1e-7 away from the
-    # agreement's 1% bound.
+    # agreement's 1% bound. Those margins are the shipped restarts' (the promise's); the box
+    # restart the rule now adds runs in the optimum's flat valley, where near-ties in its ranking
+    # (1e-13 apart) may order differently on another CPU: of it, only its outcome is asserted.
     import importlib
 
     driver = importlib.import_module("ipmj.tuning.driver")  # the modules: ipmj.tuning exports functions
@@ -219,11 +221,14 @@ def test_a_shipped_search_reruns_to_the_same_gains(monkeypatch):
 
     margins = {"rank": [], "stall": []}
     real_stalled, real_population_cost = search_module.stalled, driver.population_cost
+    data = json.loads((Path(ipmj.__file__).with_name(TUNED_GAINS_FILE)).read_text())
+    shipped = data["search"]["pid"]["hanging"]["velocity"]
+    seen = [0]  # evaluations so far
 
     def watched_stalled(history, **kw):
         n = len(history)
         m = math.ceil(search_module.STALL_WINDOW * n)
-        if n >= 2 and m < n:
+        if n >= 2 and m < n and n <= shipped["evaluations"]:
             before, end = float(history[n - m - 1]), float(history[-1])
             margins["stall"].append(abs((before - end) - search_module.STALL_TOLERANCE * abs(before)) / abs(before))
         return real_stalled(history, **kw)
@@ -233,16 +238,16 @@ def test_a_shipped_search_reruns_to_the_same_gains(monkeypatch):
 
         def ranked(points):
             fs = cost(points)
-            distinct = sorted(set(fs))
-            margins["rank"] += [(b - a) / abs(b) for a, b in zip(distinct, distinct[1:])]
+            seen[0] += len(fs)
+            if seen[0] <= shipped["evaluations"]:  # a generation of the shipped restarts
+                distinct = sorted(set(fs))
+                margins["rank"] += [(b - a) / abs(b) for a, b in zip(distinct, distinct[1:])]
             return fs
 
         return ranked
 
     monkeypatch.setattr(search_module, "stalled", watched_stalled)
     monkeypatch.setattr(driver, "population_cost", watched_population_cost)
-    data = json.loads((Path(ipmj.__file__).with_name(TUNED_GAINS_FILE)).read_text())
-    shipped = data["search"]["pid"]["hanging"]["velocity"]
     res = tune_one("pid", "hanging", "velocity", restarts=shipped["max_restarts"],
                    evaluations=shipped["budget_evaluations"], seed=data["cost"]["seed"], jobs=1)
     # Under issue 32's rule the rerun is the shipped search, then one box restart (of CMA-ES's
