@@ -142,17 +142,23 @@ def test_a_check_that_beat_the_best_ends_the_search_not_converged(tmp_path, monk
     assert gap_text(1, claim) == "hybrid hanging position was beaten by a box restart (0.2999 against 0.3405)"
 
 
+def _small_search(tmp_path, budget: int):
+    """A PID hanging velocity search of ``budget`` evaluations on 1 s runs, into a gains file:
+    (its path, its data, its search record)."""
+    gains_file = tmp_path / "gains.json"
+    assert main(["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "velocity",
+                 "--budget", str(budget), "--horizon", "1", "--jobs", "1", "--out", str(gains_file)]) == 0
+    data = json.loads(gains_file.read_text())
+    return gains_file, data, data["search"]["pid"]["hanging"]["velocity"]
+
+
 def test_check_runs_one_box_restart_and_records_its_verdict(tmp_path, capsys):
     # A small search of a tiny budget, then its check: one box restart from another stream of
     # the same seed, its cap given (by default at least twice the stagnation horizon: check_cap),
     # its verdict against the recorded best.
     from ipmj.tuning import check
 
-    gains_file = tmp_path / "gains.json"
-    assert main(["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "velocity",
-                 "--budget", "40", "--horizon", "1", "--jobs", "1", "--out", str(gains_file)]) == 0
-    data = json.loads(gains_file.read_text())
-    record = data["search"]["pid"]["hanging"]["velocity"]
+    gains_file, data, record = _small_search(tmp_path, 40)
     assert not check.needs_check(record)  # a search of 40 evaluations did not converge: nothing to check
     assert check.check_cap(record, 3) == 2 * 7 * 174  # popsize 7, the horizon's 174 generations
     assert check.main([str(gains_file), "--searches", "pid/hanging/velocity", "--cap", "20"]) == 0
@@ -174,11 +180,7 @@ def test_a_beaten_search_continues_from_its_checks_point(tmp_path, capsys):
     # small search, its recorded best made worse by hand so that its check beats it.
     from ipmj.tuning import check
 
-    gains_file = tmp_path / "gains.json"
-    assert main(["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "velocity",
-                 "--budget", "200", "--horizon", "1", "--jobs", "1", "--out", str(gains_file)]) == 0
-    data = json.loads(gains_file.read_text())
-    record = data["search"]["pid"]["hanging"]["velocity"]
+    gains_file, data, record = _small_search(tmp_path, 200)
     shipped_restarts = [r["seed"] for r in record["restarts"]]
     record["cost"] *= 1.5
     gains_file.write_text(json.dumps(data))
@@ -253,11 +255,7 @@ def test_an_unconverged_search_its_check_confirms_continues_from_its_own_best(tm
     # Its recorded best made better by hand (x0.5) so that the check confirms it.
     from ipmj.tuning import check
 
-    gains_file = tmp_path / "gains.json"
-    assert main(["tune", "--controllers", "pid", "--configurations", "hanging", "--tasks", "velocity",
-                 "--budget", "120", "--horizon", "1", "--jobs", "1", "--out", str(gains_file)]) == 0
-    data = json.loads(gains_file.read_text())
-    record = data["search"]["pid"]["hanging"]["velocity"]
+    gains_file, data, record = _small_search(tmp_path, 120)
     shipped = len(record["restarts"])
     record.update(cost=record["cost"] * 0.5, ended="not converged", converged=False)
     gains_file.write_text(json.dumps(data))
