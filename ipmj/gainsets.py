@@ -57,6 +57,7 @@ from types import MappingProxyType
 from typing import Any, Protocol
 
 from ipmj import paper
+from ipmj.environ import environment_variable
 from ipmj.gain_records import (
     CHANNEL_RECORDS, FAMILIES, FUZZY_SCALING, MRAC_ADAPTATION, AdaptiveGains, FuzzyGains, GainSet, HybridGains,
     LoopGains, LQRGains, PIDGains, check_family,
@@ -460,12 +461,5 @@ def gains_file(path: str | os.PathLike | None, *, plugin: bool = False) -> Itera
     if path is None:
         yield
         return
-    saved = os.environ.get(name)
-    os.environ[name] = str(path)
-    try:
+    with environment_variable(name, str(path)):
         yield
-    finally:
-        if saved is None:
-            os.environ.pop(name, None)
-        else:
-            os.environ[name] = saved

@@ -18,6 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from ipmj.environ import environment_variable
 from ipmj.params import CartPoleParams
 
 __all__ = ["load_plant", "plant_name", "PLANT_ENV", "plant_file", "active_plant", "BODY"]
@@ -71,15 +72,8 @@ def plant_file(path: str | os.PathLike | None) -> Iterator[None]:
         yield
         return
     load_plant(path)
-    saved = os.environ.get(PLANT_ENV)
-    os.environ[PLANT_ENV] = str(Path(path).resolve())
-    try:
+    with environment_variable(PLANT_ENV, str(Path(path).resolve())):
         yield
-    finally:
-        if saved is None:
-            os.environ.pop(PLANT_ENV, None)
-        else:
-            os.environ[PLANT_ENV] = saved
 
 
 def active_plant() -> tuple[CartPoleParams, str, str] | None:

@@ -20,6 +20,7 @@ import sys
 from collections.abc import Iterator, Sequence
 
 from ipmj.cli.options import CliError, one_line
+from ipmj.environ import environment_variable
 
 __all__ = ["BACKENDS", "renders", "gl_off", "probe", "working_settings", "check_rendering"]
 
@@ -61,15 +62,8 @@ def gl_off(off: bool = True) -> Iterator[None]:
     if not off or "mujoco" in sys.modules:
         yield
         return
-    saved = os.environ.get("MUJOCO_GL")
-    os.environ["MUJOCO_GL"] = _OFF
-    try:
+    with environment_variable("MUJOCO_GL", _OFF):
         yield
-    finally:
-        if saved is None:
-            os.environ.pop("MUJOCO_GL", None)
-        else:
-            os.environ["MUJOCO_GL"] = saved
 
 
 def probe(setting: str | None, *, timeout: float = PROBE_TIMEOUT) -> tuple[bool, str]:

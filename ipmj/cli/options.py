@@ -14,11 +14,13 @@ parsing is a ``CliError``: ``main`` prints it as one line and exits with status 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -29,7 +31,7 @@ __all__ = [
     "MAX_SEED_COUNT", "MAX_FPS", "MAX_PIXELS", "MIN_PIXELS",
     "DURATION", "JOBS", "BUDGET", "RESTARTS", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
     "LAYOUT_PATH", "SCENE_RATE", "PORT", "SPEED", "WAIT", "TUNE", "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "FORCE_LIMIT", "ChannelNumbers",
-    "WholeTicks", "SENSOR_NOISE", "QUANTIZATION", "DELAY", "output_folder", "writable_file", "use_tuned_gains",
+    "WholeTicks", "SENSOR_NOISE", "QUANTIZATION", "DELAY", "output_folder", "writable_file", "use_tuned_gains", "use_plant_file",
 ]
 
 
@@ -349,3 +351,19 @@ def use_tuned_gains(path: Path | None):
     from ipmj.gainsets import gains_file
 
     return gains_file(path)
+
+
+@contextlib.contextmanager
+def use_plant_file(path: str | None) -> Iterator[None]:
+    """``--plant FILE``: within the block (and its worker processes) every run meets that
+    file's plant (``ipmj.plant_files.plant_file``); None: no change. A file that fails
+    validation is a ``CliError`` (one line), raised before the block runs."""
+    from ipmj.plant_files import plant_file
+
+    stack = contextlib.ExitStack()
+    try:
+        stack.enter_context(plant_file(path))  # the file is validated on entering
+    except (OSError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+    with stack:
+        yield

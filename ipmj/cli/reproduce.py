@@ -16,7 +16,7 @@ from typing import Any
 from ipmj.cli import faults, gl
 from ipmj.cli.sweep import add_backend_options, check_backend_options
 from ipmj.cli.options import (
-    JOBS, SEED_COUNT, TABLES, TUNED_GAINS, CliError, OneLineParser, output_folder, use_tuned_gains,
+    JOBS, SEED_COUNT, TABLES, TUNED_GAINS, CliError, OneLineParser, output_folder, use_plant_file, use_tuned_gains,
 )
 
 __all__ = ["register", "cmd_reproduce", "table_main", "add_common_options"]
@@ -56,17 +56,8 @@ def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv
     controller = getattr(args, "controller", None)
     if getattr(args, "gains", None) is not None and controller is None:
         raise CliError("--gains FILE is the gains of --controller SPEC; pass --controller too")
-    from ipmj.plant_files import plant_file
-
-    try:
-        plant_context = plant_file(getattr(args, "plant", None))
-        plant_context.__enter__()
-    except (OSError, ValueError) as exc:
-        raise CliError(str(exc)) from None
-    try:
+    with use_plant_file(getattr(args, "plant", None)):
         return _reproduce(args, prog, tables, argv)
-    finally:
-        plant_context.__exit__(None, None, None)
 
 
 def _reproduce(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv: Sequence[str]) -> dict:

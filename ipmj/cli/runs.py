@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj.cli.options import (
-    BUDGET, PORT, TUNE, SCENE_RATE, SPEED, WAIT, CART_COULOMB, CART_DAMPING, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, PIVOT_DAMPING, JOBS, JSON_PATH, RESTARTS, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_tuned_gains,
+    BUDGET, PORT, TUNE, SCENE_RATE, SPEED, WAIT, CART_COULOMB, CART_DAMPING, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, PIVOT_DAMPING, JOBS, JSON_PATH, RESTARTS, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_plant_file, use_tuned_gains,
     writable_file,
 )
 from ipmj.files import atomic_path, write_text
@@ -223,14 +223,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
         _read_tuned_file(out)
     _check_tunable(args.controllers, args.configurations, args.tasks)
     command = shlex.join(["ipmj", *getattr(args, "argv", ["tune"])])
-    from ipmj.plant_files import active_plant, plant_file
+    from ipmj.plant_files import active_plant
 
-    try:
-        context = plant_file(getattr(args, "plant", None))
-        context.__enter__()
-    except (OSError, ValueError) as exc:
-        raise CliError(str(exc)) from None
-    try:
+    with use_plant_file(getattr(args, "plant", None)):
         plant = active_plant()
         if plant is not None:
             print(f"tuning on the plant {plant[1]} (from {plant[2]})", file=sys.stderr)
@@ -242,8 +237,6 @@ def cmd_tune(args: argparse.Namespace) -> int:
             from ipmj.params import field_values
 
             data["plant"] = {"name": plant[1], "path": plant[2], "params": field_values(plant[0])}
-    finally:
-        context.__exit__(None, None, None)
     if args.merge and out.exists():  # read again: the file as it is now, not as it was
         data = tuning.merge(_read_tuned_file(out), data, command=command)
     tuning.write(data, out)

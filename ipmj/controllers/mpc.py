@@ -49,14 +49,17 @@ class MPCController(ControllerBase):
         self.solver = solver
         self.parameters, self._memory0 = pack(design, velocity=self.velocity, max_iterations=MAX_ITERATIONS)
         self._osqp = None
+        self._step = None
         self.reset()
 
     @property
     def compiled_step(self):
-        """The native engine's twin (``ipmj.mpc.step.mpc_step``)."""
-        from ipmj.mpc.step import mpc_step
+        """The native engine's twin (``ipmj.mpc.step.mpc_step``), imported on first use (numba)."""
+        if self._step is None:
+            from ipmj.mpc.step import mpc_step
 
-        return mpc_step
+            self._step = mpc_step
+        return self._step
 
     def reset(self) -> None:
         self.memory = self._memory0.copy()

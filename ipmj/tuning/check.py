@@ -40,8 +40,8 @@ from ipmj.tuning.problems import UNIT, problem
 from ipmj.tuning.search import (AGREEMENT, SIGMA0, box_generations, confirmed, full_test, locally_converged, popsize,
                                 restart, undecimate)
 
-__all__ = ["CHECK_STREAM", "VERDICTS", "needs_check", "check_holds", "check_cap", "check_index", "completes",
-           "check_search", "main"]
+__all__ = ["CHECK_STREAM", "VERDICTS", "needs_check", "check_holds", "record_dimension", "check_cap", "check_index",
+           "completes", "check_search", "main"]
 
 #: The last entry of a check's Generator seed: its stream, apart from the search's own.
 CHECK_STREAM = 32
@@ -49,7 +49,8 @@ CHECK_STREAM = 32
 VERDICTS = ("confirmed", "beaten")
 
 
-def _dimension(record: dict[str, Any]) -> int:
+def record_dimension(record: dict[str, Any]) -> int:
+    """The number of parameters of a search record's search."""
     return int(record.get("dimension", len(record.get("parameters", [])) or 2))
 
 
@@ -65,7 +66,7 @@ def check_holds(check: dict[str, Any] | None, dimension: int) -> bool:
 def needs_check(record: dict[str, Any]) -> bool:
     """Whether a converged search's record is not enough under the rule: it holds no box
     restart that confirms its best (``search.confirmed``), and no check that decides it."""
-    n = _dimension(record)
+    n = record_dimension(record)
     return (bool(record.get("converged")) and not confirmed(record.get("restarts", []), dimension=n)
             and not check_holds(record.get("check"), n))
 
@@ -88,7 +89,7 @@ def completes(record: dict[str, Any]) -> bool:
     if record.get("ended") != "not converged" or check.get("verdict") != "confirmed":
         return False
     history = undecimate(record.get("history", []), int(record["evaluations"]))
-    if not (check_holds(check, _dimension(record)) and locally_converged(record.get("restarts", []), history)):
+    if not (check_holds(check, record_dimension(record)) and locally_converged(record.get("restarts", []), history)):
         return False
     record.update(ended="converged", converged=True, converged_by="check")
     return True

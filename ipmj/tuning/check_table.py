@@ -18,19 +18,15 @@ from pathlib import Path
 from typing import Any
 
 from ipmj.gainsets import search_ending
-from ipmj.tuning.check import check_holds
+from ipmj.tuning.check import check_holds, record_dimension
 from ipmj.tuning.search import confirmed
 
 __all__ = ["how_decided", "table", "main"]
 
 
-def _dimension(record: dict[str, Any]) -> int:
-    return int(record.get("dimension", len(record.get("parameters", [])) or 2))
-
-
 def how_decided(record: dict[str, Any]) -> str:
     """What decides ``record`` under the rule, in a few words (module docstring)."""
-    n = _dimension(record)
+    n = record_dimension(record)
     check = record.get("check")
     if "continued" in record:
         steps, c = [], record["continued"]
