@@ -3,7 +3,8 @@
 One process, one plant (Table I, upright, RK4), the balance task under the paper's noise
 with each family's own shipped tuned gains (``ipmj/tuned_gains.json``), and each plug-in of
 ``--controller`` (default: the sliding-mode example, whose compiled step the native engine
-calls) with its own defaults. For each controller the whole ``simulate`` call is
+calls, with its own defaults, and ipmj's MPC with its shipped tuned gains: its horizon and
+period, and so the cost of its QPs, are the tuned ones). For each controller the whole ``simulate`` call is
 timed, on the native engine (compiled law in MuJoCo's native callback, stepped in C) and on
 the Python engine, against the bare C loop ``mj_step(model, data, nstep=N)`` over the same
 number of steps, measured just before and just after it: each ratio is that of one run to
@@ -43,7 +44,7 @@ import mujoco  # noqa: E402
 
 from ipmj.conditions import CONDITIONS, condition
 from ipmj.build import build_controller
-from ipmj.gainsets import FAMILIES, default_gain_set, resolve
+from ipmj.gainsets import BEYOND_PAPER, FAMILIES, default_gain_set, resolve
 from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
 from ipmj.references import task
@@ -55,8 +56,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside
 import results_page  # noqa: E402
 
 GOAL_RATIO = 1.15
+#: The MPC's goal (issue 34), at its tuned horizon and period: it solves a QP each period.
+GOAL_MPC_RATIO = 1.3
 #: The plug-ins measured by default, each a compiled step through MuJoCo's callback: an example's,
-#: and ipmj's MPC (``mpc``: ``ipmj.mpc.plugin``, its QP solved every 10 ms by the compiled solver).
+#: and ipmj's MPC (``mpc``: ``ipmj.mpc.plugin``, with its shipped tuned gains, its QP solved each
+#: period by the compiled solver).
 PLUGINS = ("examples.sliding_mode:SlidingMode", "mpc")
 GOAL_SETUP_STEPS = 100.0
 
@@ -164,8 +168,13 @@ def measure(args, controllers: tuple[str, ...]) -> dict:
         q1, _, q3 = statistics.quantiles(ratios[(family, "native")], n=4) if args.repeats > 1 else (rn, rn, rn)
         print(f"ratio {family}: {rn:.3f}   (quartiles {q1:.3f}-{q3:.3f}; native {n * 1e6:.2f} us/step; "
               f"python engine: ratio {rp:.2f}, {p * 1e6:.2f} us/step)")
-    worst = max(result["ratios"].values())
-    print(f"worst native ratio {worst:.3f} (goal <= {GOAL_RATIO})")
+    worst = max(v for f, v in result["ratios"].items() if f not in BEYOND_PAPER)
+    print(f"worst native ratio but the MPC's {worst:.3f} (goal <= {GOAL_RATIO})")
+    for spec in (f for f in controllers if f in BEYOND_PAPER):
+        g = scenario_run(Scenario(controller=spec, task="balance", condition="disturbance",
+                                  configuration="upright")).controller.design
+        print(f"ratio {spec} at its tuned horizon {g.horizon} steps and period {g.period_ticks} ms: "
+              f"{result['ratios'][spec]:.3f} (goal <= {GOAL_MPC_RATIO})")
     result["setup_steps"] = {}
     for family in controllers:  # beyond its physics: the one step, at the bare loop's median
         setup = statistics.median(setups[family]) - b

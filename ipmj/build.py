@@ -31,7 +31,7 @@ from ipmj.dynamics import linearise
 from ipmj.gainsets import (
     FAMILIES, AdaptiveGains, FuzzyGains, GainSet, HybridGains, LoopGains, LQRGains, PIDGains,
 )
-from ipmj.params import TABLE_I, CartPoleParams, check_configuration
+from ipmj.params import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration
 from ipmj.readings import DEFAULT_READING, check_reading, reading as get_reading
 from ipmj.references import OUTPUT_INDEX, task as get_task
 
@@ -94,11 +94,14 @@ def build_controller(
     params: CartPoleParams = TABLE_I,
     sample_time: float = 0.001,
     reading: str = DEFAULT_READING,
+    force_limit: float = ACTUATOR_LIMIT,
 ) -> Controller:
     """A controller of ``family`` with ``gains`` for ``task_name`` on ``configuration``.
 
     ``family`` may be a plug-in spec (``ipmj.plugins``): its factory is called with ``gains``
-    (its parameters by name), ``params`` and ``sample_time`` as ``control_period``.
+    (its parameters by name), ``params``, ``sample_time`` as ``control_period`` and
+    ``force_limit`` (N, the plant's actuator limit, for a law that plans with it; the paper's
+    families do not: the plant saturates their force).
 
     Args:
         gains: a :class:`~ipmj.gainsets.GainSet`, or its JSON form (a run log's ``gains``).
@@ -118,7 +121,7 @@ def build_controller(
             raise ValueError(f"a reading of the paper applies only to its controllers, not to the plug-in {family!r}; "
                              f"got reading {reading!r}")
         return build(family, task=task_name, configuration=configuration, params=params, control_period=sample_time,
-                     gains=gains)
+                     gains=gains, force_limit=force_limit)
     t = get_task(task_name)
     check_configuration(configuration)
     check_reading(reading, controller=family, task=task_name)

@@ -20,12 +20,18 @@ from ipmj.controllers.mrac import DEFAULTS as MRAC_DEFAULTS
 from ipmj.references import OUTPUT_INDEX
 
 __all__ = [
-    "FAMILIES", "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains",
+    "FAMILIES", "BEYOND_PAPER", "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains",
     "CHANNEL_RECORDS", "FUZZY_SCALING", "MRAC_ADAPTATION", "check_family",
 ]
 
 #: Controller families, in the order reports list them.
 FAMILIES = ("hybrid", "lqr", "pid", "mrac", "fuzzy")
+#: ipmj's own controllers beyond the paper's families: plug-ins that ipmj itself registers
+#: (entry points of ``ipmj.plugins``), whose tuned gains ship in ipmj's tuned-gains file. A run
+#: of one gets those unless told, ``ipmj tune`` tunes them with the families, and the
+#: reproduction gives each a row in every table and a section of its own. Not part of the
+#: paper's claims.
+BEYOND_PAPER = ("mpc",)
 
 #: Input and output scaling factors of every fuzzy loop in the ``paper`` gain set (see
 #: FuzzyDefaults for why: the universe edge is a 20 N action, about 1.5 (M+m) g).

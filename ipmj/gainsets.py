@@ -59,7 +59,7 @@ from typing import Any, Protocol
 from ipmj import paper
 from ipmj.environ import environment_variable
 from ipmj.gain_records import (
-    CHANNEL_RECORDS, FAMILIES, FUZZY_SCALING, MRAC_ADAPTATION, AdaptiveGains, FuzzyGains, GainSet, HybridGains,
+    BEYOND_PAPER, CHANNEL_RECORDS, FAMILIES, FUZZY_SCALING, MRAC_ADAPTATION, AdaptiveGains, FuzzyGains, GainSet, HybridGains,
     LoopGains, LQRGains, PIDGains, check_family,
 )
 from ipmj.params import check_configuration
@@ -67,12 +67,12 @@ from ipmj.readings import DEFAULT_READING, check_reading, reading as get_reading
 from ipmj.references import task as get_task
 
 __all__ = [
-    "FAMILIES", "GAIN_SETS", "DESIGN_FAMILIES", "TUNED_GAINS_FILE", "TUNED_GAINS_ENV", "FUZZY_SCALING", "MRAC_ADAPTATION",
+    "FAMILIES", "BEYOND_PAPER", "GAIN_SETS", "DESIGN_FAMILIES", "TUNED_GAINS_FILE", "TUNED_GAINS_ENV", "FUZZY_SCALING", "MRAC_ADAPTATION",
     "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains", "CHANNEL_RECORDS",
     "check_family", "check_gain_set", "channels_for", "paper_gain_set", "paper_gains", "design_gain_set",
     "tuned_gains", "tuned_gains_text", "tuned_gains_path", "parse_tuned_gains", "tuned_gain_sets", "resolve",
     "resolve_gains",
-    "PLUGIN_GAIN_SETS", "PLUGIN_GAINS_ENV", "default_gain_set", "plugin_gains", "gains_file",
+    "PLUGIN_GAIN_SETS", "PLUGIN_GAINS_ENV", "default_gain_set", "has_plugin_gains", "plugin_gains", "gains_file",
     "ENDINGS", "search_ending", "search_record", "ending_note",
 ]
 
@@ -231,10 +231,26 @@ def check_gain_set(gain_set: str, family: str | None = None) -> str:
     return gain_set
 
 
-def default_gain_set(controller: str) -> str:
+def default_gain_set(controller: str, *, task: str | None = None, configuration: str | None = None) -> str:
     """The gain set a run of ``controller`` gets unless told: ``tuned`` for the five families,
-    ``default`` (its own defaults) for a plug-in."""
-    return "tuned" if controller in FAMILIES else "default"
+    ``default`` (its own defaults) for a plug-in; for ipmj's own plug-ins (``BEYOND_PAPER``)
+    ``tuned`` where the tuned-gains file has them for ``task`` and ``configuration`` (both given),
+    else ``default`` (``ipmj run`` says so)."""
+    if controller in FAMILIES:
+        return "tuned"
+    if controller in BEYOND_PAPER and (task is None or configuration is None
+                                       or has_plugin_gains(controller, configuration, task)):
+        return "tuned"
+    return "default"
+
+
+def has_plugin_gains(spec: str, configuration: str, task_name: str) -> bool:
+    """Whether ``plugin_gains`` finds tuned gains of ``spec`` for the configuration and task."""
+    try:
+        plugin_gains(spec, configuration, task_name)
+    except ValueError:
+        return False
+    return True
 
 
 def channels_for(task_name: str, configuration: str) -> tuple[str, ...]:
@@ -377,10 +393,9 @@ def plugin_gains(spec: str, configuration: str, task_name: str) -> dict[str, flo
     """The tuned gains of the plug-in ``spec`` for a configuration and task: its entry in the
     file ``IPMJ_PLUGIN_GAINS`` names, else in the tuned-gains file (``tuned_gains_path``);
     ``ValueError`` saying how to make one where neither has it."""
-    sources = [os.environ.get(PLUGIN_GAINS_ENV) or None, tuned_gains_path()]
+    # The plug-in file where one is given, then the tuned-gains file in use (None: ipmj's own).
+    sources = [p for p in (os.environ.get(PLUGIN_GAINS_ENV) or None,) if p] + [tuned_gains_path()]
     for path in dict.fromkeys(sources):
-        if path is None and sources[0] is not None:
-            continue  # a plug-in file was given: ipmj's own file has no plug-in entries to read
         data = json.loads(_tuned_text(path))
         entry = data.get("gains", {}).get(spec, {}).get(configuration, {}).get(task_name) \
             if isinstance(data, Mapping) and isinstance(data.get("gains", {}), Mapping) else None

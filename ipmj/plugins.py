@@ -10,14 +10,15 @@ The contract, in one place (docs and ``examples/`` follow it):
   ``Controller`` (``ipmj.controllers.base``: ``name``, ``signal_names``, ``reset()``,
   ``__call__(t, state, reference) -> force`` and ``signals()``)::
 
-      NAME(*, task, configuration, params, control_period, gains)
+      NAME(*, task, configuration, params, control_period, gains, force_limit)
 
   ``task``: ``position``, ``velocity`` or ``balance`` (``ipmj.references.TASKS``; the reference
   is the cart position in m, or its velocity in m/s); ``configuration``: ``upright`` or
   ``hanging``; ``params``: the nominal ``ipmj.params.CartPoleParams`` to design on (``M``, ``m``
   kg, ``l`` m, ``g`` m/s^2: Table I, also when the plant runs a parameter variation, as ipmj's
   own controllers are designed); ``control_period``: s between two calls (0.001); ``gains``:
-  a mapping of the controller's parameters by name (empty: its defaults). A factory that
+  a mapping of the controller's parameters by name (empty: its defaults); ``force_limit``: the
+  plant's actuator limit, N (``inf``: none), for a law that plans with it. A factory that
   does not accept one of these keywords is called without it. The force is in N, positive
   along the rail's +x; the state is measured ``[theta, theta_dot, x, x_dot]`` (rad, rad/s, m,
   m/s), theta the configuration's angle (``ipmj.dynamics``): 0 at its equilibrium, upright
@@ -64,7 +65,7 @@ __all__ = ["ENTRY_POINT_GROUP", "KEYWORDS", "SCALES", "PluginError", "Tunable", 
 #: The entry-point group an installed package registers its controllers under.
 ENTRY_POINT_GROUP = "ipmj.controllers"
 #: The keyword arguments a plug-in is called with (those it accepts).
-KEYWORDS = ("task", "configuration", "params", "control_period", "gains")
+KEYWORDS = ("task", "configuration", "params", "control_period", "gains", "force_limit")
 #: How a tunable parameter is searched: ``log`` (bounds > 0, the built-in gains' way) or ``linear``.
 SCALES = ("log", "linear")
 #: Methods and attributes a controller must have (``ipmj.controllers.base.Controller``).
@@ -86,6 +87,8 @@ class Tunable:
         scale: ``log`` or ``linear``: searched on the logarithm of the value or on the value.
         default: the value without tuning, and the search's initial guess (default: the
             middle of the bounds on the parameter's scale).
+        integer: a whole number (a horizon, a count of ticks): the search rounds the value
+            its coordinate maps to; bounds and default must then be whole numbers.
     """
 
     name: str
@@ -93,6 +96,7 @@ class Tunable:
     upper: float
     scale: str = "log"
     default: float | None = None
+    integer: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _IDENTIFIER.fullmatch(self.name):
@@ -114,6 +118,16 @@ class Tunable:
         if isinstance(default, bool) or not isinstance(default, (int, float)) or not self.lower <= default <= self.upper:
             raise ValueError(f"{self.name}: default must be a number from {self.lower!r} to {self.upper!r}, "
                              f"got {self.default!r}")
+        if not isinstance(self.integer, bool):
+            raise ValueError(f"{self.name}: integer must be True or False, got {self.integer!r}")
+        if self.integer:
+            if self.default is None:
+                default = float(round(default))
+            whole = {"lower": self.lower, "upper": self.upper, "default": default}
+            bad = [f"{k} {v!r}" for k, v in whole.items() if not float(v).is_integer()]
+            if bad:
+                raise ValueError(f"{self.name}: an integer parameter needs whole-number bounds and default, "
+                                 f"got {', '.join(bad)}")
         object.__setattr__(self, "lower", float(self.lower))
         object.__setattr__(self, "upper", float(self.upper))
         object.__setattr__(self, "default", float(default))
@@ -253,26 +267,31 @@ def check_gains(spec: str, gains: Any, *, task: str, configuration: str) -> dict
         raise PluginError(f"controller spec {spec!r}: gains must be a mapping of parameter name to number, "
                           f"got {type(gains).__name__}")
     space = tunable_parameters(spec, task=task, configuration=configuration)
-    known = {t.name for t in space}
-    out = {}
+    known = {t.name: t for t in space}
+    out: dict[str, float] = {}
     for name, value in gains.items():
         if space and name not in known:
             raise PluginError(f"controller spec {spec!r}: unknown gain {name!r}; its tunable parameters: "
                               f"{', '.join(sorted(known))}")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise PluginError(f"controller spec {spec!r}: gain {name!r} must be a finite number, got {value!r}")
-        out[str(name)] = float(value)
+        if name in known and known[name].integer:
+            if not float(value).is_integer():
+                raise PluginError(f"controller spec {spec!r}: gain {name!r} must be a whole number, got {value!r}")
+            out[str(name)] = int(value)
+        else:
+            out[str(name)] = float(value)
     return out
 
 
 def build(spec: str, *, task: str, configuration: str, params: Any, control_period: float,
-          gains: Mapping[str, float] | None = None) -> Any:
+          gains: Mapping[str, float] | None = None, force_limit: float = math.inf) -> Any:
     """The controller ``spec`` builds for a run, checked against the ``Controller`` protocol;
     ``PluginError`` (one line) if its factory raises or returns something else."""
     plugin = load(spec)
     gains = check_gains(spec, gains, task=task, configuration=configuration)
     given = {"task": task, "configuration": configuration, "params": params, "control_period": control_period,
-             "gains": gains}
+             "gains": gains, "force_limit": float(force_limit)}
     try:
         controller = plugin.target(**{k: given[k] for k in plugin.keywords})
     except Exception as exc:

@@ -100,7 +100,8 @@ class Scenario:
         else:
             check_family(self.controller)
         if self.gains is None:
-            object.__setattr__(self, "gains", default_gain_set(self.controller))
+            object.__setattr__(self, "gains", default_gain_set(self.controller, task=self.task,
+                                                               configuration=self.configuration))
         get_task(self.task)
         get_condition(self.condition)
         check_configuration(self.configuration)
@@ -251,14 +252,14 @@ def _gains_and_controller(scenario: Scenario, design_params: CartPoleParams):
     if cache is None:
         cache = _built.cache = {}
     key = (scenario.controller, scenario.task, scenario.configuration, scenario.gains, scenario.reading,
-           design_params, gainsets.tuned_gain_sets, gainsets.tuned_gains_path(), scenario.tune,
+           scenario.force_limit, design_params, gainsets.tuned_gain_sets, gainsets.tuned_gains_path(), scenario.tune,
            gainsets.tune_file(scenario.tune))
     entry = cache.get(key)
     if entry is None:
         g = resolve_gains(scenario)
         entry = cache[key] = (g, build_controller(scenario.controller, g, task_name=scenario.task,
                                                   configuration=scenario.configuration, params=design_params,
-                                                  reading=scenario.reading))
+                                                  reading=scenario.reading, force_limit=scenario.force_limit))
     return _copy_json(entry[0]), entry[1]
 
 
@@ -345,7 +346,7 @@ def scenario_run(scenario: Scenario, *, gains: dict[str, Any] | None = None,
         g = gains
         controller = build_controller(scenario.controller, g, task_name=scenario.task,
                                       configuration=scenario.configuration, params=design_params,
-                                      reading=scenario.reading)
+                                      reading=scenario.reading, force_limit=scenario.force_limit)
     friction: dict[str, float] = {}
     from_file = None
     if params is None:  # a plant file's plant, inside ipmj.plant_files.plant_file

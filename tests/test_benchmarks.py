@@ -43,6 +43,7 @@ def test_closed_loop_benchmark_prints_a_ratio_per_family_and_the_set_up_in_bare_
         assert f"ratio {family}: " in out and result["ratios"][family] > 0 and result["python_ratios"][family] > 0
     for compiled in (spec, "mpc"):  # they did run natively (the MPC's QP every 10 ms, issue 34)
         assert result["python_ratios"][compiled] > result["ratios"][compiled]
+    assert "ratio mpc at its tuned horizon " in out and "(goal <= 1.3)" in out  # issue 34's goal, said
     assert "run_scenario set-up per run, in bare steps: " in out
     assert set(result["setup_steps"]) == {*FAMILIES, spec, "mpc"} and all(v > 0 for v in result["setup_steps"].values())
 

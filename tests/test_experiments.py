@@ -21,6 +21,7 @@ from ipmj.experiments.tables import (
     TABLES, paper_data, table,
 )
 from ipmj.experiments.verdict_text import final_verdict
+from ipmj.gainsets import BEYOND_PAPER
 from ipmj.experiments.verdicts import DEPENDS
 from ipmj.scenario import Scenario
 
@@ -256,7 +257,8 @@ def test_not_settled_is_never_a_number(quick):
                     unsettled += 1
                     assert all(t == "not settled" for t in e["text"].values())
                     assert all(v is None for v in e["ours"].values())
-                    row = next(r.split(",") for r in rows[1:] if r.split(",")[1:4] == [conf, gains, c])
+                    # The CSV's gains column: the row's gain set (an extra row's key, e.g. mpc, is not one).
+                    row = next(r.split(",") for r in rows[1:] if r.split(",")[1:4] == [conf, tr["gains"], c])
                     for k in ("settling_time", "overshoot_pct", "steady_state_error"):
                         if f"{k}_ours" in header:
                             assert row[header.index(f"{k}_ours")] == "not settled"
@@ -320,7 +322,10 @@ def test_script_runs_its_table_alone(number, tmp_path):
     from ipmj.experiments.tunes import extra_tunes, tune_tables
 
     tunes = sum(len(CONTROLLERS) * len(tune_tables([t], tune)) for tune in extra_tunes())
-    assert doc["meta"]["runs"] == sum(len(GAIN_CONTROLLERS[g]) for g in GAINS) * len(CONFIGURATIONS) + extra + tunes
+    # and ipmj's MPC, a row of every table on both configurations (these two tables are noise-free)
+    mpc = len(BEYOND_PAPER) * len(CONFIGURATIONS)
+    assert doc["meta"]["runs"] == sum(len(GAIN_CONTROLLERS[g]) for g in GAINS) * len(CONFIGURATIONS) + extra + tunes + mpc
+    assert " | `mpc` | " in proc.stdout
 
 
 def test_bad_options_exit_with_one_line(tmp_path):
@@ -438,7 +443,7 @@ def test_the_reproduction_writes_a_foxglove_layout_per_controller_that_resolves_
     layouts = doc["logs"]["layouts"]
     group = lambda sc: f"{sc['controller']}_{sc['configuration']}_{sc['task']}"  # noqa: E731
     assert set(layouts) == {group(r["scenario"]) for r in doc["runs"] if r["log"]}
-    assert {g.split("_")[0] for g in layouts} == {"hybrid", "lqr", "pid"}
+    assert {g.split("_")[0] for g in layouts} == {"hybrid", "lqr", "pid", *BEYOND_PAPER}
     for g, name in layouts.items():
         lay = json.loads((out / name).read_text())
         for r in doc["runs"]:
@@ -702,3 +707,63 @@ def test_the_report_opens_with_each_claims_size_ours_and_its_feasibility(quick):
     conclusion = report.split("## Conclusion", 1)[1].split("\n## ", 1)[0]
     assert "Physics rules out" in conclusion
     assert "## The physical limit" in report
+
+
+def test_the_mpc_is_a_row_of_every_table_and_has_its_section(quick):
+    # Issue 34, Done-when 4: ipmj's MPC runs every table (both configurations) with its shipped
+    # tuned gains, and the report judges it against the tuned hybrid and the time-optimal bound.
+    from ipmj.experiments import beyond_paper
+    from ipmj.gainsets import has_plugin_gains
+
+    out, doc = quick
+    for tid, tj in doc["tables"].items():
+        for conf in CONFIGURATIONS:
+            row = tj["results"][conf]["mpc"]
+            assert has_plugin_gains("mpc", conf, TABLES[tid].task)  # the shipped file has every one
+            assert row["gains"] == "tuned" and list(row["controllers"]) == ["mpc"], (tid, conf)
+    assert doc["meta"]["mpc"]["untuned"] == []
+    report = (out / "REPORT.md").read_text()
+    section = report[report.index("## Beyond the paper: MPC"):report.index("## Tuning")]
+    judged = doc["mpc"]
+    vs_hybrid = [c for c in judged["comparisons"] if c["rival"] == "hybrid" and c["rival_gains"] == "tuned"]
+    # one comparison per index the table reports (settling time, overshoot), on every table that has them
+    assert {c["table"] for c in vs_hybrid} == {
+        t for t in doc["tables"] if {"settling_s", "overshoot_pct"} & set(TABLES[t].paper_indices)}
+    for c in vs_hybrid:
+        assert c["verdict"] in ("holds", "does not hold", "inconclusive")
+        assert f"| {c['claim']} | **{c['verdict']}** |" in section
+    # the MPC's settling over the bound, as the tables' column gives it, and the goal's sentence
+    reached = {g["table"]: g for g in beyond_paper.goal(doc)}
+    assert set(reached) == {"IV", "X"}
+    for tid, g in reached.items():
+        tj = doc["tables"][tid]
+        mine = tj["results"][TABLES[tid].primary_configuration]["mpc"]["controllers"]["mpc"]
+        if mine["settled"]:
+            assert g["ratio"] == pytest.approx(mine["ours"]["settling_time"] / tj["bound"]["settling_time"], rel=1e-12)
+            assert f"Table {tid}: {g['ratio']:.2f} times the bound" in section
+    plan = beyond_paper.planning("tuned", "hanging", "position")  # Table IV's
+    assert isinstance(plan["horizon"], int) and isinstance(plan["period_ticks"], int)
+    assert f"| {plan['horizon']} | {plan['period_ticks']} |" in section
+
+
+def test_the_mpc_row_runs_its_defaults_where_the_tuned_gains_lack_it(tmp_path, monkeypatch, capsys):
+    # A tuned-gains file of your own (ipmj reproduce --tuned-gains FILE) without MPC entries: the
+    # MPC's row runs its defaults, and says so; --controller mpc sets its gains; a plug-in of
+    # yours is a row of its own after it.
+    from ipmj import gainsets
+    from ipmj.experiments.plugin_rows import ROW, Row, rows_for
+
+    data = gainsets.tuned_gains()
+    data["gains"].pop("mpc")
+    own = tmp_path / "own.json"
+    own.write_text(json.dumps(data))
+    problems = [("position", "hanging"), ("velocity", "hanging")]
+    assert rows_for(None, "default", problems) == [Row("mpc", "mpc", "tuned")]  # both shipped
+    monkeypatch.setenv(gainsets.TUNED_GAINS_ENV, str(own))
+    (row,) = rows_for(None, "default", problems)
+    assert row == Row("mpc", "mpc", "tuned", frozenset(problems)) and row.gains_for("position", "hanging") == "default"
+    assert capsys.readouterr().err == ("ipmj reproduce: note: the tuned gains have no mpc for hanging position, "
+                                       "hanging velocity: it runs its default gains there\n")
+    assert rows_for("mpc", "tuned", problems) == [Row("mpc", "mpc", "tuned")]
+    assert rows_for("examples.pole_placement:PolePlacement", "default", problems)[1:] == [
+        Row(ROW, "examples.pole_placement:PolePlacement", "default")]

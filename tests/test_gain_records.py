@@ -23,14 +23,18 @@ from ipmj.tuning import TUNED_FAMILIES
 
 CONFIGS = ("upright", "hanging")
 COMBOS = [(f, c, t) for f in FAMILIES for c in CONFIGS for t in TASKS]
-#: What the shipped file tunes: the full tune's families (ipmj.tuning.TUNED_FAMILIES).
-TUNED_COMBOS = [(f, c, t) for f in TUNED_FAMILIES for c in CONFIGS for t in TASKS]
+#: The gain sets the shipped file tunes: the paper's families' (the full tune's others, ipmj's
+#: MPC, are a plug-in's entries, parameters by name: ipmj.gainsets.plugin_gains).
+TUNED_COMBOS = [(f, c, t) for f in FAMILIES for c in CONFIGS for t in TASKS]
 
 
 def test_the_data_file_round_trips_exactly():
     table = tuned_gains()["gains"]
     sets = tuned_gain_sets()
-    assert set(sets) == set(TUNED_COMBOS)  # every family of the full tune, configuration and task is tuned
+    assert set(sets) == set(TUNED_COMBOS)  # every family, configuration and task is tuned
+    assert set(table) == set(TUNED_FAMILIES)  # and the MPC, every configuration and task
+    for f in set(TUNED_FAMILIES) - set(FAMILIES):
+        assert {(c, t) for c in table[f] for t in table[f][c]} == {(c, t) for c in CONFIGS for t in TASKS}
     for (f, c, t), gain_set in sets.items():
         data = table[f][c][t]
         assert gain_set.family == f
@@ -148,7 +152,7 @@ def _outputs(controller, n=400):
     return [controller(k * 0.001, s, 0.3) for k, s in enumerate(states)]
 
 
-@pytest.mark.parametrize("family", TUNED_FAMILIES)
+@pytest.mark.parametrize("family", FAMILIES)
 @pytest.mark.parametrize("task", tuple(TASKS))
 def test_a_gain_set_and_its_json_form_build_the_same_controller(family, task):
     g = resolve(family, "tuned", task, "upright")

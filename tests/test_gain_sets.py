@@ -14,6 +14,8 @@ from ipmj.scenario import Scenario, run_scenario
 from ipmj.tuning import TUNED_FAMILIES
 
 CONFIGS = ("upright", "hanging")
+#: Every tuned gain set the shipped file holds: each family's and the MPC's.
+TUNED_CASES = [(f, t, c) for f in TUNED_FAMILIES for t in TASKS for c in CONFIGS]
 
 
 def measure_of(task):
@@ -21,9 +23,7 @@ def measure_of(task):
     return measures_for(task)[0]
 
 
-@pytest.mark.parametrize("configuration", CONFIGS)
-@pytest.mark.parametrize("task", tuple(TASKS))
-@pytest.mark.parametrize("family", TUNED_FAMILIES)
+@pytest.mark.parametrize("family, task, configuration", TUNED_CASES)
 def test_tuned_gains_do_the_task(family, task, configuration):
     # Under the actuator limit they were tuned with (ipmj.tuning): the tuned upright hybrid's
     # velocity loop, unsaturated, flips the pendulum in its first 0.1 s.
@@ -77,13 +77,14 @@ def test_paper_gains_run_verbatim(family, task, configuration):
     assert (settling is not None) == (expected == "settles")
 
 
-@pytest.mark.parametrize("family,gains", [(f, "paper") for f in FAMILIES] + [(f, "tuned") for f in TUNED_FAMILIES])
-def test_cli_run_accepts_every_controller_and_gain_set(family, gains, tmp_path, capsys):
-    code = main(["run", "--controller", family, "--gains", gains, "--task", "balance",
+@pytest.mark.parametrize("family,gains,task", [(f, "paper", "balance") for f in FAMILIES]
+                         + [(f, "tuned", "balance" if f in FAMILIES else "position") for f in TUNED_FAMILIES])
+def test_cli_run_accepts_every_controller_and_gain_set(family, gains, task, tmp_path, capsys):
+    code = main(["run", "--controller", family, "--gains", gains, "--task", task,
                  "--configuration", "hanging", "--duration", "1", "--out", str(tmp_path)])
     assert code == 0
     out = capsys.readouterr().out
-    assert f"{family} ({gains} gains), task balance" in out
+    assert f"{family} ({gains} gains), task {task}" in out
     (result_file,) = tmp_path.glob("*.json")
     data = json.loads(result_file.read_text())
     assert data["scenario"]["controller"] == family and data["scenario"]["gains"] == gains

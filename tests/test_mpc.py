@@ -164,3 +164,48 @@ def test_ipmj_run_takes_the_mpc_in_every_configuration_and_task(tmp_path, capsys
     assert len(results) == 6 and all(r["status"] == "completed" for r in results)
     for r in results:
         assert all(m["peak_force"] <= 20.0 for m in r["measures"].values() if m)
+
+
+def test_scaling_every_weight_leaves_the_plan_unchanged():
+    # Why the tuned MPC fixes the force's weight (ipmj.mpc.plugin.R_WEIGHT): the condensed QP of
+    # (c Q, c q_integral, c R) is c times that of (Q, q_integral, R), the Riccati terminal cost
+    # too, so its minimiser, the forces, are the same (here to 1e-7 N with the limit active: the
+    # Riccati solution and the Hessian round at the weights' spread of eleven decades).
+    lin = linearise(TABLE_I, "upright")
+    z0 = np.array([0.2, -0.5, -0.3, 0.4, 0.01])
+    plans = []
+    for c in (1.0, 1e-3, 250.0):
+        d = design_mpc(lin, velocity=False, q_diag=(66.7 * c, 6.67 * c, 1.53e7 * c, 1.2e4 * c), q_integral=66.7 * c,
+                       r=c, horizon=30, period_ticks=10, force_limit=20.0)
+        u = np.zeros(30)
+        assert solve_box_qp(d.H.ravel(), d.G @ z0, np.full(30, -20.0), np.full(30, 20.0), u,
+                            np.zeros(workspace_size(30)), 200) > 0
+        plans.append(u)
+    assert np.max(np.abs(plans[0])) == pytest.approx(20.0)  # the limit is active
+    for other in plans[1:]:
+        np.testing.assert_allclose(other, plans[0], rtol=0, atol=1e-7)
+
+
+def test_ipmj_run_gives_the_mpc_its_shipped_tuned_gains_unless_told():
+    from ipmj.gainsets import default_gain_set, plugin_gains
+    from ipmj.mpc.plugin import MPC
+    from ipmj.plugins import check_gains
+    from ipmj.scenario import Scenario
+
+    s = Scenario(controller="mpc", task="position", configuration="hanging")
+    assert s.gains == default_gain_set("mpc") == "tuned"
+    shipped = plugin_gains("mpc", "hanging", "position")
+    assert set(shipped) == {t.name for t in MPC.tunable_parameters}
+    assert check_gains("mpc", shipped, task="position", configuration="hanging")["horizon"] == int(shipped["horizon"])
+
+
+@pytest.mark.parametrize("force_limit, planned", [(10.0, 10.0), (np.inf, 20.0)])
+def test_the_mpc_plans_with_the_runs_actuator_limit(force_limit, planned):
+    # The constraint is the plant's force box (a run without a limit: the motor's 20 N).
+    from ipmj.scenario import Scenario, scenario_run
+
+    s = Scenario(controller="mpc", task="position", configuration="hanging", force_limit=force_limit, duration=0.5)
+    controller = scenario_run(s).controller
+    assert controller.design.force_limit == planned
+    lo, hi = controller.parameters[-2 * controller.design.horizon:].reshape(2, -1)
+    assert np.all(lo == -planned) and np.all(hi == planned)  # the compiled step's box, too

@@ -12,6 +12,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ipmj import log, plugins
@@ -144,7 +145,8 @@ def everything(**kwargs):
         plugins.build(f"{name}:{attr}", task="velocity", configuration="upright", params=None, control_period=0.001,
                       gains={})
     assert sys.modules[name].SEEN == [("only_task", "velocity"),
-                                      ("everything", ("configuration", "control_period", "gains", "params", "task"))]
+                                      ("everything", ("configuration", "control_period", "force_limit", "gains", "params",
+                                                      "task"))]
     assert plugins.load(f"{name}:only_task").keywords == ("task",)
 
 
@@ -413,3 +415,28 @@ def test_an_overshoot_comparison_says_each_side_s_overshoot():
     assert analysis.says(tdef, "mine", entry, "overshoot_pct") == "mine overshot 0.523 %"
     assert analysis.says(tdef, "mine", entry, "settling_time") == analysis.says(tdef, "mine", entry) == \
         "mine settled in 0.311 s"
+
+
+def test_an_integer_tunable_is_searched_as_whole_numbers_within_its_bounds():
+    from ipmj.tuning.problems import UNIT, Parameter
+
+    t = Tunable("horizon", 5, 60, scale="linear", integer=True)
+    assert t.default == 32.0  # the middle, 32.5, rounded (half to even)
+    for bad, message in [(dict(lower=5.5), "whole-number bounds and default, got lower 5.5"),
+                         (dict(default=7.25), "got default 7.25"), (dict(integer=1), "integer must be True or False")]:
+        with pytest.raises(ValueError, match=message):
+            Tunable(**{"name": "n", "lower": 5, "upper": 60, "scale": "linear", "integer": True, **bad})
+    p = Parameter(("horizon",), 5, 60, scale="linear", integer=True)
+    values = [p.from_unit(u) for u in np.linspace(-1.0, UNIT + 1.0, 241)]
+    assert all(type(v) is int and 5 <= v <= 60 for v in values) and set(values) == set(range(5, 61))
+    assert p.from_unit(p.to_unit(17)) == 17
+    q = Parameter(("n",), 2, 20, integer=True)  # on the log scale too
+    assert {q.from_unit(u) for u in np.linspace(0.0, UNIT, 401)} == set(range(2, 21))
+
+
+def test_an_integer_gain_must_be_a_whole_number():
+    # The MPC's horizon and period are whole numbers: a gains file's 30.0 is 30, its 2.5 is refused.
+    assert plugins.check_gains("mpc", {"horizon": 30.0, "q_x": 3}, task="position", configuration="hanging") \
+        == {"horizon": 30, "q_x": 3.0}
+    with pytest.raises(PluginError, match=r"gain 'period_ticks' must be a whole number, got 2.5$"):
+        plugins.check_gains("mpc", {"period_ticks": 2.5}, task="position", configuration="hanging")

@@ -264,3 +264,35 @@ def test_an_unconverged_search_its_check_confirms_continues_from_its_own_best(tm
     assert record["continued"]["check_best"] >= 0.99 * record["continued"]["from_cost"]  # it confirmed
     assert [r["kind"] for r in record["restarts"]][shipped] == "box" and len(record["restarts"]) > shipped + 1
     assert "continued from" in capsys.readouterr().out
+
+
+def test_a_search_whose_own_box_restart_confirmed_it_continues_without_a_check(tmp_path, capsys):
+    # Its restarts agree and one of its own box restarts reached its best, but its budget ran out
+    # before its history stalled: --continue goes on from its own best with no check, its
+    # restarts kept as they were (here a small search's restarts relabelled by hand so that
+    # the record is such a search's).
+    from ipmj.tuning import check
+    from ipmj.tuning.continuation import own_box_confirms
+
+    gains_file, data, record = _small_search(tmp_path, 120)
+    best = record["cost"]
+    record["restarts"] = [{**record["restarts"][0], "kind": "box", "best": best, "stalled": True},
+                          {**record["restarts"][0], "kind": "local", "best": best * 1.005, "stalled": True}]
+    record.update(ended="not converged", converged=False)
+    assert own_box_confirms(record, 3)
+    assert not own_box_confirms({**record, "ended": "converged"}, 3)
+    apart = [dict(r) for r in record["restarts"]]
+    apart[1]["best"] = best * 1.2  # no two restarts agree: a check is still needed
+    assert not own_box_confirms({**record, "restarts": apart}, 3)
+    gains_file.write_text(json.dumps(data))
+    assert check.main([str(gains_file), "--searches", "pid/hanging/velocity", "--continue"]) == 0
+    record = json.loads(gains_file.read_text())["search"]["pid"]["hanging"]["velocity"]
+    assert "check" not in record and record["continued"]["budget_only"] is True
+    assert record["continued"]["check_best"] is None and record["continued"]["from_cost"] == best
+    assert [r["kind"] for r in record["restarts"][:2]] == ["box", "local"] and len(record["restarts"]) > 2
+    assert record["cost"] <= best
+    from ipmj.tuning.check_table import how_decided
+
+    assert how_decided(record).startswith(f"its own box restart confirmed {best:.4g} before its budget ran out")
+    out = capsys.readouterr().out
+    assert "continued from" in out and "(its own box restart)" in out

@@ -149,16 +149,16 @@ SPIKES = ["fuzzy/upright/position"]
 
 
 def test_every_shipped_search_converged_within_its_box():
-    # Done-when 2 of issues 14 and 21, on the file ipmj ships: every family, configuration and
-    # task (30 searches), every search converged (no box restart of ipmj.tuning.check beat it)
-    # but those SPIKES names, which ended at an isolated spike, and every
+    # Done-when 2 of issues 14 and 21 (and 1 of issue 34: the MPC), on the file ipmj ships: every
+    # family, configuration and task (36 searches), every search converged (no box restart of
+    # ipmj.tuning.check beat it) but those SPIKES names, which ended at an isolated spike, and every
     # adaptive gain set's reference model settles within half its search's horizon (the box
     # of ipmj.tuning.problems: a model still moving after the runs let the loop drift unseen).
     data = json.loads((Path(ipmj.__file__).with_name(TUNED_GAINS_FILE)).read_text())
     records = [(f, c, t, rec) for f, per_c in data["search"].items() for c, per_t in per_c.items()
                for t, rec in per_t.items()]
     assert sorted((f, c, t) for f, c, t, _ in records) == sorted(
-        (f, c, t) for f in TUNED_FAMILIES for c in ("upright", "hanging") for t in TASKS) and len(records) == 30
+        (f, c, t) for f in TUNED_FAMILIES for c in ("upright", "hanging") for t in TASKS) and len(records) == 36
     from ipmj.gainsets import search_ending
 
     assert {f"{f}/{c}/{t}": search_ending(rec) for f, c, t, rec in records if search_ending(rec) != "converged"} \

@@ -1,7 +1,7 @@
 """The controllers page's MPC figure: the first plan of a run against what the plant then did.
 
-``ipmj run --controller mpc --task position --configuration hanging`` (default gains, the 20 N
-limit): at t = 0 the MPC solves its first QP (``ipmj.mpc.formulation``). Its plan (the forces
+``ipmj run --controller mpc --task position --configuration hanging`` (its shipped tuned gains,
+the 20 N limit): at t = 0 the MPC solves its first QP (``ipmj.mpc.formulation``). Its plan (the forces
 ``U`` over the horizon, and the predicted cart position and pendulum angle ``Phi z_0 + Gamma
 U``) is drawn against the run on the MuJoCo plant, which re-plans every period. Writes
 ``docs/img/mpc_horizon.png``.
@@ -28,6 +28,7 @@ def main(argv: list[str] | None = None) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
+    from ipmj.gainsets import plugin_gains
     from ipmj.mpc.plugin import MPC
     from ipmj.params import ACTUATOR_LIMIT, TABLE_I
     from ipmj.plant import CartPolePlant
@@ -35,7 +36,8 @@ def main(argv: list[str] | None = None) -> Path:
     from ipmj.sim import simulate
 
     t = task("position")
-    controller = MPC(task="position", configuration="hanging", params=TABLE_I, control_period=0.001, gains={})
+    controller = MPC(task="position", configuration="hanging", params=TABLE_I, control_period=0.001,
+                     gains=plugin_gains("mpc", "hanging", "position"), force_limit=ACTUATOR_LIMIT)
     d = controller.design
     run = simulate(CartPolePlant(TABLE_I, configuration="hanging"), controller, reference=t.reference,
                    duration=1.0, force_limit=ACTUATOR_LIMIT)

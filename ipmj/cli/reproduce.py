@@ -87,9 +87,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         tuned = f"{ot['verdict']} ({ot['holds']} of {ot['tunes']} tunes hold)" if ot else j["verdict"]
         print(f"  {j['id']:<24} tuned: {tuned:<14} LQR design: {verdict('design_lqr'):<14} "
               f"paper's gains: {verdict('paper')}")
-    plugin = doc.get("plugin")
-    if plugin is not None:
-        counts = {}
+    for plugin in (doc.get("mpc"), doc.get("plugin")):
+        if plugin is None:
+            continue
+        counts: dict[str, int] = {}
         for c in plugin["comparisons"]:
             counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
         print(f"  {plugin['spec']} ({plugin['gains']} gains) against the tuned controllers and the design LQR: "

@@ -36,7 +36,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from ipmj import log
-    from ipmj.gainsets import FAMILIES
+    from ipmj.gainsets import BEYOND_PAPER, FAMILIES
     from ipmj.live import DEFAULT_WAIT
     from ipmj.scenario import Scenario
 
@@ -55,12 +55,15 @@ def _run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(str(exc)) from None
     args.plant_data = plant
-    if scenario.gains == "tuned" and scenario.controller in FAMILIES:
+    if scenario.gains == "tuned" and (scenario.controller in FAMILIES or scenario.controller in BEYOND_PAPER):
         from ipmj.gainsets import ending_note
 
         note = ending_note(scenario.tune, scenario.controller, scenario.configuration, scenario.task)
         if note is not None:
             print(f"ipmj run: note: {note}", file=sys.stderr)
+    elif scenario.controller in BEYOND_PAPER and args.gains is None:  # its tuned gains lack this problem
+        print(f"ipmj run: note: the tuned gains have no {scenario.controller} / {scenario.configuration} / "
+              f"{scenario.task}: it runs its default gains", file=sys.stderr)
     live_options = [f"--{n}" for n in ("port", "speed", "wait") if getattr(args, n) is not None]
     if live_options and not args.live:
         raise CliError(f"{', '.join(live_options)} {'needs' if len(live_options) == 1 else 'need'} --live")
@@ -247,7 +250,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 def register(sub: Any) -> None:
     """Add ``ipmj run`` and ``ipmj tune`` to ``sub`` (what ``add_subparsers`` returned)."""
     from ipmj.conditions import CONDITIONS
-    from ipmj.gainsets import FAMILIES, GAIN_SETS
+    from ipmj.gainsets import BEYOND_PAPER, FAMILIES, GAIN_SETS
     from ipmj.readings import DEFAULT_READING, READINGS
     from ipmj.params import ACTUATOR_LIMIT
     from ipmj.references import TASKS
@@ -256,8 +259,8 @@ def register(sub: Any) -> None:
 
     p = sub.add_parser("run", help="one closed-loop run: indices as JSON and an MCAP log")
     p.add_argument("--controller", default="hybrid", metavar="CONTROLLER",
-                   help=f"a family ({', '.join(FAMILIES)}; default hybrid) or a plug-in spec (module.path:NAME "
-                        "or a registered name: ipmj.plugins)")
+                   help=f"a family ({', '.join(FAMILIES)}; default hybrid), ipmj's MPC ({', '.join(BEYOND_PAPER)}) "
+                        "or a plug-in spec (module.path:NAME or a registered name: ipmj.plugins)")
     p.add_argument("--task", choices=tuple(TASKS), default="position")
     p.add_argument("--condition", choices=tuple(CONDITIONS), default="nominal")
     p.add_argument("--configuration", choices=("upright", "hanging"), default="hanging")

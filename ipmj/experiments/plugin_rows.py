@@ -17,17 +17,60 @@ figures show; ``judge`` gives results.json's ``plugin`` and ``render`` the repor
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 from ipmj.experiments import analysis
 from ipmj.experiments.runner import Job
 from ipmj.experiments.tables import CONFIGURATIONS, INDEX_KEYS, TableDef
 from ipmj.experiments.verdicts import decide
 
-__all__ = ["ROW", "RIVALS", "INDICES", "jobs", "table_result", "judge", "render"]
+__all__ = ["ROW", "RIVALS", "INDICES", "Row", "rows_for", "jobs", "table_result", "judge", "ratio_text",
+           "render"]
 
 #: The key of the plug-in's row in a table's results (beside the gain sets).
 ROW = "plugin"
+
+
+class Row(NamedTuple):
+    """A row the reproduction adds to every table: its key in a table's results (``ROW`` for
+    ``--controller``'s, the name of one of ipmj's own ``BEYOND_PAPER`` controllers for that),
+    the spec it runs, its gain set (``default`` or ``tuned``) and the ``(task, configuration)``
+    pairs it runs ``default`` instead, where the tuned-gains file has none for them."""
+
+    key: str
+    spec: str
+    gains: str
+    untuned: frozenset = frozenset()
+
+    def gains_for(self, task: str, configuration: str) -> str:
+        """The gain set of the row's runs of ``task`` on ``configuration``."""
+        return "default" if (task, configuration) in self.untuned else self.gains
+
+
+def rows_for(controller: str | None, gains: str, problems: Sequence[tuple[str, str]]) -> list[Row]:
+    """The extra rows of a reproduction: each of ipmj's own ``BEYOND_PAPER`` controllers, with
+    its tuned gains for each ``(task, configuration)`` of ``problems`` the tuned-gains file has
+    (its defaults for the others: ``Row.untuned``, and ``ipmj reproduce`` says so), then
+    ``controller``'s (a plug-in spec, None: none) with ``gains``; ``controller`` naming one of
+    ipmj's own sets that row's gains instead."""
+    import sys
+
+    from ipmj.gainsets import BEYOND_PAPER, has_plugin_gains
+
+    out = []
+    for spec in BEYOND_PAPER:
+        if controller == spec:
+            out.append(Row(spec, spec, gains))
+            continue
+        untuned = frozenset(p for p in dict.fromkeys(problems) if not has_plugin_gains(spec, p[1], p[0]))
+        if untuned:
+            print(f"ipmj reproduce: note: the tuned gains have no {spec} for "
+                  f"{', '.join(f'{c} {t}' for t, c in sorted(untuned))}: it runs its default gains there",
+                  file=sys.stderr)
+        out.append(Row(spec, spec, "tuned", untuned))
+    if controller is not None and controller not in BEYOND_PAPER:
+        out.append(Row(ROW, controller, gains))
+    return out
 #: What the plug-in is judged against: (controller, gain set).
 RIVALS = (("hybrid", "tuned"), ("lqr", "tuned"), ("pid", "tuned"), ("lqr", "design"))
 #: The indices it is judged in, and the claimed direction in words.
@@ -35,14 +78,15 @@ INDICES = {"settling_time": "settles faster than", "overshoot_pct": "overshoots 
 
 
 def jobs(tdefs: Sequence[TableDef], spec: str, gains: str, *, seeds: int, duration: float | None,
-         log_dir: str | None, all_logs: bool = False) -> list[Job]:
+         log_dir: str | None, all_logs: bool = False, untuned: frozenset = frozenset()) -> list[Job]:
     """The plug-in's runs: each table's cells on both configurations, as ``reproduce.plan``
-    makes the paper's controllers' (the same logs rule)."""
+    makes the paper's controllers' (the same logs rule); ``untuned``: ``Row.untuned``."""
+    gains_of = Row("", spec, gains, untuned).gains_for
     out = []
     for t in tdefs:
         for conf in CONFIGURATIONS:
             for seed in range(seeds if t.noisy else 1):
-                s = t.scenario(spec, conf, gains, seed, duration)
+                s = t.scenario(spec, conf, gains_of(t.task, conf), seed, duration)
                 out.append(Job(s, (t.measure,), trajectory=seed == 0, log_dir=log_dir,
                                log_always=all_logs or seed == 0))
     return out
@@ -59,11 +103,13 @@ def _rival_name(controller: str, gains: str) -> str:
     return f"the {gains} {controller.upper() if controller in ('lqr', 'pid') else controller}"
 
 
-def judge(table_json: Mapping[str, Mapping[str, Any]], spec: str, gains: str) -> dict[str, Any]:
-    """Every comparison of the plug-in with ``RIVALS`` on each table's primary configuration,
-    in each of ``INDICES`` the table reports: ``{"spec", "gains", "comparisons": [...]}``, each
-    comparison ``decide``'s result with ``table``, ``index``, ``rival``, ``rival_gains``,
-    ``configuration``, ``claim`` (the sentence judged) and ``sides``."""
+def judge(table_json: Mapping[str, Mapping[str, Any]], spec: str, gains: str, *, row: str = ROW,
+          rivals: Sequence[tuple[str, str]] = RIVALS) -> dict[str, Any]:
+    """Every comparison of the plug-in (its results under key ``row``) with ``rivals`` on each
+    table's primary configuration, in each of ``INDICES`` the table reports: ``{"spec",
+    "gains", "row", "comparisons": [...]}``, each comparison ``decide``'s result with ``table``,
+    ``index``, ``rival``, ``rival_gains``, ``configuration``, ``claim`` (the sentence judged) and
+    ``sides``."""
     from ipmj.experiments.tables import TABLES
 
     comparisons = []
@@ -71,13 +117,13 @@ def judge(table_json: Mapping[str, Mapping[str, Any]], spec: str, gains: str) ->
         tdef = TABLES[tid]
         conf = tdef.primary_configuration
         res = tj["results"][conf]
-        if ROW not in res:
+        if row not in res:
             continue
-        mine = res[ROW]["controllers"][spec]
+        mine = res[row]["controllers"][spec]
         for index, words in INDICES.items():
             if {v: k for k, v in INDEX_KEYS.items()}[index] not in tdef.paper_indices:
                 continue
-            for rival, rival_gains in RIVALS:
+            for rival, rival_gains in rivals:
                 theirs = res.get(rival_gains, {}).get("controllers", {}).get(rival)
                 if theirs is None:
                     continue
@@ -88,10 +134,10 @@ def judge(table_json: Mapping[str, Mapping[str, Any]], spec: str, gains: str) ->
                     "claim": f"{spec} {words} {_rival_name(rival, rival_gains)} in Table {tid}", **d,
                     "sides": f"{analysis.says(tdef, spec, mine, index)}; {analysis.says(tdef, rival, theirs, index)}",
                 })
-    return {"spec": spec, "gains": gains, "comparisons": comparisons}
+    return {"spec": spec, "gains": gains, "row": row, "comparisons": comparisons}
 
 
-def _ratio_text(c: Mapping[str, Any]) -> str:
+def ratio_text(c: Mapping[str, Any]) -> str:
     if c.get("ratio") is None:
         return "—"
     text = f"{c['ratio']:.3f}"
@@ -118,5 +164,5 @@ def render(doc: Mapping[str, Any] | None) -> list[str]:
              "| claim | verdict | ratio | why |", "|---|---|---|---|"]
     for c in comps:
         why = "; ".join(x for x in (c["sides"], c.get("why") or "") if x)
-        lines.append(f"| {c['claim']} | **{c['verdict']}** | {_ratio_text(c)} | {why} |")
+        lines.append(f"| {c['claim']} | **{c['verdict']}** | {ratio_text(c)} | {why} |")
     return lines

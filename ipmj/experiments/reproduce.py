@@ -24,7 +24,9 @@ from pathlib import Path
 from typing import Any
 
 from ipmj import files
-from ipmj.experiments import analysis, physical_limit, plugin_rows, readings, report, tuning_report, tunes
+from ipmj.experiments import (
+    analysis, beyond_paper, physical_limit, plugin_rows, readings, report, tuning_report, tunes,
+)
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tuning_report import tuning_section
@@ -47,7 +49,11 @@ def _plugin_section(doc: dict[str, Any], out: Path) -> list[str]:
     return plugin_rows.render(doc.get("plugin"))
 
 
-REPORT_SECTIONS: tuple[report.ReportSection, ...] = (_plugin_section, tuning_section)
+def _mpc_section(doc: dict[str, Any], out: Path) -> list[str]:
+    return beyond_paper.render(doc)
+
+
+REPORT_SECTIONS: tuple[report.ReportSection, ...] = (_mpc_section, _plugin_section, tuning_section)
 
 #: The gain sets the response figures show.
 FIGURE_GAINS = ("paper", "tuned")
@@ -184,19 +190,18 @@ def _figure_members(tdef: TableDef, gains: str) -> list[tuple[str, str]]:
 
 
 def _panels(tdef: TableDef, results: dict[tuple, dict[str, Any]], conf: str,
-            duration: float | None, plugin: tuple[str, str] | None = None) -> dict[str, dict[str, Any]]:
+            duration: float | None, rows: Sequence[plugin_rows.Row] = ()) -> dict[str, dict[str, Any]]:
     """The response figure's panels: per gain set of ``FIGURE_GAINS``, each controller's seed-0
-    run; a plug-in (``(spec, its gain set)``) is drawn in the tuned panel."""
+    run; each extra row's controller (``plugin_rows.Row``: the MPC, a plug-in) is drawn in the tuned panel."""
     panels: dict[str, dict[str, Any]] = {}
     for gains in FIGURE_GAINS:
         runs = {}
         members = _figure_members(tdef, gains)
-        if plugin is not None and gains == "tuned":
-            members.append(plugin)
-        for c, g in members:
+        extras = [(r.spec, r.gains_for(tdef.task, conf)) for r in rows] if gains == "tuned" else []
+        for c, g in [*members, *extras]:
             r = results.get(tdef.scenario(c, conf, g, 0, duration).key)
             e = analysis.cell(tdef, c, r)
-            runs[c if plugin is not None and (c, g) == plugin else _figure_name(c, g, gains)] = {
+            runs[c if (c, g) in extras else _figure_name(c, g, gains)] = {
                 "trajectory": None if r is None else r.get("trajectory"),
                 "status_text": e["status_text"], "settling_time": e["ours"]["settling_time"]}
         panels[gains] = runs
@@ -264,7 +269,10 @@ def reproduce(
         controller: a plug-in spec (``ipmj.plugins``) added as a row to every table and figure
             and judged against the tuned controllers and the design LQR
             (``ipmj.experiments.plugin_rows``); ``plugin_gains``: its tuned gains (a file as
-            ``ipmj tune --controller SPEC`` writes; without, its defaults).
+            ``ipmj tune --controller SPEC`` writes; without, its defaults). ipmj's own MPC
+            (``ipmj.gainsets.BEYOND_PAPER``) is a row of every table whatever ``controller``
+            is, with its shipped tuned gains (``controller="mpc"`` sets its gains as above),
+            and has its section (``ipmj.experiments.beyond_paper``).
     Returns the results document (what ``results.json`` holds).
 
     Raises:
@@ -282,27 +290,26 @@ def reproduce(
         raise ValueError(f"logs must be one of {', '.join(LOG_CHOICES)}, got {logs!r}")
     out = Path(out)
     _check_replaceable(out)
-    plugin = None
-    if controller is not None:
-        plugin = (controller, "tuned" if plugin_gains is not None else "default")
-    settings = {"quick": quick, "jobs": jobs, "seeds": seeds, "videos": videos, "logs": logs,
-                "figures": figures, "progress": progress, "command": command or "ipmj reproduce",
-                "backend": backend, "address": address, "plugin": plugin,
-                "previous_bounds": out / "bounds.json"}
     with gains_file(plugin_gains, plugin=True):
-        if plugin is not None:
-            _check_plugin(plugin, tdefs)  # before any run: a spec or gains that cannot be used
+        rows = plugin_rows.rows_for(controller, "tuned" if plugin_gains is not None else "default",
+                                    [(t.task, c) for t in tdefs for c in CONFIGURATIONS])
+        settings = {"quick": quick, "jobs": jobs, "seeds": seeds, "videos": videos, "logs": logs,
+                    "figures": figures, "progress": progress, "command": command or "ipmj reproduce",
+                    "backend": backend, "address": address, "rows": rows,
+                    "previous_bounds": out / "bounds.json"}
+        for row in rows:
+            _check_plugin(row, tdefs)  # before any run: a spec or gains that cannot be used
         with files.staged_folder(out, OUTPUTS, last="REPORT.md") as stage:
             return _reproduce_into(stage, tdefs, t_start, **settings)
 
 
-def _check_plugin(plugin: tuple[str, str], tdefs: Sequence[TableDef]) -> None:
+def _check_plugin(row: plugin_rows.Row, tdefs: Sequence[TableDef]) -> None:
     """``ValueError`` (one line) where the plug-in cannot run a table: its spec, its gains, or
     the controller its factory builds (each task and configuration tried once)."""
     from ipmj.scenario import check_plugins
 
-    spec, gains = plugin
-    check_plugins([Scenario(controller=spec, task=task, configuration=conf, gains=gains, force_limit=FORCE_LIMIT)
+    check_plugins([Scenario(controller=row.spec, task=task, configuration=conf, gains=row.gains_for(task, conf),
+                            force_limit=FORCE_LIMIT)
                    for task, conf in dict.fromkeys((t.task, c) for t in tdefs for c in CONFIGURATIONS)])
 
 
@@ -324,7 +331,7 @@ def _check_replaceable(out: Path) -> None:
 
 def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick: bool, jobs: int, seeds: int,
                     videos: bool, logs: str, figures: bool, progress: bool, command: str, backend: str = "local",
-                    address: str | None = None, plugin: tuple[str, str] | None = None,
+                    address: str | None = None, rows: Sequence[plugin_rows.Row] = (),
                     previous_bounds: Path | None = None) -> dict[str, Any]:
     """The reproduction written into ``stage`` (an empty folder); returns results.json's document.
     ``previous_bounds``: the output's bound file before this run (its bounds are not recomputed)."""
@@ -335,9 +342,9 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
                     all_logs=logs == "all")
     job_list += readings.jobs(tdefs, seeds=seeds, duration=duration, log_dir=log_dir, all_logs=logs == "all")
     job_list += tunes.jobs(tdefs, seeds=seeds, duration=duration, log_dir=log_dir if logs == "all" else None)
-    if plugin is not None:
-        job_list += plugin_rows.jobs(tdefs, *plugin, seeds=seeds, duration=duration, log_dir=log_dir,
-                                     all_logs=logs == "all")
+    for row in rows:
+        job_list += plugin_rows.jobs(tdefs, row.spec, row.gains, seeds=seeds, duration=duration, log_dir=log_dir,
+                                     all_logs=logs == "all", untuned=row.untuned)
 
     # The physical limit of each table (ipmj.bounds): cached, else computed here, first.
     bounds = physical_limit.table_bounds(tdefs, stage / "bounds.json", previous=previous_bounds)
@@ -353,8 +360,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
             for conf in CONFIGURATIONS:
                 waiting[(t.id, conf)] = {t.scenario(c, conf, g2, 0, duration).key for g in FIGURE_GAINS
                                          for c, g2 in _figure_members(t, g)}
-                if plugin is not None:
-                    waiting[(t.id, conf)].add(t.scenario(plugin[0], conf, plugin[1], 0, duration).key)
+                for row in rows:
+                    waiting[(t.id, conf)].add(t.scenario(row.spec, conf, row.gains_for(t.task, conf), 0, duration).key)
                 figure_paths[(t.id, conf)] = f"figures/table_{t.number:02d}_{conf}.png"
     done: dict[tuple, dict[str, Any]] = {}
     extra: dict[str, Any] = {}
@@ -381,7 +388,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
                     t = TABLES[tid]
                     note = ", noise seed 0" if t.noisy else ""
                     horizon = QUICK_HORIZON if quick else TASKS[t.task].duration
-                    spec = response_spec(t, conf, _panels(t, done, conf, duration, plugin),
+                    spec = response_spec(t, conf, _panels(t, done, conf, duration, rows),
                                          str(stage / figure_paths[(tid, conf)]), note, horizon,
                                          bound=trajectories.get(tid) if conf == t.primary_configuration else None)
                     follow.append((make_figure, spec))
@@ -404,10 +411,11 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
                                                             seeds=seeds, duration=duration)
                                    for g in GAINS} for conf in CONFIGURATIONS},
             }
-            if plugin is not None:
+            for row in rows:
                 for conf in CONFIGURATIONS:
-                    table_json[t.id]["results"][conf][plugin_rows.ROW] = plugin_rows.table_result(
-                        t, results, *plugin, configuration=conf, seeds=seeds, duration=duration)
+                    table_json[t.id]["results"][conf][row.key] = plugin_rows.table_result(
+                        t, results, row.spec, row.gains_for(t.task, conf), configuration=conf, seeds=seeds,
+                        duration=duration)
             table_json[t.id]["bound"] = {k: v for k, v in bounds[t.id].items() if k != "forces"}
             if figures:
                 table_json[t.id]["figure"] = figure_paths[(t.id, t.primary_configuration)]
@@ -451,13 +459,16 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
             "interval": "95% Student-t interval of the mean over the seeds that settled",
             "verdicts": "ipmj.experiments.verdicts: paired 95% intervals under noise, a resolution without",
             "versions": dict(versions()),
-            **({} if plugin is None else {"plugin": {**plugin_versions(plugin[0]), "gains": plugin[1],
-                                                     "gains_file": os.environ.get(PLUGIN_GAINS_ENV)}}),
+            **{row.key: {**plugin_versions(row.spec), "gains": row.gains,
+                         "untuned": [{"task": t, "configuration": c} for t, c in sorted(row.untuned)],
+                         "gains_file": os.environ.get(PLUGIN_GAINS_ENV) if row.key == plugin_rows.ROW else None}
+               for row in rows},
         },
         "tables": table_json,
         "claims": claims,
         "readings": readings_doc,
-        "plugin": None if plugin is None else plugin_rows.judge(table_json, *plugin),
+        **{row.key: plugin_rows.judge(table_json, row.spec, row.gains, row=row.key) for row in rows},
+        **({} if any(row.key == plugin_rows.ROW for row in rows) else {plugin_rows.ROW: None}),
         "errata": errata,
         "summary_figures": summary_figures,
         "tuning_figure": tuning_report.FIGURE if extra.get("_convergence_job") else None,

@@ -221,7 +221,8 @@ class Grid:
         controller's default (``ipmj.gainsets.default_gain_set``: a plug-in's own defaults)."""
         from ipmj.gainsets import default_gain_set
 
-        return default_gain_set(controller) if self.gains is None else self.gains
+        return (default_gain_set(controller, task=self.task, configuration=self.configuration)
+                if self.gains is None else self.gains)
 
     @property
     def axis_names(self) -> tuple[str, ...]:

@@ -42,7 +42,8 @@ class GridChanged(ValueError):
 
 def _head(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
     axes = dict(zip(spec["axes"], cell.values))
-    gains = spec["gains"] if spec["gains"] is not None else default_gain_set(cell.controller)
+    gains = spec["gains"] if spec["gains"] is not None else default_gain_set(
+        cell.controller, task=spec["task"], configuration=spec["configuration"])
     return {**axes, "controller": cell.controller, "gains": gains, "task": spec["task"],
             "condition": spec["condition"], "configuration": spec["configuration"], "seed_index": cell.seed_index,
             "seed": seed}

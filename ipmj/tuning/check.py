@@ -18,7 +18,9 @@ search needs another, and the earlier one moves to ``earlier_checks``; each chec
 stream of its own (``check_index``). With ``--continue``, a search its check beats goes on
 from the check's point under the rule (``ipmj.tuning.continuation``) and its record is replaced
 by the continued search's. A search that ran out of restarts with only the box restart after
-its best missing is completed by a check that confirms it (``completes``).
+its best missing is completed by a check that confirms it (``completes``); one whose own box
+restart confirmed its best and only its budget ran out continues with ``--continue`` without a
+check (``ipmj.tuning.continuation.own_box_confirms``).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from ipmj.tuning import cost as tc
+from ipmj.tuning.continuation import own_box_confirms
 from ipmj.tuning.driver import Evaluations, search_generator, population_cost, write
 from ipmj.tuning.problems import UNIT, problem
 from ipmj.tuning.search import (AGREEMENT, SIGMA0, box_generations, confirmed, full_test, locally_converged, popsize,
@@ -175,6 +178,17 @@ def main(argv: list[str] | None = None) -> int:
     for name in names:
         f, c, t = name.split("/")
         old = records[name].get("check")
+        if args.resume and not old and own_box_confirms(records[name], record_dimension(records[name])):
+            # Only its budget ran out: its own box restart confirmed its best; it goes on, unchecked.
+            from ipmj.tuning.continuation import continue_search
+
+            continued = continue_search(f, c, t, records[name], data["gains"][f][c][t], seed=seed, jobs=args.jobs,
+                                        progress=print)
+            continued["continued"]["command"] = command
+            data["search"][f][c][t] = records[name] = continued
+            data["gains"][f][c][t] = continued.pop("gains")
+            write(data, path)
+            continue
         waiting = old and "x" in old and (old.get("verdict") == "beaten" or (
             old.get("verdict") == "confirmed" and records[name].get("ended") == "not converged"))
         if args.resume and waiting:

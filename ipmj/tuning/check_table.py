@@ -31,7 +31,10 @@ def how_decided(record: dict[str, Any]) -> str:
     if "continued" in record:
         steps, c = [], record["continued"]
         while c:
-            if c["check_best"] < c["from_cost"] * 0.99:
+            if c.get("check_best") is None:
+                steps.append(f"its own box restart confirmed {c['from_cost']:.4g} before its budget ran out: "
+                             "continued from there")
+            elif c["check_best"] < c["from_cost"] * 0.99:
                 steps.append(f"a check beat it ({c['check_best']:.4g} against {c['from_cost']:.4g}): continued "
                              "from the check's point")
             else:

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ipmj.files import write_text
-from ipmj.gainsets import FAMILIES, channels_for
+from ipmj.gainsets import BEYOND_PAPER, FAMILIES, channels_for
 from ipmj.references import TASKS
 from ipmj.tuning import cost as tc
 from ipmj.tuning.problems import UNIT, problem
@@ -39,8 +39,9 @@ BACKENDS = ("local", "ray")
 PRIMARY = {"families": ("hybrid", "lqr", "pid"),
            "problems": (("hanging", "position"), ("hanging", "velocity"), ("upright", "balance"))}
 #: The families of the full tune (``ipmj tune`` without ``--controllers``), those the shipped
-#: gains file holds: all five, the primary tables' first (``order``).
-TUNED_FAMILIES = FAMILIES
+#: gains file holds: all five, the primary tables' first (``order``), and ipmj's own plug-ins
+#: beyond the paper (``ipmj.gainsets.BEYOND_PAPER``: the MPC).
+TUNED_FAMILIES = (*FAMILIES, *BEYOND_PAPER)
 #: Most runs per batch sent to a worker (one model holds a batch's runs: ``ipmj.sim.simulate_batch``).
 BATCH_RUNS = 64
 #: Batches per worker of a generation's runs: two, so that workers share a population evenly

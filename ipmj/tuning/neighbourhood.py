@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     from ipmj.tuning.driver import write
 
     ap = argparse.ArgumentParser(prog="python -m ipmj.tuning.neighbourhood", description=__doc__.splitlines()[0])
-    ap.add_argument("family", choices=gainsets.FAMILIES)
+    ap.add_argument("family", choices=(*gainsets.FAMILIES, *gainsets.BEYOND_PAPER))
     ap.add_argument("configuration", choices=("upright", "hanging"))
     ap.add_argument("task", choices=("position", "velocity", "balance"))
     ap.add_argument("--lines", type=int, default=LINES, help=f"random lines through the best (default {LINES})")

@@ -123,6 +123,7 @@ class Parameter:
         tied: further paths that take the same value (the one reference model of a controller).
         scale: ``log`` (the coordinate is the logarithm of the value; every built-in
             parameter) or ``linear`` (the value itself: a plug-in may declare it).
+        integer: the value is rounded to a whole number (an ``int``; a plug-in's horizon).
     """
 
     path: tuple
@@ -130,6 +131,7 @@ class Parameter:
     upper: float
     tied: tuple = ()
     scale: str = "log"
+    integer: bool = False
 
     def __post_init__(self) -> None:
         if self.scale == "linear":
@@ -155,11 +157,17 @@ class Parameter:
         return UNIT * (v - lo) / (hi - lo)
 
     def from_unit(self, u: float) -> float:
-        """The parameter value at coordinate ``u`` (clipped to [0, UNIT])."""
+        """The parameter value at coordinate ``u`` (clipped to [0, UNIT]; rounded, an ``int``,
+        where ``integer``)."""
+        w = min(max(float(u), 0.0), UNIT) / UNIT
         if self.scale == "linear":
-            return self.lower + (self.upper - self.lower) * min(max(float(u), 0.0), UNIT) / UNIT
-        lo, hi = math.log(self.lower), math.log(self.upper)
-        return math.exp(lo + (hi - lo) * min(max(float(u), 0.0), UNIT) / UNIT)
+            value = self.lower + (self.upper - self.lower) * w
+        else:
+            lo, hi = math.log(self.lower), math.log(self.upper)
+            value = math.exp(lo + (hi - lo) * w)
+        if self.integer:
+            return int(min(max(round(value), math.ceil(self.lower)), math.floor(self.upper)))
+        return value
 
 
 @dataclasses.dataclass
@@ -280,7 +288,7 @@ def _plugin_problem(spec: str, configuration: str, task: str) -> TuningProblem:
         raise PluginError(f"controller spec {spec!r} declares no tunable parameters (tunable_parameters: a sequence "
                           "of ipmj.plugins.Tunable): nothing to tune")
     template = {t.name: t.default for t in space}
-    params = tuple(Parameter((t.name,), t.lower, t.upper, scale=t.scale) for t in space)
+    params = tuple(Parameter((t.name,), t.lower, t.upper, scale=t.scale, integer=t.integer) for t in space)
     return TuningProblem(spec, configuration, task, template, params)
 
 
