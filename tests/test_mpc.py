@@ -209,3 +209,22 @@ def test_the_mpc_plans_with_the_runs_actuator_limit(force_limit, planned):
     assert controller.design.force_limit == planned
     lo, hi = controller.parameters[-2 * controller.design.horizon:].reshape(2, -1)
     assert np.all(lo == -planned) and np.all(hi == planned)  # the compiled step's box, too
+
+
+def test_an_mpc_run_logs_its_tuned_gains_and_replays_with_difference_0(tmp_path, capsys):
+    # As a family's: `ipmj run --controller mpc` (its shipped tuned gains, the limit active),
+    # its log records the gains it ran, and `ipmj replay` re-simulates it exactly.
+    from ipmj import log
+    from ipmj.cli import main
+    from ipmj.gainsets import plugin_gains
+
+    assert main(["run", "--controller", "mpc", "--task", "position", "--configuration", "upright", "--duration", "1",
+                 "--out", str(tmp_path)]) == 0
+    assert "mpc (tuned gains), task position" in capsys.readouterr().out
+    (mcap,) = tmp_path.glob("*.mcap")
+    logged = log.read(mcap)
+    assert logged.metadata["scenario"]["gains"] == "tuned"
+    assert logged.metadata["gains"] == plugin_gains("mpc", "upright", "position")
+    assert max(abs(logged.force_applied)) == pytest.approx(20.0)
+    assert main(["replay", str(mcap)]) == 0
+    assert "largest difference from the logged trajectory: 0" in capsys.readouterr().out
