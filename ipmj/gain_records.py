@@ -20,8 +20,8 @@ from ipmj.controllers.mrac import DEFAULTS as MRAC_DEFAULTS
 from ipmj.references import OUTPUT_INDEX
 
 __all__ = [
-    "FAMILIES", "BEYOND_PAPER", "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains",
-    "CHANNEL_RECORDS", "FUZZY_SCALING", "MRAC_ADAPTATION", "check_family",
+    "FAMILIES", "BEYOND_PAPER", "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet",
+    "LoopGains", "CHANNEL_RECORDS", "FUZZY_SCALING", "MRAC_ADAPTATION", "check_family",
 ]
 
 #: Controller families, in the order reports list them.

@@ -59,15 +59,16 @@ from typing import Any, Protocol
 from ipmj import paper
 from ipmj.environ import environment_variable
 from ipmj.gain_records import (
-    BEYOND_PAPER, CHANNEL_RECORDS, FAMILIES, FUZZY_SCALING, MRAC_ADAPTATION, AdaptiveGains, FuzzyGains, GainSet, HybridGains,
-    LoopGains, LQRGains, PIDGains, check_family,
+    BEYOND_PAPER, CHANNEL_RECORDS, FAMILIES, FUZZY_SCALING, MRAC_ADAPTATION, AdaptiveGains, FuzzyGains, GainSet,
+    HybridGains, LoopGains, LQRGains, PIDGains, check_family,
 )
 from ipmj.params import check_configuration
 from ipmj.readings import DEFAULT_READING, check_reading, reading as get_reading
 from ipmj.references import task as get_task
 
 __all__ = [
-    "FAMILIES", "BEYOND_PAPER", "GAIN_SETS", "DESIGN_FAMILIES", "TUNED_GAINS_FILE", "TUNED_GAINS_ENV", "FUZZY_SCALING", "MRAC_ADAPTATION",
+    "FAMILIES", "BEYOND_PAPER", "GAIN_SETS", "DESIGN_FAMILIES", "TUNED_GAINS_FILE", "TUNED_GAINS_ENV",
+    "FUZZY_SCALING", "MRAC_ADAPTATION",
     "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains", "CHANNEL_RECORDS",
     "check_family", "check_gain_set", "channels_for", "paper_gain_set", "paper_gains", "design_gain_set",
     "tuned_gains", "tuned_gains_text", "tuned_gains_path", "parse_tuned_gains", "tuned_gain_sets", "resolve",
@@ -396,7 +397,7 @@ def plugin_gains(spec: str, configuration: str, task_name: str) -> dict[str, flo
     # The plug-in file where one is given, then the tuned-gains file in use (None: ipmj's own).
     sources = [p for p in (os.environ.get(PLUGIN_GAINS_ENV) or None,) if p] + [tuned_gains_path()]
     for path in dict.fromkeys(sources):
-        data = json.loads(_tuned_text(path))
+        data = _tune_json(path)  # parsed once per process and file: looked up per run
         entry = data.get("gains", {}).get(spec, {}).get(configuration, {}).get(task_name) \
             if isinstance(data, Mapping) and isinstance(data.get("gains", {}), Mapping) else None
         if entry is not None:

@@ -16,6 +16,7 @@ figures show; ``judge`` gives results.json's ``plugin`` and ``render`` the repor
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
@@ -53,8 +54,6 @@ def rows_for(controller: str | None, gains: str, problems: Sequence[tuple[str, s
     (its defaults for the others: ``Row.untuned``, and ``ipmj reproduce`` says so), then
     ``controller``'s (a plug-in spec, None: none) with ``gains``; ``controller`` naming one of
     ipmj's own sets that row's gains instead."""
-    import sys
-
     from ipmj.gainsets import BEYOND_PAPER, has_plugin_gains
 
     out = []
@@ -77,16 +76,15 @@ RIVALS = (("hybrid", "tuned"), ("lqr", "tuned"), ("pid", "tuned"), ("lqr", "desi
 INDICES = {"settling_time": "settles faster than", "overshoot_pct": "overshoots less than"}
 
 
-def jobs(tdefs: Sequence[TableDef], spec: str, gains: str, *, seeds: int, duration: float | None,
-         log_dir: str | None, all_logs: bool = False, untuned: frozenset = frozenset()) -> list[Job]:
-    """The plug-in's runs: each table's cells on both configurations, as ``reproduce.plan``
-    makes the paper's controllers' (the same logs rule); ``untuned``: ``Row.untuned``."""
-    gains_of = Row("", spec, gains, untuned).gains_for
+def jobs(tdefs: Sequence[TableDef], row: Row, *, seeds: int, duration: float | None,
+         log_dir: str | None, all_logs: bool = False) -> list[Job]:
+    """The runs of ``row``: each table's cells on both configurations, as ``reproduce.plan``
+    makes the paper's controllers' (the same logs rule)."""
     out = []
     for t in tdefs:
         for conf in CONFIGURATIONS:
             for seed in range(seeds if t.noisy else 1):
-                s = t.scenario(spec, conf, gains_of(t.task, conf), seed, duration)
+                s = t.scenario(row.spec, conf, row.gains_for(t.task, conf), seed, duration)
                 out.append(Job(s, (t.measure,), trajectory=seed == 0, log_dir=log_dir,
                                log_always=all_logs or seed == 0))
     return out

@@ -343,8 +343,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     job_list += readings.jobs(tdefs, seeds=seeds, duration=duration, log_dir=log_dir, all_logs=logs == "all")
     job_list += tunes.jobs(tdefs, seeds=seeds, duration=duration, log_dir=log_dir if logs == "all" else None)
     for row in rows:
-        job_list += plugin_rows.jobs(tdefs, row.spec, row.gains, seeds=seeds, duration=duration, log_dir=log_dir,
-                                     all_logs=logs == "all", untuned=row.untuned)
+        job_list += plugin_rows.jobs(tdefs, row, seeds=seeds, duration=duration, log_dir=log_dir,
+                                     all_logs=logs == "all")
 
     # The physical limit of each table (ipmj.bounds): cached, else computed here, first.
     bounds = physical_limit.table_bounds(tdefs, stage / "bounds.json", previous=previous_bounds)
