@@ -34,6 +34,8 @@ import socket
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from ipmj.files import signals_held
+
 __all__ = ["BACKENDS", "RAY_MISSING", "BackendUnavailable", "worker_environment", "spawn_pool", "Pool", "LocalPool", "RayPool",
            "open_pool", "map_batches", "WORKER_ENV"]
 
@@ -90,9 +92,19 @@ def spawn_pool(jobs: int):
     """A ``multiprocessing`` pool of ``jobs`` spawned workers, each with one BLAS thread
     (``worker_environment``), started with SIGINT blocked and ignoring it once started
     (``ignore_sigint``): a Ctrl-C to the whole process group reaches the parent alone, which
-    ends its workers, however early it comes."""
-    with worker_environment(), _sigint_blocked():
-        return multiprocessing.get_context("spawn").Pool(jobs, initializer=ignore_sigint)
+    ends its workers, however early it comes (a Ctrl-C while the pool starts acts once it has
+    started, and ends it)."""
+    pool = None
+    try:
+        # A Ctrl-C waits until every worker has its start-up data: cut off mid-write, a worker
+        # would print multiprocessing's EOFError traceback as it dies.
+        with signals_held(), worker_environment(), _sigint_blocked():
+            pool = multiprocessing.get_context("spawn").Pool(jobs, initializer=ignore_sigint)
+    except BaseException:
+        if pool is not None:
+            pool.terminate()
+        raise
+    return pool
 
 
 class BackendUnavailable(RuntimeError):

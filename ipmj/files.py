@@ -25,7 +25,7 @@ from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_path", "atomic_open", "write_text", "write_bytes", "write_json", "remove_partials",
+__all__ = ["signals_held", "atomic_path", "atomic_open", "write_text", "write_bytes", "write_json", "remove_partials",
            "staged_folder", "PARTIAL_SUFFIX"]
 
 #: Suffix of the temporary files (``.<name>.<random>.partial``).
@@ -130,9 +130,10 @@ def remove_partials(folder: str | os.PathLike) -> list[Path]:
 
 
 @contextlib.contextmanager
-def _signals_held() -> Iterator[None]:
+def signals_held() -> Iterator[None]:
     """SIGINT and SIGTERM wait (noted, not lost) until the block ends: a swap of many entries is
-    not cut in half by a Ctrl-C; the signal acts, through its own handler, once it is done."""
+    not cut in half by a Ctrl-C, nor a worker's start-up data by a parent that dies writing it;
+    the signal acts, through its own handler, once the block is done."""
     if threading.current_thread() is not threading.main_thread():
         yield  # Python runs signal handlers in the main thread only: nothing interrupts this one
         return
@@ -195,10 +196,10 @@ def staged_folder(folder: str | os.PathLike, entries: Collection[str], *, last: 
         unknown = sorted(set(os.listdir(stage)) - set(entries))
         if unknown:
             raise ValueError(f"staged entries {unknown} are not among the entries to replace {entries}")
-        with _signals_held():
+        with signals_held():
             _swap(stage, root, root / f".replaced.{tag}", entries, last)
     except BaseException:
-        with _signals_held():
+        with signals_held():
             shutil.rmtree(stage, ignore_errors=True)
         raise
 

@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -173,6 +174,41 @@ def test_a_ctrl_c_while_the_workers_start_is_the_parent_s_one_line(tmp_path):
     stdout, stderr = p.communicate(timeout=HANG)
     assert (p.returncode, stderr) == (130, "ipmj reproduce: interrupted\n"), stderr
     assert _all_gone(workers)
+
+
+def test_a_ctrl_c_while_the_pool_starts_acts_once_every_worker_has_started(monkeypatch):
+    # The race behind the test above, made certain: the Ctrl-C comes in the middle of starting
+    # the workers (as the parent writes a worker's start-up data). It must wait until the pool
+    # has started (a worker cut off mid-write dies printing an EOFError traceback), then act,
+    # and the pool it started is ended, not left behind.
+    import multiprocessing.context
+
+    from ipmj import backends
+
+    events: list[str] = []
+
+    def a_thread_takes_the_ctrl_c():
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        signal.raise_signal(signal.SIGINT)
+
+    class Pool:
+        def __init__(self, jobs, initializer=None):
+            events.append("starting")
+            # A Ctrl-C to the process goes to a thread that does not block it (the parent's
+            # own, or a library's), and Python's handler then runs in the main thread.
+            t = threading.Thread(target=a_thread_takes_the_ctrl_c)
+            t.start()
+            t.join()
+            events.append("started")
+
+        def terminate(self):
+            events.append("terminated")
+
+    monkeypatch.setattr(multiprocessing.context.SpawnContext, "Pool", lambda self, *a, **k: Pool(*a, **k))
+    with pytest.raises(KeyboardInterrupt):
+        backends.spawn_pool(2)
+    assert events == ["starting", "started", "terminated"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is back
 
 
 @pytest.fixture(scope="module")
