@@ -60,6 +60,29 @@ def test_the_active_set_solver_meets_the_optimality_conditions_and_osqps_solutio
             assert np.max(np.abs(u - reference)) <= 1e-6
 
 
+def test_the_updated_factor_is_the_free_blocks_cholesky_factor():
+    # After many iterations (coordinates leaving and joining the free set, each an update of the
+    # factor, not a new factorisation) the factor left in the workspace is still that of H on
+    # the free coordinates, in the factor's order: L L' = H_FF to rounding.
+    rng = np.random.default_rng(7)
+    n = 40
+    a = rng.normal(size=(n, n))
+    H = a @ a.T + 0.1 * np.eye(n)
+    g = 50.0 * rng.normal(size=n)
+    u, work = np.zeros(n), np.zeros(workspace_size(n))
+    iterations = solve_box_qp(H.ravel(), g, -np.ones(n), np.ones(n), u, work, 500)
+    state = work[n * n + 2 * n: n * n + 3 * n]
+    nf = int(np.sum(state == 0.0))
+    assert iterations > 10 and 0 < nf < n  # bounds joined and left
+    free = work[n * n + 3 * n: n * n + 3 * n + nf].astype(int)
+    assert sorted(free) == list(np.flatnonzero(state == 0.0))
+    L = np.tril(work[: n * n].reshape(n, n)[:nf, :nf])
+    assert np.all(np.diag(L) > 0)
+    block = H[np.ix_(free, free)]
+    assert np.max(np.abs(L @ L.T - block)) <= 1e-12 * np.abs(H).max() * n
+    assert kkt_residual(H, g, -np.ones(n), np.ones(n), u) <= 1e-9 * (1 + np.abs(g).max())
+
+
 def test_a_solver_at_its_cap_says_so():
     rng = np.random.default_rng(1)
     a = rng.normal(size=(20, 20))
@@ -82,6 +105,10 @@ def test_the_unconstrained_first_force_is_the_discrete_lqrs(configuration, veloc
     first = np.linalg.solve(d.H, -d.G @ z0)[0]
     assert first == pytest.approx(float(-(np.asarray(k) @ z0)[0]), rel=1e-9)
     assert np.allclose(d.K, np.asarray(k).ravel(), rtol=1e-9)
+    # The unconstrained plan's map, which the compiled tick uses inside the box: -H^-1 G, and
+    # so its first row is -K.
+    assert np.allclose(d.L, np.linalg.solve(d.H, -d.G), rtol=1e-9, atol=1e-12 * np.abs(d.L).max())
+    assert np.allclose(d.L[0], -d.K, rtol=1e-9)
 
 
 @pytest.mark.parametrize("configuration, task_name", [("hanging", "position"), ("upright", "balance"),
@@ -99,6 +126,10 @@ def test_the_two_engines_forces_agree_with_the_limit_active(configuration, task_
     assert python.status == native.status == "completed" and len(python) == len(native) == 3000
     assert np.sum(np.abs(native.force_applied) >= 20.0 - 1e-9) >= 10  # the constraint is active (a period)
     assert np.max(np.abs(python.force_applied - native.force_applied)) <= 1e-6
+    # Both of the compiled tick's paths ran: the unconstrained plan inside the box (0 iterations)
+    # and the active-set solver where the box acts.
+    iterations = native.internals[:, list(native.internal_names).index("mpc_iterations")]
+    assert np.any(iterations == 0) and np.any(iterations > 0)
     # The active-set solver from Python is the compiled step itself: bit for bit.
     same = simulate(plant, MPCController(d, velocity=velocity, solver="active_set"), engine="python", **kw)
     assert np.array_equal(same.force_applied, native.force_applied)
@@ -228,3 +259,24 @@ def test_an_mpc_run_logs_its_tuned_gains_and_replays_with_difference_0(tmp_path,
     assert max(abs(logged.force_applied)) == pytest.approx(20.0)
     assert main(["replay", str(mcap)]) == 0
     assert "largest difference from the logged trajectory: 0" in capsys.readouterr().out
+
+
+def test_the_settling_floor_tool_runs_and_no_mpc_beats_the_certified_lower_bound(capsys):
+    # tools/mpc_settling_floor.py (the goal's question: the MPC tuned for settling alone), in
+    # its quick mode: whatever it finds cannot settle faster than the bound's certified floor,
+    # and its ratios are the settling times over the time-optimal bound.
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "mpc_settling_floor.py"
+    spec = importlib.util.spec_from_file_location("mpc_settling_floor", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    (r,) = tool.main(["--quick", "--tables", "IV"])
+    assert r["evaluations"] > 0 and r["best_s"] is not None
+    assert r["lower_bound_s"] <= r["best_s"] and r["lower_bound_s"] <= r["shipped_tuned_s"]
+    assert r["best_ratio"] == pytest.approx(r["best_s"] / r["bound_s"], rel=1e-12)
+    assert r["shipped_ratio"] == pytest.approx(r["shipped_tuned_s"] / r["bound_s"], rel=1e-12)
+    for (name, lo, hi, _), v in zip(tool.BOX, r["best_gains"].values()):
+        assert lo <= v <= hi, name
+    assert "Table IV (hanging position): time-optimal bound 0.235 s" in capsys.readouterr().out

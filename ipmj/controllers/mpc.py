@@ -1,11 +1,12 @@
-"""Linear model predictive control under the actuator limit (issue 34's family, in progress).
+"""Linear model predictive control under the actuator limit (ipmj's own, beyond the paper: issue 34).
 
 ``MPCController`` plans ``horizon`` steps of ``period_ticks`` ms ahead on the linearised
 plant with the force box in the plan (``ipmj.mpc.formulation``: a condensed QP built once per
 design), solves it every period, warm-started from the last plan shifted by a step, and holds
 its first force for the period. On the Python engine each QP is solved by OSQP (set up once,
 its linear term updated in place); on the native engine by its compiled twin, the same tick
-with an exact active-set solver (``ipmj.mpc.step``): ``compiled_step``, ``parameters`` and
+with the unconstrained plan where it stays inside the box and an exact active-set solver
+where it does not (``ipmj.mpc.step``): ``compiled_step``, ``parameters`` and
 ``memory`` are the plug-in contract's (``ipmj.plugins``). A QP left unsolved raises
 ``RuntimeError`` with the reason (the run ends as ``error``). No mujoco import.
 """

@@ -20,7 +20,10 @@ the predicted states are ``Z = Phi z_0 + Gamma U``, and the forces ``U`` (N,) so
 
 with ``H = Gamma' Qbar Gamma + R I`` and ``G = Gamma' Qbar Phi`` (``Qbar = blockdiag(Q, ..., Q,
 P)``), ``F`` the actuator limit (N). Without the constraint the first force is the discrete LQR's
-``-K z_0``: the terminal cost makes the horizon's tail that of the infinite one.
+``-K z_0``: the terminal cost makes the horizon's tail that of the infinite one. Nor does the
+constraint act where the unconstrained plan ``U = L z_0`` (``L = -H^-1 G``) stays inside the
+box: that plan is then the QP's solution (its gradient vanishes), so the compiled tick forms it
+first and calls the solver only when it leaves the box.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ class MPCDesign:
         H: (N, N) the QP's Hessian; G: (N, nz) its linear term's map from ``z_0``.
         A: (nz, nz), B: (nz, 1) the discrete prediction model; P: (nz, nz) its terminal cost.
         K: (nz,) the discrete LQR gain of the same Q, R (the unconstrained MPC's law).
+        L: (N, nz) the unconstrained plan's map, ``-H^-1 G``: its first row is ``-K``.
         horizon: N, steps; period_ticks: ticks per step; force_limit: F, N (``inf``: none).
         integral: whether ``z`` holds the integral state (position references).
     """
@@ -57,6 +61,7 @@ class MPCDesign:
     B: np.ndarray
     P: np.ndarray
     K: np.ndarray
+    L: np.ndarray
     horizon: int
     period_ticks: int
     force_limit: float
@@ -135,5 +140,6 @@ def design_mpc(lin: LinearModel, *, velocity: bool, q_diag, q_integral: float, r
     hess = 0.5 * (hess + hess.T)
     # z_0's own cost term is a constant: it changes no force.
     lin_term = gamma.T @ qbar @ phi
-    return MPCDesign(H=hess, G=lin_term, A=a, B=b, P=p, K=k, horizon=horizon, period_ticks=period_ticks,
+    plan_map = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(hess), lin_term)
+    return MPCDesign(H=hess, G=lin_term, A=a, B=b, P=p, K=k, L=plan_map, horizon=horizon, period_ticks=period_ticks,
                      force_limit=float(force_limit), integral=not velocity)

@@ -2,9 +2,10 @@
 
 ``mpc_step(parameters, memory, state, t, reference, signals) -> force`` follows the plug-in
 contract (``ipmj.plugins``: a compiled step), so the native engine calls it from MuJoCo's
-control callback. Every ``period_ticks`` ticks it forms ``z_0`` from the measured state, solves
-the condensed QP (``ipmj.mpc.formulation``) by the active-set method (``ipmj.mpc.box_qp``),
-warm-started from the last solution shifted by one step, and holds the first force until the
+control callback. Every ``period_ticks`` ticks it forms ``z_0`` from the measured state and
+the unconstrained plan ``L z_0``: inside the force box, that is the condensed QP's solution
+(``ipmj.mpc.formulation``); else it solves the QP by the active-set method (``ipmj.mpc.box_qp``),
+warm-started from the last solution shifted by one step. It holds the first force until the
 next solve. ``layout`` gives the two arrays' layouts.
 """
 
@@ -21,14 +22,15 @@ __all__ = ["mpc_step"]
 @njit
 def mpc_step(parameters, memory, state, t, reference, signals):
     """One tick (module docstring): the force, N. Writes ``signals``: the reference position
-    (m), the integral state (m s) and the last solve's iterations. An unsolved QP gives NaN,
-    which ends the run as ``error``."""
+    (m), the integral state (m s) and the last solve's iterations (0: the unconstrained plan,
+    inside the box). An unsolved QP gives NaN, which ends the run as ``error``."""
     n = int(parameters[0])
     period = int(parameters[1])
     nz = int(parameters[2])
     h0 = HEADER
     g0 = h0 + n * n
-    lo0 = g0 + n * nz
+    l0 = g0 + n * nz
+    lo0 = l0 + n * nz
     hi0 = lo0 + n
     u0 = MEMORY_HEADER
     q0 = u0 + n
@@ -48,17 +50,31 @@ def mpc_step(parameters, memory, state, t, reference, signals):
         memory[z0 + 3] = state[3] - v_ref
         if nz == 5:
             memory[z0 + 4] = memory[2]
+        inside = True  # the unconstrained plan L z_0, formed in the workspace: inside the box?
         for i in range(n):
             s = 0.0
             for j in range(nz):
-                s += parameters[g0 + i * nz + j] * memory[z0 + j]
-            memory[q0 + i] = s
-        for i in range(n - 1):  # the warm start: the last plan, one step on
-            memory[u0 + i] = memory[u0 + i + 1]
-        iterations = solve_box_qp(parameters[h0:g0], memory[q0:z0], parameters[lo0:hi0], parameters[hi0:hi0 + n],
-                                  memory[u0:q0], memory[w0:], int(parameters[4]))
+                s += parameters[l0 + i * nz + j] * memory[z0 + j]
+            memory[w0 + i] = s
+            if s < parameters[lo0 + i] or s > parameters[hi0 + i]:
+                inside = False
+                break
+        if inside:  # the QP's solution: its gradient vanishes and no bound acts
+            for i in range(n):
+                memory[u0 + i] = memory[w0 + i]
+            iterations = 0
+        else:
+            for i in range(n):
+                s = 0.0
+                for j in range(nz):
+                    s += parameters[g0 + i * nz + j] * memory[z0 + j]
+                memory[q0 + i] = s
+            for i in range(n - 1):  # the warm start: the last plan, one step on
+                memory[u0 + i] = memory[u0 + i + 1]
+            iterations = solve_box_qp(parameters[h0:g0], memory[q0:z0], parameters[lo0:hi0],
+                                      parameters[hi0:hi0 + n], memory[u0:q0], memory[w0:], int(parameters[4]))
         memory[4] = iterations
-        memory[1] = memory[u0] if iterations > 0 else np.nan
+        memory[1] = memory[u0] if iterations >= 0 else np.nan
         if nz == 5:
             memory[2] = memory[2] + (period * parameters[5]) * (state[2] - x_ref)
     memory[0] = memory[0] + 1.0
