@@ -741,6 +741,12 @@ def test_the_mpc_is_a_row_of_every_table_and_has_its_section(quick):
         if mine["settled"]:
             assert g["ratio"] == pytest.approx(mine["ours"]["settling_time"] / tj["bound"]["settling_time"], rel=1e-12)
             assert f"Table {tid}: {g['ratio']:.2f} times the bound" in section
+    # and what the MPC reaches tuned for settling alone (the shipped results, in results.json too)
+    from ipmj.mpc import settling_floor
+
+    assert doc["mpc_settling_floor"] == settling_floor.load()
+    for r in doc["mpc_settling_floor"]["results"]:
+        assert f"Table {r['table']}: {r['best_s']:.3f} s, {r['best_ratio']:.2f} times the bound" in section
     plan = beyond_paper.planning("tuned", "hanging", "position")  # Table IV's
     assert isinstance(plan["horizon"], int) and isinstance(plan["period_ticks"], int)
     assert f"| {plan['horizon']} | {plan['period_ticks']} |" in section

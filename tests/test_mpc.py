@@ -261,10 +261,8 @@ def test_an_mpc_run_logs_its_tuned_gains_and_replays_with_difference_0(tmp_path,
     assert "largest difference from the logged trajectory: 0" in capsys.readouterr().out
 
 
-def test_the_settling_floor_tool_runs_and_no_mpc_beats_the_certified_lower_bound(capsys):
-    # tools/mpc_settling_floor.py (the goal's question: the MPC tuned for settling alone), in
-    # its quick mode: whatever it finds cannot settle faster than the bound's certified floor,
-    # and its ratios are the settling times over the time-optimal bound.
+def _floor_tool():
+    """tools/mpc_settling_floor.py as a module (tools/ is not a package)."""
     import importlib.util
     from pathlib import Path
 
@@ -272,6 +270,14 @@ def test_the_settling_floor_tool_runs_and_no_mpc_beats_the_certified_lower_bound
     spec = importlib.util.spec_from_file_location("mpc_settling_floor", path)
     tool = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tool)
+    return tool
+
+
+def test_the_settling_floor_tool_runs_and_no_mpc_beats_the_certified_lower_bound(capsys):
+    # tools/mpc_settling_floor.py (the goal's question: the MPC tuned for settling alone), in
+    # its quick mode: whatever it finds cannot settle faster than the bound's certified floor,
+    # and its ratios are the settling times over the time-optimal bound.
+    tool = _floor_tool()
     (r,) = tool.main(["--quick", "--tables", "IV"])
     assert r["evaluations"] > 0 and r["best_s"] is not None
     assert r["lower_bound_s"] <= r["best_s"] and r["lower_bound_s"] <= r["shipped_tuned_s"]
@@ -280,3 +286,23 @@ def test_the_settling_floor_tool_runs_and_no_mpc_beats_the_certified_lower_bound
     for (name, lo, hi, _), v in zip(tool.BOX, r["best_gains"].values()):
         assert lo <= v <= hi, name
     assert "Table IV (hanging position): time-optimal bound 0.235 s" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("table_id", ["IV", "X"])
+def test_the_shipped_settling_floor_is_what_its_gains_settle_in(table_id):
+    # ipmj/mpc/settling_floor.json (the report cites it): its best gains, run again, settle the
+    # table's nominal step in the settling time it records (on this machine to the tick; the
+    # settling time is a whole number of 1 ms ticks), under the bound it records.
+    from ipmj.bounds import BoundSpec
+    from ipmj.bounds.cache import bound
+    from ipmj.experiments.tables import FORCE_LIMIT, TABLES
+    from ipmj.mpc import settling_floor
+
+    tool = _floor_tool()
+    (r,) = [r for r in settling_floor.load()["results"] if r["table"] == table_id]
+    t = TABLES[table_id]
+    b = bound(BoundSpec(t.task, t.primary_configuration, force_limit=FORCE_LIMIT, condition="nominal"))
+    assert r["bound_s"] == b["settling_time"] and r["lower_bound_s"] == b["lower"]
+    assert tool.settling(table_id, r["best_gains"]) == pytest.approx(r["best_s"], abs=1e-9)
+    assert r["lower_bound_s"] <= r["best_s"] and r["best_ratio"] == pytest.approx(r["best_s"] / r["bound_s"])
+    assert tool.settling(table_id, None) == pytest.approx(r["shipped_tuned_s"], abs=1e-9)

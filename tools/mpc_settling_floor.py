@@ -10,6 +10,9 @@ never settles costs its duration plus 1 s. Nothing here is shipped as gains.
 
 Prints, per table, the shipped tuned MPC's settling time and the best found, each over the
 bound (``ipmj.bounds``: the upper bound, and the lower bound it certifies), with the best gains.
+``--json ipmj/mpc/settling_floor.json`` writes what the report's "Beyond the paper: MPC" section
+cites (``ipmj.mpc.settling_floor``): the shipped file is this command's at ``--evaluations 3000
+--seed 0``.
 
 Usage: python tools/mpc_settling_floor.py [--tables IV X] [--evaluations 1200] [--seed 0]
        [--quick] [--json FILE]
@@ -128,7 +131,14 @@ def main(argv: list[str] | None = None) -> list[dict]:
             print("  best gains: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                                for k, v in r["best_gains"].items()))
     if args.json is not None:
-        args.json.write_text(json.dumps(out, indent=1) + "\n")
+        import datetime
+        import shlex
+        import sys
+
+        command = "python tools/mpc_settling_floor.py " + " ".join(shlex.quote(a) for a in
+                                                                  (sys.argv[1:] if argv is None else argv))
+        doc = {"command": command.strip(), "date": datetime.date.today().isoformat(), "results": out}
+        args.json.write_text(json.dumps(doc, indent=1) + "\n")
     return out
 
 

@@ -5,7 +5,8 @@ The MPC (``ipmj.mpc``, ``ipmj.gainsets.BEYOND_PAPER``) runs every table as a row
 controllers, its tuned gains from the shipped file). The section shows, per table on its
 primary configuration, the MPC's settling time beside the tuned hybrid's and the table's
 time-optimal bound (``ipmj.bounds``), their ratio, and the horizon and period the MPC ran;
-whether Tables ``GOAL_TABLES`` settle within ``GOAL_RATIO`` times the bound (issue 34's goal);
+whether Tables ``GOAL_TABLES`` settle within ``GOAL_RATIO`` times the bound (issue 34's goal),
+and what the MPC reaches there tuned for settling alone (``ipmj.mpc.settling_floor``);
 then the claims' rule (``plugin_rows.judge``: paired 95% intervals under noise, a resolution
 without) on the MPC against the tuned hybrid first, then the tuned LQR and PID and the design
 LQR. None of it is part of the paper's claims.
@@ -19,7 +20,8 @@ from typing import Any
 from ipmj.experiments import plugin_rows
 from ipmj.experiments.tables import TABLES
 
-__all__ = ["SPEC", "GOAL_TABLES", "GOAL_RATIO", "planning", "goal", "render"]
+__all__ = ["SPEC", "GOAL_TABLES", "GOAL_RATIO", "planning", "goal", "settling_floor_results", "floor_lines",
+           "render"]
 
 #: The controller this section is about (its row's key in a table's results, too).
 SPEC = "mpc"
@@ -67,6 +69,31 @@ def goal(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
     return [{"table": r["table"], "ratio": r["ratio"],
              "met": None if r["ratio"] is None else r["ratio"] <= GOAL_RATIO}
             for r in _rows(doc) if r["table"] in GOAL_TABLES]
+
+
+def settling_floor_results() -> dict[str, Any] | None:
+    """The shipped results of the MPC tuned for settling alone (``ipmj.mpc.settling_floor``),
+    as results.json's ``mpc_settling_floor``; None where they are missing."""
+    from ipmj.mpc import settling_floor
+
+    return settling_floor.load()
+
+
+def floor_lines(floor: Mapping[str, Any] | None) -> list[str]:
+    """The goal's other half: what the MPC reaches on each goal table when tuned for its
+    settling time alone (``floor``: results.json's ``mpc_settling_floor``); none without it."""
+    if not floor:
+        return []
+    parts = []
+    for r in floor["results"]:
+        if r["table"] in GOAL_TABLES:
+            parts.append(f"Table {r['table']}: never settled" if r["best_s"] is None else
+                         f"Table {r['table']}: {r['best_s']:.3f} s, {r['best_ratio']:.2f} times the bound "
+                         f"({r['best_gains']['horizon']} steps of {r['best_gains']['period_ticks']} ms)")
+    return ["", "Tuned for the nominal settling time alone (its only cost, over a wider box; not a shipped "
+            f"gain set: `{floor['command']}`, {floor['date']}): " + "; ".join(parts) + ". Where that reaches "
+            f"{GOAL_RATIO:g} and the shared tune does not, the tuning cost (overshoot, ITAE, noise, a heavier "
+            "cart) is what misses the goal, not the formulation."]
 
 
 def _untuned_text(untuned: list[dict[str, str]]) -> str:
@@ -118,6 +145,7 @@ def render(doc: Mapping[str, Any]) -> list[str]:
                              f"{'within' if g['met'] else 'not within'} {GOAL_RATIO:g}")
         lines += ["", f"Goal (issue 34): the tuned MPC settles Tables {' and '.join(GOAL_TABLES)} within "
                   f"{GOAL_RATIO:g} times the time-optimal bound. Reached: " + "; ".join(parts) + "."]
+        lines += floor_lines(doc.get("mpc_settling_floor"))
     comps = sorted(judged["comparisons"], key=lambda c: (c["rival"] != "hybrid", c["rival"], c["rival_gains"]))
     vs_hybrid = [c for c in comps if c["rival"] == "hybrid"]
     counts = {v: sum(c["verdict"] == v for c in vs_hybrid) for v in ("holds", "does not hold", "inconclusive")}

@@ -468,6 +468,8 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         "claims": claims,
         "readings": readings_doc,
         **{row.key: plugin_rows.judge(table_json, row.spec, row.gains, row=row.key) for row in rows},
+        **({"mpc_settling_floor": beyond_paper.settling_floor_results()}
+           if any(row.key == beyond_paper.SPEC for row in rows) else {}),
         **({} if any(row.key == plugin_rows.ROW for row in rows) else {plugin_rows.ROW: None}),
         "errata": errata,
         "summary_figures": summary_figures,
