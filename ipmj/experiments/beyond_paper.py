@@ -20,8 +20,7 @@ from typing import Any
 from ipmj.experiments import plugin_rows
 from ipmj.experiments.tables import TABLES
 
-__all__ = ["SPEC", "GOAL_TABLES", "GOAL_RATIO", "planning", "goal", "settling_floor_results", "floor_lines",
-           "render"]
+__all__ = ["SPEC", "GOAL_TABLES", "GOAL_RATIO", "planning", "goal", "floor_lines", "render"]
 
 #: The controller this section is about (its row's key in a table's results, too).
 SPEC = "mpc"
@@ -71,17 +70,10 @@ def goal(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
             for r in _rows(doc) if r["table"] in GOAL_TABLES]
 
 
-def settling_floor_results() -> dict[str, Any] | None:
-    """The shipped results of the MPC tuned for settling alone (``ipmj.mpc.settling_floor``),
-    as results.json's ``mpc_settling_floor``; None where they are missing."""
-    from ipmj.mpc import settling_floor
-
-    return settling_floor.load()
-
-
 def floor_lines(floor: Mapping[str, Any] | None) -> list[str]:
     """The goal's other half: what the MPC reaches on each goal table when tuned for its
-    settling time alone (``floor``: results.json's ``mpc_settling_floor``); none without it."""
+    settling time alone (``floor``: results.json's ``mpc_settling_floor``, the shipped
+    ``ipmj.mpc.settling_floor.load()``); none without it."""
     if not floor:
         return []
     parts = []
@@ -153,9 +145,5 @@ def render(doc: Mapping[str, Any]) -> list[str]:
               "percentage point without) on each table's primary configuration; ratio: the MPC's over its "
               f"rival's. Against the tuned hybrid: {counts['holds']} hold, {counts['does not hold']} do not hold, "
               f"{counts['inconclusive']} inconclusive, of {len(vs_hybrid)}; the tuned LQR and PID and the design "
-              "LQR follow.", "",
-              "| claim | verdict | ratio | why |", "|---|---|---|---|"]
-    for c in comps:
-        why = "; ".join(x for x in (c["sides"], c.get("why") or "") if x)
-        lines.append(f"| {c['claim']} | **{c['verdict']}** | {plugin_rows.ratio_text(c)} | {why} |")
-    return lines
+              "LQR follow.", ""]
+    return lines + plugin_rows.comparison_table(comps)

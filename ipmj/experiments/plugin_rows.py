@@ -26,7 +26,7 @@ from ipmj.experiments.tables import CONFIGURATIONS, INDEX_KEYS, TableDef
 from ipmj.experiments.verdicts import decide
 
 __all__ = ["ROW", "RIVALS", "INDICES", "Row", "rows_for", "jobs", "table_result", "judge", "ratio_text",
-           "render"]
+           "comparison_table", "render"]
 
 #: The key of the plug-in's row in a table's results (beside the gain sets).
 ROW = "plugin"
@@ -158,8 +158,13 @@ def render(doc: Mapping[str, Any] | None) -> list[str]:
              "a resolution of 2 ms and 0.1 percentage point without); ratio: ours/theirs, with its interval under "
              "noise. The paper's claims above are unchanged.", "",
              f"{counts['holds']} hold, {counts['does not hold']} do not hold, {counts['inconclusive']} inconclusive, "
-             f"of {len(comps)}.", "",
-             "| claim | verdict | ratio | why |", "|---|---|---|---|"]
+             f"of {len(comps)}.", ""]
+    return lines + comparison_table(comps)
+
+
+def comparison_table(comps: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The markdown table of ``judge``'s comparisons: claim, verdict, ratio and why."""
+    lines = ["| claim | verdict | ratio | why |", "|---|---|---|---|"]
     for c in comps:
         why = "; ".join(x for x in (c["sides"], c.get("why") or "") if x)
         lines.append(f"| {c['claim']} | **{c['verdict']}** | {ratio_text(c)} | {why} |")

@@ -36,6 +36,7 @@ from ipmj.experiments.tables import (
 )
 from ipmj.gainsets import PLUGIN_GAINS_ENV, gains_file
 from ipmj.log import versions
+from ipmj.mpc import settling_floor
 from ipmj.plugins import versions as plugin_versions
 from ipmj.references import TASKS
 from ipmj.scenario import Scenario
@@ -468,7 +469,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         "claims": claims,
         "readings": readings_doc,
         **{row.key: plugin_rows.judge(table_json, row.spec, row.gains, row=row.key) for row in rows},
-        **({"mpc_settling_floor": beyond_paper.settling_floor_results()}
+        **({"mpc_settling_floor": settling_floor.load()}
            if any(row.key == beyond_paper.SPEC for row in rows) else {}),
         **({} if any(row.key == plugin_rows.ROW for row in rows) else {plugin_rows.ROW: None}),
         "errata": errata,

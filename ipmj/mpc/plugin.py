@@ -59,7 +59,8 @@ def MPC(*, task: str, configuration: str, params: Any, control_period: float,
     velocity = task == "velocity"
     design = design_mpc(linearise(params, configuration), velocity=velocity,
                         q_diag=[g[k] for k in _WEIGHTS], q_integral=g["q_integral"], r=R_WEIGHT,
-                        horizon=g["horizon"], period_ticks=g["period_ticks"], force_limit=force_limit if math.isfinite(force_limit) else ACTUATOR_LIMIT)
+                        horizon=g["horizon"], period_ticks=g["period_ticks"],
+                        force_limit=force_limit if math.isfinite(force_limit) else ACTUATOR_LIMIT)
     return MPCController(design, velocity=velocity, solver="active_set")
 
 
