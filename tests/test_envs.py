@@ -22,7 +22,8 @@ from ipmj.scenario import Scenario, run_scenario, scenario_run  # noqa: E402
 def test_gymnasium_s_checker_passes_every_id_without_warnings(env_id):
     from gymnasium.utils.env_checker import check_env
 
-    for options in ({}, {"condition": ["nominal", "disturbance"], "sensor_noise": 0.001, "delay": 0.02}):
+    for options in ({}, {"condition": ["nominal", "disturbance"], "sensor_noise": 0.001, "delay": 0.02,
+                         "initial_noise": 1.0, "horizon": 120}):
         env = gymnasium.make(env_id, **options)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -31,14 +32,14 @@ def test_gymnasium_s_checker_passes_every_id_without_warnings(env_id):
         env.close()
 
 
-def lqr_episode(seed: int, *, condition: str = "disturbance", horizon: float = 2.0):
+def lqr_episode(seed: int, *, condition: str = "disturbance", horizon: float = 2.0, **options):
     """An episode of the balance task at 1 ms driven by the tuned LQR, and the simulate run of
     the same scenario."""
     s = Scenario(controller="lqr", task="balance", condition=condition, configuration="upright", force_limit=20.0,
                  seed=seed, duration=horizon)
     controller = scenario_run(s).controller
     env = gymnasium.make("ipmj/CartPoleBalance-v0", control_period=0.001, condition=condition,
-                         action_scale="newtons", horizon=horizon)
+                         action_scale="newtons", horizon=horizon, **options)
     obs, _ = env.reset(seed=seed)
     controller.reset()
     observations, rewards, k, done = [obs], [], 0, False
@@ -55,7 +56,7 @@ def lqr_episode(seed: int, *, condition: str = "disturbance", horizon: float = 2
 
 
 def test_an_lqr_episode_at_1_ms_is_the_simulate_run_of_that_lqr():
-    observations, rewards, info, episode, run = lqr_episode(3)
+    observations, rewards, info, episode, run = lqr_episode(3, evaluate_episodes=True)
     assert run.status == "completed" and info["status"] == "completed" and len(observations) == 2001
     for name in ("state", "force_commanded", "force_applied", "disturbance", "reference"):
         a, b = getattr(episode, name), getattr(run, name)
@@ -209,10 +210,26 @@ from absl.testing import absltest  # noqa: E402
 
 class TestDmEnvironment(dm_env_test_utils.EnvironmentTestMixin, absltest.TestCase):
     """dm_env's own conformance tests on the dm_control environment (short episodes, so that
-    their runs of many steps cross episode ends)."""
+    their runs of many steps cross episode ends), on the balance task; its subclasses below on
+    every other task."""
+
+    task = "balance"
 
     def make_object_under_test(self):
-        return ipmj.envs.dm_env("balance", seed=0, horizon=0.05, condition="disturbance")
+        return ipmj.envs.dm_env(self.task, seed=0, horizon=0.05, condition="disturbance", sensor_noise=0.001,
+                                delay=0.02, initial_noise=1.0)
+
+
+class TestDmEnvironmentPosition(TestDmEnvironment):
+    task = "position"
+
+
+class TestDmEnvironmentVelocity(TestDmEnvironment):
+    task = "velocity"
+
+
+class TestDmEnvironmentSwingup(TestDmEnvironment):
+    task = "swingup"
 
 
 def test_the_dm_env_and_the_gymnasium_env_give_the_same_episode():

@@ -15,12 +15,18 @@ them: one drawn per episode, domain randomisation over the paper's conditions), 
 options (``cart_damping``, ``pivot_damping``, ``cart_coulomb``), the sensor options
 (``sensor_noise``, ``quantization``, ``delay``), ``force_limit`` (N, default 20: the
 reproduction's), ``control_period`` (s, default 0.01, a whole number of 1 ms physics steps) and
-``horizon`` (s, default the task's).
+``horizon`` (s, default the task's), ``initial_noise`` (default 0: every episode starts at
+rest at the task's start; ``s > 0``: a seeded start drawn as dm_control's cartpole draws it,
+its spreads times ``s``: ``INITIAL_NOISE``) and ``evaluate_episodes`` (default False: the last
+``info`` carries the task's indices only when True; ``Episode.run`` and ``ipmj.evaluate`` give
+them afterwards).
 
 Observation: ``[theta, theta_dot, x, x_dot, reference]`` (rad, rad/s, m, m/s, and the task's
-reference in m or m/s), what the sensors measure; float64, shape (5,). Action: the force on
-the cart, one number: by default (``action_scale="normalized"``) as a fraction of the force
-limit, in [-1, 1]; with ``action_scale="newtons"`` in N. The motor clips the force to the
+reference in m or m/s), what the sensors measure, on every step, the last included; float64,
+shape (5,), inside ``EnvOptions.observation_bounds`` (an episode whose observation would leave
+them is truncated there, ``info["status"]`` ``out_of_bounds``). Action: the force on the cart,
+one number (shape (1,) or (); another shape is a ``ValueError``), float32 in the spaces: by
+default (``action_scale="normalized"``) as a fraction of the force limit, in [-1, 1]; with ``action_scale="newtons"`` in N. The motor clips the force to the
 limit after the disturbance is added, as in every ipmj run (an action beyond the space is
 clipped so). Reward per step, in [0, 1] (``reward``): the product of smooth
 tolerances (``tolerance``: dm_control's ``rewards.tolerance`` with a Gaussian sigmoid, 0.1 at
@@ -28,8 +34,8 @@ the margin) of the tracking error (margin ``TRACKING_MARGIN``), of the pendulum'
 the configuration's equilibrium (upright: from up; margin ``ANGLE_MARGIN``) and a mild force
 term ``(4 + tolerance(force, force_limit)) / 5``, as dm_control's cartpole. An episode terminates
 at a fall (the task's limits), a non-finite state or a non-finite action (with the reason),
-and is truncated at the horizon; at its end ``info`` has the task's indices (settling time,
-overshoot, ``ipmj.evaluation``).
+and is truncated at the horizon; at its end ``info`` has ``status`` and ``reason``, and with
+``evaluate_episodes`` the task's indices (settling time, overshoot, ``ipmj.evaluation``).
 """
 
 from __future__ import annotations
@@ -48,12 +54,13 @@ from ipmj.dynamics import wrap_angle
 from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 from ipmj.plant import CartPolePlant
 from ipmj.recorder import Recorder, assemble_run
+from ipmj.run import STATE_UNITS
 from ipmj.references import TASKS, Step, Task
 from ipmj.sensors import SensorModel, delay_ticks
 from ipmj.sim import ticks_per_step
 
 __all__ = ["ACTION_SCALES", "TASK_NAMES", "SinglePlant", "BatchCopy", "SWINGUP", "EnvOptions", "Episode", "reward", "tolerance", "TRACKING_MARGIN",
-           "ANGLE_MARGIN", "VALUE_AT_MARGIN", "OBSERVATION_NAMES"]
+           "ANGLE_MARGIN", "VALUE_AT_MARGIN", "OBSERVATION_NAMES", "OBSERVATION_BOUNDS", "INITIAL_NOISE", "BatchConstants"]
 
 #: Beyond the paper: start hanging (theta = pi on the upright angle), swing up, hold, cart at 0.
 SWINGUP = Task("swingup", "position", Step(0.0), 10.0, math.inf, 5.0,
@@ -67,7 +74,20 @@ TRACKING_MARGIN = 0.3
 #: Angle from upright (rad) at which its reward term is 0.1.
 ANGLE_MARGIN = 0.5
 _OPTIONS = ("task", "configuration", "condition", "cart_damping", "pivot_damping", "cart_coulomb", "sensor_noise",
-            "quantization", "delay", "force_limit", "control_period", "horizon", "action_scale", "plant")
+            "quantization", "delay", "force_limit", "control_period", "horizon", "action_scale", "plant",
+            "initial_noise", "evaluate_episodes")
+#: The observation space's least bounds, ``[theta, theta_dot, x, x_dot, reference]`` (rad, rad/s,
+#: m, m/s, m or m/s): twice the angle's range (a measured angle near pi, plus the sensors' noise,
+#: lies beyond pi), and finite bounds far beyond what the 20 N motor reaches in the paper's
+#: horizons (Gymnasium's checker asks for finite ones). ``EnvOptions.observation_bounds`` widens
+#: the cart's for a long horizon.
+OBSERVATION_BOUNDS = (2 * math.pi, 1e3, 1e4, 1e3, 1e3)
+#: dm_control's cartpole start (``dm_control.suite.cartpole.Balance.initialize_episode``), the
+#: spreads that ``initial_noise = 1`` draws: away from the swing-up, x ~ U(-0.1, 0.1) m and
+#: theta ~ U(-0.034, 0.034) rad about the start; in the swing-up x ~ N(0, 0.01) m and theta ~
+#: pi + N(0, 0.01) rad; both velocities ~ N(0, 0.01) (rad/s, m/s). ``initial_noise = s`` scales
+#: every spread by ``s``.
+INITIAL_NOISE = {"uniform_x": 0.1, "uniform_theta": 0.034, "normal_position": 0.01, "normal_velocity": 0.01}
 #: How an action is read: ``normalized``, a fraction of the force limit in [-1, 1] (what
 #: Gymnasium's checker and most learning libraries expect); ``newtons``, the force itself.
 ACTION_SCALES = ("normalized", "newtons")
@@ -94,6 +114,8 @@ class EnvOptions:
     #: The plant in place of Table I: a plant file's path (``ipmj.plant_files``, what ``ipmj
     #: identify`` writes) or a ``CartPoleParams``; its friction where the options give none.
     plant: Any = None
+    initial_noise: float = 0.0
+    evaluate_episodes: bool = False
 
     def __post_init__(self) -> None:
         if self.plant is not None and not isinstance(self.plant, CartPoleParams):
@@ -131,6 +153,12 @@ class EnvOptions:
             h = self.horizon
             if isinstance(h, bool) or not isinstance(h, (int, float)) or not (cp <= h <= 3600):
                 raise ValueError(f"horizon must be a number of s from control_period ({cp!r}) to 3600, got {h!r}")
+        s = self.initial_noise
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or not (0 <= s <= 10):
+            raise ValueError(f"initial_noise must be a number from 0 (none) to 10 (a scale of dm_control's start "
+                             f"spread), got {s!r}")
+        if not isinstance(self.evaluate_episodes, (bool, np.bool_)):
+            raise ValueError(f"evaluate_episodes must be True or False, got {self.evaluate_episodes!r}")
         TABLE_I.replace(cart_damping=self.cart_damping, pivot_damping=self.pivot_damping,
                         cart_coulomb=self.cart_coulomb, force_limit=float(fl))  # ValueError naming a bad one
         self.sensor_model()  # ValueError naming a bad sensor option
@@ -155,6 +183,23 @@ class EnvOptions:
     @property
     def conditions(self) -> tuple[str, ...]:
         return (self.condition,) if isinstance(self.condition, str) else self.condition
+
+    def observation_bounds(self) -> np.ndarray:
+        """(5,) the observation space's bounds, symmetric: ``OBSERVATION_BOUNDS``, the cart's
+        widened to twice what a cart pushed at the force limit the whole horizon reaches (the
+        power of ten above (F / M) T^2 m and 2 (F / M) T m/s, M the lightest cart of the
+        conditions, T the horizon), so that the velocity task's cart (no track) stays inside;
+        then each state's widened by 8 standard deviations of its sensor noise and its
+        quantisation step (a measurement beyond them: about one in 1e15)."""
+        a = float(self.force_limit) / min(self.plant_params(c).M for c in self.conditions)
+        t = self.duration
+        b = list(OBSERVATION_BOUNDS)
+        b[2] = max(b[2], 10.0 ** math.ceil(math.log10(a * t * t)))  # a power of ten: a readable space
+        b[3] = max(b[3], 10.0 ** math.ceil(math.log10(2 * a * t)))
+        sensors = self.sensor_model()
+        for i in range(4):
+            b[i] += 8.0 * sensors.noise_std[i] + sensors.quantization[i]
+        return np.array(b, dtype=np.float64)
 
     def sensor_model(self) -> SensorModel:
         def four(v: Any) -> Any:
@@ -207,9 +252,13 @@ class SinglePlant:
         self.model = self.plant.model
         self.timestep = self.plant.timestep
         self._ids = (self.plant.qpos_theta, self.plant.dof_theta, self.plant.qpos_x, self.plant.dof_x, 0)
+        self._params = None
 
     def set_params(self, params) -> None:
-        self.plant.set_params(params)
+        """The plant's parameters; nothing is done where they are those already set."""
+        if params != self._params:
+            self.plant.set_params(params)
+            self._params = params
 
     def reset(self, state: np.ndarray | None) -> None:
         self.plant.reset(state)
@@ -231,14 +280,37 @@ class SinglePlant:
         return self.plant.offset
 
 
+class BatchConstants:
+    """The derived constants (``mj_setConst``) of a shared batch model, recomputed once for
+    every copy whose parameters changed: ``BatchCopy.set_params`` marks them stale and the
+    vector environment calls ``update`` after all of a step's resets, before the next physics
+    step (a copy's constants depend on its own parameters alone: the copies are independent
+    trees, so one call after all edits gives what a call after each gave). The call runs in a
+    scratch ``MjData``, so the copies' states stay."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.model = model
+        self.scratch = mujoco.MjData(model)
+        self.stale = False
+        self.updates = 0  # how many mj_setConst calls so far
+
+    def update(self) -> None:
+        """``mj_setConst`` where a copy's parameters changed since the last update."""
+        if self.stale:
+            mujoco.mj_setConst(self.model, self.scratch)
+            self.stale = False
+            self.updates += 1
+
+
 class BatchCopy:
     """The body of one episode of a vector environment: copy ``j`` of a shared
     ``ipmj.native.batch.BatchPlant`` (stepped by the vector environment, all copies at once).
-    Its parameters are written into its own elements (``ipmj.plant.write_params``) and the
-    model's constants recomputed in a scratch ``MjData``, so the other copies' states stay."""
+    Its parameters are written into its own elements (``ipmj.plant.write_params``) where they
+    changed, and the model's constants recomputed by ``constants`` (``BatchConstants.update``,
+    once for all copies)."""
 
-    def __init__(self, batch, j: int, scratch: mujoco.MjData) -> None:
-        self.batch, self.j, self.scratch = batch, j, scratch
+    def __init__(self, batch, j: int, constants: BatchConstants) -> None:
+        self.batch, self.j, self.constants = batch, j, constants
         self.model = batch.model
         self.data = batch.data
         self.timestep = batch.timestep
@@ -246,14 +318,19 @@ class BatchCopy:
         self.ids = (ids["qpos_theta"], ids["dof_theta"], ids["qpos_x"], ids["dof_x"], ids["motor"])
         self._element_ids = ids
         self.offset = batch.offset
+        self._params = None
 
     def set_params(self, params) -> None:
+        """Copy ``j``'s parameters, written where they changed (``constants`` marked stale)."""
         from ipmj.plant import write_params
 
+        if params == self._params:
+            return
         if params.g != self.batch.gravity:
             raise ValueError(f"the copies of a vector environment share gravity {self.batch.gravity!r}, got {params.g!r}")
         write_params(self.model, self._element_ids, params)
-        mujoco.mj_setConst(self.model, self.scratch)
+        self._params = params
+        self.constants.stale = True
 
     def reset(self, state: np.ndarray | None) -> None:
         theta, theta_dot, x, x_dot = (0.0, 0.0, 0.0, 0.0) if state is None else (float(v) for v in state)
@@ -271,7 +348,8 @@ class Episode:
     run on it (module docstring).
 
     ``reset(rng)`` starts an episode (every draw from ``rng``: the condition where there are
-    several, then the disturbance, then the sensor noise, as ``ipmj.sim`` draws them) and
+    several, then the disturbance, then the sensor noise, as ``ipmj.sim`` draws them, then the
+    initial state where ``initial_noise`` is set) and
     returns the first observation and info; ``step(action)`` applies it for one control period
     and returns ``(observation, reward, terminated, truncated, info)``. A vector environment
     calls the two halves of a step, ``act`` and ``finish``, around one step of all its copies.
@@ -290,29 +368,54 @@ class Episode:
         self.done = True
         self._pending = None
         self.last_true: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        #: (5,) the observation space's bounds (``EnvOptions.observation_bounds``): an episode
+        #: is truncated where its observation would leave them.
+        self.bounds = options.observation_bounds()
+        self._bounds = tuple(self.bounds.tolist()[:4])
+        self._params: dict[str, Any] = {}
+        self._reference = self.task.reference.sample(self.times)
 
     @property
     def plant(self):
         """The single environment's ``CartPolePlant`` (what ``render`` draws)."""
         return self.body.plant
 
-    def initial_state(self) -> np.ndarray | None:
-        """The episode's first state: the swing-up starts hanging; the others at rest at 0."""
-        return np.array([math.pi, 0.0, 0.0, 0.0]) if self.task.name == SWINGUP.name else None
+    def initial_state(self, rng: np.random.Generator | None = None) -> np.ndarray | None:
+        """The episode's first state ``[theta, theta_dot, x, x_dot]``: the swing-up starts
+        hanging; the others at rest at 0 (None). With ``initial_noise`` (and ``rng``) drawn
+        about it as dm_control's cartpole draws its start (``INITIAL_NOISE``): x, then theta,
+        then the two velocities (theta_dot, x_dot)."""
+        swingup = self.task.name == SWINGUP.name
+        s = float(self.options.initial_noise)
+        if s == 0.0 or rng is None:
+            return np.array([math.pi, 0.0, 0.0, 0.0]) if swingup else None
+        n = INITIAL_NOISE
+        if swingup:
+            x = s * n["normal_position"] * rng.standard_normal()
+            theta = math.pi + s * n["normal_position"] * rng.standard_normal()
+        else:
+            x = rng.uniform(-s * n["uniform_x"], s * n["uniform_x"])
+            theta = rng.uniform(-s * n["uniform_theta"], s * n["uniform_theta"])
+        theta_dot, x_dot = s * n["normal_velocity"] * rng.standard_normal(2)
+        return np.array([theta, theta_dot, x, x_dot])
 
     def reset(self, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, Any]]:
         names = self.options.conditions
         self.condition_name = names[int(rng.integers(len(names)))] if len(names) > 1 else names[0]
         cond = get_condition(self.condition_name)
-        self.body.set_params(self.options.plant_params(self.condition_name))
-        reference = self.task.reference.sample(self.times)
+        params = self._params.get(self.condition_name)
+        if params is None:  # a function of the options and the condition alone: computed once
+            params = self._params[self.condition_name] = self.options.plant_params(self.condition_name)
+        self.body.set_params(params)
+        reference = self._reference  # the task's, the same every episode (never written to)
         disturbance = np.asarray(cond.disturbance.sample(self.times, rng), dtype=float)
         sensors = self.sensors if self.sensors.active else None
         noise = sensors.sample_noise(rng, len(self.times)) if sensors is not None else None
         self.recorder = Recorder(_Agent(), self.times, reference, disturbance, angle_limit=self.task.angle_limit,
                                  track_limit=self.task.track_limit, force_limit=float(self.options.force_limit),
                                  sensors=sensors, noise=noise)
-        self.body.reset(self.initial_state())
+        self.body.reset(self.initial_state(rng))
+        self._bounds = tuple(float(v) for v in self.bounds[:4])
         self.done = False
         true = self.last_true = self._true_state()
         seen = self.recorder.observe(*true)
@@ -322,7 +425,11 @@ class Episode:
 
     def _true_state(self) -> tuple[float, float, float, float]:
         d = self.body.data
-        return self.state_from(d.qpos.tolist(), d.qvel.tolist())
+        iq, dq, ix, dx, _ = self.body.ids  # four reads, not the whole (batch) model's state
+        theta = float(d.qpos[iq]) - self.body.offset
+        if theta > math.pi or theta <= -math.pi:
+            theta = wrap_angle(theta)
+        return theta, float(d.qvel[dq]), float(d.qpos[ix]), float(d.qvel[dx])
 
     def state_from(self, qpos: Sequence[float], qvel: Sequence[float]) -> tuple[float, float, float, float]:
         """The body's true ``(theta, theta_dot, x, x_dot)`` from the model's ``qpos`` and ``qvel``
@@ -347,30 +454,37 @@ class Episode:
     def act(self, action: Any):
         """The first half of a step: the action becomes the tick's force, written into the
         body's ``ctrl``. Returns None, or the step's result where the action ends the episode
-        (not a real number, or not finite: ``terminated``, the reason in ``info``)."""
+        (not finite: ``terminated``, the reason in ``info``, the observation the last one, as
+        measured). An action that is not one real number (shape (1,) or ()) is a ``ValueError``."""
         if self.recorder is None or self.done:
             raise RuntimeError("step() after the episode ended: call reset() first")
         rec = self.recorder
         k = rec.k
         u = action if action.__class__ is float else _as_force(action)
-        if u is not None and self.options.action_scale == "normalized":
+        if self.options.action_scale == "normalized":
             u = u * float(self.options.force_limit)
-        applied = rec.act(action if u is None else u, u)
+        applied = rec.act(u, u)
         if applied is None:
             self.done = True
             self.body.data.ctrl[self.body.ids[4]] = 0.0
             status, reason, _ = rec.stop
-            return self._observation(rec.rows[k], k), 0.0, True, False, self._info(status=status, reason=reason)
+            return self._observation(self._seen(k), k), 0.0, True, False, self._info(status=status, reason=reason)
         self.body.data.ctrl[self.body.ids[4]] = applied
         self._pending = applied
         return None
 
+    def _seen(self, k: int) -> Sequence[float]:
+        """What the sensors measured at tick ``k`` (the true state without a sensor model)."""
+        rec = self.recorder
+        return rec.rows[k] if rec.sensors is None else rec.measured[k]
+
     def finish(self, true: tuple[float, float, float, float] | None = None, *,
                state_info: bool = True) -> tuple[np.ndarray, float, bool, bool, dict[str, Any] | None]:
         """The second half of a step, after the body has been stepped over the control period;
-        ``true``: its true state now (``state_from``; default read here). The info of a step
-        that does not end the episode is ``{"true_state"}``, or None without ``state_info``
-        (``last_true`` has it)."""
+        ``true``: its true state now (``state_from``; default read here). The observation is
+        the measured one, the last step's too (the true state is in ``info``). The info of a
+        step that does not end the episode is ``{"true_state"}``, or None without
+        ``state_info`` (``last_true`` has it)."""
         rec = self.recorder
         k = rec.k - 1
         applied, self._pending = self._pending, None
@@ -383,7 +497,14 @@ class Episode:
             self.done = True
             self.body.data.ctrl[self.body.ids[4]] = 0.0
             status, reason, _ = rec.stop
-            return self._observation(rec.rows[k + 1], k + 1), r, True, False, self._info(status=status, reason=reason)
+            return self._observation(self._seen(k + 1), k + 1), r, True, False, self._info(status=status, reason=reason)
+        b0, b1, b2, b3 = self._bounds
+        if abs(seen[0]) > b0 or abs(seen[1]) > b1 or abs(seen[2]) > b2 or abs(seen[3]) > b3:
+            self.done = True  # truncated: the observation space cannot hold the next one
+            i = next(i for i in range(4) if abs(seen[i]) > self._bounds[i])
+            reason = (f"observation {OBSERVATION_NAMES[i]} = {seen[i]:.6g} {STATE_UNITS[i]} beyond the observation "
+                      f"space's bound {self._bounds[i]:g}")
+            return self._observation(seen, k + 1), r, False, True, self._info(status="out_of_bounds", reason=reason)
         truncated = rec.k >= self.ticks
         self.done = truncated
         if truncated:
@@ -408,13 +529,16 @@ class Episode:
                             None, None, None if rec.measured_state() is None else rec.measured_state()[:n])
 
     def _info(self, *, status: str, reason: str) -> dict[str, Any]:
-        """The last step's ``info``: the true state, how the episode ended, the task's indices."""
-        from ipmj.evaluation import evaluate, measures_for
-
-        run = self.run()
-        info: dict[str, Any] = {"true_state": np.asarray(run.final_state, dtype=float).copy(), "status": status,
+        """The last step's ``info``: the true state, how the episode ended (``status``:
+        ``completed`` at the horizon, ``out_of_bounds``, or the run's ``fell``, ``diverged``,
+        ``error``; ``reason``), and with ``evaluate_episodes`` the task's indices (a completed
+        episode of a paper's task: the evaluation costs far more than a step)."""
+        info: dict[str, Any] = {"true_state": np.array(self.last_true, dtype=float), "status": status,
                                 "reason": reason}
-        if status == "completed" and self.task.name in TASKS:
+        if self.options.evaluate_episodes and status == "completed" and self.task.name in TASKS:
+            from ipmj.evaluation import evaluate, measures_for
+
+            run = self.run()
             info["indices"] = {m: evaluate(run, self.task, m)["indices"] for m in measures_for(self.task.name)}
         return info
 
@@ -435,9 +559,12 @@ class _Agent:
         return ()
 
 
-def _as_force(action: Any) -> float | None:
-    """The action as a float (a number, or an array of one), or None where it is not one."""
+def _as_force(action: Any) -> float:
+    """The action as a float (a real number, or an array of one: shape (1,) or ()); anything
+    else is a ``ValueError`` (a mistake in the caller, not an event of the episode)."""
     a = np.asarray(action)
-    if a.dtype.kind not in "iuf" or a.size != 1:
-        return None
+    if a.shape not in ((1,), ()):
+        raise ValueError(f"action must be one number, shape (1,), got shape {a.shape}")
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"action must be a real number, got {action!r} (dtype {a.dtype})")
     return float(a.reshape(()))

@@ -3,10 +3,12 @@
 ``ipmj.envs.dm_env(task="balance", seed=0, **options)`` returns a
 ``dm_control.rl.control.Environment`` of a ``CartPoleTask`` on a ``dm_control.mujoco.Physics``
 that wraps the episode's own plant (``ipmj.envs.core``: the same options, observation, reward
-and endings as the Gymnasium environment; the action spec is the Gymnasium action space).
-Named observations: ``theta``, ``theta_dot``, ``x``, ``x_dot`` (what the sensors measure) and
-``reference``, float64 scalars. An episode that ends at a fall, a non-finite state or a
-non-finite action is LAST with discount 0; at the horizon LAST with discount 1. All
+and endings as the Gymnasium environment; the action spec is the Gymnasium action space, float32,
+and an action of another shape than (1,) is a ``ValueError``).
+Named observations: ``theta``, ``theta_dot``, ``x``, ``x_dot`` (what the sensors measure, on
+every step, the last included) and ``reference``, float64 scalars. An episode that ends at a
+fall, a non-finite state or a non-finite action is LAST with discount 0; at the horizon (or
+where an observation would leave ``EnvOptions.observation_bounds``) LAST with discount 1. All
 randomness is one ``numpy.random.Generator`` seeded with ``seed``, drawn on across episodes.
 """
 
@@ -57,7 +59,7 @@ class CartPoleTask(control.Task):
     def action_spec(self, physics: Physics) -> specs.BoundedArray:
         options = self.episode.options
         limit = 1.0 if options.action_scale == "normalized" else float(options.force_limit)
-        return specs.BoundedArray((1,), np.float64, -limit, limit, name="force")
+        return specs.BoundedArray((1,), np.float32, -limit, limit, name="force")
 
     def observation_spec(self, physics: Physics) -> collections.OrderedDict:
         return collections.OrderedDict((name, specs.Array((), np.float64, name=name)) for name in OBSERVATION_NAMES)

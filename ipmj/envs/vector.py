@@ -5,12 +5,20 @@
 ``ipmj.native.batch.BatchPlant`` (the tuner's batch plant) runs copy i's episode
 (``ipmj.envs.core.Episode`` on a ``BatchCopy``), and one ``mj_step`` call advances them all
 over the control period. Gymnasium 1.x's conventions: ``reset(seed=s)`` seeds copy i with
-``s + i`` (a list gives each its own), and the autoreset is ``NEXT_STEP``: the step after a
+``s + i`` (any integral ``s``; a list gives each its own, None in it: that copy's generator
+goes on), ``reset()`` goes on drawing from each copy's generator (as ``SyncVectorEnv`` of
+``Env.reset``), and the autoreset is ``NEXT_STEP``: the step after a
 copy's episode ends resets it (its action ignored; reward 0, not terminated, not truncated,
 the reset's observation and info). Copy i equals a single environment reset with copy i's seed
 and stepped with copy i's actions, bit for bit, autoresets included. With dry friction
 (``cart_coulomb`` > 0, a constraint MuJoCo's solver iterates on with every other) the copies
 run on a plant each, for the same guarantee.
+
+A reset costs a copy, not the model: a copy's parameters are written only where its episode's
+differ from the last ones, and the model's constants (``mj_setConst``, whose cost grows faster
+than the copies) are recomputed once after all of a step's resets, where any changed
+(``ipmj.envs.core.BatchConstants``). An action array of another shape than ``(num_envs, 1)``
+or ``(num_envs,)`` is a ``ValueError``.
 """
 
 from __future__ import annotations
@@ -23,8 +31,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ipmj.envs.core import BatchCopy, EnvOptions, Episode, SinglePlant
-from ipmj.envs.gym import CartPoleEnv
+from ipmj.envs.core import BatchConstants, BatchCopy, EnvOptions, Episode, SinglePlant
+from ipmj.envs.gym import CartPoleEnv, seed_value
 
 __all__ = ["CartPoleVectorEnv", "MAX_ENVS"]
 
@@ -53,14 +61,14 @@ class CartPoleVectorEnv(VectorEnv):
         self.render_mode = None
         single.close()
         if self.options.cart_coulomb > 0.0:
-            self._batch = None
+            self._batch = self.constants = None
             bodies = [SinglePlant(self.options.configuration) for _ in range(num_envs)]
         else:
             from ipmj.native.batch import BatchPlant
 
             self._batch = BatchPlant(num_envs, configuration=self.options.configuration)
-            scratch = mujoco.MjData(self._batch.model)
-            bodies = [BatchCopy(self._batch, j, scratch) for j in range(num_envs)]
+            self.constants = BatchConstants(self._batch.model)
+            bodies = [BatchCopy(self._batch, j, self.constants) for j in range(num_envs)]
         self.episodes = [Episode(self.options, body) for body in bodies]
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
         self._autoreset = np.zeros(num_envs, dtype=np.bool_)
@@ -68,16 +76,24 @@ class CartPoleVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         if options:
             raise ValueError(f"reset takes no options (set them when making the environment), got {sorted(options)}")
-        seeds = [None] * self.num_envs if seed is None else (
-            [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed))
+        if seed is None or isinstance(seed, (int, np.integer)):
+            first = seed_value(seed)
+            seeds = [None if first is None else first + i for i in range(self.num_envs)]
+        elif isinstance(seed, (list, tuple, np.ndarray)):
+            seeds = [seed_value(s, "seed's entry") for s in seed]
+        else:
+            raise ValueError(f"seed must be None, an integer or a list of {self.num_envs} (num_envs), got {seed!r}")
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed must be an int or a list of {self.num_envs} (num_envs), got {len(seeds)}")
         observations = np.zeros(self.observation_space.shape, dtype=np.float64)
         infos: dict[str, Any] = {}
         for i, (episode, s) in enumerate(zip(self.episodes, seeds)):
-            self._rngs[i], _ = seeding.np_random(s)
+            if s is not None or self._rngs[i] is None:  # unseeded: the copy's generator goes on
+                self._rngs[i], _ = seeding.np_random(s)
             observations[i], info = episode.reset(self._rngs[i])
             infos = self._add_info(infos, info, i)
+        if self.constants is not None:
+            self.constants.update()
         self._autoreset[:] = False
         return observations, infos
 
@@ -111,6 +127,8 @@ class CartPoleVectorEnv(VectorEnv):
         for i in np.flatnonzero(self._autoreset):
             observation, info = self.episodes[i].reset(self._rngs[i])
             results[i] = (observation, 0.0, False, False, info)
+        if self.constants is not None:
+            self.constants.update()  # one mj_setConst for the copies whose parameters changed
         observations = np.stack([r[0] for r in results])
         rewards = np.array([r[1] for r in results], dtype=np.float64)
         terminations = np.array([r[2] for r in results], dtype=np.bool_)
