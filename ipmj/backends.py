@@ -7,14 +7,18 @@ function, and hands back results in completion order.
 - ``local`` (the default): ``jobs`` spawned processes on this machine (``spawn``, not
   ``fork``: MuJoCo's control callback is process-wide state); with ``jobs`` 1, the calling
   process itself. The workers ignore SIGINT: a Ctrl-C reaches the terminal's whole process
-  group and only the parent acts on it (it terminates the pool on the way out).
+  group and only the parent acts on it (it terminates the pool on the way out). A worker that
+  dies (killed, out of memory, crashed) fails the batch with ``WorkerLost``, not a hang.
 - ``ray`` (the extra ``ipmj[ray]``): each task is a Ray task. With no ``address`` a local Ray
   instance of ``jobs`` CPUs is started for the pool and shut down after it; with an address
   (``auto``: the cluster ``ray start`` made on this machine, or ``HOST:PORT``) the pool joins
   that cluster and uses ``jobs`` of its CPUs (default: all). A Ray session already open in
   this process (``ray.init`` by the caller) is used as it is and left open. Ray reuses its
   worker processes, so the per-process caches (the compiled plant, the built controllers)
-  serve every later task, as in the local pool.
+  serve every later task, as in the local pool. A task whose worker dies is retried
+  (``RAY_RETRIES`` times: the tasks are pure); past that, or when a node is lost, the batch
+  fails with ``WorkerLost``. A task's own exception is raised as it was (a ``ValueError``
+  stays one), as on the local pool.
 
 Work should go in batches of runs (a task per batch): a task costs more than a short run.
 """
@@ -22,22 +26,23 @@ Work should go in batches of runs (a task per batch): a task costs more than a s
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import contextlib
 import logging
 import multiprocessing
 import multiprocessing.resource_tracker
 import os
-import queue
 import signal
 import warnings
 import socket
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from ipmj.files import signals_held
 
-__all__ = ["BACKENDS", "RAY_MISSING", "BackendUnavailable", "worker_environment", "spawn_pool", "Pool", "LocalPool", "RayPool",
-           "open_pool", "map_batches", "WORKER_ENV"]
+__all__ = ["BACKENDS", "RAY_MISSING", "RAY_RETRIES", "BackendUnavailable", "WorkerLost", "worker_environment",
+           "spawn_pool", "SpawnPool", "Pool", "LocalPool", "RayPool", "open_pool", "map_batches", "WORKER_ENV"]
 
 #: The backends by name.
 BACKENDS = ("local", "ray")
@@ -46,6 +51,14 @@ RAY_MISSING = "--backend ray needs the ray extra: pip install 'ipmj[ray]'"
 #: Set in the workers' environment (they read it at start-up): headless figures, and one BLAS
 #: thread each, since N workers already use the N cores.
 WORKER_ENV = {"MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: How many times Ray reruns a task whose worker died (the tasks are pure: a rerun is safe).
+RAY_RETRIES = 3
+
+
+class WorkerLost(RuntimeError):
+    """A worker process died (killed, out of memory, crashed) or a Ray node was lost: the batch
+    fails with one line that says so, instead of waiting for a result that never comes. What
+    was finished before is kept (a sweep's rows): a rerun resumes."""
 
 
 @contextlib.contextmanager
@@ -88,18 +101,118 @@ def _sigint_blocked():
         signal.pthread_sigmask(signal.SIG_SETMASK, saved)
 
 
-def spawn_pool(jobs: int):
-    """A ``multiprocessing`` pool of ``jobs`` spawned workers, each with one BLAS thread
+def _death(exitcode: int | None) -> str:
+    """How a process ended, for ``WorkerLost``'s line: ``" (signal SIGKILL)"``, ``" (exit code 3)"``,
+    or nothing if unknown."""
+    if exitcode is None:
+        return ""
+    if exitcode < 0:
+        try:
+            return f" (signal {signal.Signals(-exitcode).name})"
+        except ValueError:
+            return f" (signal {-exitcode})"
+    return f" (exit code {exitcode})"
+
+
+class SpawnPool(concurrent.futures.ProcessPoolExecutor):
+    """``jobs`` spawned worker processes, every one started here, at once (not on demand, as
+    ``ProcessPoolExecutor`` would, outside ``spawn_pool``'s guards). A worker that dies breaks
+    the pool (the executor notices at once and ends the others): what waits on it raises
+    ``WorkerLost`` with the worker's exit code, instead of hanging as ``multiprocessing.Pool``
+    does. Also ``map`` (a list, in order), ``imap_unordered``, ``close``, ``terminate`` and
+    ``join``, as ``multiprocessing.Pool`` has them."""
+
+    def __init__(self, jobs: int) -> None:
+        super().__init__(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=ignore_sigint)
+        if hasattr(self, "_launch_processes"):  # Python 3.11 and later
+            self._launch_processes()
+        else:
+            while len(self._processes) < jobs:
+                self._adjust_process_count()
+        self._start_executor_manager_thread()  # in this thread: it inherits the SIGINT mask
+        self._workers = list(self._processes.values())
+
+    def lost(self) -> WorkerLost:
+        """The pool is broken: its workers ended, ``WorkerLost`` naming how the dead one ended."""
+        self.terminate()
+        codes = [p.exitcode for p in self._workers if p.exitcode is not None]
+        # The others were ended by the pool (SIGTERM) once it saw the death.
+        code = next((c for c in codes if c not in (0, -signal.SIGTERM)), next((c for c in codes if c), None))
+        return WorkerLost(f"a worker process died{_death(code)}; rerun to resume")
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> concurrent.futures.Future:
+        try:
+            return super().submit(fn, *args, **kwargs)
+        except BrokenProcessPool:
+            raise self.lost() from None
+
+    def result(self, future: concurrent.futures.Future) -> Any:
+        """``future.result()``; ``WorkerLost`` if its worker (or another) died."""
+        try:
+            return future.result()
+        except BrokenProcessPool:
+            raise self.lost() from None
+
+    def map(self, fn: Callable[..., Any], *iterables: Iterable[Any], timeout: float | None = None,
+            chunksize: int = 1) -> list[Any]:
+        """The results of ``fn`` over ``iterables``, in order, as a list (``multiprocessing.Pool.map``)."""
+        try:
+            return list(super().map(fn, *iterables, timeout=timeout, chunksize=chunksize))
+        except BrokenProcessPool:
+            raise self.lost() from None
+
+    def imap_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any], chunksize: int = 1) -> Iterator[Any]:
+        """``fn`` over ``items`` (all submitted now), in completion order."""
+        futures = [self.submit(fn, x) for x in items]
+        return self._as_completed(futures)
+
+    def _as_completed(self, futures: list[concurrent.futures.Future]) -> Iterator[Any]:
+        try:
+            for f in concurrent.futures.as_completed(futures):
+                yield self.result(f)
+        finally:
+            for f in futures:
+                f.cancel()
+
+    def close(self) -> None:
+        """Wait for the tasks submitted, then end the workers."""
+        self.shutdown(wait=True)
+
+    def terminate(self) -> None:
+        """End the workers now (SIGTERM, as ``multiprocessing.Pool.terminate``), dropping the
+        tasks not done."""
+        manager = self._executor_manager_thread
+        # First the tasks not started are dropped (cancelled ones included: Python 3.11's
+        # executor would fail on those as it sees its workers end), then the workers end.
+        self.shutdown(wait=False, cancel_futures=True)
+        for p in self._workers:
+            if p.exitcode is None:
+                p.terminate()
+        for p in self._workers:
+            p.join(10)
+            if p.exitcode is None:  # SIGTERM blocked, or stuck: no waiting on it
+                p.kill()
+                p.join()
+        if manager is not None:
+            manager.join()
+
+    def join(self) -> None:
+        """Wait until the workers have ended (after ``close`` or ``terminate``)."""
+        self.shutdown(wait=True)
+
+
+def spawn_pool(jobs: int) -> SpawnPool:
+    """A ``SpawnPool`` of ``jobs`` spawned workers, each with one BLAS thread
     (``worker_environment``), started with SIGINT blocked and ignoring it once started
     (``ignore_sigint``): a Ctrl-C to the whole process group reaches the parent alone, which
     ends its workers, however early it comes (a Ctrl-C while the pool starts acts once it has
-    started, and ends it)."""
+    started, and ends it). A worker that dies fails what waits on it with ``WorkerLost``."""
     pool = None
     try:
         # A Ctrl-C waits until every worker has its start-up data: cut off mid-write, a worker
         # would print multiprocessing's EOFError traceback as it dies.
         with signals_held(), worker_environment(), _sigint_blocked():
-            pool = multiprocessing.get_context("spawn").Pool(jobs, initializer=ignore_sigint)
+            pool = SpawnPool(jobs)
     except BaseException:
         if pool is not None:
             pool.terminate()
@@ -156,7 +269,8 @@ class Pool:
 
 
 class LocalPool(Pool):
-    """``jobs`` spawned processes on this machine; ``jobs`` 1: this process."""
+    """``jobs`` spawned processes on this machine (``spawn_pool``); ``jobs`` 1: this process.
+    A worker that dies fails ``next_done`` (and ``imap_unordered``) with ``WorkerLost``."""
 
     def __init__(self, jobs: int) -> None:
         if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
@@ -165,57 +279,54 @@ class LocalPool(Pool):
         self.capacity = jobs + 1 if jobs > 1 else 1
         self._tickets = 0
         self._queued: collections.deque = collections.deque()  # in-process: run when asked for
-        self._done: queue.SimpleQueue = queue.SimpleQueue()
-        self._inflight = 0
-        self._pool = None
+        self._futures: dict[concurrent.futures.Future, int] = {}
+        self._pool: SpawnPool | None = None
         if jobs > 1:
             self._pool = spawn_pool(jobs)
 
     def submit(self, fn: Callable[[Any], Any], arg: Any) -> int:
         self._tickets += 1
         ticket = self._tickets
-        self._inflight += 1
         if self._pool is None:
             self._queued.append((ticket, fn, arg))
         else:
-            self._pool.apply_async(_call, (fn, arg), callback=lambda r: self._done.put((ticket, r, None)),
-                                   error_callback=lambda e: self._done.put((ticket, None, e)))
+            self._futures[self._pool.submit(_call, fn, arg)] = ticket
         return ticket
 
     def next_done(self) -> tuple[int, Any]:
-        if not self._inflight:
-            raise RuntimeError("no task is in flight")
         if self._pool is None:
+            if not self._queued:
+                raise RuntimeError("no task is in flight")
             ticket, fn, arg = self._queued.popleft()
-            self._inflight -= 1
             return ticket, fn(arg)
-        ticket, result, err = self._done.get()
-        self._inflight -= 1
-        if err is not None:
-            raise err
-        return ticket, result
+        if not self._futures:
+            raise RuntimeError("no task is in flight")
+        done = next((f for f in self._futures if f.done()), None)
+        if done is None:
+            done = next(iter(concurrent.futures.wait(self._futures, return_when=concurrent.futures.FIRST_COMPLETED)[0]))
+        ticket = self._futures.pop(done)
+        return ticket, self._pool.result(done)
 
     @property
     def pending(self) -> int:
-        return self._inflight
+        return len(self._queued) + len(self._futures)
 
     def imap_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
         """``fn`` over ``items`` (fed all at once), in completion order."""
         if self._pool is None:
             return map(fn, items)
-        return self._pool.imap_unordered(fn, items, chunksize=1)
+        return self._pool.imap_unordered(fn, items)
 
     def close(self) -> None:
         if self._pool is not None:
             self._pool.close()
-            self._pool.join()
             self._pool = None
 
     def terminate(self) -> None:
         if self._pool is not None:
             self._pool.terminate()
-            self._pool.join()
             self._pool = None
+        self._futures.clear()
 
 
 def _ray():
@@ -270,7 +381,7 @@ class RayPool(Pool):
             self._owns = True
         self.workers = jobs or max(1, int(ray.cluster_resources().get("CPU", 1)))
         self.capacity = self.workers + 1
-        self._remote = ray.remote(num_cpus=1, max_retries=0)(_call)
+        self._remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(_call)
         self._refs: dict[Any, int] = {}
         self._tickets = 0
 
@@ -284,7 +395,16 @@ class RayPool(Pool):
             raise RuntimeError("no task is in flight")
         ready, _ = self._ray.wait(list(self._refs), num_returns=1)
         ticket = self._refs.pop(ready[0])
-        return ticket, self._ray.get(ready[0])
+        errors = self._ray.exceptions
+        try:
+            return ticket, self._ray.get(ready[0])
+        except errors.RayTaskError as exc:  # the task's own exception: raised as on the local pool
+            cause = getattr(exc, "cause", None)
+            if isinstance(cause, BaseException) and not isinstance(cause, errors.RayError):
+                raise cause from exc
+            raise
+        except errors.RayError as exc:  # its worker died past the retries, its node was lost...
+            raise WorkerLost(f"a worker process died (Ray: {type(exc).__name__}); rerun to resume") from None
 
     @property
     def pending(self) -> int:

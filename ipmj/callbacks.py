@@ -7,11 +7,17 @@ handler that ignores other ``MjData`` itself may be installed directly, without 
 dispatcher, while it is alone: as a Python callable, or as a native function pointer that
 does the same thing (the native engine, ``ipmj.native.engine``), which MuJoCo then calls
 without entering Python.
+
+Installing and removing handlers holds one process-wide lock, so that threads entering and
+leaving ``control_callback`` at once cannot lose a handler or restore the wrong callback.
+A callback replaced from outside (``mujoco.set_mjcb_control`` in a controller) is not seen
+here: the run itself counts its ticks (``ipmj.sim``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -22,6 +28,8 @@ __all__ = ["control_callback"]
 # id(data) -> (data, Python handler, what to install directly while it is alone or None)
 _handlers: dict[int, tuple[mujoco.MjData, Callable, Any]] = {}
 _previous: list[Callable | None] = []
+#: Held while the registry (``_handlers``, ``_previous``) and MuJoCo's callback change.
+_lock = threading.RLock()
 
 
 def _dispatch(model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -65,19 +73,31 @@ def control_callback(
             ``MjData``; installed instead of ``handler`` whenever that would go in directly.
     """
     key = id(data)
-    if key in _handlers:
-        raise RuntimeError("a control handler is already installed for this MjData")
-    if not _handlers:
-        _previous[:] = [mujoco.get_mjcb_control()]
     direct = native if native is not None else (handler if handler_checks_data else None)
-    _handlers[key] = (data, handler, direct)
+    with _lock:
+        if key in _handlers:
+            raise RuntimeError("a control handler is already installed for this MjData")
+        if not _handlers:
+            _previous[:] = [mujoco.get_mjcb_control()]
+        _handlers[key] = (data, handler, direct)
+        try:
+            _install()
+        except BaseException:
+            _remove(key)
+            raise
     try:
-        _install()
         yield
     finally:
-        del _handlers[key]
-        if not _handlers:
-            mujoco.set_mjcb_control(_previous[0] if _previous else None)
-            _previous.clear()
-        else:
-            _install()
+        with _lock:
+            _remove(key)
+
+
+def _remove(key: int) -> None:
+    """Drop the handler of ``key`` and install what remains (the previous callback when
+    none does); called with ``_lock`` held."""
+    del _handlers[key]
+    if not _handlers:
+        mujoco.set_mjcb_control(_previous[0] if _previous else None)
+        _previous.clear()
+    else:
+        _install()

@@ -3,12 +3,16 @@ renamed into place only once it is complete.
 
 A rename within one folder is atomic on POSIX and Windows (``os.replace``): a reader, a second
 writer or an interrupted run sees either the old file, or the new one whole, never a part.
-The temporary name starts with ``.`` and ends in ``.partial``, so an interrupted writer that
-could not clean up (SIGKILL, power loss) leaves a file that no ipmj command mistakes for
-output, and ``remove_partials`` sweeps such files.
+The temporary name, ``.NAME.HOST-PID-TAG.partial``, starts with ``.`` and ends in ``.partial``,
+so an interrupted writer that could not clean up (SIGKILL, power loss) leaves a file that no
+ipmj command mistakes for output, and ``remove_partials`` sweeps such files. It names the
+writer's machine (``HOST``, the host name with every character but ``A-Za-z0-9-`` made a
+``-``) and process: in a folder shared by the nodes of a cluster, a clean-up removes only its
+own machine's temporaries whose process is gone, never another node's live writer's. A name
+without a host (``.NAME.PID-TAG.partial``, an older ipmj's) is taken as this machine's.
 
 A set of files that belong together (a reproduction's report and the files it links) is written
-whole the same way: into a staging folder ``.staging.PID-TAG.partial`` inside the target
+whole the same way: into a staging folder ``.staging.HOST-PID-TAG.partial`` inside the target
 folder, swapped in entry by entry once all of it is finished (``staged_folder``).
 """
 
@@ -17,32 +21,50 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import secrets
 import shutil
 import signal
+import socket
 import threading
 from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import IO, Any
 
 __all__ = ["signals_held", "atomic_path", "atomic_open", "write_text", "write_bytes", "write_json", "remove_partials",
-           "staged_folder", "PARTIAL_SUFFIX"]
+           "staged_folder", "PARTIAL_SUFFIX", "PARTIAL_NAME", "host_tag"]
 
-#: Suffix of the temporary files (``.<name>.<random>.partial``).
+#: Suffix of the temporary files (``.<name>.<host>-<pid>-<tag>.partial``).
 PARTIAL_SUFFIX = ".partial"
+#: A temporary's name: ``name`` (the file it becomes), ``host`` (None in an older ipmj's name,
+#: ``.<name>.<pid>-<tag>.partial``), ``pid`` and ``tag``. The host has no ``.``, the pid and
+#: the tag no ``-``: the last two ``-`` fields are the pid and the tag, whatever the host.
+PARTIAL_NAME = re.compile(r"^\.(?P<name>.+)\.(?:(?P<host>[A-Za-z0-9-]+)-)?(?P<pid>\d+)-(?P<tag>[0-9a-f]+)\.partial$")
+
+
+def host_tag() -> str:
+    """This machine in a temporary's name: its host name with every character but
+    ``A-Za-z0-9-`` made a ``-`` (at most 63 of them; ``host`` if none is left)."""
+    return re.sub(r"[^A-Za-z0-9-]+", "-", socket.gethostname()).strip("-")[:63].strip("-") or "host"
+
+
+def _writer_tag() -> str:
+    # Unique per writer: two processes (on one machine or two) never share a temporary.
+    return f"{host_tag()}-{os.getpid()}-{secrets.token_hex(4)}{PARTIAL_SUFFIX}"
 
 
 def _temporary_name(path: Path) -> Path:
-    # Unique per writer: two processes writing the same file never share a temporary.
-    return path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}{PARTIAL_SUFFIX}")
+    return path.with_name(f".{path.name}.{_writer_tag()}")
 
 
-def _writer_pid(path: Path) -> int | None:
-    """The writer's pid in a temporary name ``.<name>.<pid>-<tag>.partial``; None if not one."""
-    if not (path.name.startswith(".") and path.name.endswith(PARTIAL_SUFFIX)):
-        return None
-    pid_text = path.name[: -len(PARTIAL_SUFFIX)].rsplit(".", 1)[-1].split("-", 1)[0]
-    return int(pid_text) if pid_text.isdigit() else None
+def _stale(path: Path) -> bool:
+    """Whether ``path`` is a temporary of a writer that is gone: its name is of ipmj's form,
+    it names this machine (or no machine: an older ipmj's) and its process no longer exists
+    here. Another machine's temporary is never stale here: its process cannot be checked."""
+    m = PARTIAL_NAME.match(path.name)
+    if m is None or (m["host"] is not None and m["host"] != host_tag()):
+        return False
+    return not _writer_alive(int(m["pid"]))
 
 
 @contextlib.contextmanager
@@ -111,17 +133,17 @@ def _writer_alive(pid: int) -> bool:
 def remove_partials(folder: str | os.PathLike) -> list[Path]:
     """Delete the temporary files that interrupted writers left in ``folder`` (and below it).
 
-    Only names of the form ``.<name>.<pid>-<tag>.partial`` whose writer process no longer
-    exists are touched, so a writer still at work in the same folder keeps its file.
-    Returns the removed paths.
+    Only names of the form ``.<name>.<host>-<pid>-<tag>.partial`` of this machine whose writer
+    process no longer exists are touched, so a writer still at work in the same folder keeps
+    its file, on this machine or another sharing the folder (``.<name>.<pid>-<tag>.partial``,
+    an older ipmj's, counts as this machine's). Returns the removed paths.
     """
     removed: list[Path] = []
     root = Path(folder)
     if not root.is_dir():
         return removed
     for p in root.rglob(f".*{PARTIAL_SUFFIX}"):
-        pid = _writer_pid(p)
-        if not p.is_file() or pid is None or _writer_alive(pid):
+        if not p.is_file() or not _stale(p):
             continue
         with contextlib.suppress(OSError):
             p.unlink()
@@ -155,8 +177,7 @@ def signals_held() -> Iterator[None]:
 def _sweep_stagings(root: Path) -> None:
     # What a killed ``staged_folder`` left: its staging folder, or the old entries it was removing.
     for p in root.glob(f".*{PARTIAL_SUFFIX}"):
-        pid = _writer_pid(p)
-        if p.is_dir() and not p.is_symlink() and pid is not None and not _writer_alive(pid):
+        if p.is_dir() and not p.is_symlink() and _stale(p):
             shutil.rmtree(p, ignore_errors=True)
 
 
@@ -174,9 +195,9 @@ def staged_folder(folder: str | os.PathLike, entries: Collection[str], *, last: 
     swap to finish.
 
     On an exception (KeyboardInterrupt included) the staging folder is removed and ``folder``
-    is left as it was. A killed writer leaves ``.staging.PID-TAG.partial`` (or
-    ``.replaced.PID-TAG.partial``), which the next ``staged_folder`` on ``folder`` removes once
-    that process is gone.
+    is left as it was. A killed writer leaves ``.staging.HOST-PID-TAG.partial`` (or
+    ``.replaced.HOST-PID-TAG.partial``), which the next ``staged_folder`` on ``folder`` on that
+    machine removes once that process is gone.
 
     Raises:
         ValueError: the block wrote an entry that is not in ``entries`` (nothing is swapped).
@@ -188,7 +209,7 @@ def staged_folder(folder: str | os.PathLike, entries: Collection[str], *, last: 
         raise ValueError(f"last must be one of entries {entries}, got {last!r}")
     root.mkdir(parents=True, exist_ok=True)
     _sweep_stagings(root)
-    tag = f"{os.getpid()}-{secrets.token_hex(4)}{PARTIAL_SUFFIX}"
+    tag = _writer_tag()
     stage = root / f".staging.{tag}"
     stage.mkdir()
     try:

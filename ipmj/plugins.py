@@ -3,9 +3,10 @@
 The contract, in one place (docs and ``examples/`` follow it):
 
 - **A spec** names the controller: ``module.path:NAME`` (``NAME`` may be dotted, an attribute
-  path inside the module; the working folder is importable, as ``python -m`` makes it), or a
-  name an installed package registers under the entry-point group ``ipmj.controllers``. The
-  five families (``ipmj.gainsets.FAMILIES``) are not specs.
+  path inside the module; given on the command line, the working folder is importable, as
+  ``python -m`` makes it), or a name an installed package registers under the entry-point group
+  ``ipmj.controllers`` (installed distributions only). The five families
+  (``ipmj.gainsets.FAMILIES``) are not specs.
 - **NAME** is a class or a factory, called with keyword-only arguments and returning a
   ``Controller`` (``ipmj.controllers.base``: ``name``, ``signal_names``, ``reset()``,
   ``__call__(t, state, reference) -> force`` and ``signals()``)::
@@ -40,11 +41,15 @@ The contract, in one place (docs and ``examples/`` follow it):
   convergence rule are the built-in families' (``ipmj.tuning``).
 
 ``load(spec)`` imports and checks a spec (``PluginError``, one line naming the spec and what is
-wrong); ``build(spec, ...)`` calls it and checks what it returns.
+wrong); ``build(spec, ...)`` calls it and checks what it returns. A spec read from a file (a
+log's, for ``replay``) is code the file names: ``load(spec, from_file=True)`` refuses a
+``module.path:NAME`` (the user names it on the command line instead) and imports a registered
+name's installed module without the working folder on the path.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import importlib
@@ -54,7 +59,7 @@ import math
 import os
 import re
 import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 from ipmj.gain_records import FAMILIES
@@ -161,13 +166,35 @@ def _accepted(fn: Callable[..., Any], names: Sequence[str]) -> tuple[str, ...]:
     return tuple(n for n in names if n in ok)
 
 
+def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
+    """The entry points of ``ENTRY_POINT_GROUP`` by name, from installed distributions only: a
+    ``*.dist-info`` in the working folder (on the path under ``python -m``) is not looked at."""
+    with _without_working_folder():
+        return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
 def registered() -> tuple[str, ...]:
     """The names installed packages register under ``ENTRY_POINT_GROUP``."""
-    return tuple(sorted(ep.name for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)))
+    return tuple(sorted(_entry_points()))
 
 
-def _import(spec: str) -> tuple[Any, str]:
-    """The object ``spec`` names and the module it comes from, or ``PluginError``."""
+@contextlib.contextmanager
+def _without_working_folder() -> Iterator[None]:
+    """``sys.path`` without the working folder (``""``, ``"."`` or its path) while it runs, so
+    that a module a file names is found among installed code only, never in that folder."""
+    cwd = os.path.realpath(os.getcwd())
+    saved = list(sys.path)
+    sys.path[:] = [p for p in saved if not (isinstance(p, str) and os.path.realpath(p or ".") == cwd)]
+    try:
+        yield
+    finally:
+        sys.path[:] = saved
+
+
+def _import(spec: str, *, from_file: bool = False) -> tuple[Any, str]:
+    """The object ``spec`` names and the module it comes from, or ``PluginError``. With
+    ``from_file`` (a spec read from a log) a ``module.path:NAME`` is refused before any import,
+    and a registered name is imported without the working folder on the path."""
     if not isinstance(spec, str) or not spec.strip():
         raise PluginError(f"a controller spec must be module.path:NAME or a registered name, got {spec!r}")
     if ":" in spec:
@@ -175,6 +202,9 @@ def _import(spec: str) -> tuple[Any, str]:
         if not module_name or not attr or not all(_IDENTIFIER.fullmatch(p) for p in module_name.split(".")) \
                 or not all(_IDENTIFIER.fullmatch(p) for p in attr.split(".")):
             raise PluginError(f"controller spec {spec!r}: expected module.path:NAME (dotted identifiers)")
+        if from_file:
+            raise PluginError(f"controller spec {spec!r} comes from a file and names code to import: it is "
+                              f"imported only when named on the command line (--controller {spec})")
         cwd = os.getcwd()
         if cwd not in sys.path and "" not in sys.path:
             sys.path.append(cwd)  # the working folder is importable (last: it shadows nothing installed)
@@ -190,13 +220,14 @@ def _import(spec: str) -> tuple[Any, str]:
             except AttributeError:
                 raise PluginError(f"controller spec {spec!r}: module {module_name} has no {attr}") from None
         return target, module_name
-    names = {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    names = _entry_points()
     if spec not in names:
         known = ", ".join(sorted(names)) or "none registered"
         raise PluginError(f"controller {spec!r} is neither one of {', '.join(FAMILIES)}, nor module.path:NAME, "
                           f"nor a name registered under the entry points {ENTRY_POINT_GROUP} ({known})")
     try:
-        target = names[spec].load()
+        with _without_working_folder() if from_file else contextlib.nullcontext():
+            target = names[spec].load()
     except Exception as exc:
         raise PluginError(f"controller {spec!r} (entry point {names[spec].value}) does not import "
                           f"({type(exc).__name__}: {_first_line(exc)})") from None
@@ -209,10 +240,11 @@ def _first_line(exc: BaseException) -> str:
 
 
 @functools.lru_cache(maxsize=64)
-def load(spec: str) -> Plugin:
+def load(spec: str, *, from_file: bool = False) -> Plugin:
     """The plug-in ``spec`` names, imported once per process; ``PluginError`` if it does not
-    import, names nothing, is not callable or declares a malformed tunable space."""
-    target, module = _import(spec)
+    import, names nothing, is not callable or declares a malformed tunable space.
+    ``from_file``: ``spec`` was read from a file, not given by the user (``_import``)."""
+    target, module = _import(spec, from_file=from_file)
     if not callable(target):
         raise PluginError(f"controller spec {spec!r} names a {type(target).__name__}, not a class or factory")
     plugin = Plugin(spec, target, _accepted(target, KEYWORDS), module)

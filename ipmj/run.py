@@ -1,6 +1,14 @@
-"""``Run``: one closed-loop run sampled at the control ticks (what both engines return).
+"""``Run``: one closed-loop run sampled at the control ticks (what both engines return), and
+``compare_runs``: whether two runs are one run (what ``ipmj replay`` checks a re-simulation
+against its log).
 
 Re-exported by ``ipmj.sim``, so ``from ipmj.sim import Run`` keeps working.
+
+The comparison: every recorded array is compared value by value (the times, the states, the
+reference, the forces, each internal signal by name, the final state), and so is the end
+time; a NaN equals a NaN only where both sides hold one, so a NaN on one side only is a
+difference (``inf``, and counted). The length, the status, the reason and the internal
+signals' names must be equal.
 """
 
 from __future__ import annotations
@@ -12,7 +20,8 @@ import numpy as np
 
 from ipmj.params import CartPoleParams
 
-__all__ = ["Run", "RunError", "STATUSES", "STATE_NAMES", "STATE_UNITS"]
+__all__ = ["Run", "RunError", "STATUSES", "STATE_NAMES", "STATE_UNITS", "ARRAYS", "Comparison", "compare_runs",
+           "difference"]
 
 #: Names and units of the state columns, in the paper's order.
 STATE_NAMES = ("theta", "theta_dot", "x", "x_dot")
@@ -127,3 +136,81 @@ class Run:
             and self.metadata == other.metadata
             and self.model_xml == other.model_xml
         )
+
+
+# --- whether two runs are one run ----------------------------------------------------------
+
+#: The per-tick arrays compared (besides each internal signal), in the order they are reported.
+ARRAYS = ("time", "state", "measured_state", "reference", "force_commanded", "force_applied", "disturbance")
+
+
+def difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``|a - b|`` value by value: 0 where equal (NaN and NaN, or the same infinity), ``inf``
+    where only one side is NaN; a single ``inf`` where the shapes differ."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        return np.array([np.inf])
+    with np.errstate(invalid="ignore"):
+        d = np.where((a == b) | (np.isnan(a) & np.isnan(b)), 0.0, np.abs(a - b))
+    return np.where(np.isnan(d), np.inf, d)  # NaN on one side only
+
+
+def _one_sided_nans(a: np.ndarray, b: np.ndarray) -> int:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return int((np.isnan(a) ^ np.isnan(b)).sum()) if a.shape == b.shape else 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Comparison:
+    """How a run differs from the one it should equal.
+
+    Attributes:
+        largest: what was compared (``ARRAYS``, ``internals``, ``end_time``, ``final_state``) ->
+            the largest difference over the ticks both runs have (``inf``: a NaN on one side
+            only, or arrays of different shapes).
+        one_sided_nans: the same keys -> how many values are NaN on one side only.
+        mismatches: what differs besides values, one line each (length, status, reason,
+            internal signals' names).
+    """
+
+    largest: dict[str, float]
+    one_sided_nans: dict[str, int]
+    mismatches: tuple[str, ...]
+
+    @property
+    def worst(self) -> float:
+        """The largest of ``largest``."""
+        return max(self.largest.values(), default=0.0)
+
+    @property
+    def equal(self) -> bool:
+        """No difference at all: every value, the length, status, reason and names."""
+        return not self.mismatches and self.worst == 0.0
+
+
+def compare_runs(expected: Run, actual: Run) -> Comparison:
+    """How ``actual`` (a re-simulation) differs from ``expected`` (the log's run)."""
+    n = min(len(expected), len(actual))
+    pairs: dict[str, tuple[np.ndarray, np.ndarray]] = {
+        name: (getattr(expected, name)[:n], getattr(actual, name)[:n]) for name in ARRAYS}
+    mismatches = []
+    if len(expected) != len(actual):
+        mismatches.append(f"length: {len(actual)} samples, logged {len(expected)}")
+    if actual.status != expected.status:
+        mismatches.append(f"status: {actual.status}, logged {expected.status}")
+    if actual.reason != expected.reason:
+        mismatches.append(f"reason: {actual.reason!r}, logged {expected.reason!r}")
+    if tuple(actual.internal_names) != tuple(expected.internal_names):
+        mismatches.append(f"internal signals: {', '.join(actual.internal_names) or 'none'}, "
+                          f"logged {', '.join(expected.internal_names) or 'none'}")
+    common = [k for k in expected.internal_names if k in actual.internal_names]
+    pairs["internals"] = (
+        np.stack([expected.internals[:n, expected.internal_names.index(k)] for k in common], axis=-1)
+        if common else np.zeros((n, 0)),
+        np.stack([actual.internals[:n, actual.internal_names.index(k)] for k in common], axis=-1)
+        if common else np.zeros((n, 0)))
+    pairs["end_time"] = (np.float64(expected.end_time), np.float64(actual.end_time))
+    pairs["final_state"] = (expected.final_state, actual.final_state)
+    largest = {name: float(difference(a, b).max(initial=0.0)) for name, (a, b) in pairs.items()}
+    nans = {name: _one_sided_nans(a, b) for name, (a, b) in pairs.items()}
+    return Comparison(largest, nans, tuple(mismatches))

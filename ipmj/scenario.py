@@ -17,6 +17,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import json
 import math
 import threading
 from collections.abc import Mapping, Sequence
@@ -37,8 +38,8 @@ from ipmj.sim import ENGINES, Run, has_twin, simulate
 if TYPE_CHECKING:
     from ipmj.sim import RunSpec
 
-__all__ = ["Scenario", "run_scenario", "scenario_run", "run_scenarios", "replay", "check_plugins", "ENGINES",
-           "PLANT_OPTIONS", "SENSOR_OPTIONS"]
+__all__ = ["Scenario", "run_scenario", "scenario_run", "run_scenarios", "replay", "replay_controller", "check_plugins",
+           "ENGINES", "PLANT_OPTIONS", "SENSOR_OPTIONS"]
 
 
 
@@ -263,6 +264,36 @@ def _gains_and_controller(scenario: Scenario, design_params: CartPoleParams):
     return _copy_json(entry[0]), entry[1]
 
 
+#: Controllers built from explicit gain data kept per thread (a sweep's worker runs the gains
+#: handed to it: ``ipmj.sweep.run``); the oldest goes first.
+EXPLICIT_BUILT = 32
+
+
+def _controller_of(scenario: Scenario, g: dict[str, Any], design_params: CartPoleParams):
+    """The controller of ``scenario`` with the explicit gain data ``g``, built once per thread
+    per distinct data (by its JSON text; data that has none is built every time): an MPC's
+    design costs more than a short run."""
+    try:
+        text = json.dumps(g, sort_keys=True)
+    except (TypeError, ValueError):
+        text = None
+    key = (scenario.controller, scenario.task, scenario.configuration, scenario.reading, scenario.force_limit,
+           design_params, text)
+    cache = getattr(_built, "explicit", None)
+    if cache is None:
+        cache = _built.explicit = {}
+    controller = cache.get(key) if text is not None else None
+    if controller is None:
+        controller = build_controller(scenario.controller, g, task_name=scenario.task,
+                                      configuration=scenario.configuration, params=design_params,
+                                      reading=scenario.reading, force_limit=scenario.force_limit)
+        if text is not None:
+            if len(cache) >= EXPLICIT_BUILT:
+                del cache[next(iter(cache))]
+            cache[key] = controller
+    return controller
+
+
 def _copy_json(value: Any, memo: dict[int, Any] | None = None) -> Any:
     """``copy.deepcopy(value)`` for JSON-like data (what a gain set's ``as_dict`` gives), at a
     fraction of its cost: dicts and lists are copied (a container met twice is copied once,
@@ -344,9 +375,7 @@ def scenario_run(scenario: Scenario, *, gains: dict[str, Any] | None = None,
         g, controller = _gains_and_controller(scenario, design_params)
     else:
         g = gains
-        controller = build_controller(scenario.controller, g, task_name=scenario.task,
-                                      configuration=scenario.configuration, params=design_params,
-                                      reading=scenario.reading, force_limit=scenario.force_limit)
+        controller = _controller_of(scenario, g, design_params)
     friction: dict[str, float] = {}
     from_file = None
     if params is None:  # a plant file's plant, inside ipmj.plant_files.plant_file
@@ -472,15 +501,16 @@ def _step_difference(python: Run, native: Run) -> str | None:
     """What differs between the two engines' runs beyond the tolerance, or None."""
     import numpy as np
 
+    from ipmj.run import difference
+
     if (python.status, len(python)) != (native.status, len(native)):
         return (f"the Python engine's run {python.status} after {len(python)} ticks, the native one's "
                 f"{native.status} after {len(native)}")
     for name in ("state", "force_commanded", "internals"):
         a, b = getattr(python, name), getattr(native, name)
-        both_nan = np.isnan(a) & np.isnan(b)
-        excess = np.where(both_nan, 0.0, np.abs(a - b) - STEP_CHECK_TOLERANCE * np.maximum(1.0, np.abs(a)))
-        if excess.size and not (excess <= 0.0).all():
-            return f"{name} by up to {float(np.nanmax(np.where(both_nan, 0.0, np.abs(a - b)))):.3g}"
+        d = difference(a, b)  # inf where only one side is NaN
+        if d.size and (d.shape != a.shape or (d > STEP_CHECK_TOLERANCE * np.fmax(1.0, np.abs(a))).any()):
+            return f"{name} by up to {float(d.max()):.3g}"
     return None
 
 
@@ -494,15 +524,42 @@ def check_plugins(scenarios: Sequence[Scenario]) -> None:
         has_twin(scenario_run(s).controller)
 
 
-def replay(run: Run) -> Run:
+def replay_controller(run: Run, controller: str | None = None) -> str:
+    """The controller of a logged run, once it may be replayed; else ``ValueError`` (one line),
+    before any import of what the log names. A family of ``ipmj.gainsets.FAMILIES`` may; so may
+    a name registered under ``ipmj.plugins.ENTRY_POINT_GROUP`` (code the user installed, found
+    among installed distributions only and imported without the working folder on the path);
+    a ``module.path:NAME`` only where ``controller`` (the command line's ``--controller``)
+    names it too. A ``controller`` that differs from the log's is refused."""
+    record = run.metadata.get("scenario")
+    spec = record.get("controller") if isinstance(record, Mapping) else None
+    if not isinstance(spec, str):
+        raise ValueError(f"the log's scenario controller must be one of {', '.join(gainsets.FAMILIES)} or a "
+                         f"plug-in spec, got {spec!r}: it cannot be replayed")
+    if controller is not None and controller != spec:
+        raise ValueError(f"--controller {controller!r} differs from the log's controller {spec!r}: refused "
+                         f"(replay runs the log's controller)")
+    if controller is None and is_plugin(spec):
+        if ":" in spec:
+            raise ValueError(f"the log's controller {spec!r} is a plug-in module, code that replay does not "
+                             f"import from a file: pass --controller {spec!r} if you trust it")
+        load_plugin(spec, from_file=True)  # a registered name: installed code, or PluginError
+    return spec
+
+
+def replay(run: Run, *, controller: str | None = None) -> Run:
     """Re-simulate a logged run from its metadata and model attachment.
 
-    The plant is compiled from the attached MJCF; the recorded parameters are then applied
-    by the same in-place edit the original run used, so that the replay is bit-identical.
+    The plant is compiled from the attached MJCF (``ipmj.log`` has checked it); the recorded
+    parameters are then applied by the same in-place edit the original run used, so that the
+    replay is bit-identical. A plug-in module is imported only where ``controller`` names it,
+    equal to the log's (``replay_controller``); the working folder is importable only then, as
+    for ``ipmj run --controller``.
     """
     md = run.metadata
     if "scenario" not in md or not run.model_xml:
         raise ValueError("this run has no scenario metadata or no model attachment: it cannot be replayed")
+    replay_controller(run, controller)
     scenario = Scenario.from_dict(md["scenario"])
     params = CartPoleParams.from_mapping(md["params"])
     plant = CartPolePlant(TABLE_I, configuration=scenario.configuration, xml=run.model_xml)

@@ -30,6 +30,13 @@ How the callback behaves (docs/design.md), in both engines:
   as ``diverged``, a non-finite force or a controller exception as ``error``, a pendulum past
   the angle limit or a cart past the track limit as ``fell``. Every sample up to the end is
   kept.
+- Every tick is accounted for: a run that went through without a stop but whose callback
+  evaluated fewer ticks than the run has (the callback was removed or replaced mid-run, by a
+  controller or anything else calling ``mujoco.set_mjcb_control``) ends as ``error``.
+- A controller's sample times (``sample_times()``: one per loop; a plug-in's, where it
+  declares them, or its ``control_period``) must equal the run's control period: a law built
+  for 1 ms and run at 2 ms would integrate at half speed. ``check_sample_times`` refuses the
+  run, in one line, before it starts.
 
 ``simulate_batch`` runs many runs stepped together in one MuJoCo model: each is what
 ``simulate`` returns for it on a plant of its parameters (the same ``Run``, bit for bit:
@@ -83,6 +90,7 @@ __all__ = [
     "simulate_batch",
     "control_callback",
     "ticks_per_step",
+    "check_sample_times",
 ]
 
 _PI = math.pi
@@ -107,6 +115,35 @@ def ticks_per_step(control_period: float, timestep: float) -> int:
             f"control_period {control_period!r} s is not an integer multiple of the timestep {timestep!r} s"
         )
     return n
+
+
+def check_sample_times(controller: object, control_period: float) -> None:
+    """``ValueError`` (one line) unless every sample time ``controller`` declares equals
+    ``control_period`` (s): its ``sample_times()`` (ipmj's controllers: one per loop), else a
+    numeric ``control_period`` attribute (a plug-in's); one that declares neither is not checked."""
+    declared = getattr(controller, "sample_times", None)
+    if callable(declared):
+        times = tuple(declared())
+    else:
+        period = getattr(controller, "control_period", None)
+        times = (period,) if isinstance(period, (int, float)) and not isinstance(period, bool) else ()
+    for dt in times:
+        if not (isinstance(dt, (int, float, np.floating)) and abs(float(dt) - control_period)
+                <= 1e-9 * control_period):
+            name = getattr(controller, "name", type(controller).__name__)
+            raise ValueError(f"controller {name!r} has sample time {dt!r} s but the run's control period is "
+                             f"{control_period!r} s: build the controller with control_period={control_period!r} "
+                             f"(ipmj.build.build_controller(..., sample_time={control_period!r}))")
+
+
+def _unaccounted(count: int, times: np.ndarray) -> tuple[str, str, float] | None:
+    """The ``error`` stop (at the first tick not evaluated) of a run that went through without
+    a stop but whose callback evaluated ``count`` of its ``len(times)`` ticks; None where it
+    evaluated every one."""
+    n = len(times)
+    if count >= n:
+        return None
+    return ("error", f"the control callback ran {count} of {n} ticks (was it replaced?)", float(times[count]))
 
 
 # --- the tick machinery of the Python engine (and the analytic plant) ---------------------
@@ -218,7 +255,7 @@ def _run_python(plant, rec: Recorder, steps: int) -> None:
 
 def _run_native(plant, controller, times, ref, dist, steps, *, angle_limit, track_limit, force_limit, sensors,
                 noise, control_period):
-    """The native engine: ``(stop or None, (state, commanded, applied, internals), measured)``."""
+    """The native engine: ``_native_outcome``'s ``(stop, arrays, measured, at_tick)``."""
     from ipmj.native.engine import NativeLoop, compile_note
     from ipmj.native.lower import lower
 
@@ -232,23 +269,31 @@ def _run_native(plant, controller, times, ref, dist, steps, *, angle_limit, trac
 
 
 def _native_outcome(res, times, angle_limit, track_limit):
-    """A ``NativeResult`` as ``(stop or None, (state, commanded, applied, internals), measured)``."""
+    """A ``NativeResult`` as ``(stop or None, (state, commanded, applied, internals), measured,
+    at_tick)``: ``at_tick``, the run ended at a tick (its last record is the final state). A
+    run without a stop must have evaluated every tick, once (else an ``error`` stop, not at a
+    tick: ``_unaccounted``)."""
     from ipmj.native import layout
 
-    stop = None
-    if res.stop != layout.STOP_NONE:
-        k = res.count - 1
-        theta, theta_dot, x, x_dot = res.state[k].tolist()
-        t = float(times[k])
-        if res.stop == layout.STOP_NONFINITE_STATE:
-            stop = ("diverged", nonfinite_state([theta, theta_dot, x, x_dot]), t)
-        elif res.stop == layout.STOP_ANGLE:
-            stop = ("fell", angle_beyond(theta, angle_limit), t)
-        elif res.stop == layout.STOP_TRACK:
-            stop = ("fell", cart_beyond(x, track_limit), t)
-        else:
-            stop = ("error", nonfinite_force(res.stop_force), t)
-    return stop, (res.state, res.commanded, res.applied, res.internals), res.measured
+    arrays = (res.state, res.commanded, res.applied, res.internals)
+    if res.stop == layout.STOP_NONE:
+        stop = _unaccounted(min(res.count, res.evaluations), times)
+        if stop is None and res.evaluations != res.count:
+            stop = ("error", f"the control callback evaluated the controller {res.evaluations} times in "
+                             f"{res.count} ticks", float(times[-1]))
+        return stop, arrays, res.measured, False
+    k = res.count - 1
+    theta, theta_dot, x, x_dot = res.state[k].tolist()
+    t = float(times[k])
+    if res.stop == layout.STOP_NONFINITE_STATE:
+        stop = ("diverged", nonfinite_state([theta, theta_dot, x, x_dot]), t)
+    elif res.stop == layout.STOP_ANGLE:
+        stop = ("fell", angle_beyond(theta, angle_limit), t)
+    elif res.stop == layout.STOP_TRACK:
+        stop = ("fell", cart_beyond(x, track_limit), t)
+    else:
+        stop = ("error", nonfinite_force(res.stop_force), t)
+    return stop, arrays, res.measured, True
 
 
 def simulate(
@@ -298,6 +343,7 @@ def simulate(
         raise ValueError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
     steps = ticks_per_step(control_period, plant.timestep)
     check_limits(angle_limit=angle_limit, track_limit=track_limit, force_limit=force_limit)
+    check_sample_times(controller, control_period)
     # The recorded force is the force the plant applies: clamped like MuJoCo clamps ctrl.
     force_limit = min(force_limit, plant.params.force_limit)
     sensors = sensors if sensors is not None and sensors.active else None
@@ -311,16 +357,18 @@ def simulate(
     warnings_before = plant.warning_counts()
     error = None
     if native:
-        stop, arrays, measured = _run_native(plant, controller, times, ref, dist, steps, angle_limit=angle_limit,
-                                             track_limit=track_limit, force_limit=force_limit, sensors=sensors,
-                                             noise=noise, control_period=control_period)
-        at_tick = stop is not None
+        stop, arrays, measured, at_tick = _run_native(plant, controller, times, ref, dist, steps,
+                                                      angle_limit=angle_limit, track_limit=track_limit,
+                                                      force_limit=force_limit, sensors=sensors, noise=noise,
+                                                      control_period=control_period)
     else:
         rec = Recorder(controller, times, ref, dist, angle_limit=angle_limit, track_limit=track_limit,
                         force_limit=force_limit, sensors=sensors, noise=noise)
         _run_python(plant, rec, steps)
         stop, arrays, error, measured = rec.stop, rec.arrays(), rec.error, rec.measured_state()
         at_tick = stop is not None and rec.k < rec.count
+        if stop is None:  # went through: every tick must have been evaluated
+            stop = _unaccounted(rec.count, times)
     warned = {k: v - warnings_before.get(k, 0) for k, v in plant.warning_counts().items()}
     warned = {k: v for k, v in warned.items() if v}
     return _finish(controller, reference, disturbance, duration, control_period, seed, metadata, sensors,
@@ -378,6 +426,7 @@ def simulate_analytic(
     check_limits(angle_limit=angle_limit, track_limit=track_limit, force_limit=force_limit)
     force_limit = min(force_limit, params.force_limit)
     steps = ticks_per_step(control_period, timestep)
+    check_sample_times(controller, control_period)
     times, ref, dist, noise = _prepare(controller, reference, disturbance, duration, control_period, seed, rng,
                                        sensors=sensors)
     controller.reset()
@@ -445,6 +494,7 @@ def simulate_batch(runs: Sequence[RunSpec], *, configuration: str) -> list[Run]:
     for i, spec in enumerate(runs):
         if not isinstance(spec, RunSpec):
             raise TypeError(f"runs[{i}] must be a RunSpec, got {type(spec).__name__}")
+        check_sample_times(spec.controller, spec.control_period)
         # Dry friction is a constraint, and MuJoCo's solver iterates on all of a model's
         # constraints together: a run with it would not be its own run in a batch.
         if spec.params.cart_coulomb == 0.0 and has_twin(spec.controller):
@@ -498,9 +548,9 @@ def _batch(specs: list[RunSpec], configuration: str, steps: int) -> list[Run] | 
         return None
     out = []
     for j, ((spec, sensors, times, ref, dist, _noise), res) in enumerate(zip(prepared, results)):
-        stop, arrays, measured = _native_outcome(res, times, spec.angle_limit, spec.track_limit)
+        stop, arrays, measured, at_tick = _native_outcome(res, times, spec.angle_limit, spec.track_limit)
         out.append(_finish(spec.controller, spec.reference, spec.disturbance, spec.duration, spec.control_period,
                            spec.seed, spec.metadata, sensors, spec.params, configuration, plant.integrator,
                            plant.timestep, lambda j=j: plant.state(j), float(plant.data.time), {}, times, ref, dist,
-                           arrays, tuple(spec.controller.signal_names), stop, stop is not None, None, measured))
+                           arrays, tuple(spec.controller.signal_names), stop, at_tick, None, measured))
     return out

@@ -181,7 +181,6 @@ def test_a_ctrl_c_while_the_pool_starts_acts_once_every_worker_has_started(monke
     # the workers (as the parent writes a worker's start-up data). It must wait until the pool
     # has started (a worker cut off mid-write dies printing an EOFError traceback), then act,
     # and the pool it started is ended, not left behind.
-    import multiprocessing.context
 
     from ipmj import backends
 
@@ -204,7 +203,7 @@ def test_a_ctrl_c_while_the_pool_starts_acts_once_every_worker_has_started(monke
         def terminate(self):
             events.append("terminated")
 
-    monkeypatch.setattr(multiprocessing.context.SpawnContext, "Pool", lambda self, *a, **k: Pool(*a, **k))
+    monkeypatch.setattr(backends, "SpawnPool", Pool)
     with pytest.raises(KeyboardInterrupt):
         backends.spawn_pool(2)
     assert events == ["starting", "started", "terminated"]

@@ -43,7 +43,7 @@ def test_an_example_runs_every_task_and_its_log_replays_exactly(spec, configurat
         assert tracked["settling_time"] is not None and tracked["settling_time"] < 3.0, (task, tracked)
     (mcap,) = (tmp_path / "velocity").glob("*.mcap")
     capsys.readouterr()
-    assert main(["replay", str(mcap)]) == 0
+    assert main(["replay", str(mcap), "--controller", spec]) == 0
     assert "largest difference from the logged trajectory: 0\n" in capsys.readouterr().out
 
 
@@ -105,7 +105,7 @@ def test_reproduce_quick_table_vi_judges_the_pole_placement_against_the_tuned_co
     logs = [p.name for p in (out / "logs").glob("*PolePlacement*.mcap")]
     assert len(logs) >= 2  # seed 0 of both configurations
     capsys.readouterr()
-    assert main(["replay", str(out / "logs" / logs[0])]) == 0
+    assert main(["replay", str(out / "logs" / logs[0]), "--controller", spec]) == 0
 
 
 @pytest.mark.parametrize("spec, table", [("examples.sliding_mode:SlidingMode", "X"),

@@ -80,6 +80,64 @@ def test_remove_partials_spares_live_writers(tmp_path):
     assert alive.exists() and other.exists() and not dead.exists()
 
 
+#: A process id no process has (above Linux's largest).
+DEAD_PID = 2**22 + 12345
+
+
+def test_a_temporary_names_its_machine_and_process(tmp_path):
+    with files.atomic_path(tmp_path / "results.csv") as tmp:
+        m = files.PARTIAL_NAME.match(tmp.name)
+        assert m is not None and (m["name"], m["host"], int(m["pid"])) == ("results.csv", files.host_tag(), os.getpid())
+        tmp.write_text("rows")
+    with files.staged_folder(tmp_path / "out", ["a"]) as stage:
+        m = files.PARTIAL_NAME.match(stage.name)
+        assert m is not None and (m["name"], m["host"], int(m["pid"])) == ("staging", files.host_tag(), os.getpid())
+
+
+@pytest.mark.parametrize("hostname,tag", [("node-1", "node-1"), ("node_1.cluster.example", "node-1-cluster-example"),
+                                          ("", "host"), ("..", "host"), ("ü" * 3 + "x", "x"), ("a" * 300, "a" * 63)])
+def test_the_machine_in_a_temporary_s_name_is_the_host_name_in_safe_characters(monkeypatch, hostname, tag):
+    monkeypatch.setattr("socket.gethostname", lambda: hostname)
+    assert files.host_tag() == tag
+    assert files.PARTIAL_NAME.match(f".a.csv.{tag}-12-0badcafe.partial")["host"] == tag
+
+
+def test_remove_partials_leaves_another_machine_s_temporaries_alone(tmp_path):
+    # A folder shared by the nodes of a cluster: a process id says nothing of another node's
+    # writer, so its temporary is never removed here; this machine's are, once their process
+    # is gone. An older ipmj's names (no machine) count as this machine's.
+    here = files.host_tag()
+    names = {"theirs": f".a.csv.not-{here}-{DEAD_PID}-0badcafe.partial",
+             "mine, gone": f".b.csv.{here}-{DEAD_PID}-0badcafe.partial",
+             "mine, at work": f".c.csv.{here}-{os.getpid()}-0badcafe.partial",
+             "old, gone": f".d.csv.{DEAD_PID}-0badcafe.partial",
+             "old, at work": f".e.csv.{os.getpid()}-0badcafe.partial"}
+    for name in names.values():
+        (tmp_path / name).write_text("x")
+    assert sorted(p.name for p in files.remove_partials(tmp_path)) == sorted([names["mine, gone"], names["old, gone"]])
+    assert sorted(p.name for p in tmp_path.iterdir()) == \
+        sorted([names["theirs"], names["mine, at work"], names["old, at work"]])
+
+
+def test_a_staging_folder_of_another_machine_is_left_alone(tmp_path):
+    out = tmp_path / "out"
+    theirs = out / f".staging.not-{files.host_tag()}-{DEAD_PID}-0badcafe.partial"
+    mine = out / f".staging.{files.host_tag()}-{DEAD_PID}-0badcafe.partial"
+    for d in (theirs, mine):
+        (d / "logs").mkdir(parents=True)
+    with files.staged_folder(out, ["REPORT.md"]) as stage:
+        (stage / "REPORT.md").write_text("new")
+    assert theirs.is_dir() and not mine.exists() and (out / "REPORT.md").read_text() == "new"
+
+
+@pytest.mark.parametrize("temporary", [".run.mcap.node-7-1234-0badcafe.partial", ".run.mcap.1234-0badcafe.partial"])
+def test_an_error_on_a_temporary_names_the_file_it_becomes(temporary):
+    from ipmj.cli.faults import describe_os_error
+
+    exc = PermissionError(13, "Permission denied", f"/data/out/{temporary}")
+    assert describe_os_error(exc) == "Permission denied: /data/out/run.mcap"
+
+
 # --- staged_folder: a set of files replaced whole -------------------------------------------
 
 ENTRIES = ("REPORT.md", "results.json", "figures", "logs")

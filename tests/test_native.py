@@ -115,30 +115,33 @@ def test_every_family_runs_natively_and_other_controllers_do_not():
 # --- single loops as whole controllers, saturation, a slower control period ------------------
 
 
-def _loops():
+def _loops(period=0.001):
+    """The loops, built for ``period`` s (a run refuses a controller built for another)."""
     return {
-        "pid_limited": PID(kp=40.0, ki=5.0, kd=2.0, output_index=2, output_limit=3.0),
+        "pid_limited": PID(kp=40.0, ki=5.0, kd=2.0, output_index=2, output_limit=3.0, sample_time=period),
         "adaptive": AdaptivePID(kp=5.0, ki=1.0, kd=2.0, output_index=2, gamma_p=0.5, gamma_i=0.5, gamma_d=0.5,
-                                gamma_feedback=0.5, feedback_sensitivity="output", normalised=False),
+                                gamma_feedback=0.5, feedback_sensitivity="output", normalised=False,
+                                sample_time=period),
         # Distinct adaptation gains, so that no two of theta_1..3 move alike (the gain sets give
         # them equal gammas, which would hide a law that mixes up lambda_2 and lambda_3).
         "adaptive_distinct": AdaptivePID(kp=5.0, ki=1.0, kd=2.0, output_index=2, gamma_p=0.3, gamma_i=0.9,
-                                         gamma_d=2.0, gamma_feedback=0.5),
+                                         gamma_d=2.0, gamma_feedback=0.5, sample_time=period),
         "lqr_velocity": build_controller("lqr", {"family": "lqr", "K": [-40.0, -8.0, -3.0, -6.0]},
-                                         task_name="velocity", configuration="hanging"),
+                                         task_name="velocity", configuration="hanging", sample_time=period),
     }
 
 
 @pytest.mark.parametrize("name", ["pid_limited", "adaptive", "adaptive_distinct", "lqr_velocity", "fuzzy", "hybrid"])
 def test_a_loop_alone_and_a_force_limit_and_a_slower_period(name):
-    if name in ("fuzzy", "hybrid"):
-        s = Scenario(controller=name, task="position", configuration="hanging", gains="tuned")
-        controller = build_controller(name, resolve_gains(s), task_name="position", configuration="hanging")
-        controller = controller.loops[0][0]  # the loop itself as the controller (its __call__)
-    else:
-        controller = _loops()[name]
     plant = CartPolePlant(configuration="hanging")
     for period in (0.001, 0.003):
+        if name in ("fuzzy", "hybrid"):
+            s = Scenario(controller=name, task="position", configuration="hanging", gains="tuned")
+            controller = build_controller(name, resolve_gains(s), task_name="position", configuration="hanging",
+                                          sample_time=period)
+            controller = controller.loops[0][0]  # the loop itself as the controller (its __call__)
+        else:
+            controller = _loops(period)[name]
         kw = dict(reference=Step(0.3, start=0.1), duration=1.5, disturbance=InputNoise(std=2.0, hold=0.01), seed=4,
                   force_limit=8.0, control_period=period, initial_state=np.array([0.2, -0.5, 0.1, 0.05]))
         py = simulate(plant, controller, engine="python", **kw)

@@ -186,7 +186,7 @@ def test_a_plugin_run_logs_its_spec_gains_and_versions_and_replays_exactly(tmp_p
     assert logged.metadata["scenario"]["controller"] == spec and logged.metadata["gains"] == {}
     assert logged.metadata["plugin"]["spec"] == spec and "ipmj" in logged.metadata["plugin"]
     assert logged.internal_names == ("last_force",)
-    assert main(["replay", str(mcap)]) == 0
+    assert main(["replay", str(mcap), "--controller", spec]) == 0  # a plug-in module replays only when named
     assert "largest difference from the logged trajectory: 0" in capsys.readouterr().out
 
 
@@ -198,7 +198,7 @@ def test_replay_of_a_log_whose_spec_no_longer_imports_is_one_line(tmp_path, monk
     (tmp_path / f"{name}.py").unlink()
     sys.modules.pop(name)
     plugins.load.cache_clear()
-    line = one_line_error(capsys, ["replay", str(tmp_path / "run.mcap")])
+    line = one_line_error(capsys, ["replay", str(tmp_path / "run.mcap"), "--controller", f"{name}:Damped"])
     assert line.startswith(f"ipmj replay: error: controller spec '{name}:Damped': module {name} does not import")
 
 
@@ -210,7 +210,7 @@ def test_a_plugin_with_gains_runs_them_and_replays_them_from_the_log(tmp_path, m
     log.write(run, tmp_path / "run.mcap")
     logged = log.read(tmp_path / "run.mcap")
     assert logged.metadata["gains"] == {"k": 40.0}
-    rerun = replay(logged)
+    rerun = replay(logged, controller=spec)
     assert (rerun.state == run.state).all() and (rerun.force_commanded == run.force_commanded).all()
 
 

@@ -139,26 +139,20 @@ def test_params_vary_the_plant_not_the_design():
 def test_a_batch_of_cells_stepped_together_gives_the_rows_of_each_cell_alone(tmp_path):
     # run_batch steps a batch's runs in one model (ipmj.sim.simulate_batch): its rows are
     # run_cell's, wall times aside, with gravity and dry friction on axes (cells of another g
-    # batch apart; dry friction runs alone) and a cell that cannot be built (a tuned-gains file
-    # without MRAC's).
-    import json
-
-    from ipmj import gainsets
+    # batch apart; dry friction runs alone) and a cell that cannot be built (MRAC handed gains
+    # its law refuses: a row, not a crash).
     from ipmj.sweep.run import run_batch, run_cell
 
-    data = json.loads((Path(gainsets.__file__).parent / gainsets.TUNED_GAINS_FILE).read_text())
-    for key in ("gains", "search"):
-        del data[key]["mrac"]
-    (tmp_path / "no_mrac.json").write_text(json.dumps(data))
     g = Grid(("lqr", "hybrid", "mrac"), "balance", "upright", "disturbance", "tuned", 2, 0.5, 20.0,
              (parse_axis("M=0.6:2.4:2"), parse_axis("g=9.8:10.8:2"), parse_axis("cart_coulomb=0:0.2:2")))
     spec, cells = g.spec(), [(c, g.seed_of(c)) for c in g.cells()]
+    spec["gains_data"]["mrac"]["channels"]["angle"]["reference_frequency"] = -1.0
     strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}  # noqa: E731
-    with gainsets.gains_file(tmp_path / "no_mrac.json"):
-        together = run_batch((spec, cells))
-        assert [strip(r) for r in together] == [strip(run_cell(spec, c, seed)) for c, seed in cells]
+    together = run_batch((spec, cells))
+    assert [strip(r) for r in together] == [strip(run_cell(spec, c, seed)) for c, seed in cells]
     statuses = {r["controller"]: r["status"] for r in together}
-    assert statuses["mrac"] == "error" and len(together) == 48
+    assert statuses["mrac"] == "error" and statuses["lqr"] != "error" and len(together) == 48
+    assert "reference_frequency must be positive" in next(r["reason"] for r in together if r["controller"] == "mrac")
 
 
 # --- the table, resumed -----------------------------------------------------------------------

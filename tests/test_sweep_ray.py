@@ -60,3 +60,102 @@ def test_a_tune_on_ray_is_the_tune_on_the_local_pool():
     local = tune_one("pid", "hanging", "position", evaluations=30, horizon=0.25, seed=3, jobs=2)
     on_ray = tune_one("pid", "hanging", "position", evaluations=30, horizon=0.25, seed=3, jobs=2, backend="ray")
     assert on_ray["backend"] == "ray" and strip(on_ray) == strip(local)
+
+
+# --- a Ray worker that dies (issue 40) ------------------------------------------------------
+
+def test_a_task_whose_worker_dies_is_retried_on_ray(tmp_path):
+    # The task (pickled by value: a closure) kills its worker on its first try only: Ray runs
+    # it again on a new worker, and the batch goes on. With no retry this was a traceback.
+    def dies_once(marker):
+        import os
+        import signal
+        from pathlib import Path
+
+        if not Path(marker).exists():
+            Path(marker).write_text("")
+            os.kill(os.getpid(), signal.SIGKILL)
+        return "again"
+
+    assert list(map_batches(dies_once, [str(tmp_path / "tried")], backend="ray", jobs=2)) == ["again"]
+
+
+def test_a_task_whose_worker_always_dies_is_one_line_on_ray(tmp_path):
+    from ipmj.backends import RAY_RETRIES, WorkerLost
+
+    def always_dies(log):
+        import os
+        import signal
+
+        with open(log, "a") as f:
+            f.write("tried\n")
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    log = tmp_path / "tries"
+    with pytest.raises(WorkerLost) as e:
+        list(map_batches(always_dies, [str(log)], backend="ray", jobs=2))
+    assert str(e.value) == "a worker process died (Ray: WorkerCrashedError); rerun to resume"
+    assert log.read_text().count("tried") == 1 + RAY_RETRIES >= 2  # retried, then given up
+    assert ray.is_initialized()
+
+
+def test_a_task_s_own_exception_on_ray_is_the_exception_itself():
+    # As on the local pool: a ValueError is a ValueError (not Ray's wrapper), an OSError keeps
+    # its errno and file (the CLI's one line names them); neither is retried.
+    import errno
+
+    def fails(kind):
+        if kind == "value":
+            raise ValueError("no such cell")
+        raise OSError(errno.ENOSPC, "No space left on device", "/data/out/results.csv")
+
+    with pytest.raises(ValueError) as e:
+        list(map_batches(fails, ["value"], backend="ray", jobs=2))
+    assert type(e.value) is ValueError and str(e.value) == "no such cell"
+    with pytest.raises(OSError) as e:
+        list(map_batches(fails, ["os"], backend="ray", jobs=2))
+    assert type(e.value) is OSError and (e.value.errno, e.value.strerror, e.value.filename) == \
+        (errno.ENOSPC, "No space left on device", "/data/out/results.csv")
+
+
+def test_a_sweep_on_ray_whose_worker_is_killed_still_gives_every_row_once(reference, tmp_path):  # noqa: F811
+    # A worker killed mid-batch (as the OOM killer or a lost node would): Ray runs the batch
+    # again, and the table is the local pool's, one row per cell.
+    import os
+    import signal
+    import threading
+    import time
+    from pathlib import Path
+
+    killed: list[int] = []
+
+    def ours(pid: int) -> bool:  # started by this process's Ray instance, not another's here
+        while pid > 1:
+            pid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            if pid == os.getpid():
+                return True
+        return False
+
+    def kill_a_busy_worker():
+        end = time.monotonic() + 120  # guards only against a sweep that never starts a task
+        while not killed and time.monotonic() < end:
+            for proc in Path("/proc").iterdir():
+                try:
+                    busy = proc.name.isdigit() and (proc / "cmdline").read_bytes().startswith(b"ray::_call") \
+                        and ours(int(proc.name))
+                except (OSError, ValueError, IndexError):
+                    continue
+                if busy:
+                    os.kill(int(proc.name), signal.SIGKILL)
+                    killed.append(int(proc.name))
+                    return
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_a_busy_worker)
+    killer.start()
+    try:
+        result = sweep(grid_of(), tmp_path, jobs=2, backend="ray", progress=False, maps=False)
+    finally:
+        killer.join()
+    assert killed and result["ran"] == 48
+    assert rows_of(tmp_path / "results.csv") == rows_of(reference / "results.csv")

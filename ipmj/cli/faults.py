@@ -10,6 +10,9 @@ SIGTERM                            143          ``ipmj CMD: terminated``
 an operating-system error          1            ``ipmj CMD: error: <why>: <file>`` (a full disk,
 (``OSError``: a full disk, an                   an unwritable or read-only folder, ...)
 unwritable folder, ...)
+out of memory (``MemoryError``)    1            ``ipmj CMD: error: out of memory (...)``
+a worker process died              1            ``ipmj CMD: error: a worker process died
+(``ipmj.backends.WorkerLost``)                  (signal SIGKILL); rerun to resume``
 stdout closed early (``| head``)   141          none (the shell's status for SIGPIPE)
 =================================  ===========  ==============================================
 
@@ -31,8 +34,9 @@ import threading
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
+from ipmj.backends import WorkerLost
 from ipmj.cli.options import CliError, one_line
-from ipmj.files import remove_partials
+from ipmj.files import PARTIAL_NAME, remove_partials
 
 __all__ = ["Terminated", "EXIT_ERROR", "EXIT_USAGE", "EXIT_INTERRUPTED", "EXIT_TERMINATED",
            "EXIT_BROKEN_PIPE", "signals_as_exceptions", "run_command", "describe_os_error"]
@@ -43,8 +47,9 @@ EXIT_INTERRUPTED = 128 + signal.SIGINT
 EXIT_TERMINATED = 128 + signal.SIGTERM
 EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE
 
-#: ``ipmj.files``' temporary names, ``.<name>.<pid>-<tag>.partial``: an error names ``<name>``.
-_PARTIAL = re.compile(r"^\.(?P<name>.+)\.\d+-[0-9a-f]+\.partial$")
+#: ``ipmj.files``' temporary names, ``.<name>.<host>-<pid>-<tag>.partial`` (or an older
+#: ipmj's ``.<name>.<pid>-<tag>.partial``): an error names ``<name>``.
+_PARTIAL: re.Pattern[str] = PARTIAL_NAME
 
 
 class Terminated(KeyboardInterrupt):
@@ -135,7 +140,7 @@ def run_command(prog: str, command: Callable[[], int | None], *,
             status = int(command() or 0)
             sys.stdout.flush()  # a closed pipe shows here, not at exit
             return status
-        except (KeyboardInterrupt, OSError, CliError) as exc:  # a bug keeps its traceback
+        except (KeyboardInterrupt, OSError, MemoryError, CliError, WorkerLost) as exc:  # a bug keeps its traceback
             # A second Ctrl-C while this one is reported would be a traceback: ignore both
             # signals for the few lines left (the pools are gone by now).
             with _signals_ignored():
@@ -160,6 +165,12 @@ def _report(prog: str, exc: BaseException) -> int:
     if isinstance(exc, CliError):
         _say(prog, f"error: {one_line(str(exc))}")
         return EXIT_USAGE
+    if isinstance(exc, WorkerLost):
+        _say(prog, f"error: {one_line(str(exc))}")
+        return EXIT_ERROR
+    if isinstance(exc, MemoryError):  # the machine's, like an OSError: what was written so far is kept
+        _say(prog, "error: out of memory (rerun with fewer --jobs, or a shorter --duration)")
+        return EXIT_ERROR
     assert isinstance(exc, OSError)
     _say(prog, f"error: {describe_os_error(exc)}")
     return EXIT_ERROR

@@ -97,32 +97,31 @@ def cmd_video(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    """Re-simulate a logged run; exit status 1 unless it matches the log exactly."""
-    import numpy as np
-
+    """Re-simulate a logged run; exit status 1 unless it matches the log exactly (every value,
+    the length, status and reason: ``ipmj.run.compare_runs``). A plug-in module the log names is imported
+    only when ``--controller`` names it too (``ipmj.scenario.replay_controller``)."""
     from ipmj import log
-    from ipmj.scenario import replay
+    from ipmj.run import compare_runs
+    from ipmj.scenario import replay, replay_controller
 
     try:
         logged = log.read(args.file, check_crcs=True)
-        rerun = replay(logged)
+        spec = replay_controller(logged, args.controller)
+        if args.controller is not None:
+            print(f"controller {spec} (named by --controller, as the log names it)")
+        rerun = replay(logged, controller=args.controller)
     except (OSError, ValueError) as exc:
         raise CliError(str(exc)) from None
-    same_length = len(rerun) == len(logged)
-    n = min(len(rerun), len(logged))
-    worst = {}
-    for name in ("state", "measured_state", "force_commanded", "force_applied", "disturbance", "reference"):
-        a, b = getattr(logged, name)[:n], getattr(rerun, name)[:n]
-        both_nan = np.isnan(a) & np.isnan(b)
-        diff = np.where(both_nan, 0.0, np.abs(a - b))
-        worst[name] = float(np.nanmax(diff, initial=0.0)) if diff.size else 0.0
-    largest = max(worst.values())
+    c = compare_runs(logged, rerun)
     print(f"replayed {args.file}: {len(rerun)} samples (logged {len(logged)}), status {rerun.status} "
           f"(logged {logged.status})")
-    for name, value in worst.items():
-        print(f"  largest difference in {name}: {value:.3g}")
-    print(f"largest difference from the logged trajectory: {largest:.3g}")
-    return 0 if (largest == 0.0 and same_length and rerun.status == logged.status) else 1
+    for name, value in c.largest.items():
+        nans = c.one_sided_nans[name]
+        print(f"  largest difference in {name}: {value:.3g}" + (f" ({nans} NaN on one side only)" if nans else ""))
+    for line in c.mismatches:
+        print(f"  differs: {line}")
+    print(f"largest difference from the logged trajectory: {c.worst:.3g}")
+    return 0 if c.equal else 1
 
 
 def register(sub: Any) -> None:
@@ -160,6 +159,12 @@ def register(sub: Any) -> None:
     p = sub.add_parser("replay", help="re-simulate a logged run and compare with the log",
                        description="Rebuilds the plant from the log's model attachment and the "
                                    "run from its metadata, runs it again, and reports the largest "
-                                   "difference from the logged trajectory (exit status 1 if any).")
+                                   "difference from the logged run: every array, the times, the internals, "
+                                   "the end time, the final state, the status and the reason (exit status 1 "
+                                   "if any). A plug-in module the log names runs only with --controller.")
     p.add_argument("file", help="the .mcap run log (from ipmj run or ipmj reproduce)")
+    p.add_argument("--controller", metavar="SPEC", default=None,
+                   help="the log's plug-in spec (module.path:NAME), if you trust it: replay imports a plug-in "
+                        "module only when named here, equal to the log's (the built-in families and installed, "
+                        "registered names need none)")
     p.set_defaults(func=cmd_replay)

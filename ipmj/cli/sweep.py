@@ -2,13 +2,17 @@
 Ray cluster; and the ``--backend``/``--address`` options that ``reproduce`` and ``tune`` share.
 
 A bad option (an axis included) exits with status 2 and one line; a changed grid in an existing
-``--out`` too. An interrupted sweep keeps every row written so far: run the same command again
-to finish it.
+``--out`` too, and an ``--out`` another sweep is writing into (it holds ``.sweep.lock``). A
+failure of the environment in a run (a missing file, no memory: status 1; a plug-in that cannot
+be used: status 2) ends the sweep with one line and writes no row for it. An interrupted sweep
+keeps every row written so far: run the same command again to finish it (and to run again the
+cells whose row is an ``error``).
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import shlex
 from typing import Any
@@ -73,8 +77,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                                     gains=grid.gains_of(c)) for c in controllers])
             r = sweep(grid, out, jobs=jobs, backend=args.backend, address=args.address, progress=args.progress,
                       command=command)
-        except (ValueError, BackendUnavailable) as exc:  # GridChanged, no tuned gains
+        except (ValueError, BackendUnavailable) as exc:  # GridChanged, SweepBusy, no tuned gains, PluginError
             raise CliError(str(exc)) from None
+        except MemoryError:  # the environment's, as an OSError is: one line, status 1
+            raise OSError(errno.ENOMEM, "out of memory in a run of the sweep; the rows so far are kept: rerun "
+                                        "(with fewer --jobs) to resume") from None
     print(f"{r['runs']} runs ({r['ran']} run now, {r['failed']} did not complete) in {r['wall_s']:.1f} s"
           + (f"; {r['dropped']} incomplete row(s) dropped and run again" if r["dropped"] else ""))
     print(f"  table: {out / 'results.csv'}\n  summary: {r['summary']}\n  maps: " + ", ".join(

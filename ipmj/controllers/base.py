@@ -56,6 +56,12 @@ class ControllerBase:
     def signals(self) -> tuple[float, ...]:
         return ()
 
+    def sample_times(self) -> tuple[float, ...]:
+        """The sample times (s) its laws were built for, one per loop that integrates,
+        differentiates or counts ticks; () for a law that does not depend on one.
+        ``ipmj.sim`` refuses a run whose control period differs from any of them."""
+        return ()
+
     def describe(self) -> dict:
         """Gains and settings as JSON-friendly data (for logs and reports)."""
         return {"name": self.name}

@@ -159,3 +159,8 @@ class FuzzyPIDController:
     def signals(self) -> tuple[float, ...]:
         """Current values of ``signal_names``, same order."""
         return self._signals
+
+    def sample_times(self) -> tuple[float, ...]:
+        """``(sample_time,)``: its integral and difference assume that period (``ipmj.sim``
+        refuses a run at another)."""
+        return (self.sample_time,)

@@ -45,5 +45,8 @@ class HybridLoop(ControllerBase):
     def signals(self) -> tuple[float, ...]:
         return tuple(self.fuzzy.signals()) + tuple(self.adaptive.signals())
 
+    def sample_times(self) -> tuple[float, ...]:
+        return tuple(self.fuzzy.sample_times()) + tuple(self.adaptive.sample_times())
+
     def describe(self) -> dict:
         return {"name": self.name, "fuzzy": self.fuzzy.describe(), "adaptive": self.adaptive.describe()}

@@ -101,5 +101,10 @@ class LQRController(ControllerBase):
     def signals(self) -> tuple[float, ...]:
         return (self._x_ref,) if self.task_output == "velocity" else ()
 
+    def sample_times(self) -> tuple[float, ...]:
+        """The velocity task integrates its reference at ``sample_time``; the position task
+        does not depend on it."""
+        return (self.dt,) if self.task_output == "velocity" else ()
+
     def describe(self) -> dict:
         return {"name": self.name, "K": self.K.tolist(), "N": self.N, "task_output": self.task_output}

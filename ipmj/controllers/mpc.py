@@ -121,6 +121,10 @@ class MPCController(ControllerBase):
     def signals(self) -> tuple[float, ...]:
         return tuple(float(v) for v in self._signals)
 
+    def sample_times(self) -> tuple[float, ...]:
+        """The tick its plan counts in (``ipmj.mpc.formulation.TICK``)."""
+        return (float(self.parameters[5]),)
+
     def describe(self) -> dict:
         d = self.design
         return {"name": self.name, "horizon": d.horizon, "period_ticks": d.period_ticks,

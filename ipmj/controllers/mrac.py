@@ -442,6 +442,11 @@ class AdaptivePID(ControllerBase):
         return (self.theta1, self.theta2, self.theta3, self.theta_fb, self.model_output, self.model_error,
                 self.feedback_signal)
 
+    def sample_times(self) -> tuple[float, ...]:
+        """The sample times of its adaptation, its reference model and output filter (their
+        zero-order holds) and its PID: all ``sample_time`` as built."""
+        return (self.dt, self.model.sample_time, self.output_filter.sample_time) + tuple(self.pid.sample_times())
+
     def describe(self) -> dict:
         """Gains and settings (JSON-friendly)."""
         return {"name": self.name, "kp": self.kp, "ki": self.ki, "kd": self.kd,

@@ -26,5 +26,8 @@ class ForceSequence(ControllerBase):
         k = int(round(t / self.period))
         return float(self.forces[k]) if 0 <= k < self.forces.size else 0.0
 
+    def sample_times(self) -> tuple[float, ...]:
+        return (self.period,)
+
     def describe(self) -> dict:
         return {"name": self.name, "ticks": int(self.forces.size), "period": self.period}

@@ -122,6 +122,9 @@ class PID(ControllerBase):
     def signals(self) -> tuple[float, ...]:
         return (self.e, self.integral, self.derivative)
 
+    def sample_times(self) -> tuple[float, ...]:
+        return (self.dt,)
+
     def describe(self) -> dict:
         return {"name": self.name, "kp": self.kp, "ki": self.ki, "kd": self.kd,
                 "output_index": self.output_index, "derivative_filter_time": self.tf,
@@ -160,6 +163,15 @@ class LoopSum(ControllerBase):
         out: tuple[float, ...] = ()
         for loop, _, _ in self.loops:
             out += tuple(loop.signals())
+        return out
+
+    def sample_times(self) -> tuple[float, ...]:
+        """Every loop's sample times (a loop without ``sample_times`` has none)."""
+        out: tuple[float, ...] = ()
+        for loop, _, _ in self.loops:
+            times = getattr(loop, "sample_times", None)
+            if callable(times):
+                out += tuple(times())
         return out
 
     def describe(self) -> dict:

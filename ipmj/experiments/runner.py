@@ -6,7 +6,10 @@ JSON-friendly dict with the indices, the status and, where asked, a decimated tr
 the figures: the parent never receives a whole ``Run``.
 
 A scenario that cannot be built (no tuned gains yet, a bad gain set) is a result with status
-``error`` and a reason, never an exception in the parent.
+``error`` and a reason, never an exception in the parent. A failure of the environment
+(``environment_failure``: an ``OSError``, a ``MemoryError``, a plug-in that cannot be loaded)
+is no result: it is raised, and fails the batch (a log or a video that cannot be written is
+still only noted in the result).
 """
 
 from __future__ import annotations
@@ -22,12 +25,32 @@ from typing import Any
 import numpy as np
 
 from ipmj.backends import LocalPool, Pool, map_batches, open_pool
+from ipmj.plugins import PluginError, load as load_plugin
 from ipmj.scenario import Scenario
 
-__all__ = ["Job", "run_job", "run_jobs_together", "Executor", "run_jobs", "DECIMATE", "short_reason", "BATCH_JOBS"]
+__all__ = ["Job", "run_job", "run_jobs_together", "Executor", "run_jobs", "DECIMATE", "short_reason", "BATCH_JOBS",
+           "environment_failure"]
 
 #: A unit of work for the pool: a picklable module-level function and its one argument.
 Task = tuple[Callable[[Any], Any], Any]
+
+
+def environment_failure(exc: BaseException, controller: str) -> bool:
+    """Whether ``exc``, raised building or running a run of ``controller``, is a failure of the
+    environment rather than of the run: an ``OSError`` (a missing file, a full disk), a
+    ``MemoryError``, or a ``PluginError`` of a plug-in that cannot be loaded here at all (its
+    ``load`` fails again). Such a failure is raised, never made a result (a reproduction's, a
+    sweep's row, a tuning cost): a resume must not count it as done. A plug-in that loads but
+    refuses its gains or the run's options fails the run alone, as a law's ``ValueError`` does."""
+    if isinstance(exc, (OSError, MemoryError)):
+        return True
+    if isinstance(exc, PluginError):
+        try:
+            load_plugin(controller)
+        except PluginError:
+            return True
+    return False
+
 
 #: Keep every DECIMATE-th control tick (1 kHz -> 50 Hz) in the trajectories sent back.
 DECIMATE = 20
@@ -138,6 +161,8 @@ def run_job(job: Job, *, reuse_plant: bool = True) -> dict[str, Any]:
 
             run = run_scenario(s, plant=CartPolePlant(TABLE_I, configuration=s.configuration))
     except Exception as exc:  # a scenario that cannot be built is a result, not a crash
+        if environment_failure(exc, s.controller):
+            raise
         return _refused(out, exc, t0)
     return _result(job, run, out, t0)
 
@@ -150,6 +175,9 @@ def run_jobs_together(jobs: list[Job]) -> list[dict[str, Any]]:
 
     t0 = time.perf_counter()
     runs = run_scenarios([job.scenario for job in jobs], return_exceptions=True)
+    for job, run in zip(jobs, runs):
+        if isinstance(run, Exception) and environment_failure(run, job.scenario.controller):
+            raise run
     share = (time.perf_counter() - t0) / max(1, len(jobs))
     # As run_job: a scenario that cannot be built (or run) is a result, not a crash.
     return [_refused(_blank(job), run, time.perf_counter() - share) if isinstance(run, Exception)
@@ -166,7 +194,9 @@ def _result(job: Job, run: Any, out: dict[str, Any], t0: float) -> dict[str, Any
     try:
         for m in job.measures:
             out["measures"][m] = evaluate(run, t, m)["indices"]
-    except Exception as exc:  # an index that cannot be computed: the run is reported, not the crash
+    except Exception as exc:
+        if environment_failure(exc, s.controller):
+            raise  # an index that cannot be computed: the run is reported, not the crash
         out.update(status="error", reason=f"indices failed: {type(exc).__name__}: {exc}",
                    end_time=float(run.end_time))
         out["measures"] = {m: None for m in job.measures}

@@ -33,7 +33,7 @@ numpy, mcap, Python, platform). Attachment ``model.xml`` (``application/xml``): 
 was simulated. Messages are in zstd-compressed chunks with CRCs, a data-section CRC, and the
 usual summary (chunk, message, metadata and attachment indexes, statistics).
 
-Written whole: a log goes to a temporary ``.NAME.PID-TAG.partial`` in the same folder and is
+Written whole: a log goes to a temporary ``.NAME.HOST-PID-TAG.partial`` in the same folder and is
 renamed onto its name once finished (``ipmj.files``); a writer that fails removes it.
 
 A truncated log (such as a killed writer's temporary) gives back every complete chunk; it is

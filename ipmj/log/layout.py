@@ -16,7 +16,7 @@ import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from ipmj.log.errors import LogFormatError
+from ipmj.log.errors import LogCorruptError, LogFormatError
 from ipmj.log.scene import TOPIC_LOG, TOPIC_SCENE, WORLD_FRAME, reference_output
 from ipmj.log.schemas import TOPIC_CONTROL, TOPIC_INTERNALS, TOPIC_MEASURED_STATE, TOPIC_STATE
 
@@ -26,8 +26,9 @@ __all__ = ["layout", "channel_fields", "message_paths", "write_layout"]
 def channel_fields(path: str | os.PathLike) -> tuple[dict[str, tuple[str, tuple[str, ...]]], dict[str, dict[str, str]]]:
     """``({topic: (schema name, field names)}, metadata records)`` of the log at ``path``: the
     top-level fields of each protobuf channel's message, from the schema in the file (its
-    summary alone is read, with the ``mcap`` library)."""
-    from google.protobuf import descriptor_pb2, descriptor_pool
+    summary alone is read, with the ``mcap`` library); ``LogCorruptError`` for a schema that is
+    not a descriptor set defining its message."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message
     from mcap.reader import make_reader
 
     with open(path, "rb") as f:
@@ -41,10 +42,16 @@ def channel_fields(path: str | os.PathLike) -> tuple[dict[str, tuple[str, tuple[
         schema = summary.schemas.get(ch.schema_id)
         fields: tuple[str, ...] = ()
         if schema is not None and schema.encoding == "protobuf":
-            pool = descriptor_pool.DescriptorPool()
-            for fd in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
-                pool.Add(fd)
-            fields = tuple(f.name for f in pool.FindMessageTypeByName(schema.name).fields)
+            try:
+                pool = descriptor_pool.DescriptorPool()
+                for fd in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+                    pool.Add(fd)
+                fields = tuple(f.name for f in pool.FindMessageTypeByName(schema.name).fields)
+            except (message.DecodeError, TypeError, KeyError, ValueError) as exc:
+                why = (str(exc).strip().splitlines() or [""])[0]
+                raise LogCorruptError(f"{path}: the schema {schema.name!r} of channel {ch.topic} is not a protobuf "
+                                      f"descriptor set defining it ({type(exc).__name__}: {why}): the file is "
+                                      "damaged") from None
         out[ch.topic] = (schema.name if schema else "", fields)
     return out, metadata
 

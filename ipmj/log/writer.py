@@ -4,7 +4,7 @@ Layout (``ipmj.log``): header; the schemas and channels; metadata ``ipmj.log``, 
 ``versions``; attachment ``model.xml``; then chunks of ticks (``DEFAULT_CHUNK_TICKS`` each,
 with the start status in the first and the end status in the last); then the summary.
 
-Written whole (``ipmj.files``): the log is written to a temporary ``.NAME.PID-TAG.partial``
+Written whole (``ipmj.files``): the log is written to a temporary ``.NAME.HOST-PID-TAG.partial``
 beside ``path`` and renamed onto ``path`` only once it is finished, so ``path`` holds either
 its old content or a finished log. A writer that fails (an exception, a full disk) removes its
 temporary; a killed one leaves it, and reading that temporary gives every complete chunk

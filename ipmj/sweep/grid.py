@@ -276,8 +276,19 @@ class Grid:
                    d["duration"], math.inf if fl is None else fl, axes,
                    None if plant is None else tuple((k, float(v)) for k, v in plant.items()))
 
-    def spec(self) -> dict[str, Any]:
-        """What a worker needs to run any cell (small, picklable)."""
+    def spec(self, gains_data: dict[str, Any] | None = None) -> dict[str, Any]:
+        """What a worker needs to run any cell (small, picklable), the gains included: each
+        controller's gain-set name (``gain_sets``) and its resolved data (``gains_data``:
+        ``definition()``'s, or the ``gains_data`` given, ``sweep.json``'s). A worker runs the
+        data handed to it and looks nothing up by name, so that a worker with another install
+        or another tuned-gains file runs the gains the sweep records."""
+        if gains_data is None:
+            gains_data = self.definition()["gains_data"]
+        missing = [c for c in self.controllers if c not in gains_data]
+        if missing:
+            raise ValueError(f"gains_data must hold the gains of every controller; {', '.join(missing)} missing")
         return {"task": self.task, "configuration": self.configuration, "condition": self.condition,
                 "gains": self.gains, "duration": self.duration, "force_limit": self.force_limit,
-                "axes": self.axis_names, "plant": None if self.plant is None else dict(self.plant)}
+                "axes": self.axis_names, "plant": None if self.plant is None else dict(self.plant),
+                "gain_sets": {c: self.gains_of(c) for c in self.controllers},
+                "gains_data": {c: gains_data[c] for c in self.controllers}}

@@ -5,12 +5,26 @@ A run **holds** when it completed (did not fall, diverge or err) and its tracked
 task's first measure: the cart position for ``position`` and ``balance``, the cart velocity
 for ``velocity``) settled within the run (``ipmj.evaluation``'s 2% band, still inside it over
 the record's final 5%).
+
+A row is a result of the run itself: it fell, diverged, its law refused the cell's plant or
+erred inside the loop (``error``, with the reason). A failure of the environment (``OSError``:
+a missing file, a full disk; ``MemoryError``; a plug-in that cannot be loaded:
+``ipmj.experiments.runner.environment_failure``) is not a result: it fails the batch, and the
+sweep ends with its rows so far kept. A worker runs the gains ``sweep.json`` records,
+handed to it in the batch (``Grid.spec``), never a lookup of its own by gain-set name.
+
+One sweep at a time writes into a folder: ``sweep`` holds ``.sweep.lock`` there (``flock``,
+released by the operating system when the process ends, however it ends) and refuses a folder
+that another sweep holds (``SweepBusy``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
+import socket
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -22,12 +36,18 @@ from ipmj.files import write_text
 from ipmj.plant_files import BODY
 from ipmj.sweep.grid import PARAM_AXES, Cell, Grid
 from ipmj.sweep.results import TABLE_NAME, ResultsTable, index_columns
-from ipmj.gainsets import default_gain_set
 
-__all__ = ["run_batch", "run_cell", "sweep", "batch_size", "GridChanged", "DEFINITION_NAME", "TARGET_BATCH_SECONDS",
-           "MAX_BATCH"]
+try:
+    import fcntl
+except ImportError:  # Windows: no flock
+    fcntl = None  # type: ignore[assignment]
+
+__all__ = ["run_batch", "run_cell", "sweep", "batch_size", "GridChanged", "SweepBusy", "sweep_lock",
+           "DEFINITION_NAME", "LOCK_NAME", "TARGET_BATCH_SECONDS", "MAX_BATCH"]
 
 DEFINITION_NAME = "sweep.json"
+#: The file a sweep holds locked (``fcntl.flock``) in its folder while it runs.
+LOCK_NAME = ".sweep.lock"
 #: Simulated seconds per batch: enough runs that a task's own cost (more on Ray than locally) is
 #: small beside them, and ``run_batch`` steps a batch's runs together, cheaper than one at a time
 #: (``benchmarks/bench_sweep.py`` measures the rates).
@@ -40,17 +60,53 @@ class GridChanged(ValueError):
     """The output folder holds a sweep of another grid."""
 
 
+class SweepBusy(ValueError):
+    """Another sweep is writing into the output folder (it holds ``LOCK_NAME``)."""
+
+
+@contextlib.contextmanager
+def sweep_lock(out: str | os.PathLike) -> Iterator[None]:
+    """``out/.sweep.lock`` held (an exclusive ``flock``) while the block runs, or ``SweepBusy``
+    at once if another process holds it. The operating system releases the lock when the
+    process ends, killed or not: no stale lock is ever left. The file stays (removing it would
+    let a third sweep lock a new file while a second still holds the old one)."""
+    path = Path(out) / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+                raise SweepBusy(f"--out {str(out)!r} is busy: another sweep ({holder}) is writing into it (it holds "
+                                f"{LOCK_NAME}); wait for it to end, or use another --out") from None
+        os.ftruncate(fd, 0)  # who holds it, for the message of a sweep refused
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _check_spec(spec: dict[str, Any], controllers: Any) -> None:
+    """``ValueError`` (raised, not a row) for a spec without the resolved gains of each of
+    ``controllers`` (``Grid.spec`` gives them): a worker never looks gains up by name."""
+    handed = set(spec.get("gains_data", {})) & set(spec.get("gain_sets", {}))
+    missing = sorted({c for c in controllers if c not in handed})
+    if missing:
+        raise ValueError(f"the spec must hand over the gains of every controller (Grid.spec: gain_sets and "
+                         f"gains_data); {', '.join(missing)} missing")
+
+
 def _head(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
     axes = dict(zip(spec["axes"], cell.values))
-    gains = spec["gains"] if spec["gains"] is not None else default_gain_set(
-        cell.controller, task=spec["task"], configuration=spec["configuration"])
-    return {**axes, "controller": cell.controller, "gains": gains, "task": spec["task"],
+    return {**axes, "controller": cell.controller, "gains": spec["gain_sets"][cell.controller], "task": spec["task"],
             "condition": spec["condition"], "configuration": spec["configuration"], "seed_index": cell.seed_index,
             "seed": seed}
 
 
 def _scenario(spec: dict[str, Any], cell: Cell, seed: int):
-    """The cell's ``Scenario`` and its plant parameters (``run_scenario``'s ``params``)."""
+    """The cell's ``Scenario``, its plant parameters (``run_scenario``'s ``params``) and its gain
+    data: those the spec hands over (``sweep.json``'s), not a lookup here."""
     from ipmj.scenario import Scenario
 
     axes = dict(zip(spec["axes"], cell.values))
@@ -66,12 +122,18 @@ def _scenario(spec: dict[str, Any], cell: Cell, seed: int):
     params = {k: plant[k] for k in BODY if k in plant}
     params.update({k: v for k, v in axes.items() if k in PARAM_AXES})
     s = Scenario(controller=cell.controller, task=spec["task"], condition=spec["condition"],
-                 configuration=spec["configuration"], gains=spec["gains"], seed=seed, duration=spec["duration"],
-                 **options)
-    return s, params
+                 configuration=spec["configuration"], gains=spec["gain_sets"][cell.controller], seed=seed,
+                 duration=spec["duration"], **options)
+    return s, params, spec["gains_data"][cell.controller]
 
 
 def _failed(row: dict[str, Any], exc: Exception, t0: float) -> dict[str, Any]:
+    """``row`` as a run that erred; a failure of the environment (``environment_failure``) is
+    raised instead: it is no result of the cell's."""
+    from ipmj.experiments.runner import environment_failure
+
+    if environment_failure(exc, row["controller"]):
+        raise exc
     row.update(status="error", reason=f"{type(exc).__name__}: {exc}", end_time=0.0, held=False,
                wall_s=time.perf_counter() - t0)
     return row
@@ -85,7 +147,7 @@ def _finish_row(row: dict[str, Any], s, run, t0: float) -> dict[str, Any]:
     try:
         t = get_task(s.task)
         indices = {m: evaluate(run, t, m)["indices"] for m in dict.fromkeys(m for _, m, _ in index_columns(s.task))}
-    except Exception as exc:  # a cell that cannot be run is a row, not a crash of the sweep
+    except Exception as exc:  # a cell that cannot be run is a row (the environment's failures are raised)
         return _failed(row, exc, t0)
     row.update(status=run.status, reason=run.reason or "", end_time=float(run.end_time))
     for column, measure, name in index_columns(s.task):
@@ -102,12 +164,13 @@ def run_cell(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
     reference ``run_batch``'s rows equal)."""
     from ipmj.scenario import run_scenario
 
+    _check_spec(spec, (cell.controller,))
     t0 = time.perf_counter()
     row = _head(spec, cell, seed)
     try:
-        s, params = _scenario(spec, cell, seed)
-        run = run_scenario(s, params=params)
-    except Exception as exc:  # a cell that cannot be run is a row, not a crash of the sweep
+        s, params, gains = _scenario(spec, cell, seed)
+        run = run_scenario(s, gains=gains, params=params)
+    except Exception as exc:  # a cell that cannot be run is a row (the environment's failures are raised)
         return _failed(row, exc, t0)
     return _finish_row(row, s, run, t0)
 
@@ -119,17 +182,18 @@ def run_batch(batch: tuple[dict[str, Any], list[tuple[Cell, int]]]) -> list[dict
     from ipmj.scenario import run_scenarios
 
     spec, cells = batch
+    _check_spec(spec, (cell.controller for cell, _ in cells))
     t0 = time.perf_counter()
     rows: list[dict[str, Any] | None] = [None] * len(cells)
     prepared = {}
     for i, (cell, seed) in enumerate(cells):
         try:
             prepared[i] = _scenario(spec, cell, seed)
-        except Exception as exc:  # a cell that cannot be run is a row, not a crash of the sweep
+        except Exception as exc:  # a cell that cannot be run is a row (the environment's failures are raised)
             rows[i] = _failed(_head(spec, cell, seed), exc, t0)
     members = list(prepared)
     runs = run_scenarios([prepared[i][0] for i in members], params=[prepared[i][1] for i in members],
-                         return_exceptions=True)
+                         gains=[prepared[i][2] for i in members], return_exceptions=True)
     share = (time.perf_counter() - t0) / max(1, len(cells))
     for i, run in zip(members, runs):
         row, start = _head(spec, *cells[i]), time.perf_counter() - share
@@ -146,7 +210,8 @@ def batch_size(grid: Grid, pending: int, workers: int) -> int:
     return max(1, min(by_time, MAX_BATCH, spread))
 
 
-def _check_definition(out: Path, grid: Grid) -> None:
+def _check_definition(out: Path, grid: Grid) -> dict[str, Any]:
+    """The grid's definition, written to ``out/sweep.json``, or checked against the one there."""
     path = out / DEFINITION_NAME
     mine = grid.definition()  # ValueError: no such gain set
     if path.exists():
@@ -163,10 +228,11 @@ def _check_definition(out: Path, grid: Grid) -> None:
                           "use another --out")
     else:
         write_text(path, json.dumps(mine, indent=2) + "\n")
+    return mine
 
 
-def _batches(grid: Grid, done: set[tuple], size: int) -> Iterator[tuple[dict[str, Any], list[tuple[Cell, int]]]]:
-    spec = grid.spec()
+def _batches(grid: Grid, spec: dict[str, Any], done: set[tuple],
+             size: int) -> Iterator[tuple[dict[str, Any], list[tuple[Cell, int]]]]:
     batch: list[tuple[Cell, int]] = []
     for cell in grid.cells():
         if cell.key in done:
@@ -193,19 +259,33 @@ def sweep(
 ) -> dict[str, Any]:
     """Run every cell of ``grid`` missing from ``out/results.csv`` and draw the maps.
 
-    ``out`` gets ``sweep.json`` (the grid; a different one there is refused: ``GridChanged``),
+    ``out`` gets ``sweep.json`` (the grid and each controller's resolved gains, which every
+    worker runs; a different grid there is refused: ``GridChanged``),
     ``results.csv`` (``ipmj.sweep.results``), and once every run is in, ``SUMMARY.md`` and a
     heatmap per controller (and per slice of the third and later axes) (``ipmj.sweep.maps``).
-    ``on_rows(n)``: called with the table's row count after each batch.
+    ``on_rows(n)``: called with the table's row count after each batch. A cell whose row is an
+    ``error`` runs again (its new row replaces it). While it runs the sweep holds
+    ``out/.sweep.lock``: a second sweep into ``out`` meanwhile is refused (``SweepBusy``).
+    A failure of the environment in a run (a missing file, no memory, a plug-in that cannot be
+    loaded) is raised, the rows so far kept.
 
     Returns ``{"runs", "ran", "failed", "dropped", "wall_s", "maps": [paths], "summary": path}``.
     """
-    from tqdm import tqdm
-
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    _check_definition(out, grid)
+    with sweep_lock(out):
+        return _sweep(grid, out, t0, jobs=jobs, backend=backend, address=address, progress=progress, maps=maps,
+                      command=command, on_rows=on_rows)
+
+
+def _sweep(grid: Grid, out: Path, t0: float, *, jobs: int | None, backend: str, address: str | None, progress: bool,
+           maps: bool, command: str, on_rows: Callable[[int], None] | None) -> dict[str, Any]:
+    """``sweep``'s work, its lock held."""
+    from tqdm import tqdm
+
+    definition = _check_definition(out, grid)
+    spec = grid.spec(gains_data=definition["gains_data"])  # the workers run sweep.json's gains
     ran = 0
     with ResultsTable(out / TABLE_NAME, grid) as table:
         dropped = table.dropped
@@ -216,7 +296,7 @@ def sweep(
                          disable=not progress, dynamic_ncols=True) as bar:
                 bar.set_postfix_str(f"failed {table.failed}, left {pending}")
                 size = batch_size(grid, pending, pool.workers)
-                for rows in map_batches(run_batch, _batches(grid, table.done, size), pool=pool):
+                for rows in map_batches(run_batch, _batches(grid, spec, table.done, size), pool=pool):
                     table.append(rows)
                     ran += len(rows)
                     bar.set_postfix_str(f"failed {table.failed}, left {pending - ran}", refresh=False)

@@ -21,7 +21,11 @@ it). Under input noise the pendulum angle's settling time (band relative to its 
 excursion) measures the noise floor, not the controller's transient (with the earlier tuned
 gains of every family it landed at 6-9 s of a 10 s run and 15-18 s of a 20 s one): there the
 angle enters by its ITAE only. A run that fell, diverged or erred costs
-``INFEASIBLE + (horizon - end time)``: large, and lasting longer still ranks better.
+``INFEASIBLE + (horizon - end time)``: large, and lasting longer still ranks better. A gain
+set its law refuses (a ``ValueError``, a plug-in's refusal of the candidate's gains included)
+costs as one that erred; a failure of the environment is raised instead: an ``OSError``, a
+``MemoryError``, a plug-in that cannot be loaded at all
+(``ipmj.experiments.runner.environment_failure``).
 """
 
 from __future__ import annotations
@@ -132,8 +136,19 @@ def _one(item) -> tuple[float, dict[str, Any]]:
     try:
         run = run_scenario(scenario, gains=gains)
     except ValueError as exc:  # a gain set the laws refuse (numpy's LinAlgError included): infeasible
+        if not _refused_gains(scenario, exc):
+            raise
         return _refused(scenario, exc)
     return run_cost(run, scenario.task, angle_settling=scenario.condition != "disturbance")
+
+
+def _refused_gains(scenario, exc: BaseException) -> bool:
+    """Whether ``exc`` (raised building or running the candidate's run) is its gain set refused,
+    a cost, rather than a failure of the environment, raised: a ``ValueError`` but a plug-in's
+    that cannot be loaded at all."""
+    from ipmj.experiments.runner import environment_failure
+
+    return isinstance(exc, ValueError) and not environment_failure(exc, scenario.controller)
 
 
 def _refused(scenario, exc: Exception) -> tuple[float, dict[str, Any]]:
@@ -159,7 +174,7 @@ def evaluate_batch(batch: list) -> list[tuple[float, dict[str, Any]]]:
                          return_exceptions=True)
     out = []
     for (scenario, _), run in zip(batch, runs):
-        if isinstance(run, ValueError):  # numpy's LinAlgError included
+        if _refused_gains(scenario, run):  # numpy's LinAlgError included
             out.append(_refused(scenario, run))
         elif isinstance(run, Exception):  # as _one: only a refused gain set is a cost
             raise run
