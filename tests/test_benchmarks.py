@@ -116,6 +116,11 @@ def test_envs_benchmark_prints_steps_per_second_and_the_ratio_to_gymnasium(capsy
     out = capsys.readouterr().out
     assert "ratio vector/gymnasium: " in out and "InvertedPendulum-v5 in a SyncVectorEnv of 8" in out
     assert all(result[k] > 0 for k in ("single", "vector", "gymnasium", "ratio"))
+    # The reset cost at two sizes, its ratio, and the throughput of short and long episodes.
+    assert len(result["reset_per_copy"]) >= 2 and all(c > 0 for c in result["reset_per_copy"].values())
+    assert "ratio reset per copy " in out and "3-step episodes" in out and "20 s episodes" in out
+    assert all(result[k] > 0 for k in ("short", "long", "equal_physics", "reset_ratio"))
+    assert "EnvPool CartpoleBalance-v1" in out  # measured, or why not
 
 
 def test_bound_benchmark_prints_the_time_of_a_bound_and_its_ratio(capsys):
