@@ -233,3 +233,156 @@ def test_several_limits_print_a_line_each_and_draw_the_floor_against_the_limit(t
     values = [float(line.rsplit(": ", 1)[1].removesuffix(" s")) for line in lines]
     assert values[1] < values[0]  # more force, sooner
     assert (tmp_path / "bound_velocity_hanging.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def _lp_feasible_for_a_hold(a: float, b: float, accel: float, t: float, hold: float, steps: int = 300,
+                            brake: int = 300) -> bool:
+    # As _lp_feasible, but the band is kept only for ``hold`` s after t (no stop required):
+    # reach x >= a at t, then x <= b at every sample of [t, t + hold].
+    dts = np.array([t / steps] * steps + [hold / brake] * brake)
+    n = steps + brake
+    ends = np.cumsum(dts)  # x_k = sum_{j<=k} (dt_j^2 / 2 + dt_j (end_k - end_j)) a_j
+    tri_x = np.tril(dts[None, :] ** 2 / 2 + dts[None, :] * (ends[:, None] - ends[None, :]))
+    a_ub = np.vstack([-tri_x[steps - 1:steps], tri_x[steps:]])
+    b_ub = np.concatenate([[-a], np.full(brake, b)])
+    res = scipy.optimize.linprog(np.zeros(n), A_ub=a_ub, b_ub=b_ub, bounds=[(-accel, accel)] * n, method="highs")
+    return res.status == 0
+
+
+@pytest.mark.parametrize("hold", [0.05, 0.08, 0.1])
+def test_the_relaxation_holds_for_the_programs_finite_hold(hold):
+    # At a hold too short to stop in, the band after it is not checked: the relaxation asks no
+    # more (issue 46: at --hold 0.05 the old infinite-hold time, 0.1895 s, was above it). A
+    # linear program of the finite hold is feasible just above the bound and not just below.
+    spec = BoundSpec("position", "hanging", hold=hold)
+    p = spec.params
+    d = p.m * p.l / (p.M + p.m)
+    a, b, accel = spec.reference - spec.band_width - d, spec.reference + spec.band_width + d, 20.0 / (p.M + p.m)
+    t = lower_bound(spec).time
+    assert t == pytest.approx(double_integrator_time(a, b, accel, hold), rel=1e-15)
+    assert t < lower_bound(BoundSpec("position", "hanging")).time  # shorter than the default hold's
+    assert _lp_feasible_for_a_hold(a, b, accel, t * 1.01, hold)
+    assert not _lp_feasible_for_a_hold(a, b, accel, t * 0.99, hold)
+    # A hold long enough to stop in gives the infinite hold's bound.
+    assert double_integrator_time(a, b, accel, 0.5) == double_integrator_time(a, b, accel)
+
+
+def _fake_optimum(forces, settling_time):
+    from ipmj.bounds import TimeOptimal
+
+    def fake(spec, **_):
+        return TimeOptimal(settling_time=settling_time, ticks=round(settling_time / 1e-3), lower=0.1,
+                           lower_argument="", forces=np.asarray(forces, dtype=float),
+                           states=np.zeros((len(forces) + 1, 4)), solves=[], wall_s=0.0)
+    return fake
+
+
+def test_a_bound_whose_mujoco_replay_does_not_settle_is_not_kept(tmp_path, monkeypatch):
+    import importlib
+
+    to = importlib.import_module("ipmj.bounds.time_optimal")
+    spec = BoundSpec("velocity", "hanging", force_limit=33.0)
+    path = tmp_path / cache.FILE_NAME
+    # No force at all: the cart never moves, so the replay never settles.
+    monkeypatch.setattr(to, "time_optimal", _fake_optimum(np.zeros(300), 0.02))
+    with pytest.raises(BoundError, match="replayed on the MuJoCo plant never settle"):
+        cache.bound(spec, path, shipped=None)
+    assert cache.read(path) == {}
+    # Forces that settle on MuJoCo (the shipped 20 N bound's, at 0.018 s), but 8 ticks after
+    # the optimiser claims: refused too.
+    shipped = np.array(cache.bound(BoundSpec("velocity", "hanging"))["forces"])
+    assert replay(spec, shipped).settling_time == pytest.approx(0.018)
+    monkeypatch.setattr(to, "time_optimal", _fake_optimum(shipped, 0.010))
+    with pytest.raises(BoundError, match=r"settle at 0\.018 s, 8 ticks after the optimiser's 0\.010 s \(at most 1 "):
+        cache.bound(spec, path, shipped=None)
+    assert cache.read(path) == {}
+    # Within a tick: kept.
+    monkeypatch.setattr(to, "time_optimal", _fake_optimum(shipped, 0.017))
+    assert cache.bound(spec, path, shipped=None)["replay_settling_time"] == pytest.approx(0.018)
+    assert len(cache.read(path)) == 1
+
+
+def _no_compute(monkeypatch):
+    monkeypatch.setattr(cache, "compute", lambda spec, **k: pytest.fail(f"computed: {spec.task}"))
+
+
+def test_the_shipped_bounds_are_found_under_their_full_keys(monkeypatch):
+    # The report's bounds: found without computing; their keys hold the task's definition,
+    # the models' hash and the method's version.
+    _no_compute(monkeypatch)
+    for spec in cache.report_specs():
+        entry = cache.bound(spec)
+        key = entry["key"]
+        assert key == spec.key() and key["version"] == 2 and len(key["model"]) == 16
+        assert key["task_definition"]["reference"]["amplitude"] == 0.3
+        assert key["task_definition"]["track_limit"] == spec.task_def.track_limit
+
+
+@pytest.mark.parametrize("change", ["amplitude", "track_limit", "angle_limit"])
+def test_a_changed_task_finds_no_bound_in_the_cache(change, monkeypatch):
+    import dataclasses
+
+    from ipmj import references
+    from ipmj.references import Step
+
+    spec = BoundSpec("position", "hanging")
+    assert cache.bound(spec)["settling_time"] == pytest.approx(0.235)  # the shipped one
+    before = spec.key()
+    old = references.TASKS["position"]
+    new = {"amplitude": dataclasses.replace(old, reference=Step(0.35)),
+           "track_limit": dataclasses.replace(old, track_limit=0.3),
+           "angle_limit": dataclasses.replace(old, angle_limit=1.0)}[change]
+    for tasks in {id(d): d for d in (references.TASKS, getattr(references, "ALL_TASKS", references.TASKS))}.values():
+        monkeypatch.setitem(tasks, "position", new)
+    assert references.task("position") == new
+    _no_compute(monkeypatch)
+    changed = BoundSpec("position", "hanging")
+    assert changed.key() != before and changed.key()["model"] == before["model"]
+    with pytest.raises(pytest.fail.Exception, match="computed: position"):
+        cache.bound(changed)
+
+
+@pytest.mark.parametrize("change", ["mjcf", "equations"])
+def test_a_changed_model_finds_no_bound_in_the_cache(change, monkeypatch):
+    from ipmj import dynamics, plant
+    from ipmj.bounds import problem
+
+    spec = BoundSpec("position", "hanging")
+    before = spec.key()
+    if change == "mjcf":  # another MuJoCo model: here its rod a little thicker
+        build = plant.build_xml
+        monkeypatch.setattr(plant, "build_xml", lambda params, **k: build(params, **k).replace(
+            f'size="{plant.ROD_RADIUS!r}', f'size="{plant.ROD_RADIUS * 1.5!r}'))
+        assert plant.build_xml(spec.params, scene=False) != build(spec.params, scene=False)
+    else:  # the analytic model's equations: a force's sign mistyped, say
+        step = dynamics.rk4_step
+        monkeypatch.setattr(dynamics, "rk4_step", lambda s, f, dt, p, c: step(s, -f, dt, p, c))
+    problem.model_hash.cache_clear()
+    try:
+        changed = BoundSpec("position", "hanging")
+        assert changed.key()["model"] != before["model"]
+        _no_compute(monkeypatch)
+        with pytest.raises(pytest.fail.Exception, match="computed: position"):
+            cache.bound(changed)
+    finally:
+        problem.model_hash.cache_clear()
+
+
+def test_an_older_methods_bound_file_migrates_to_the_current_keys(tmp_path):
+    # A version-1 entry (the shipped file before issue 46: its key without the task's
+    # definition, model or version) is re-keyed, its lower bound recomputed for its hold; a
+    # version-1 entry whose replay never settled is refused.
+    spec = BoundSpec("position", "hanging")
+    entry = cache.bound(spec)
+    old_key = {k: v for k, v in entry["key"].items() if k not in ("task_definition", "model", "version")}
+    path = tmp_path / cache.FILE_NAME
+    path.write_text(json.dumps({"bounds": {"0123456789abcdef": {**entry, "key": old_key}}}))
+    (line,) = cache.migrate(path)
+    assert line.startswith(f"0123456789abcdef -> {cache.key_hash(spec)}: position hanging 20 N, version 1 -> 2")
+    migrated = cache.read(path)[cache.key_hash(spec)]
+    assert migrated["key"] == spec.key() and migrated["settling_time"] == entry["settling_time"]
+    assert migrated["lower"] == lower_bound(spec).time
+    path.write_text(json.dumps({"bounds": {"0123456789abcdef": {**entry, "key": old_key,
+                                                                 "replay_settling_time": None}}}))
+    with pytest.raises(BoundError, match="never settle"):
+        cache.migrate(path)

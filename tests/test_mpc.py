@@ -14,7 +14,7 @@ import pytest
 from ipmj.controllers.mpc import MPCController
 from ipmj.dynamics import linearise
 from ipmj.mpc import design_mpc
-from ipmj.mpc.box_qp import kkt_residual, solve_box_qp
+from ipmj.mpc.box_qp import CAP, iteration_cap, kkt_residual, solve_box_qp
 from ipmj.mpc.layout import workspace_size
 from ipmj.params import TABLE_I
 from ipmj.plant import CartPolePlant
@@ -52,10 +52,10 @@ def test_the_active_set_solver_meets_the_optimality_conditions_and_osqps_solutio
         u = rng.uniform(-10, 10, n)  # a warm start, outside the box too
         iterations = solve_box_qp(H.ravel(), g, lo, hi, u, np.zeros(workspace_size(n)), 500)
         assert iterations > 0
-        scale = 1.0 + np.abs(g).max()
-        assert kkt_residual(H, g, lo, hi, u) <= 1e-9 * scale
+        # kkt_residual is relative (each coordinate's violation over its gradient's terms).
+        assert kkt_residual(H, g, lo, hi, u) <= 1e-13
         reference = _osqp(H, g, lo, hi)
-        assert kkt_residual(H, g, lo, hi, u) <= kkt_residual(H, g, lo, hi, reference) + 1e-12 * scale
+        assert kkt_residual(H, g, lo, hi, u) <= kkt_residual(H, g, lo, hi, reference) + 1e-13
         if spread == 1.0:
             assert np.max(np.abs(u - reference)) <= 1e-6
 
@@ -80,7 +80,7 @@ def test_the_updated_factor_is_the_free_blocks_cholesky_factor():
     assert np.all(np.diag(L) > 0)
     block = H[np.ix_(free, free)]
     assert np.max(np.abs(L @ L.T - block)) <= 1e-12 * np.abs(H).max() * n
-    assert kkt_residual(H, g, -np.ones(n), np.ones(n), u) <= 1e-9 * (1 + np.abs(g).max())
+    assert kkt_residual(H, g, -np.ones(n), np.ones(n), u) <= 1e-13
 
 
 def test_a_solver_at_its_cap_says_so():
@@ -88,7 +88,7 @@ def test_a_solver_at_its_cap_says_so():
     a = rng.normal(size=(20, 20))
     H, g = a @ a.T + np.eye(20), 100 * rng.normal(size=20)
     u = np.zeros(20)
-    assert solve_box_qp(H.ravel(), g, -np.ones(20), np.ones(20), u, np.zeros(workspace_size(20)), 2) == -2
+    assert solve_box_qp(H.ravel(), g, -np.ones(20), np.ones(20), u, np.zeros(workspace_size(20)), 2) == CAP
 
 
 @pytest.mark.parametrize("configuration, velocity", [("hanging", False), ("upright", False), ("hanging", True)])
@@ -159,7 +159,10 @@ def test_integral_action_leaves_no_offset_under_a_constant_force():
     ({"r": 0.0}, "r must be a finite weight > 0"),
     ({"q_diag": (1.0, -1.0, 1.0, 1.0)}, "q_diag must be 4 finite weights >= 0"),
     ({"force_limit": 0.0}, "force_limit must be positive"),
-    ({"q_diag": (0.0, 0.0, 0.0, 0.0), "q_integral": 0.0}, "give no stabilising Riccati solution"),
+    ({"q_integral": 0.0}, r"q_integral must be a finite weight > 0 \(a position reference's integral action\), "
+                          "got 0.0"),
+    ({"q_integral": -1.0}, "q_integral must be a finite weight > 0"),
+    ({"q_diag": (0.0, 0.0, 0.0, 0.0), "velocity": True}, "give no stabilising Riccati solution"),
 ])
 def test_bad_designs_name_the_argument(kw, message):
     args = dict(velocity=False, q_diag=(1.0, 0.1, 2300.0, 18.0), q_integral=1.0, r=0.015, horizon=30,
@@ -174,12 +177,20 @@ def test_an_unsolved_qp_ends_the_run_as_error_with_the_reason():
                    q_integral=1.0, r=0.015, horizon=30, period_ticks=10, force_limit=20.0)
     t = get_task("balance")
     plant = CartPolePlant(configuration="upright")
-    for engine, solver in (("native", "active_set"), ("python", "active_set")):
+    # An iteration cap of 1: the first QP with the limit active is left unsolved; a cap of 0
+    # (written past the constructor's check) is a failure too, never "solved in 0 iterations".
+    for engine, solver, cap in (("native", "active_set", 1), ("python", "active_set", 1), ("native", "active_set", 0),
+                                ("python", "active_set", 0)):
         c = MPCController(d, solver=solver)
-        c.parameters[4] = 1.0  # an iteration cap of 1: the first QP with the limit active is left unsolved
+        c.parameters[4] = float(cap)
         run = simulate(plant, c, reference=t.reference, duration=1.0, engine=engine, force_limit=20.0)
         assert run.status == "error" and run.end_time < 0.1, (engine, run.reason)
-        assert ("non-finite" in run.reason) if engine == "native" else ("did not solve the QP" in run.reason)
+        why = f"the iteration cap {'of 1 was reached' if cap else '0 is below 1'} (code {CAP})"
+        assert ("non-finite" in run.reason) if engine == "native" else (
+            "did not solve the QP at t = " in run.reason and why in run.reason), run.reason
+    with pytest.raises(ValueError, match="max_iterations must be a whole number of at least 1, got 0"):
+        MPCController(d, solver="active_set", max_iterations=0)
+    assert MPCController(d).parameters[4] == iteration_cap(30)
 
 
 def test_ipmj_run_takes_the_mpc_in_every_configuration_and_task(tmp_path, capsys):

@@ -45,10 +45,13 @@ def main(argv: list[str] | None = None) -> Path:
     z0 = np.array([0.0, 0.0, -r, 0.0, 0.0])  # at rest, 0.3 m short of the reference
     lo, hi = np.full(d.horizon, -d.force_limit), np.full(d.horizon, d.force_limit)
     plan = np.zeros(d.horizon)
-    from ipmj.mpc.box_qp import solve_box_qp
+    from ipmj.mpc.box_qp import failure_reason, iteration_cap, solve_box_qp
     from ipmj.mpc.layout import workspace_size
 
-    solve_box_qp(d.H.ravel(), d.G @ z0, lo, hi, plan, np.zeros(workspace_size(d.horizon)), 200)
+    cap = iteration_cap(d.horizon)
+    code = solve_box_qp(d.H.ravel(), d.G @ z0, lo, hi, plan, np.zeros(workspace_size(d.horizon)), cap)
+    if code < 0:
+        raise SystemExit(f"mpc_figure: the first plan's QP was not solved: {failure_reason(code, cap)}")
     nz = d.A.shape[0]
     z, predicted = z0.copy(), [z0.copy()]
     for u in plan:

@@ -13,6 +13,8 @@ hold cannot lower the bound.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import hashlib
 import math
 from typing import Any
 
@@ -23,12 +25,36 @@ from ipmj.metrics import settling_time
 from ipmj.params import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration, field_values
 from ipmj.references import Task, task as get_task
 
-__all__ = ["BoundSpec", "CONTROL_TICK", "DEFAULT_HOLD"]
+__all__ = ["BoundSpec", "CONTROL_TICK", "DEFAULT_HOLD", "METHOD_VERSION", "model_hash"]
 
 #: The control tick, s: the force is held over it.
 CONTROL_TICK = 0.001
 #: Seconds the output must stay in the band after it settles (the record's end).
 DEFAULT_HOLD = 0.5
+#: The version of the bound's method (the program, the relaxation, the replay's gates), part of
+#: every bound's key: raise it when a change would give another bound for the same task and
+#: plant, so that no bound of the old method is read as the new one's. 2: the replay gates
+#: the result, the relaxation holds for the finite hold (issue 46).
+METHOD_VERSION = 2
+
+
+@functools.lru_cache(maxsize=64)
+def model_hash(params: CartPoleParams, configuration: str) -> str:
+    """16 hex digits over the models a bound of ``params`` in ``configuration`` is computed on:
+    the MuJoCo plant's MJCF (``ipmj.plant.build_xml``, what the replay runs) and the analytic
+    model's tick (``ipmj.dynamics.rk4_step``, which the CasADi model is tested equal to)
+    sampled at fixed states and forces, to 10 significant digits (a change of the model's
+    equations changes them; the last bits of a platform's libm do not)."""
+    from ipmj import dynamics
+    from ipmj.plant import build_xml
+
+    h = hashlib.sha256(build_xml(params, scene=False).encode())
+    h.update(configuration.encode())
+    probes = np.array([[0.0, 0.0, 0.0, 0.0, 20.0], [0.3, -1.0, 0.2, 0.5, -7.0], [-1.2, 2.0, -0.4, -1.5, 3.0]])
+    for *state, force in probes:
+        out = dynamics.rk4_step(np.array(state), float(force), CONTROL_TICK, params, configuration)
+        h.update(",".join(f"{v:.10g}" for v in out).encode())
+    return h.hexdigest()[:16]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,7 +137,12 @@ class BoundSpec:
         return None if math.isinf(s) else int(round(s / CONTROL_TICK))
 
     def key(self) -> dict[str, Any]:
-        """What the bound depends on, as JSON data (the cache's key)."""
-        return {"task": self.task, "configuration": self.configuration, "force_limit": self.force_limit,
-                "plant": field_values(self.params), "band": self.band, "hold": self.hold,
-                "tick": CONTROL_TICK}
+        """What the bound depends on, as JSON data (the cache's key): the task's name and full
+        definition (its reference, output, fall limit and track: not its description or
+        default duration), the configuration, limit, plant, band, hold and tick, the models'
+        hash (``model_hash``) and the method's version (``METHOD_VERSION``)."""
+        definition = {k: v for k, v in self.task_def.describe().items() if k not in ("description", "duration")}
+        return {"task": self.task, "task_definition": definition, "configuration": self.configuration,
+                "force_limit": self.force_limit, "plant": field_values(self.params), "band": self.band,
+                "hold": self.hold, "tick": CONTROL_TICK, "model": model_hash(self.params, self.configuration),
+                "version": METHOD_VERSION}

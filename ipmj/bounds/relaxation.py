@@ -13,7 +13,15 @@ push, and nothing here bounds it).
   with ``|xc_ddot| <= A = F_max / (M + m)``; the least time from rest to a point ``x >= a``
   from which it can still stop before ``b`` is ``sqrt(2 a / A)`` when ``2 a <= b`` (it need
   not brake), else ``(2 sqrt(A b) - sqrt(2 A (b - a))) / A`` (full push to ``sqrt(A b)``,
-  full brake to the speed that stops it at ``b``).
+  full brake to the speed that stops it at ``b``). The record checks the band only for the
+  ``hold`` after ``T``, so the relaxation asks no more: ``xc <= b`` over ``[T, T + hold]``.
+  Fully braking from ``T``, a speed ``v`` at ``a`` peaks at ``a + v^2 / (2 A)`` if it stops
+  within the hold, else at ``a + v hold - A hold^2 / 2``; so the speed at ``a`` is at most
+  ``v_b = sqrt(2 A (b - a))`` if ``v_b <= A hold``, else ``(b - a) / hold + A hold / 2``; and
+  the least time to ``a`` arriving no faster than ``v_b`` is ``sqrt(2 a / A)`` where ``sqrt(2
+  a A) <= v_b``, else ``(sqrt(2 v_b^2 + 4 a A) - v_b) / A`` (push, then brake to ``v_b``).
+  With a hold long enough to stop in (``v_b <= A hold``) this is the formula above. (On the
+  upright cart the program also ends at rest, which only constrains it more: the bound holds.)
 - **A step in cart velocity** (``velocity``). Momentum alone does not bound the cart's speed:
   the pendulum can push back on the cart. Energy adds what does. With ``v`` the largest cart
   speed up to ``t``, the work done is at most ``F_max t v``, and the kinetic energy at most that
@@ -47,16 +55,22 @@ class LowerBound:
     why_none: str = ""
 
 
-def double_integrator_time(a: float, b: float, accel: float) -> float:
-    """Least time for a double integrator from rest at 0, ``|x_ddot| <= accel``, to reach some
-    ``x >= a`` with a speed from which it stops at or before ``b >= a`` (module docstring)."""
+def double_integrator_time(a: float, b: float, accel: float, hold: float = math.inf) -> float:
+    """Least time ``T`` for a double integrator from rest at 0, ``|x_ddot| <= accel``, to reach
+    some ``x >= a`` and then stay at or below ``b >= a`` for ``hold`` s (``inf``: for ever, as
+    it can by stopping; module docstring)."""
     if a <= 0:
         return 0.0
     if b < a:
         raise ValueError(f"the far edge b={b!r} must be at least a={a!r}")
-    if 2 * a <= b:
+    if not hold > 0:
+        raise ValueError(f"hold must be a positive number of seconds (or inf), got {hold!r}")
+    v_b = math.sqrt(2 * accel * (b - a))  # the fastest arrival at a that can still stop by b
+    if v_b > accel * hold:  # it cannot stop within the hold: the band is checked only that long
+        v_b = (b - a) / hold + accel * hold / 2
+    if math.sqrt(2 * a * accel) <= v_b:
         return math.sqrt(2 * a / accel)
-    return (2 * math.sqrt(accel * b) - math.sqrt(2 * accel * (b - a))) / accel
+    return (math.sqrt(2 * v_b * v_b + 4 * a * accel) - v_b) / accel
 
 
 def lower_bound(spec: BoundSpec) -> LowerBound:
@@ -69,7 +83,7 @@ def lower_bound(spec: BoundSpec) -> LowerBound:
     r, w = spec.reference, spec.band_width
     if spec.task_def.output == "position":
         d = p.m * p.l / total * (1.0 if limit >= math.pi / 2 else math.sin(limit))
-        t = double_integrator_time(r - w - d, r + w + d, spec.force_limit / total)
+        t = double_integrator_time(r - w - d, r + w + d, spec.force_limit / total, spec.hold)
         return LowerBound(t, "momentum: the centre of mass under |F| <= F_max, the cart within m l / (M + m) of it")
     e0 = p.m * p.g * p.l * (1.0 - math.cos(min(limit, math.pi))) if spec.configuration == "upright" else 0.0
     v = r - w

@@ -8,7 +8,9 @@ its linear term updated in place); on the native engine by its compiled twin, th
 with the unconstrained plan where it stays inside the box and an exact active-set solver
 where it does not (``ipmj.mpc.step``): ``compiled_step``, ``parameters`` and
 ``memory`` are the plug-in contract's (``ipmj.plugins``). A QP left unsolved raises
-``RuntimeError`` with the reason (the run ends as ``error``). No mujoco import.
+``RuntimeError`` with the reason (the run ends as ``error``): the active-set solver's failure
+code, or an OSQP answer that is not "solved" or misses the optimality conditions by more than
+``OSQP_KKT`` (``ipmj.mpc.box_qp.kkt_residual``, relative). No mujoco import.
 """
 
 from __future__ import annotations
@@ -16,20 +18,24 @@ from __future__ import annotations
 import numpy as np
 
 from ipmj.controllers.base import ControllerBase
+from ipmj.mpc.box_qp import TOLERANCE, failure_reason, iteration_cap, kkt_residual
 from ipmj.mpc.formulation import MPCDesign
 from ipmj.mpc.layout import pack
 
-__all__ = ["MPCController", "SOLVERS", "MAX_ITERATIONS"]
+__all__ = ["MPCController", "SOLVERS", "OSQP_KKT"]
 
 #: How the Python engine solves each QP: OSQP (the field's solver), or the compiled active-set
 #: twin's solver called from Python.
 SOLVERS = ("osqp", "active_set")
-#: The iteration cap of either solver, per QP (an active-set iteration moves one bound).
-MAX_ITERATIONS = 200
 #: OSQP's settings: tolerances tight enough that its forces are the exact active-set solver's
-#: to well within 1e-6 N (tested), warm-started; no polishing (it prints on every solve).
+#: to well within 1e-6 N on well-conditioned designs (tested), warm-started; no polishing (it
+#: prints on every solve).
 OSQP_SETTINGS = {"eps_abs": 1e-12, "eps_rel": 1e-12, "polishing": False, "max_iter": 100_000, "verbose": False,
                  "warm_starting": True}
+#: The largest relative optimality violation (``kkt_residual``) an OSQP answer may have: an
+#: operator-splitting method converges slowly on ill-conditioned designs and may stop "solved"
+#: far from the minimiser; such an answer is an error, never a force.
+OSQP_KKT = 1e-6
 
 
 class MPCController(ControllerBase):
@@ -39,7 +45,11 @@ class MPCController(ControllerBase):
     name = "mpc"
     signal_names = ("mpc_reference_position", "mpc_integral", "mpc_iterations")
 
-    def __init__(self, design: MPCDesign, *, velocity: bool = False, solver: str = "osqp") -> None:
+    def __init__(self, design: MPCDesign, *, velocity: bool = False, solver: str = "osqp",
+                 tolerance: float | None = None, max_iterations: int | None = None) -> None:
+        """``tolerance``: the active-set solver's relative tolerance (default this module's
+        ``TOLERANCE``, ``ipmj.mpc.box_qp``'s); ``max_iterations``: its cap per QP (default
+        ``iteration_cap(horizon)``)."""
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
         if velocity == design.integral:
@@ -48,7 +58,14 @@ class MPCController(ControllerBase):
         self.design = design
         self.velocity = bool(velocity)
         self.solver = solver
-        self.parameters, self._memory0 = pack(design, velocity=self.velocity, max_iterations=MAX_ITERATIONS)
+        tolerance = TOLERANCE if tolerance is None else tolerance
+        if not (isinstance(tolerance, (int, float)) and 0.0 < tolerance < 1.0):
+            raise ValueError(f"tolerance must be a relative tolerance in (0, 1), got {tolerance!r}")
+        cap = iteration_cap(design.horizon) if max_iterations is None else max_iterations
+        if isinstance(cap, bool) or not isinstance(cap, (int, np.integer)) or cap < 1:
+            raise ValueError(f"max_iterations must be a whole number of at least 1, got {max_iterations!r}")
+        self.parameters, self._memory0 = pack(design, velocity=self.velocity, max_iterations=int(cap),
+                                              tolerance=float(tolerance))
         self._osqp = None
         self._step = None
         self.reset()
@@ -87,15 +104,22 @@ class MPCController(ControllerBase):
         res = self._osqp.solve(raise_error=False)
         if res.info.status != "solved":
             raise RuntimeError(f"mpc: OSQP ended {res.info.status!r} after {res.info.iter} iterations")
-        return np.clip(res.x, -self.design.force_limit, self.design.force_limit), int(res.info.iter)
+        box = np.full(g.size, self.design.force_limit)
+        u = np.clip(res.x, -box, box)
+        residual = kkt_residual(self.design.H, g, -box, box, u)
+        if not residual <= OSQP_KKT:
+            raise RuntimeError(f"mpc: OSQP's answer misses the optimality conditions by {residual:.3g} "
+                               f"(relative; at most {OSQP_KKT:g} allowed) after {res.info.iter} iterations")
+        return u, int(res.info.iter)
 
     def __call__(self, t: float, state: np.ndarray, reference: float) -> float:
         if self.solver == "active_set":
             force = self.compiled_step(self.parameters, self.memory, np.ascontiguousarray(state, dtype=float),
                                        float(t), float(reference), self._signals)
             if not np.isfinite(force):
-                raise RuntimeError(f"mpc: the active-set solver did not solve the QP at t = {t:.3f} s "
-                                   f"within {MAX_ITERATIONS} iterations")
+                code = int(self.memory[4])
+                raise RuntimeError(f"mpc: the active-set solver did not solve the QP at t = {t:.3f} s: "
+                                   f"{failure_reason(code, int(self.parameters[4]))} (code {code})")
             return float(force)
         mem, d = self.memory, self.design
         if self.velocity:

@@ -94,7 +94,8 @@ def design_mpc(lin: LinearModel, *, velocity: bool, q_diag, q_integral: float, r
     integral state); ``q_diag`` (4,) the error state's weights (per squared unit of each state),
     ``q_integral`` the integral's (per (m s)^2), ``r`` the force's (per N^2);
     ``horizon`` steps of ``period_ticks`` ticks; ``force_limit`` N. ``ValueError`` naming the
-    bad argument: weights not positive (``r``) or negative (the state's), a horizon or period
+    bad argument: weights not positive (``r``, and ``q_integral`` for a position reference) or
+    negative (the state's), a horizon or period
     not a positive whole number, a model the weights cannot stabilise (no Riccati solution)."""
     horizon = _whole("horizon", horizon)
     period_ticks = _whole("period_ticks", period_ticks)
@@ -104,8 +105,10 @@ def design_mpc(lin: LinearModel, *, velocity: bool, q_diag, q_integral: float, r
     if not (isinstance(r, (int, float, np.floating)) and math.isfinite(r) and r > 0):
         raise ValueError(f"r must be a finite weight > 0 (R positive definite), got {r!r}")
     if not velocity and not (isinstance(q_integral, (int, float, np.floating)) and math.isfinite(q_integral)
-                             and q_integral >= 0):
-        raise ValueError(f"q_integral must be a finite weight >= 0, got {q_integral!r}")
+                             and q_integral > 0):
+        # 0 would leave the integral state unweighted: no integral action, silently.
+        raise ValueError(f"q_integral must be a finite weight > 0 (a position reference's integral action), "
+                         f"got {q_integral!r}")
     if not (force_limit > 0):
         raise ValueError(f"force_limit must be positive (N), got {force_limit!r}")
     h = period_ticks * TICK
@@ -140,6 +143,11 @@ def design_mpc(lin: LinearModel, *, velocity: bool, q_diag, q_integral: float, r
     hess = 0.5 * (hess + hess.T)
     # z_0's own cost term is a constant: it changes no force.
     lin_term = gamma.T @ qbar @ phi
-    plan_map = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(hess), lin_term)
+    try:
+        plan_map = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(hess), lin_term)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"the weights q_diag={q.tolist()}, q_integral={q_integral!r}, r={r!r} over horizon "
+                         f"{horizon} give a QP Hessian that is not positive definite in float64 (its "
+                         f"condition number is beyond 1e16): weights closer together or a shorter horizon") from None
     return MPCDesign(H=hess, G=lin_term, A=a, B=b, P=p, K=k, L=plan_map, horizon=horizon, period_ticks=period_ticks,
                      force_limit=float(force_limit), integral=not velocity)

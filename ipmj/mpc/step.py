@@ -23,7 +23,8 @@ __all__ = ["mpc_step"]
 def mpc_step(parameters, memory, state, t, reference, signals):
     """One tick (module docstring): the force, N. Writes ``signals``: the reference position
     (m), the integral state (m s) and the last solve's iterations (0: the unconstrained plan,
-    inside the box). An unsolved QP gives NaN, which ends the run as ``error``."""
+    inside the box; negative: the solver's failure code, ``ipmj.mpc.box_qp``). An unsolved QP
+    gives NaN, which ends the run as ``error``."""
     n = int(parameters[0])
     period = int(parameters[1])
     nz = int(parameters[2])
@@ -72,9 +73,10 @@ def mpc_step(parameters, memory, state, t, reference, signals):
             for i in range(n - 1):  # the warm start: the last plan, one step on
                 memory[u0 + i] = memory[u0 + i + 1]
             iterations = solve_box_qp(parameters[h0:g0], memory[q0:z0], parameters[lo0:hi0],
-                                      parameters[hi0:hi0 + n], memory[u0:q0], memory[w0:], int(parameters[4]))
+                                      parameters[hi0:hi0 + n], memory[u0:q0], memory[w0:], int(parameters[4]),
+                                      parameters[6])
         memory[4] = iterations
-        memory[1] = memory[u0] if iterations >= 0 else np.nan
+        memory[1] = memory[u0] if iterations > 0 or inside else np.nan
         if nz == 5:
             memory[2] = memory[2] + (period * parameters[5]) * (state[2] - x_ref)
     memory[0] = memory[0] + 1.0
