@@ -60,8 +60,11 @@ GOAL_RATIO = 1.15
 GOAL_MPC_RATIO = 1.3
 #: The plug-ins measured by default, each a compiled step through MuJoCo's callback: an example's,
 #: and ipmj's MPC (``mpc``: ``ipmj.mpc.plugin``, with its shipped tuned gains, its QP solved each
-#: period by the compiled solver).
-PLUGINS = ("examples.sliding_mode:SlidingMode", "mpc")
+#: period by the compiled solver), and ipmj's trajectory tracker (``trajectory``: ``ipmj.trajectory``,
+#: a table look-up, one matrix-vector product and a saturation per tick).
+PLUGINS = ("examples.sliding_mode:SlidingMode", "mpc", "trajectory")
+#: The trajectory tracker's goal (issue 46), native engine.
+GOAL_TRAJECTORY_RATIO = 1.1
 GOAL_SETUP_STEPS = 100.0
 
 
@@ -170,11 +173,33 @@ def measure(args, controllers: tuple[str, ...]) -> dict:
               f"python engine: ratio {rp:.2f}, {p * 1e6:.2f} us/step)")
     worst = max(v for f, v in result["ratios"].items() if f not in BEYOND_PAPER)
     print(f"worst native ratio but the MPC's {worst:.3f} (goal <= {GOAL_RATIO})")
-    for spec in (f for f in controllers if f in BEYOND_PAPER):
+    if "trajectory" in result["ratios"]:
+        print(f"ratio trajectory at its gains (the plan's table, a gain per tick): "
+              f"{result['ratios']['trajectory']:.3f} (goal <= {GOAL_TRAJECTORY_RATIO})")
+    for spec in (f for f in controllers if f == "mpc"):
         g = scenario_run(Scenario(controller=spec, task="balance", condition="disturbance",
                                   configuration="upright")).controller.design
         print(f"ratio {spec} at its tuned horizon {g.horizon} steps and period {g.period_ticks} ms: "
               f"{result['ratios'][spec]:.3f} (goal <= {GOAL_MPC_RATIO})")
+    # The swing-up's energy controller (issue 47: ipmj.swingup) on its own task, from hanging to
+    # upright under the paper's noise, natively: its step against the bare loop, as above.
+    swing = scenario_run(Scenario(controller="energy", task="swingup", condition="disturbance"))
+    energy_ratios = []
+    for k in range(args.repeats + 1):  # the first warms the compiled step
+        plant.set_params(swing.params)
+        before = bare(plant, steps)
+        t0 = clock()
+        run = simulate(plant, swing.controller, reference=swing.reference, duration=args.duration,
+                       disturbance=swing.disturbance, seed=0, initial_state=swing.initial_state,
+                       angle_limit=swing.angle_limit, track_limit=swing.track_limit)
+        c = (clock() - t0) / (len(run) * round(0.001 / plant.timestep))
+        after = bare(plant, steps)
+        energy_ratios += [2.0 * c / (before + after)] if k else []
+    plant.set_params(TABLE_I)
+    assert run.status == "completed", ("energy", run.reason)
+    result["ratios"]["energy"] = statistics.median(energy_ratios)
+    print(f"ratio energy: {result['ratios']['energy']:.3f}   (the swing-up, hanging to upright under noise, "
+          "native; goal <= 1.1)")
     result["setup_steps"] = {}
     for family in controllers:  # beyond its physics: the one step, at the bare loop's median
         setup = statistics.median(setups[family]) - b

@@ -13,6 +13,16 @@ noise cannot keep a settled angle out of it; a step under a random disturbance l
 the larger of 2% of the step and five times the RMS of the last 20% about the final value
 (``settling.noisy_step_band``). A run that did not complete has no indices: its
 status and reason stand in their place.
+
+The swing-up (``ipmj.references.SWINGUP``) is judged on its own measure, ``swing-up``: the
+swing-up time (``ipmj.metrics.swingup_time``: the pendulum in the task's upright band and the
+cart in its band about 0, both to the end of the record; under a random disturbance each band
+is the larger of the task's and five times the RMS of the last 20% of the record, as above),
+reported as ``settling_time`` too (the name the tables and sweeps read), with the same rule
+that a swing-up first reached inside the final window is not one; beside it the peak cart
+travel (m), the peak force (N), the control effort and the energy error
+(``swingup_energy_error``: the pendulum's energy less the upright one, J, over time) as its
+integral of magnitude (J s) and its mean over the final window (J).
 """
 
 from __future__ import annotations
@@ -26,7 +36,7 @@ from ipmj import metrics, settling
 from ipmj.references import Task, task as get_task
 from ipmj.sim import Run
 
-__all__ = ["evaluate", "measures_for", "MEASURES", "TASK_MEASURES", "FINAL_WINDOW"]
+__all__ = ["evaluate", "measures_for", "swingup_energy_error", "MEASURES", "TASK_MEASURES", "FINAL_WINDOW"]
 
 #: Fraction of the record at its end that defines the final value and must lie in the band.
 FINAL_WINDOW = 0.05
@@ -36,6 +46,7 @@ MEASURES = {
     "cart position": ("x", "step"),
     "cart velocity": ("x_dot", "step"),
     "pendulum angle": ("theta", "regulation"),
+    "swing-up": ("theta", "swingup"),
 }
 
 #: The signals each task is judged on (keys of ``MEASURES``); the first is its tracked output.
@@ -43,6 +54,7 @@ TASK_MEASURES = {
     "position": ("cart position",),
     "velocity": ("cart velocity",),
     "balance": ("cart position", "pendulum angle"),
+    "swingup": ("swing-up",),
 }
 
 
@@ -71,6 +83,9 @@ def evaluate(run: Run, task: Task, measure: str, *, band: float = 0.02) -> dict[
     if run.status != "completed":
         return out
     signal, kind = MEASURES[measure]
+    if kind == "swingup":
+        out["indices"] = _clean(_swingup_indices(run, task))
+        return out
     y = run.signal(signal)
     t = run.time
     window_start = t[-1] - FINAL_WINDOW * (t[-1] - t[0])
@@ -107,3 +122,45 @@ def evaluate(run: Run, task: Task, measure: str, *, band: float = 0.02) -> dict[
     idx["control_effort"] = metrics.control_effort(run.time, run.force_applied)
     out["indices"] = _clean(idx)
     return out
+
+
+def _run_params(run: Run):
+    """The parameters the run's plant had (its metadata's ``params``; Table I without them)."""
+    from ipmj.params import TABLE_I, CartPoleParams
+
+    params = run.metadata.get("params") if isinstance(run.metadata, dict) else None
+    return TABLE_I if params is None else CartPoleParams.from_mapping(params)
+
+
+def swingup_energy_error(run: Run) -> np.ndarray:
+    """(N,) the pendulum's energy less the upright one, J, at each tick of ``run`` (upright
+    angle): ``ipmj.controllers.energy.pendulum_energy`` with the parameters the run's plant
+    had, minus ``m g l``; negative below the top, 0 upright at rest."""
+    from ipmj.controllers.energy import pendulum_energy
+
+    p = _run_params(run)
+    return pendulum_energy(run.state[:, 0], run.state[:, 1], p) - p.m * p.g * p.l
+
+
+def _swingup_indices(run: Run, task: Task) -> dict[str, float]:
+    """The swing-up's indices of a completed run (module docstring)."""
+    if task.bands is None:
+        raise ValueError(f"the swing-up measure needs a task with bands (ipmj.references.SWINGUP), got {task.name!r}")
+    t, theta, x = run.time, run.state[:, 0], run.state[:, 2]
+    reference = float(task.reference.amplitude)
+    angle_band, cart_band = task.bands.angle, task.bands.cart
+    if np.any(run.disturbance[np.isfinite(run.disturbance)] != 0.0):
+        m = settling.NOISE_MULTIPLE
+        angle_band = max(angle_band, m * settling.noise_level(t, theta))
+        cart_band = max(cart_band, m * settling.noise_level(t, x - reference))
+    swung = metrics.swingup_time(t, theta, x, angle_band=angle_band, cart_band=cart_band, reference=reference)
+    window_start = t[-1] - FINAL_WINDOW * (t[-1] - t[0])
+    if math.isfinite(swung) and t[0] + swung > window_start:
+        swung = math.inf  # reached only in the final window: not shown to stay
+    error = swingup_energy_error(run)
+    return {"swingup_time": swung, "settling_time": swung, "peak_travel": float(np.max(np.abs(x))),
+            "peak_force": metrics.peak_force(run.force_applied),
+            "control_effort": metrics.control_effort(t, run.force_applied),
+            "energy_error_iae": metrics.iae(t, error, 0.0),
+            "energy_error_final": float(error[t >= window_start].mean()),
+            "angle_band": angle_band, "cart_band": cart_band}

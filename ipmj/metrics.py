@@ -57,6 +57,7 @@ __all__ = [
     "settling_time",
     "steady_state_error",
     "step_info",
+    "swingup_time",
 ]
 
 # --------------------------------------------------------------------------
@@ -427,3 +428,43 @@ def regulation_info(
         ise=ise(ta, ya, 0.0),
         itae=itae(ta, ya, 0.0, t0=t0),
     )
+
+
+# --------------------------------------------------------------------------
+# Swing-up (ipmj.references.SWINGUP) -- a documented project choice
+# --------------------------------------------------------------------------
+
+def swingup_time(
+    t: ArrayLike,
+    theta: ArrayLike,
+    x: ArrayLike,
+    *,
+    angle_band: float,
+    cart_band: float,
+    reference: float = 0.0,
+) -> float:
+    """Swing-up time, in s from ``t[0]``: when the pendulum is in its upright band and the cart
+    in its band about ``reference``, both to the end of the record.
+
+    Definition: a sample is *outside* when ``|theta[k]| >= angle_band`` or ``|x[k] -
+    reference| >= cart_band``; the swing-up time is ``t[k* + 1] - t[0]`` with ``k*`` the last
+    outside sample (the convention of `settling_time`), 0.0 if none is outside, ``math.inf``
+    if the last sample is outside (not swung up within the record).
+
+    Args:
+        t: (N,) time in s.
+        theta: (N,) upright pendulum angle, rad, wrapped to (-pi, pi] (as a run records it).
+        x: (N,) cart position, m.
+        angle_band: half-width of the upright band, rad, > 0.
+        cart_band: half-width of the cart's band, m, > 0.
+        reference: where the cart ends, m.
+    """
+    ta, th = _pair(t, theta, "theta")
+    _, xa = _pair(t, x, "x")
+    a_band, c_band = (_scalar(v, n) for n, v in (("angle_band", angle_band), ("cart_band", cart_band)))
+    for name, v in (("angle_band", a_band), ("cart_band", c_band)):
+        if not v > 0:
+            raise ValueError(f"{name} must be positive, got {v!r}")
+    r = _scalar(reference, "reference")
+    k = _settle_index((np.abs(th) >= a_band) | (np.abs(xa - r) >= c_band))
+    return math.inf if k >= ta.size else float(ta[k] - ta[0])

@@ -1,8 +1,11 @@
-"""Reference signals and the paper's tasks.
+"""Reference signals and the tasks: the paper's three, and the swing-up beyond it.
 
 A task says which output the controller tracks, what its reference is, and when a run of it
-counts as fallen. The defaults the paper leaves open (step amplitudes, start times, limits,
-horizons) are chosen here, once.
+counts as fallen; a task beyond the paper may also fix its start, its configuration and the
+bands its index is judged in (``SWINGUP``). The defaults the paper leaves open (step
+amplitudes, start times, limits, horizons) are chosen here, once; so is every number of the
+swing-up, which the protocol (``ipmj.scenario``), the indices (``ipmj.evaluation``) and the
+learning environments (``ipmj.envs``) all read from here.
 """
 
 from __future__ import annotations
@@ -14,7 +17,8 @@ import numpy as np
 
 from ipmj.params import field_values
 
-__all__ = ["Step", "Task", "TASKS", "OUTPUT_INDEX", "task"]
+__all__ = ["Step", "Task", "Bands", "TASKS", "SWINGUP", "ALL_TASKS", "OUTPUT_INDEX", "TRACK_HALF_TRAVEL", "task",
+           "check_task_configuration"]
 
 #: Index into the paper-order state ``[theta, theta_dot, x, x_dot]`` of each tracked output.
 OUTPUT_INDEX = {"angle": 0, "position": 2, "velocity": 3}
@@ -54,6 +58,21 @@ class Step:
 
 
 @dataclasses.dataclass(frozen=True)
+class Bands:
+    """The bands a swing-up ends in: ``|theta| < angle`` (rad, the upright angle wrapped to
+    (-pi, pi]) and ``|x - reference| < cart`` (m)."""
+
+    angle: float
+    cart: float
+
+    def __post_init__(self) -> None:
+        for name in ("angle", "cart"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"band {name} must be a positive finite number, got {v!r}")
+
+
+@dataclasses.dataclass(frozen=True)
 class Task:
     """One of the paper's tasks.
 
@@ -66,6 +85,12 @@ class Task:
         angle_limit: |theta| beyond this (rad) ends a run as ``fell``.
         track_limit: |x| beyond this (m) ends a run as ``fell`` (``inf``: no track end).
         description: what the paper does.
+        start: the state a run starts from, ``[theta, theta_dot, x, x_dot]`` (rad, rad/s, m,
+            m/s, the angle of ``configuration``); None: at rest at the configuration's equilibrium.
+        configuration: the one configuration the task runs in (None: either).
+        bands: the bands of a swing-up's index (``Bands``; None for the paper's tasks).
+
+    ``describe`` leaves out the last three where None, so the paper's tasks describe as they did.
     """
 
     name: str
@@ -75,14 +100,28 @@ class Task:
     angle_limit: float
     track_limit: float
     description: str
+    start: tuple[float, float, float, float] | None = None
+    configuration: str | None = None
+    bands: Bands | None = None
 
     @property
     def output_index(self) -> int:
         return OUTPUT_INDEX[self.output]
 
+    def initial_state(self) -> np.ndarray | None:
+        """``start`` as a fresh (4,) float array, or None (``ipmj.sim.simulate``'s default)."""
+        return None if self.start is None else np.array(self.start, dtype=float)
+
     def describe(self) -> dict:
         d = field_values(self)
         d["reference"] = self.reference.describe()
+        for name in ("start", "configuration", "bands"):
+            if d[name] is None:
+                del d[name]
+        if self.start is not None:
+            d["start"] = list(self.start)
+        if self.bands is not None:
+            d["bands"] = field_values(self.bands)
         return d
 
 
@@ -104,8 +143,41 @@ TASKS: dict[str, Task] = {
 }
 
 
+#: The usable half-travel of a teaching rig's cart, m: ipmj's choice, of the order of a
+#: linear-pendulum lab cart's (Quanser's IP02 runs on a track of about a metre; the figure is
+#: not a measured rig's, so set your own rig's travel).
+TRACK_HALF_TRAVEL = 0.4
+
+#: Beyond the paper: from hanging at rest (theta = pi on the upright angle) to upright, the
+#: cart back at 0, on the track of ``TRACK_HALF_TRAVEL`` (leaving it is ``fell``; no angle
+#: limit: the pendulum swings through every angle). Its index, the swing-up time
+#: (``ipmj.evaluation``), is judged in the bands: the angle within 2% of the swing (2% of pi,
+#: 0.063 rad, ipmj's 2% band of the largest excursion) and the cart within 2% of the half-travel
+#: (8 mm, the same rule: the largest excursion the track allows). Horizon 10 s: a pumped
+#: swing-up of Table I's pendulum under 20 N takes a few swings (docs/controllers.md has the
+#: times), and the final window (5%) must find it settled.
+SWINGUP = Task("swingup", "position", Step(0.0), 10.0, math.inf, TRACK_HALF_TRAVEL,
+               "beyond the paper: swing the pendulum up from hanging at rest and hold it upright, the cart back at 0",
+               start=(math.pi, 0.0, 0.0, 0.0), configuration="upright",
+               bands=Bands(angle=0.02 * math.pi, cart=0.02 * TRACK_HALF_TRAVEL))
+
+#: Every task a run may have: the paper's (``TASKS``) and the swing-up.
+ALL_TASKS: dict[str, Task] = {**TASKS, SWINGUP.name: SWINGUP}
+
+
 def task(name: str) -> Task:
-    """The task called ``name``; ``ValueError`` listing the choices otherwise."""
-    if name not in TASKS:
-        raise ValueError(f"task must be one of {', '.join(TASKS)}; got {name!r}")
-    return TASKS[name]
+    """The task called ``name`` (``ALL_TASKS``); ``ValueError`` listing the choices otherwise."""
+    if name not in ALL_TASKS:
+        raise ValueError(f"task must be one of {', '.join(ALL_TASKS)}; got {name!r}")
+    return ALL_TASKS[name]
+
+
+def check_task_configuration(name: str, configuration: str) -> str:
+    """``configuration`` where task ``name`` runs in it; ``ValueError`` (one line) naming the
+    one it needs otherwise (the swing-up ends upright: its angle is the upright one)."""
+    t = task(name)
+    if t.configuration is not None and configuration != t.configuration:
+        start = t.start[0] if t.start else 0.0
+        raise ValueError(f"configuration must be {t.configuration!r} for the task {name!r} (it starts at theta = "
+                         f"{start:.4g} rad of the {t.configuration} angle), got {configuration!r}")
+    return configuration

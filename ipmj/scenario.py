@@ -31,7 +31,7 @@ from ipmj.plugins import is_plugin, load as load_plugin, spec_stem, versions as 
 from ipmj.params import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration, field_values
 from ipmj.plant import CartPolePlant, shared_plant
 from ipmj.readings import DEFAULT_READING, check_reading
-from ipmj.references import task as get_task
+from ipmj.references import check_task_configuration, task as get_task
 from ipmj.sensors import IDEAL, SensorModel, delay_ticks
 from ipmj.sim import ENGINES, Run, has_twin, simulate
 
@@ -103,7 +103,7 @@ class Scenario:
         if self.gains is None:
             object.__setattr__(self, "gains", default_gain_set(self.controller, task=self.task,
                                                                configuration=self.configuration))
-        get_task(self.task)
+        check_task_configuration(self.task, self.configuration)  # the swing-up runs upright only
         get_condition(self.condition)
         check_configuration(self.configuration)
         check_gain_set(self.gains, self.controller)  # design exists only for lqr
@@ -358,6 +358,7 @@ def run_scenario(
         plant, spec.controller, reference=spec.reference, duration=spec.duration,
         disturbance=spec.disturbance, seed=spec.seed, angle_limit=spec.angle_limit,
         track_limit=spec.track_limit, engine=engine, sensors=spec.sensors, metadata=spec.metadata,
+        initial_state=spec.initial_state,
     )
 
 
@@ -403,6 +404,7 @@ def scenario_run(scenario: Scenario, *, gains: dict[str, Any] | None = None,
         params=_plant_params(tuple(cond.variation.factors.items()), tuple(changes.items())),
         controller=controller, reference=t.reference, duration=scenario.horizon, disturbance=cond.disturbance,
         seed=scenario.seed, angle_limit=t.angle_limit, track_limit=t.track_limit, sensors=scenario.sensor_model,
+        initial_state=t.initial_state(),
         metadata={"scenario": scenario.as_dict(), "gains": g, "condition": cond.describe(),
                   "task": t.describe(), "design_params": design_params.as_dict(), **extra},
     )

@@ -39,13 +39,14 @@ def test_closed_loop_benchmark_prints_a_ratio_per_family_and_the_set_up_in_bare_
     out = capsys.readouterr().out
     assert "bare mj_step(nstep=20000):" in out
     spec = "examples.sliding_mode:SlidingMode"  # a plug-in's compiled step (issue 22), beside the families
-    for family in (*FAMILIES, spec, "mpc"):  # one line each: native ratio, Python engine's beside it
+    for family in (*FAMILIES, spec, "mpc", "trajectory"):  # one line each: native ratio, Python engine's beside it
         assert f"ratio {family}: " in out and result["ratios"][family] > 0 and result["python_ratios"][family] > 0
-    for compiled in (spec, "mpc"):  # they did run natively (the MPC's QP every 10 ms, issue 34)
+    for compiled in (spec, "mpc", "trajectory"):  # they did run natively (the MPC's QP every 10 ms, issue 34)
         assert result["python_ratios"][compiled] > result["ratios"][compiled]
     assert "ratio mpc at its tuned horizon " in out and "(goal <= 1.3)" in out  # issue 34's goal, said
+    assert "ratio trajectory at its gains " in out and "(goal <= 1.1)" in out  # issue 46's goal, said
     assert "run_scenario set-up per run, in bare steps: " in out
-    assert set(result["setup_steps"]) == {*FAMILIES, spec, "mpc"} and all(v > 0 for v in result["setup_steps"].values())
+    assert set(result["setup_steps"]) == {*FAMILIES, spec, "mpc", "trajectory"} and all(v > 0 for v in result["setup_steps"].values())
 
 
 def test_logging_benchmark_prints_ratio(capsys):

@@ -39,8 +39,9 @@ def test_no_controller_module_imports_mujoco():
 def test_controllers_hold_control_laws_only():
     # Gain sets and the building of controllers from them live above (ipmj.gainsets,
     # ipmj.build): a controller module imports only other controllers and, for LQR's
-    # design, the linear model; the MPC, its condensed QP and its solver (ipmj.mpc).
-    allowed = ("ipmj.controllers", "ipmj.dynamics", "ipmj.mpc")
+    # design, the linear model; the MPC, its condensed QP and its solver (ipmj.mpc); the
+    # energy swing-up, the plant's physical parameters (ipmj.params, below the dynamics).
+    allowed = ("ipmj.controllers", "ipmj.dynamics", "ipmj.mpc", "ipmj.params")
     imports = {}
     for path in sorted(CONTROLLERS_DIR.glob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):

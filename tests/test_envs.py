@@ -116,11 +116,14 @@ def test_a_fall_terminates_with_the_task_s_reason():
 
 def test_the_swingup_starts_hanging_with_no_angle_limit():
     env = gymnasium.make("ipmj/CartPoleSwingup-v0")
-    obs, _ = env.reset(seed=0)
-    assert obs[0] == pytest.approx(math.pi, abs=1e-12) and obs[2] == 0.0
-    for _ in range(50):
+    obs, info = env.reset(seed=0)
+    # [cos theta, sin theta, theta_dot, x, x_dot, reference]: hanging, the cart at 0.
+    assert obs[0] == -1.0 and obs[1] == pytest.approx(0.0, abs=1e-12) and obs[3] == 0.0
+    assert info["true_state"][0] == pytest.approx(math.pi, abs=1e-12)
+    for _ in range(25):  # 0.25 s at 6 N: the cart stays on the +-0.4 m track
         obs, *_ = env.step(np.array([0.3]))
     assert env.unwrapped.episode.recorder.stop is None
+    assert env.unwrapped.options.reward == "dm_control" and env.observation_space.shape == (6,)
 
 
 @pytest.mark.parametrize("options, says", [
@@ -135,6 +138,7 @@ def test_the_swingup_starts_hanging_with_no_angle_limit():
     ({"action_scale": "volts"}, "action_scale must be one of normalized, newtons"),
     ({"swing": 1}, "unknown option 'swing'; the options are task, configuration"),
     ({"task": "swingup", "configuration": "hanging"}, "configuration must be 'upright'"),
+    ({"task": "swingup", "reward": "sparse"}, "reward must be one of tracking, dm_control"),
 ])
 def test_a_bad_option_is_a_value_error_naming_it(options, says):
     with pytest.raises(ValueError, match=None) as info:

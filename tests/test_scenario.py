@@ -75,7 +75,7 @@ def test_measures_for_each_task():
     assert measures_for("position") == ("cart position",)
     assert measures_for("velocity") == ("cart velocity",)
     assert measures_for("balance") == ("cart position", "pendulum angle")
-    with pytest.raises(ValueError, match="task must be one of position, velocity, balance; got 'swing'"):
+    with pytest.raises(ValueError, match="task must be one of position, velocity, balance, swingup; got 'swing'"):
         measures_for("swing")
     output_signal = {"position": "x", "velocity": "x_dot"}
     for name, t in TASKS.items():

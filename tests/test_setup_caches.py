@@ -115,7 +115,10 @@ def test_metadata_dicts_equal_dataclasses_asdict():
             old["force_limit"] = None
         assert _typed(params.as_dict()) == _typed(old)
     for t in TASKS.values():
-        old = dataclasses.asdict(t)
+        # The swing-up's fields (start, configuration, bands) at their default None are left out:
+        # a task's dict, and every cache key hashed from it, is what it was before they came.
+        old = {k: v for k, v in dataclasses.asdict(t).items()
+               if not (k in ("start", "configuration", "bands") and v is None)}
         old["reference"] = {"kind": "step", **dataclasses.asdict(t.reference)}
         assert _typed(t.describe()) == _typed(old)
     assert _typed(Step(0.3, 1.5, 0.1).describe()) == _typed({"kind": "step", **dataclasses.asdict(Step(0.3, 1.5, 0.1))})

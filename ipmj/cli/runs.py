@@ -45,9 +45,10 @@ def _run(args: argparse.Namespace) -> int:
                "cart_coulomb": args.cart_coulomb}
     if plant is not None:  # the file's friction, where the command line gives none
         options = {k: v or getattr(plant["params"], k) for k, v in options.items()}
+    controller, configuration = _swingup_choices(args)
     try:
-        scenario = Scenario(controller=args.controller, task=args.task, condition=args.condition,
-                            configuration=args.configuration, gains=args.gains, seed=args.seed,
+        scenario = Scenario(controller=controller, task=args.task, condition=args.condition,
+                            configuration=configuration, gains=args.gains, seed=args.seed,
                             duration=args.duration, **options,
                             force_limit=args.force_limit, sensor_noise=args.sensor_noise,
                             quantization=args.quantization, delay=args.delay, reading=args.reading,
@@ -83,6 +84,28 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         if server is not None:
             server.close()
+
+
+def _swingup_choices(args: argparse.Namespace) -> tuple[str, str]:
+    """The controller spec and configuration of ``ipmj run``: ``--catch FAMILY`` names the
+    energy controller catching with it (``ipmj.swingup.spec_with_catch``: ``energy-FAMILY``);
+    without ``--configuration`` the task's own (the swing-up's upright), else hanging (the
+    paper's VI.A). ``CliError`` (one line) for a ``--catch`` without ``--controller energy``."""
+    controller = args.controller
+    catch = getattr(args, "catch", None)
+    if catch is not None:
+        if controller != "energy":
+            raise CliError(f"--catch {catch} needs --controller energy (the swing-up's controller), "
+                           f"got --controller {controller}")
+        from ipmj.swingup import spec_with_catch
+
+        controller = spec_with_catch(catch)
+    configuration = getattr(args, "configuration", None)
+    if configuration is None:
+        from ipmj.references import task
+
+        configuration = task(args.task).configuration or "hanging"
+    return controller, configuration
 
 
 def _live_server(args: argparse.Namespace):
@@ -135,6 +158,11 @@ def _simulate_and_write(args: argparse.Namespace, scenario, json_path: Path, log
           f"{scenario.configuration}: {run.status}" + (f" at t = {run.end_time:.3f} s: {run.reason}" if run.reason else ""))
     for measure, idx in result["measures"].items():
         if idx is None:
+            continue
+        if "swingup_time" in idx:
+            shown = "not swung up" if idx["swingup_time"] is None else f"swing-up time {idx['swingup_time']:.3f} s"
+            print(f"  {measure}: {shown}, peak cart travel {idx['peak_travel']:.4g} m, peak force "
+                  f"{idx['peak_force']:.4g} N, energy error {idx['energy_error_iae']:.4g} J s (integral of its size)")
             continue
         ts = idx["settling_time"]
         if ts is None:  # the indices of a response that never settled are no numbers to print
@@ -253,17 +281,23 @@ def register(sub: Any) -> None:
     from ipmj.gainsets import BEYOND_PAPER, FAMILIES, GAIN_SETS
     from ipmj.readings import DEFAULT_READING, READINGS
     from ipmj.params import ACTUATOR_LIMIT
-    from ipmj.references import TASKS
+    from ipmj.references import ALL_TASKS, TASKS
     from ipmj.cli.sweep import add_backend_options
     from ipmj.scenario import ENGINES
+    from ipmj.swingup import CATCHES
 
     p = sub.add_parser("run", help="one closed-loop run: indices as JSON and an MCAP log")
     p.add_argument("--controller", default="hybrid", metavar="CONTROLLER",
                    help=f"a family ({', '.join(FAMILIES)}; default hybrid), ipmj's MPC ({', '.join(BEYOND_PAPER)}) "
                         "or a plug-in spec (module.path:NAME or a registered name: ipmj.plugins)")
-    p.add_argument("--task", choices=tuple(TASKS), default="position")
+    p.add_argument("--task", choices=tuple(ALL_TASKS), default="position",
+                   help="the paper's position, velocity, balance, or swingup (from hanging to upright, beyond it)")
     p.add_argument("--condition", choices=tuple(CONDITIONS), default="nominal")
-    p.add_argument("--configuration", choices=("upright", "hanging"), default="hanging")
+    p.add_argument("--configuration", choices=("upright", "hanging"), default=None,
+                   help="default: the task's own (swingup: upright), else hanging")
+    p.add_argument("--catch", choices=CATCHES, default=None, metavar="FAMILY",
+                   help=f"--controller energy: the controller that catches the pendulum at the top, one of "
+                        f"{', '.join(CATCHES)} (default lqr: the tuned upright-balance LQR)")
     p.add_argument("--gains", choices=GAIN_SETS + ("default",), default=None,
                    help="gain set: paper, design (lqr), tuned (default for a family); a plug-in's: default "
                         "(its own, its default) or tuned (its entry in --tuned-gains FILE)")

@@ -23,8 +23,10 @@ them afterwards).
 
 Observation: ``[theta, theta_dot, x, x_dot, reference]`` (rad, rad/s, m, m/s, and the task's
 reference in m or m/s), what the sensors measure, on every step, the last included; float64,
-shape (5,), inside ``EnvOptions.observation_bounds`` (an episode whose observation would leave
-them is truncated there, ``info["status"]`` ``out_of_bounds``). Action: the force on the cart,
+shape (5,), inside ``EnvOptions.observation_bounds`` (an episode whose measured state would
+leave them is truncated there, ``info["status"]`` ``out_of_bounds``). The swing-up observes
+``[cos theta, sin theta, theta_dot, x, x_dot, reference]``, shape (6,), as dm_control's cartpole
+does: its start lies on the angle's wrap point (pi), where theta itself jumps by 2 pi. Action: the force on the cart,
 one number (shape (1,) or (); another shape is a ``ValueError``), float32 in the spaces: by
 default (``action_scale="normalized"``) as a fraction of the force limit, in [-1, 1]; with ``action_scale="newtons"`` in N. The motor clips the force to the
 limit after the disturbance is added, as in every ipmj run (an action beyond the space is
@@ -34,7 +36,10 @@ the margin) of the tracking error (margin ``TRACKING_MARGIN``), of the pendulum'
 the configuration's equilibrium (upright: from up; margin ``ANGLE_MARGIN``) and a mild force
 term ``(4 + tolerance(force, force_limit)) / 5``, as dm_control's cartpole. An episode terminates
 at a fall (the task's limits), a non-finite state or a non-finite action (with the reason),
-and is truncated at the horizon; at its end ``info`` has ``status`` and ``reason``, and with
+and is truncated at the horizon. The swing-up's default reward (``reward="dm_control"``;
+``"tracking"`` is the one above) is dm_control's cartpole's smooth one, ``dm_control_reward``:
+``(1 + cos theta) / 2`` times its centred, small-control and small-velocity terms. The swing-up
+task (start hanging at rest, track, bands) is the protocol's, ``ipmj.references.SWINGUP``; at its end ``info`` has ``status`` and ``reason``, and with
 ``evaluate_episodes`` the task's indices (settling time, overshoot, ``ipmj.evaluation``).
 """
 
@@ -55,27 +60,39 @@ from ipmj.params import TABLE_I, CartPoleParams, check_configuration
 from ipmj.plant import CartPolePlant
 from ipmj.recorder import Recorder, assemble_run
 from ipmj.run import STATE_UNITS
-from ipmj.references import TASKS, Step, Task
+from ipmj.references import ALL_TASKS, SWINGUP, Task
 from ipmj.sensors import SensorModel, delay_ticks
 from ipmj.sim import ticks_per_step
 
 __all__ = ["ACTION_SCALES", "TASK_NAMES", "SinglePlant", "BatchCopy", "SWINGUP", "EnvOptions", "Episode", "reward", "tolerance", "TRACKING_MARGIN",
-           "ANGLE_MARGIN", "VALUE_AT_MARGIN", "OBSERVATION_NAMES", "OBSERVATION_BOUNDS", "INITIAL_NOISE", "BatchConstants"]
+           "ANGLE_MARGIN", "VALUE_AT_MARGIN", "OBSERVATION_NAMES", "OBSERVATION_BOUNDS", "INITIAL_NOISE",
+           "BatchConstants", "SWINGUP_OBSERVATION_NAMES", "REWARDS", "DM_CART_MARGIN", "DM_VELOCITY_MARGIN", "dm_control_reward"]
 
-#: Beyond the paper: start hanging (theta = pi on the upright angle), swing up, hold, cart at 0.
-SWINGUP = Task("swingup", "position", Step(0.0), 10.0, math.inf, 5.0,
-               "beyond the paper: swing the pendulum up from hanging and hold it, the cart back at 0")
-#: The tasks an environment runs.
-TASK_NAMES = (*TASKS, SWINGUP.name)
+#: The tasks an environment runs: the protocol's (``ipmj.references.ALL_TASKS``; the swing-up is
+#: ``ipmj.references.SWINGUP`` itself: its start, track and bands are the protocol's).
+TASK_NAMES = tuple(ALL_TASKS)
 #: Names of the observation's entries, in order.
 OBSERVATION_NAMES = ("theta", "theta_dot", "x", "x_dot", "reference")
+#: The swing-up's: the angle as its cosine and sine (dm_control's cartpole observes them), so
+#: that the observation does not jump where the angle wraps (the swing-up starts there, at pi).
+SWINGUP_OBSERVATION_NAMES = ("cos_theta", "sin_theta", "theta_dot", "x", "x_dot", "reference")
+#: The rewards an environment gives (``reward``): ``tracking``, ipmj's product of tolerances of
+#: the tracking error and the angle; ``dm_control``, dm_control's cartpole's smooth reward
+#: (``dm_control.suite.cartpole.Balance._get_reward``, not sparse). The swing-up's default is
+#: ``dm_control``, the paper's tasks' ``tracking``.
+REWARDS = ("tracking", "dm_control")
+#: dm_control's smooth reward's margins: the cart (m, its ``centered`` term) and the pendulum's
+#: rate (rad/s, its ``small_velocity`` term); its ``small_control`` term's margin is the force
+#: limit (dm_control's normalised control's 1).
+DM_CART_MARGIN = 2.0
+DM_VELOCITY_MARGIN = 5.0
 #: Tracking error (m or m/s) at which its reward term is 0.1.
 TRACKING_MARGIN = 0.3
 #: Angle from upright (rad) at which its reward term is 0.1.
 ANGLE_MARGIN = 0.5
 _OPTIONS = ("task", "configuration", "condition", "cart_damping", "pivot_damping", "cart_coulomb", "sensor_noise",
             "quantization", "delay", "force_limit", "control_period", "horizon", "action_scale", "plant",
-            "initial_noise", "evaluate_episodes")
+            "initial_noise", "evaluate_episodes", "reward")
 #: The observation space's least bounds, ``[theta, theta_dot, x, x_dot, reference]`` (rad, rad/s,
 #: m, m/s, m or m/s): twice the angle's range (a measured angle near pi, plus the sensors' noise,
 #: lies beyond pi), and finite bounds far beyond what the 20 N motor reaches in the paper's
@@ -116,6 +133,8 @@ class EnvOptions:
     plant: Any = None
     initial_noise: float = 0.0
     evaluate_episodes: bool = False
+    #: ``REWARDS``; None: the task's default (the swing-up's ``dm_control``, else ``tracking``).
+    reward: str | None = None
 
     def __post_init__(self) -> None:
         if self.plant is not None and not isinstance(self.plant, CartPoleParams):
@@ -129,9 +148,14 @@ class EnvOptions:
         if self.task not in TASK_NAMES:
             raise ValueError(f"task must be one of {', '.join(TASK_NAMES)}, got {self.task!r}")
         check_configuration(self.configuration)
-        if self.task == SWINGUP.name and self.configuration != "upright":
-            raise ValueError(f"the swingup task ends upright: configuration must be 'upright', got "
+        needed = ALL_TASKS[self.task].configuration
+        if needed is not None and self.configuration != needed:
+            raise ValueError(f"the {self.task} task ends {needed}: configuration must be {needed!r}, got "
                              f"{self.configuration!r}")
+        if self.reward is None:
+            object.__setattr__(self, "reward", "dm_control" if self.task == SWINGUP.name else "tracking")
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward must be one of {', '.join(REWARDS)} (or None: the task's), got {self.reward!r}")
         names = (self.condition,) if isinstance(self.condition, str) else self.condition
         if isinstance(names, (bytes, dict)) or not isinstance(names, Sequence) or not names:
             raise ValueError(f"condition must be one of {', '.join(CONDITIONS)} or a non-empty sequence of them, "
@@ -173,7 +197,22 @@ class EnvOptions:
 
     @property
     def task_def(self) -> Task:
-        return SWINGUP if self.task == SWINGUP.name else TASKS[self.task]
+        """The protocol's task (``ipmj.references.ALL_TASKS``)."""
+        return ALL_TASKS[self.task]
+
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        """The observation's entries: ``SWINGUP_OBSERVATION_NAMES`` for the swing-up, else
+        ``OBSERVATION_NAMES``."""
+        return SWINGUP_OBSERVATION_NAMES if self.task == SWINGUP.name else OBSERVATION_NAMES
+
+    def observation_space_bounds(self) -> np.ndarray:
+        """The observation space's bounds, in ``observation_names``' order: ``observation_bounds``
+        (the state's and the reference's), the swing-up's angle as 1 for its cosine and sine."""
+        b = self.observation_bounds()
+        if self.task != SWINGUP.name:
+            return b
+        return np.concatenate([[1.0, 1.0], b[1:]])
 
     @property
     def duration(self) -> float:
@@ -238,10 +277,27 @@ def tolerance(x: float, margin: float) -> float:
 def reward(options: EnvOptions, true_state: Sequence[float], reference: float, force: float) -> float:
     """One step's reward (module docstring) from the true state after the step (the angle
     wrapped to (-pi, pi]), the reference and the force the motor applied over it."""
-    theta, _, x, x_dot = true_state
+    theta, theta_dot, x, x_dot = true_state
+    if options.reward == "dm_control":
+        return dm_control_reward(theta, theta_dot, x - reference, force / float(options.force_limit))
     tracked = x_dot if options.task_def.output == "velocity" else x
     return (tolerance(tracked - reference, TRACKING_MARGIN) * tolerance(theta, ANGLE_MARGIN)
             * (4.0 + tolerance(force, float(options.force_limit))) / 5.0)
+
+
+def dm_control_reward(theta: float, theta_dot: float, x: float, control: float) -> float:
+    """dm_control's cartpole smooth reward (``Balance._get_reward``, not sparse), in [0, 1]:
+    ``upright * small_control * small_velocity * centered`` with ``upright = (1 + cos theta) /
+    2`` (theta from up, rad), ``centered = (1 + tolerance(x, DM_CART_MARGIN)) / 2`` (x, m, from
+    the reference), ``small_control = (4 + q(control)) / 5`` with dm_control's quadratic
+    tolerance ``q(u) = 1 - u^2`` inside |u| < 1 and 0 beyond (``control``: the force as a
+    fraction of the limit), ``small_velocity = (1 + tolerance(theta_dot, DM_VELOCITY_MARGIN)) /
+    2`` (rad/s). Half of it comes from hanging still at the centre: a random policy earns it."""
+    upright = (math.cos(theta) + 1.0) / 2.0
+    centered = (1.0 + tolerance(x, DM_CART_MARGIN)) / 2.0
+    small_control = (4.0 + (1.0 - control * control if abs(control) < 1.0 else 0.0)) / 5.0
+    small_velocity = (1.0 + tolerance(theta_dot, DM_VELOCITY_MARGIN)) / 2.0
+    return upright * small_control * small_velocity * centered
 
 
 class SinglePlant:
@@ -368,10 +424,14 @@ class Episode:
         self.done = True
         self._pending = None
         self.last_true: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-        #: (5,) the observation space's bounds (``EnvOptions.observation_bounds``): an episode
-        #: is truncated where its observation would leave them.
+        #: (5,) the state's and reference's bounds (``EnvOptions.observation_bounds``): an
+        #: episode is truncated where its measured state would leave them.
         self.bounds = options.observation_bounds()
         self._bounds = tuple(self.bounds.tolist()[:4])
+        #: The observation space's bounds (``EnvOptions.observation_space_bounds``: the
+        #: swing-up's cosine and sine of the angle in place of its bound).
+        self.space_bounds = options.observation_space_bounds()
+        self.swingup = options.task == SWINGUP.name
         self._params: dict[str, Any] = {}
         self._reference = self.task.reference.sample(self.times)
 
@@ -388,11 +448,11 @@ class Episode:
         swingup = self.task.name == SWINGUP.name
         s = float(self.options.initial_noise)
         if s == 0.0 or rng is None:
-            return np.array([math.pi, 0.0, 0.0, 0.0]) if swingup else None
+            return self.task.initial_state()
         n = INITIAL_NOISE
         if swingup:
             x = s * n["normal_position"] * rng.standard_normal()
-            theta = math.pi + s * n["normal_position"] * rng.standard_normal()
+            theta = self.task.start[0] + s * n["normal_position"] * rng.standard_normal()
         else:
             x = rng.uniform(-s * n["uniform_x"], s * n["uniform_x"])
             theta = rng.uniform(-s * n["uniform_theta"], s * n["uniform_theta"])
@@ -442,6 +502,9 @@ class Episode:
         return theta, qvel[dq], qpos[ix], qvel[dx]
 
     def _observation(self, seen: Sequence[float], k: int) -> np.ndarray:
+        if self.swingup:
+            return np.array([math.cos(seen[0]), math.sin(seen[0]), seen[1], seen[2], seen[3],
+                             self.recorder.reference[k]], dtype=np.float64)
         return np.array([seen[0], seen[1], seen[2], seen[3], self.recorder.reference[k]], dtype=np.float64)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -535,7 +598,7 @@ class Episode:
         episode of a paper's task: the evaluation costs far more than a step)."""
         info: dict[str, Any] = {"true_state": np.array(self.last_true, dtype=float), "status": status,
                                 "reason": reason}
-        if self.options.evaluate_episodes and status == "completed" and self.task.name in TASKS:
+        if self.options.evaluate_episodes and status == "completed" and self.task.name in ALL_TASKS:
             from ipmj.evaluation import evaluate, measures_for
 
             run = self.run()

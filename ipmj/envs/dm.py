@@ -6,8 +6,10 @@ that wraps the episode's own plant (``ipmj.envs.core``: the same options, observ
 and endings as the Gymnasium environment; the action spec is the Gymnasium action space, float32,
 and an action of another shape than (1,) is a ``ValueError``).
 Named observations: ``theta``, ``theta_dot``, ``x``, ``x_dot`` (what the sensors measure, on
-every step, the last included) and ``reference``, float64 scalars. An episode that ends at a
-fall, a non-finite state or a non-finite action is LAST with discount 0; at the horizon (or
+every step, the last included) and ``reference``, float64 scalars; the swing-up's
+``cos_theta`` and ``sin_theta`` in place of ``theta``
+(``ipmj.envs.core.SWINGUP_OBSERVATION_NAMES``). An episode that ends at a fall, a non-finite
+state or a non-finite action is LAST with discount 0; at the horizon (or
 where an observation would leave ``EnvOptions.observation_bounds``) LAST with discount 1. All
 randomness is one ``numpy.random.Generator`` seeded with ``seed``, drawn on across episodes.
 """
@@ -30,7 +32,7 @@ with warnings.catch_warnings():
     from dm_control.rl import control
 from dm_env import specs
 
-from ipmj.envs.core import OBSERVATION_NAMES, TASK_NAMES, EnvOptions, Episode
+from ipmj.envs.core import TASK_NAMES, EnvOptions, Episode
 
 __all__ = ["CartPoleTask", "load"]
 
@@ -41,7 +43,8 @@ class CartPoleTask(control.Task):
     def __init__(self, episode: Episode, rng: np.random.Generator) -> None:
         self.episode = episode
         self.rng = rng
-        self._observation = np.zeros(len(OBSERVATION_NAMES))
+        self.names = episode.options.observation_names
+        self._observation = np.zeros(len(self.names))
         self._result: tuple | None = None
 
     def initialize_episode(self, physics: Physics) -> None:
@@ -62,10 +65,10 @@ class CartPoleTask(control.Task):
         return specs.BoundedArray((1,), np.float32, -limit, limit, name="force")
 
     def observation_spec(self, physics: Physics) -> collections.OrderedDict:
-        return collections.OrderedDict((name, specs.Array((), np.float64, name=name)) for name in OBSERVATION_NAMES)
+        return collections.OrderedDict((name, specs.Array((), np.float64, name=name)) for name in self.names)
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict:
-        return collections.OrderedDict((name, np.float64(v)) for name, v in zip(OBSERVATION_NAMES, self._observation))
+        return collections.OrderedDict((name, np.float64(v)) for name, v in zip(self.names, self._observation))
 
     def get_reward(self, physics: Physics) -> float:
         return float(self._result[1]) if self._result is not None else 0.0

@@ -56,7 +56,7 @@ class CartPoleEnv(gymnasium.Env):
         self.render_mode = render_mode
         limit = 1.0 if self.options.action_scale == "normalized" else float(self.options.force_limit)
         self.action_space = spaces.Box(-limit, limit, shape=(1,), dtype=np.float32)
-        bounds = self.episode.bounds
+        bounds = self.episode.space_bounds
         self.observation_space = spaces.Box(-bounds, bounds, dtype=np.float64)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / float(self.options.control_period))}
         self._renderer = None

@@ -10,6 +10,10 @@ and what the MPC reaches there tuned for settling alone (``ipmj.mpc.settling_flo
 then the claims' rule (``plugin_rows.judge``: paired 95% intervals under noise, a resolution
 without) on the MPC against the tuned hybrid first, then the tuned LQR and PID and the design
 LQR. None of it is part of the paper's claims.
+
+``limit_render`` is the section "Beyond the paper: at the physical limit": where the
+reproduction ran the trajectory tracker (``ipmj.trajectory``), each controller's settling time
+over each table's bound, the tracker's margin, and issue 46's goals.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from typing import Any
 from ipmj.experiments import plugin_rows
 from ipmj.experiments.tables import TABLES
 
-__all__ = ["SPEC", "GOAL_TABLES", "GOAL_RATIO", "planning", "goal", "floor_lines", "render"]
+__all__ = ["SPEC", "GOAL_TABLES", "GOAL_RATIO", "planning", "goal", "floor_lines", "render", "TRAJECTORY",
+           "LIMIT_GOAL", "LIMIT_NOISE_GOAL", "limit_render"]
 
 #: The controller this section is about (its row's key in a table's results, too).
 SPEC = "mpc"
@@ -147,3 +152,89 @@ def render(doc: Mapping[str, Any]) -> list[str]:
               f"{counts['inconclusive']} inconclusive, of {len(vs_hybrid)}; the tuned LQR and PID and the design "
               "LQR follow.", ""]
     return lines + plugin_rows.comparison_table(comps)
+
+
+#: The trajectory tracker (``ipmj.trajectory``): its row's key where it is one of ipmj's own,
+#: or the plug-in row's spec under ``ipmj reproduce --controller trajectory``.
+TRAJECTORY = "trajectory"
+#: Issue 46's goals: nominal settling within this many times the bound, and the mean under
+#: noise within ``LIMIT_NOISE_GOAL`` times the noise-free one.
+LIMIT_GOAL, LIMIT_NOISE_GOAL = 1.05, 1.15
+
+
+def _entry_of(res: Mapping[str, Any], key: str, spec: str) -> Mapping[str, Any] | None:
+    row = res.get(key)
+    return None if not row else row.get("controllers", {}).get(spec)
+
+
+def _mean_ts(entry: Mapping[str, Any] | None, noisy: bool) -> tuple[float | None, str]:
+    """``(Ts, text)``: the mean over the seeds that settled on a noisy table, else the run's;
+    the text says how many fell or did not settle."""
+    if entry is None:
+        return None, "—"
+    if noisy and entry.get("seeds"):
+        s = entry["seeds"]
+        ix = (s.get("indices") or {}).get("settling_time")
+        lost = s.get("fell", 0) + s.get("not_settled", 0) + s.get("errors", 0)
+        note = f" ({s['fell']} fell)" if s.get("fell") else (f" ({lost} of {s['k']} not settled)" if lost else "")
+        return (None, "—" + note) if not ix else (ix["mean"], f"{ix['mean']:.3f}{note}")
+    if entry.get("settled"):
+        return entry["ours"]["settling_time"], f"{entry['ours']['settling_time']:.3f}"
+    return None, entry.get("status_text") or entry.get("status") or "—"
+
+
+def limit_render(doc: Mapping[str, Any]) -> list[str]:
+    """``## Beyond the paper: at the physical limit``: per table with a bound, each controller's
+    settling time over the time-optimal bound (the tuned families, the MPC, the trajectory
+    tracker; a noisy table's mean over its seeds against its noise-free bound), the tracker's
+    margin and issue 46's goals; none where the reproduction ran no trajectory row."""
+    from ipmj.experiments.plugin_rows import ROW
+
+    key = TRAJECTORY if doc.get(TRAJECTORY) else ROW if (doc.get(ROW) or {}).get("spec") == TRAJECTORY else None
+    if key is None:
+        return []
+    gains = doc[key]["gains"]
+    rows, goals = [], []
+    for tid, tj in doc["tables"].items():
+        bound = (tj.get("bound") or {}).get("settling_time")
+        if not bound:
+            continue
+        tdef = TABLES[tid]
+        conf = tdef.primary_configuration
+        res = tj["results"][conf]
+        cells = []
+        for label, entry in [(f, _entry_of(res, "tuned", f)) for f in ("hybrid", "lqr", "pid")] + [
+                ("MPC", _entry_of(res, SPEC, SPEC)), ("trajectory", _entry_of(res, key, TRAJECTORY))]:
+            ts, text = _mean_ts(entry, tdef.noisy)
+            cells.append(f"{text} ({ts / bound:.2f}x)" if ts is not None else text)
+        ts, _ = _mean_ts(_entry_of(res, key, TRAJECTORY), tdef.noisy)
+        if tdef.condition in ("nominal", "disturbance") and tdef.measure in ("cart position", "cart velocity"):
+            limit = LIMIT_NOISE_GOAL if tdef.noisy else LIMIT_GOAL
+            goals.append(f"Table {tid} {ts / bound:.2f}x ({'within' if ts / bound <= limit else 'not within'} "
+                         f"{limit:g})" if ts is not None else f"Table {tid}: not settled")
+        margin = _margin(gains, conf, tdef.task)
+        rows.append(f"| {tid} | {tdef.task}, {conf}, {tdef.condition} | {bound:.3f} | " + " | ".join(cells)
+                    + f" | {margin} |")
+    if not rows:
+        return []
+    return ["## Beyond the paper: at the physical limit", "",
+            "Each controller's settling time over the table's time-optimal bound (`ipmj.bounds`; a noisy table's "
+            "mean over its seeds that settled, against its noise-free plant's bound). The trajectory tracker "
+            f"(`ipmj.trajectory`, {gains} gains) plans that optimal motion on the nominal plant at `F_max - "
+            "margin` and follows it with a time-varying LQR (docs/controllers.md): the margin is the force left "
+            "to the feedback, paid for in settling time on the nominal plant.", "",
+            "| table | task, configuration, condition | bound (s) | tuned hybrid | tuned LQR | tuned PID | MPC | "
+            "trajectory | its margin (N) |", "|---|---|---|---|---|---|---|---|---|", *rows, "",
+            f"Goals (issue 46): nominal within {LIMIT_GOAL:g} times the bound, the mean under noise within "
+            f"{LIMIT_NOISE_GOAL:g}, no falls. Reached: " + "; ".join(goals) + "."]
+
+
+def _margin(gains: str, configuration: str, task: str) -> str:
+    """The tracker's margin (N) in a table's runs: its tuned gains', else its default."""
+    from ipmj.gainsets import has_plugin_gains, plugin_gains
+    from ipmj.trajectory.plugin import DEFAULTS
+
+    g = dict(DEFAULTS[configuration])
+    if gains == "tuned" and has_plugin_gains(TRAJECTORY, configuration, task):
+        g.update(plugin_gains(TRAJECTORY, configuration, task))
+    return f"{g['margin']:g}"

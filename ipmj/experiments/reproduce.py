@@ -54,7 +54,11 @@ def _mpc_section(doc: dict[str, Any], out: Path) -> list[str]:
     return beyond_paper.render(doc)
 
 
-REPORT_SECTIONS: tuple[report.ReportSection, ...] = (_mpc_section, _plugin_section, tuning_section)
+def _limit_section(doc: dict[str, Any], out: Path) -> list[str]:
+    return beyond_paper.limit_render(doc)
+
+
+REPORT_SECTIONS: tuple[report.ReportSection, ...] = (_mpc_section, _limit_section, _plugin_section, tuning_section)
 
 #: The gain sets the response figures show.
 FIGURE_GAINS = ("paper", "tuned")
