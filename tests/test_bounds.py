@@ -98,7 +98,8 @@ def test_the_shipped_bounds_replay_on_mujoco_within_a_tick_above_their_lower_bou
     shown = {(s.task, s.configuration, s.condition): s for s in cache.report_specs()}
     assert set(shown) == {("position", "hanging", "nominal"), ("position", "hanging", "mass_variation"),
                           ("velocity", "hanging", "nominal"), ("velocity", "hanging", "mass_variation"),
-                          ("balance", "upright", "nominal"), ("balance", "upright", "mass_length_variation")}
+                          ("balance", "upright", "nominal"), ("balance", "upright", "mass_length_variation"),
+                          ("swingup", "upright", "nominal")}
     for spec in shown.values():
         entry = entries[cache.key_hash(spec)]
         assert entry["key"] == spec.key()
@@ -106,8 +107,11 @@ def test_the_shipped_bounds_replay_on_mujoco_within_a_tick_above_their_lower_bou
         assert np.max(np.abs(forces)) <= spec.force_limit + 1e-9
         check = replay(spec, forces)
         assert abs(check.settling_time - entry["settling_time"]) <= 1e-3 + 1e-12
-        # MuJoCo's plant and the analytic model the optimiser used: the same trajectory.
-        assert np.max(np.abs(check.states - simulate_forces(spec, forces))) < 1e-6
+        # MuJoCo's plant and the analytic model the optimiser used: the same trajectory (the
+        # angle modulo whole turns: MuJoCo's run records it wrapped).
+        diff = check.states - simulate_forces(spec, forces)
+        diff[:, 0] = np.angle(np.exp(1j * diff[:, 0]))
+        assert np.max(np.abs(diff)) < 1e-6
         assert entry["lower"] < entry["settling_time"]
         assert entry["replay_difference"] < 1e-6
 
@@ -314,7 +318,7 @@ def test_the_shipped_bounds_are_found_under_their_full_keys(monkeypatch):
         entry = cache.bound(spec)
         key = entry["key"]
         assert key == spec.key() and key["version"] == 2 and len(key["model"]) == 16
-        assert key["task_definition"]["reference"]["amplitude"] == 0.3
+        assert key["task_definition"]["reference"]["amplitude"] == spec.task_def.reference.amplitude
         assert key["task_definition"]["track_limit"] == spec.task_def.track_limit
 
 

@@ -35,7 +35,7 @@ def _controller(task, configuration, gains=AT_LIMIT):
 
 
 @pytest.mark.parametrize("task, configuration", [("balance", "upright"), ("position", "hanging"),
-                                                 ("velocity", "hanging")])
+                                                 ("velocity", "hanging"), ("swingup", "upright")])
 def test_the_compiled_tick_is_the_python_tick(task, configuration):
     c = _controller(task, configuration)
     rng = np.random.default_rng(0)
@@ -69,6 +69,29 @@ def test_without_noise_or_margin_the_tracker_follows_the_plan_in_mujoco(task, co
     # On the plan the feedback is rounding: the force is the plan's, at the limit where it is.
     assert np.max(np.abs(run.force_applied[:p.ticks] - p.forces)) <= 1e-6
     assert np.max(np.abs(p.forces)) == pytest.approx(20.0, abs=1e-5)
+
+
+@pytest.mark.parametrize("engine", ["native", "python"])
+def test_the_tracker_swings_up_along_the_swingups_plan_in_mujoco(engine):
+    # The swing-up's plan passes the angle's wrap point: the tracker takes the angle's error
+    # modulo whole turns, so MuJoCo's wrapped angle follows the unwrapped plan.
+    from ipmj.bounds import BoundSpec
+    from ipmj.bounds.cache import bound
+    from ipmj.evaluation import evaluate
+    from ipmj.references import SWINGUP
+    from ipmj.scenario import Scenario, run_scenario
+
+    p = plan("swingup", "upright", TABLE_I, 20.0, 0.0)
+    assert p.states[0, 0] == pytest.approx(np.pi) and np.ptp(p.states[:, 0]) > 3.0
+    run = run_scenario(Scenario(controller="trajectory", task="swingup", configuration="upright", duration=2.0),
+                       gains=AT_LIMIT, engine=engine)
+    assert run.status == "completed"
+    diff = run.state[:p.ticks + 1] - p.states
+    diff[:, 0] = np.angle(np.exp(1j * diff[:, 0]))
+    assert np.max(np.abs(diff)) <= 1e-6
+    assert np.max(np.abs(run.state[:, 0])) > 3.1  # it started hanging (the angle wrapped on the way)
+    swung = evaluate(run, SWINGUP, "swing-up")["indices"]["swingup_time"]
+    assert swung == pytest.approx(bound(BoundSpec("swingup", "upright"))["settling_time"], abs=1.5e-3)
 
 
 def test_the_gains_are_dlqr_s_where_the_plan_is_at_rest(balance_plan):

@@ -119,7 +119,8 @@ def bound(spec: BoundSpec, path: Path | None = None, *, progress: Callable[[str]
 
 def report_specs() -> list[BoundSpec]:
     """The bounds the report shows: each table's task and plant in its primary configuration
-    under the reproduction's limit (a noisy table's is its noise-free plant's)."""
+    under the reproduction's limit (a noisy table's is its noise-free plant's), and the
+    swing-up's on Table I (its section's floor)."""
     from ipmj.experiments.tables import FORCE_LIMIT, TABLES
 
     seen: dict[tuple, BoundSpec] = {}
@@ -127,6 +128,7 @@ def report_specs() -> list[BoundSpec]:
         condition = "nominal" if t.condition == "disturbance" else t.condition
         spec = BoundSpec(t.task, t.primary_configuration, force_limit=FORCE_LIMIT, condition=condition)
         seen.setdefault((t.task, t.primary_configuration, condition), spec)
+    seen[("swingup", "upright", "nominal")] = BoundSpec("swingup", "upright", force_limit=FORCE_LIMIT)
     return list(seen.values())
 
 

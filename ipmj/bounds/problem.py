@@ -8,6 +8,11 @@ band of the step around the reference, entered at a sample and not left at any l
 record needs an end: the output must stay in the band for ``hold`` seconds after it settles,
 and on the upright cart the record ends at rest (``ipmj.bounds.time_optimal``), so that a longer
 hold cannot lower the bound.
+
+The swing-up (``ipmj.references.SWINGUP``) starts where its task says, hanging at rest, and is
+settled by its own index (``ipmj.metrics.swingup_time``): the angle in its upright band and the
+cart in its band about 0, both to the end of the record. Its bands are the task's, scaled by
+``band / 0.02`` (they are ipmj's 2% rule). It ends at rest upright, as the other upright tasks do.
 """
 
 from __future__ import annotations
@@ -21,11 +26,11 @@ from typing import Any
 import numpy as np
 
 from ipmj.conditions import condition as get_condition
-from ipmj.metrics import settling_time
+from ipmj.metrics import settling_time, swingup_time
 from ipmj.params import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration, field_values
-from ipmj.references import Task, task as get_task
+from ipmj.references import Task, check_task_configuration, task as get_task
 
-__all__ = ["BoundSpec", "CONTROL_TICK", "DEFAULT_HOLD", "METHOD_VERSION", "model_hash"]
+__all__ = ["BoundSpec", "Band", "CONTROL_TICK", "DEFAULT_HOLD", "METHOD_VERSION", "model_hash", "unwrap_to_start"]
 
 #: The control tick, s: the force is held over it.
 CONTROL_TICK = 0.001
@@ -60,7 +65,8 @@ def model_hash(params: CartPoleParams, configuration: str) -> str:
 @dataclasses.dataclass(frozen=True)
 class BoundSpec:
     """Attributes:
-        task: ``position``, ``velocity`` or ``balance`` (``ipmj.references.TASKS``).
+        task: ``position``, ``velocity``, ``balance`` (``ipmj.references.TASKS``) or
+            ``swingup`` (``ipmj.references.SWINGUP``, upright only).
         configuration: ``upright`` or ``hanging``.
         force_limit: largest force on the cart, N (positive, finite).
         condition: a condition of ``ipmj.conditions`` whose plant the bound is on (its
@@ -70,6 +76,8 @@ class BoundSpec:
             dry friction (``cart_coulomb``) has no smooth model and must be 0.
         band: relative half-width of the settling band (0.02: ipmj's 2%).
         hold: s the output stays in the band after settling.
+        track_limit: the cart's half-travel, m, in place of the task's (None: the task's; the
+            swing-up's track is part of its task, ``ipmj.references.TRACK_HALF_TRAVEL``).
     """
 
     task: str
@@ -79,10 +87,12 @@ class BoundSpec:
     params: CartPoleParams | None = None
     band: float = 0.02
     hold: float = DEFAULT_HOLD
+    track_limit: float | None = None
 
     def __post_init__(self) -> None:
         get_task(self.task)
         check_configuration(self.configuration)
+        check_task_configuration(self.task, self.configuration)
         cond = get_condition(self.condition)
         if self.condition == "disturbance":
             raise ValueError("condition must be one without random force (nominal, mass_variation, "
@@ -102,10 +112,33 @@ class BoundSpec:
             raise ValueError(f"band must be in (0, 1), got {self.band!r}")
         if not (isinstance(self.hold, (int, float)) and 0 < self.hold <= 10):
             raise ValueError(f"hold must be a number of seconds in (0, 10], got {self.hold!r}")
+        track = self.track_limit
+        if track is not None:
+            if isinstance(track, bool) or not isinstance(track, (int, float)) or not 0 < track <= math.inf:
+                raise ValueError(f"track_limit must be a positive number of metres (inf: no track end), got {track!r}")
+            object.__setattr__(self, "track_limit", float(track))
 
     @property
     def task_def(self) -> Task:
-        return get_task(self.task)
+        """The task, with ``track_limit`` where given."""
+        t = get_task(self.task)
+        return t if self.track_limit is None else dataclasses.replace(t, track_limit=self.track_limit)
+
+    @property
+    def start(self) -> np.ndarray:
+        """(4,) the state the run starts from: the task's start, else at rest at 0."""
+        s = self.task_def.initial_state()
+        return np.zeros(4) if s is None else s
+
+    @property
+    def bands(self) -> tuple["Band", ...]:
+        """The bands the record must end in: the output's 2% band about the step for the
+        paper's tasks; the swing-up's cart band, then its angle band (module docstring)."""
+        t = self.task_def
+        if t.bands is None:
+            return (Band(self.output_index, self.reference, self.band_width),)
+        scale = self.band / 0.02
+        return (Band(2, self.reference, t.bands.cart * scale), Band(0, 0.0, t.bands.angle * scale))
 
     @property
     def output_index(self) -> int:
@@ -119,7 +152,10 @@ class BoundSpec:
 
     @property
     def band_width(self) -> float:
-        """Half-width of the band, in the output's unit: ``band`` times the step."""
+        """Half-width of the output's band, in its unit: ``band`` times the step (the swing-up:
+        its cart band)."""
+        if self.task_def.bands is not None:
+            return self.task_def.bands.cart * self.band / 0.02
         step = self.task_def.reference
         return self.band * abs(step.amplitude - step.initial)
 
@@ -127,13 +163,23 @@ class BoundSpec:
     def hold_ticks(self) -> int:
         return int(round(self.hold / CONTROL_TICK))
 
-    def settling_ticks(self, outputs: np.ndarray) -> int | None:
-        """Ticks to settle of the output sampled at ticks 0, 1, ... (ipmj's definition, against
-        the reference: ``ipmj.metrics.settling_time``), or None if the last sample is outside."""
-        y = np.asarray(outputs, dtype=float)
-        t = CONTROL_TICK * np.arange(y.size)
+    def settling_ticks(self, states: np.ndarray) -> int | None:
+        """Ticks to settle of the states (K+1, 4) sampled at ticks 0, 1, ... (ipmj's definition
+        against the reference, ``ipmj.metrics.settling_time``; the swing-up's index,
+        ``ipmj.metrics.swingup_time``, on the wrapped angle), or None if the last sample is outside."""
+        x = np.asarray(states, dtype=float)
+        if x.ndim != 2 or x.shape[1] != 4:
+            raise ValueError(f"states must be (K+1, 4) in paper order, got shape {x.shape}")
+        t = CONTROL_TICK * np.arange(x.shape[0])
         step = self.task_def.reference
-        s = settling_time(t, y, final_value=step.amplitude, initial_value=step.initial, band=self.band)
+        if self.task_def.bands is None:
+            s = settling_time(t, x[:, self.output_index], final_value=step.amplitude, initial_value=step.initial,
+                              band=self.band)
+        else:
+            cart, angle = self.bands
+            theta = np.angle(np.exp(1j * x[:, 0]))  # wrapped to (-pi, pi], as a run records it
+            s = swingup_time(t, theta, x[:, 2], angle_band=angle.half_width, cart_band=cart.half_width,
+                             reference=cart.reference)
         return None if math.isinf(s) else int(round(s / CONTROL_TICK))
 
     def key(self) -> dict[str, Any]:
@@ -146,3 +192,30 @@ class BoundSpec:
                 "force_limit": self.force_limit, "plant": field_values(self.params), "band": self.band,
                 "hold": self.hold, "tick": CONTROL_TICK, "model": model_hash(self.params, self.configuration),
                 "version": METHOD_VERSION}
+
+
+@dataclasses.dataclass(frozen=True)
+class Band:
+    """One band a record must end in: ``|state[index] - reference| < half_width`` (the state's
+    unit: rad or m, m/s)."""
+
+    index: int
+    reference: float
+    half_width: float
+
+
+def unwrap_to_start(states: np.ndarray, forces: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A swing-up's trajectory (states (K+1, 4) with the angle unwrapped, forces (K,)) from
+    ``start`` (at ``theta = pi``) that ends near ``2 pi k``, carried to the one that ends near 0
+    from the same start: shifted by whole turns and, where that moves its start to ``-pi``,
+    mirrored (``theta -> -theta``, the rates, the cart and the force negated: the upright
+    cart-pole's symmetry). The program asks for the angle near 0. ``ValueError`` where the
+    trajectory turns more than once."""
+    x, f = np.array(states, dtype=float), np.array(forces, dtype=float)
+    x[:, 0] -= 2 * math.pi * round(float(x[-1, 0]) / (2 * math.pi))
+    if abs(x[0, 0] + start[0]) < 1e-9 and abs(start[0]) > 1e-9:  # the start now a turn away: mirror
+        x, f = -x, -f
+    if abs(x[0, 0] - start[0]) > 1e-9:
+        raise ValueError(f"the trajectory from theta = {start[0]:.4g} rad ends more than a turn away "
+                         f"(at {float(states[-1, 0]):.4g} rad)")
+    return x, f

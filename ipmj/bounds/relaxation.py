@@ -32,6 +32,17 @@ push, and nothing here bounds it).
   (M (M + m))`` at ``s = F_max t``: to reach the band's edge ``v* = r - w``, ``s >= (M + m) v*
   - sqrt(m (M + m) v*^2 + 2 m E0)``.
 
+- **The swing-up** (``swingup``). The pendulum's own energy above its lowest, ``e = 1/2 I
+  q_dot^2 + m g l (1 + cos q)`` (``I = m l^2 + J`` about the hinge), starts at 0 and must reach
+  ``e* = m g l (1 + cos w)`` by the time the angle is in its band ``w``. Only the cart's
+  acceleration feeds it: ``e_dot = -m l cos q q_dot x_ddot - c q_dot^2 <= m l |x_ddot| |q_dot|``,
+  with ``|q_dot| <= s = sqrt(2 e / I)``. From the equations of motion, with ``det = (M + m) I -
+  m^2 l^2 cos^2 q >= M I``, ``|x_ddot| <= (F_max + m l s^2) / M + m l (m g l / 2 + c s) / (M
+  I)``. So ``e_dot <= f(e)``, nondecreasing in ``e``, and the time to ``e*`` is at least ``int_0^e*
+  de / f(e) = (I / (m l)) int_0^s* ds / (A + C s + B s^2)`` with ``A = F_max / M + m^2 g l^2 /
+  (2 M I)``, ``B = m l / M``, ``C = m l c / (M I)`` (in closed form). It speaks of the energy
+  alone, not the track: the track only lengthens the swing-up.
+
 The bound is a time in s; a settling time is a whole number of ticks, at least the bound.
 """
 
@@ -42,7 +53,7 @@ import math
 
 from ipmj.bounds.problem import BoundSpec
 
-__all__ = ["LowerBound", "lower_bound", "double_integrator_time"]
+__all__ = ["LowerBound", "lower_bound", "double_integrator_time", "swingup_energy_time"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,11 +84,37 @@ def double_integrator_time(a: float, b: float, accel: float, hold: float = math.
     return (math.sqrt(2 * v_b * v_b + 4 * a * accel) - v_b) / accel
 
 
+def swingup_energy_time(params, force_limit: float, angle_band: float) -> float:
+    """The least time, s, for the pendulum's energy to rise from hanging at rest to ``m g l (1
+    + cos angle_band)`` under ``|F| <= force_limit`` (module docstring; ``params.cart_damping``
+    must be 0). ``ValueError`` where the pivot damping is too large for the closed form."""
+    p = params
+    inertia = p.pendulum_inertia
+    ml = p.m * p.l
+    a = force_limit / p.M + ml * ml * p.g / (2.0 * p.M * inertia)
+    b = ml / p.M
+    c = ml * p.pivot_damping / (p.M * inertia)
+    top = math.sqrt(2.0 * p.m * p.g * p.l * (1.0 + math.cos(angle_band)) / inertia)
+    disc = 4.0 * a * b - c * c
+    if not disc > 0:
+        raise ValueError(f"pivot_damping {p.pivot_damping!r} is too large for the energy-rate bound")
+    root = math.sqrt(disc)
+    integral = 2.0 / root * (math.atan((2.0 * b * top + c) / root) - math.atan(c / root))
+    return inertia / ml * integral
+
+
 def lower_bound(spec: BoundSpec) -> LowerBound:
     """The relaxation's bound on ``spec``'s settling time (module docstring)."""
     p = spec.params
     if p.cart_damping != 0.0:
         return LowerBound(None, "", "the momentum relaxation needs cart_damping 0")
+    if spec.task_def.bands is not None:
+        try:
+            t = swingup_energy_time(p, spec.force_limit, spec.bands[1].half_width)
+        except ValueError as exc:
+            return LowerBound(None, "", str(exc))
+        return LowerBound(t, "energy: the pendulum's energy fed at most m l |x_ddot| |theta_dot| to reach "
+                             "m g l (1 + cos band)")
     total = p.M + p.m
     limit = spec.task_def.angle_limit
     r, w = spec.reference, spec.band_width

@@ -39,11 +39,15 @@ def replay(spec: BoundSpec, forces: np.ndarray, states: np.ndarray | None = None
     plant.set_params(spec.params)
     task = spec.task_def
     run = simulate(plant, ForceSequence(forces), reference=Step(spec.reference), duration=forces.size * CONTROL_TICK,
-                   angle_limit=task.angle_limit, track_limit=task.track_limit, force_limit=spec.force_limit,
-                   engine="python")
+                   initial_state=spec.start, angle_limit=task.angle_limit, track_limit=task.track_limit,
+                   force_limit=spec.force_limit, engine="python")
     if run.status != "completed":
         raise RuntimeError(f"the replay ended {run.status}: {run.reason}")
     mj = np.vstack([run.state, run.final_state[None, :]])
-    ticks = spec.settling_ticks(mj[:, spec.output_index])
-    diff = float(np.max(np.abs(mj - states))) if states is not None else float("nan")
+    ticks = spec.settling_ticks(mj)
+    diff = float("nan")
+    if states is not None:  # the angle compared modulo whole turns (MuJoCo's run records it wrapped)
+        d = mj - states
+        d[:, 0] = np.angle(np.exp(1j * d[:, 0]))
+        diff = float(np.max(np.abs(d)))
     return Replay(None if ticks is None else ticks * CONTROL_TICK, mj, diff)

@@ -89,8 +89,9 @@ class TimeOptimal:
 
 
 def simulate_forces(spec: BoundSpec, forces: np.ndarray) -> np.ndarray:
-    """(K+1, 4) states of the analytic model from rest under ``forces`` (K,), one per tick."""
-    state = np.zeros(4)
+    """(K+1, 4) states of the analytic model from the task's start (``BoundSpec.start``: at rest
+    at 0 but for the swing-up) under ``forces`` (K,), one per tick; the angle unwrapped."""
+    state = spec.start
     out = [state]
     for f in np.asarray(forces, dtype=float):
         state = dynamics.rk4_step(state, f, CONTROL_TICK, spec.params, spec.configuration)
@@ -99,7 +100,10 @@ def simulate_forces(spec: BoundSpec, forces: np.ndarray) -> np.ndarray:
 
 
 def _start(spec: BoundSpec, weights, ticks: int) -> tuple[np.ndarray, np.ndarray]:
-    """A saturated LQR response (states (ticks+1, 4), forces (ticks,)) on the analytic model."""
+    """A saturated LQR response (states (ticks+1, 4), forces (ticks,)) on the analytic model;
+    for the swing-up, an energy-pumping one (``_swingup_start``)."""
+    if spec.task_def.bands is not None:
+        return _swingup_start(spec, weights, ticks)
     lin = dynamics.linearise(spec.params, spec.configuration)
     k = lqr_design(lin, weights, 1.0).K
     i = spec.output_index
@@ -122,6 +126,41 @@ def _start(spec: BoundSpec, weights, ticks: int) -> tuple[np.ndarray, np.ndarray
     return np.array(states), np.array(forces)
 
 
+#: The energy controller's gains of the swing-up's starts (``ipmj.swingup.plugin.DEFAULTS``'
+#: names), one per entry of ``weights`` in turn: pumping at the limit with a stiff track term, and
+#: a gentler one (other swings, another local optimum).
+SWINGUP_STARTS = ({"k_energy": 500.0, "accel_limit": 14.0, "k_x": 40.0, "k_v": 10.0, "theta_catch": 0.5,
+                   "theta_release": 1.0},
+                  {"k_energy": 100.0, "accel_limit": 10.0, "k_x": 20.0, "k_v": 8.0, "theta_catch": 0.5,
+                   "theta_release": 1.0})
+
+
+def _swingup_start(spec: BoundSpec, weights, ticks: int) -> tuple[np.ndarray, np.ndarray]:
+    """The energy controller's swing-up with the LQR catch of ``weights`` (states (ticks+1,
+    4), the angle unwrapped and ending near 0: ``unwrap_to_start``; forces (ticks,)) on the
+    analytic model, its gains ``SWINGUP_STARTS`` by the weights' place in ``START_WEIGHTS``."""
+    from ipmj.controllers.energy import EnergyController
+    from ipmj.references import Step
+    from ipmj.sim import simulate_analytic
+
+    from ipmj.bounds.problem import unwrap_to_start
+
+    lin = dynamics.linearise(spec.params, "upright")
+    catch = lqr_design(lin, weights, 1.0)
+    gains = SWINGUP_STARTS[START_WEIGHTS.index(tuple(weights)) % len(SWINGUP_STARTS)] \
+        if tuple(weights) in START_WEIGHTS else SWINGUP_STARTS[0]
+    from ipmj.controllers.lqr import LQRController
+
+    controller = EnergyController(spec.params, catch=LQRController(catch.K, sample_time=CONTROL_TICK),
+                                  force_limit=spec.force_limit, control_period=CONTROL_TICK, **gains)
+    run = simulate_analytic(spec.params, controller, configuration="upright", reference=Step(spec.reference),
+                            duration=ticks * CONTROL_TICK, initial_state=spec.start, angle_limit=math.inf,
+                            force_limit=spec.force_limit)
+    forces = np.zeros(ticks)
+    forces[:run.force_applied.size] = run.force_applied[:ticks]
+    return unwrap_to_start(simulate_forces(spec, forces), forces, spec.start)
+
+
 class SettlingProgram:
     """The program of the module docstring over ``ticks`` = K ticks, built once; ``solve(n,
     start)`` asks whether the output can be in the band from sample ``n`` on."""
@@ -134,17 +173,21 @@ class SettlingProgram:
         u = opti.variable(1, ticks)
         slack = opti.variable(1, ticks + 1)
         mask = opti.parameter(1, ticks + 1)
-        opti.subject_to(x[:, 0] == 0)
+        opti.subject_to(x[:, 0] == spec.start)
         opti.subject_to(x[:, 1:] == tick_function(p, spec.configuration, CONTROL_TICK).map(ticks)(x[:, :-1], u))
         opti.subject_to(opti.bounded(-spec.force_limit, u, spec.force_limit))
-        opti.subject_to(opti.bounded(-task.angle_limit, x[0, :], task.angle_limit))
+        if math.isfinite(task.angle_limit):
+            opti.subject_to(opti.bounded(-task.angle_limit, x[0, :], task.angle_limit))
         if math.isfinite(task.track_limit):
             opti.subject_to(opti.bounded(-task.track_limit, x[2, :], task.track_limit))
-        w = spec.band_width * (1.0 - MARGIN)
-        y = x[spec.output_index, :]
+        # Each band's slack in the first band's unit (one band but for the swing-up).
+        self.bands = spec.bands
+        unit = self.bands[0].half_width
         opti.subject_to(slack >= 0)
-        opti.subject_to(y - spec.reference <= w + slack)
-        opti.subject_to(spec.reference - y <= w + slack)
+        for band in self.bands:
+            w, y, scale = band.half_width * (1.0 - MARGIN), x[band.index, :], band.half_width / unit
+            opti.subject_to(y - band.reference <= w + scale * slack)
+            opti.subject_to(band.reference - y <= w + scale * slack)
         rest = opti.variable()
         opti.subject_to(rest >= 0)
         # At rest at the end (upright only): these are 0 there.
@@ -166,9 +209,10 @@ class SettlingProgram:
         states, forces = start
         opti.set_initial(self.x, states.T)
         opti.set_initial(self.u, forces)
-        y = states[:, self.spec.output_index]
-        w = self.spec.band_width * (1.0 - MARGIN)
-        opti.set_initial(self.slack, np.maximum(np.abs(y - self.spec.reference) - w, 0.0) + 1e-3)
+        unit = self.bands[0].half_width
+        outside = [np.maximum(np.abs(states[:, b.index] - b.reference) - b.half_width * (1.0 - MARGIN), 0.0)
+                   * (unit / b.half_width) for b in self.bands]
+        opti.set_initial(self.slack, np.max(outside, axis=0) + 1e-3)
         opti.set_initial(self.rest, float(np.max(np.abs(states[-1, self.still]), initial=0.0)) + 1e-3)
         try:
             sol = opti.solve()
@@ -185,7 +229,7 @@ class SettlingProgram:
 
 def _settles(spec: BoundSpec, forces: np.ndarray) -> int | None:
     """The settling tick of ``forces`` replayed on the analytic model (ipmj's definition)."""
-    return spec.settling_ticks(simulate_forces(spec, forces)[:, spec.output_index])
+    return spec.settling_ticks(simulate_forces(spec, forces))
 
 
 def time_optimal(spec: BoundSpec, *, weights=START_WEIGHTS, max_time: float = 3.0,
@@ -217,6 +261,9 @@ def time_optimal(spec: BoundSpec, *, weights=START_WEIGHTS, max_time: float = 3.
     if best is None:
         if not any_solved:
             raise BoundError("IPOPT failed from every start: no bound")
+        if spec.task_def.bands is not None:
+            raise BoundError(f"no swing-up within the track (+-{spec.task_def.track_limit:g} m) found that settles "
+                             f"within {max_time:g} s")
         raise BoundError(f"no trajectory found that settles within {max_time:g} s")
     hi = best["settled"]
     misses = [m for m in locals().get("misses", []) if m[0] == lo]

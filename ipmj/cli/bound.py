@@ -1,10 +1,12 @@
 """``ipmj bound``: the time-optimal settling time under the actuator limit (``ipmj.bounds``).
 
 ``ipmj bound --task T --configuration C [--condition X] [--force-limit N ...] [--plant FILE]
-[--hold S] [--out DIR]`` prints ``time-optimal settling time: X s`` (with several limits one
+[--hold S] [--track M] [--out DIR]`` prints ``time-optimal settling time: X s`` (with several limits one
 such line each, after the limit), its lower bound, and the MuJoCo replay's check on stderr.
 Bounds are kept in ``DIR/bounds.json`` and computed once. With several limits it draws the
-floor against the limit (``DIR/bound_T_C.png``).
+floor against the limit (``DIR/bound_T_C.png``). ``--task swingup`` bounds the swing-up (upright,
+the default configuration there) on its track (``--track``: another half-travel); where no
+swing-up fits the track it says so in one line, with status 2.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from ipmj.cli.options import FORCE_LIMIT, CliError, FloatRange, one_line, output
 __all__ = ["register", "cmd_bound"]
 #: ``--hold``'s type: s after settling that the output stays in the band.
 HOLD = FloatRange(0.05, 10.0, "s")
+#: ``--track``'s type: the cart's half-travel, m.
+TRACK = FloatRange(0.01, 100.0, "m")
 
 
 def cmd_bound(args: argparse.Namespace) -> int:
@@ -40,10 +44,15 @@ def cmd_bound(args: argparse.Namespace) -> int:
     if any(math.isinf(f) for f in limits):
         raise CliError("--force-limit none: a bound needs a limit, a number of N (without one any settling "
                        "time can be reached)")
+    from ipmj.references import task as get_task
+
+    configuration = args.configuration or get_task(args.task).configuration
+    if configuration is None:
+        raise CliError(f"--configuration is required for the task {args.task!r} (upright or hanging)")
     try:
         hold = {} if args.hold is None else {"hold": args.hold}
-        specs = [BoundSpec(args.task, args.configuration, force_limit=f, condition=args.condition, params=params,
-                           **hold) for f in limits]
+        specs = [BoundSpec(args.task, configuration, force_limit=f, condition=args.condition, params=params,
+                           track_limit=args.track, **hold) for f in limits]
     except ValueError as exc:
         raise CliError(str(exc)) from None
     out = output_folder(args.out)
@@ -67,8 +76,8 @@ def cmd_bound(args: argparse.Namespace) -> int:
               f"within {entry['replay_difference']:.1e} of the optimiser's ({entry['wall_s']:.1f} s to solve)",
               file=sys.stderr)
     if len(rows) > 1:
-        figure = out / f"bound_{args.task}_{args.configuration}.png"
-        draw_floor(rows, figure, title=f"{args.task}, {args.configuration} cart ({args.condition})")
+        figure = out / f"bound_{args.task}_{configuration}.png"
+        draw_floor(rows, figure, title=f"{args.task}, {configuration} cart ({args.condition})")
         print(f"  figure: {one_line(str(figure))}", file=sys.stderr)
     return 0
 
@@ -120,11 +129,12 @@ def register(sub: Any) -> None:
     """Add ``ipmj bound`` to ``sub`` (what ``add_subparsers`` returned)."""
     from ipmj.conditions import CONDITIONS
     from ipmj.params import ACTUATOR_LIMIT, CONFIGURATIONS
-    from ipmj.references import TASKS
+    from ipmj.references import ALL_TASKS
 
     p = sub.add_parser("bound", help="the time-optimal settling time under the force limit (CasADi + IPOPT)")
-    p.add_argument("--task", choices=tuple(TASKS), required=True)
-    p.add_argument("--configuration", choices=CONFIGURATIONS, required=True)
+    p.add_argument("--task", choices=tuple(ALL_TASKS), required=True)
+    p.add_argument("--configuration", choices=CONFIGURATIONS, default=None,
+                   help="required but for a task that runs in one configuration (swingup: upright)")
     p.add_argument("--condition", choices=tuple(c for c in CONDITIONS if c != "disturbance"), default="nominal",
                    help="the plant's parameter variation (default nominal; a bound is on a noise-free plant)")
     p.add_argument("--force-limit", type=FORCE_LIMIT, nargs="+", default=[ACTUATOR_LIMIT], metavar="N",
@@ -133,6 +143,8 @@ def register(sub: Any) -> None:
                    help="a plant file (JSON of CartPoleParams fields: ipmj.plant_files) instead of Table I")
     p.add_argument("--hold", type=HOLD, default=None, metavar="S",
                    help="s the output must stay in the band after settling (default 0.5)")
+    p.add_argument("--track", type=TRACK, default=None, metavar="M",
+                   help="the cart's half-travel, m, in place of the task's (the swing-up's: 0.4)")
     p.add_argument("--out", default="ipmj-bounds", metavar="DIR",
                    help="folder of the bound file and figure (default ./ipmj-bounds)")
     p.set_defaults(func=cmd_bound)

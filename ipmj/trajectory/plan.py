@@ -163,16 +163,18 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from ipmj.bounds import cache
     from ipmj.params import ACTUATOR_LIMIT, TABLE_I
-    from ipmj.references import TASKS
+    from ipmj.references import ALL_TASKS
 
     ap = argparse.ArgumentParser(prog="python -m ipmj.trajectory", description=main.__doc__)
     ap.add_argument("--margin", type=float, nargs="+", required=True, help="margins, N")
     ap.add_argument("--band", type=float, nargs="+", default=[1.0], help="fractions of the settling band")
-    ap.add_argument("--task", nargs="+", default=list(TASKS), choices=list(TASKS))
+    ap.add_argument("--task", nargs="+", default=list(ALL_TASKS), choices=list(ALL_TASKS))
     ap.add_argument("--configuration", nargs="+", default=["upright", "hanging"], choices=["upright", "hanging"])
     args = ap.parse_args(argv)
     for task in args.task:
         for configuration in args.configuration:
+            if ALL_TASKS[task].configuration not in (None, configuration):
+                continue
             for margin, band in itertools.product(args.margin, args.band):
                 spec = _spec(task, configuration, TABLE_I, ACTUATOR_LIMIT, margin, band)
                 key = cache.key_hash(spec)

@@ -2,7 +2,8 @@
 
 ``trajectory_step(parameters, memory, state, t, reference, signals) -> force`` follows the
 plug-in contract (``ipmj.plugins``: a compiled step). At tick ``k = round(t / dt)`` within the
-plan it looks up row ``k`` (``ipmj.trajectory.layout``) and returns ``F_k - K_k (x - x_k)``;
+plan it looks up row ``k`` (``ipmj.trajectory.layout``) and returns ``F_k - K_k (x - x_k)``
+(the angle's error taken modulo whole turns: the swing-up's plan passes the wrap point);
 after the plan, ``b v_goal(t) - K_inf (x - goal(t))`` (``b``: the cart damping); either
 saturated at the limit. The goal goes from where the plan ends (in the band, not at the
 reference: a step to it would leave the band) to the reference along a smoothstep over the
@@ -13,10 +14,14 @@ engines agree to rounding.
 
 from __future__ import annotations
 
+import math
+
 from ipmj.native.compiling import njit
 from ipmj.trajectory.layout import HEADER, ROW
 
-__all__ = ["trajectory_step"]
+__all__ = ["trajectory_step", "TWO_PI"]
+
+TWO_PI = 2.0 * math.pi
 
 
 @njit
@@ -31,7 +36,10 @@ def trajectory_step(parameters, memory, state, t, reference, signals):
         r0 = HEADER + ROW * k
         ff = parameters[r0]
         fb = 0.0
-        for j in range(4):
+        d = state[0] - parameters[r0 + 1]  # the angle's error modulo whole turns (the swing-up's
+        d -= TWO_PI * math.floor(d / TWO_PI + 0.5)  # plan is unwrapped, the measured angle wrapped)
+        fb = -parameters[r0 + 5] * d
+        for j in range(1, 4):
             fb -= parameters[r0 + 5 + j] * (state[j] - parameters[r0 + 1 + j])
         signals[2] = k
     else:  # the hold: from the plan's end to the reference along a smoothstep over the ramp

@@ -31,7 +31,7 @@ from ipmj.dynamics import discretise, linearise, state_derivative
 from ipmj.params import CartPoleParams
 from ipmj.trajectory.plan import Plan
 
-__all__ = ["TrackerDesign", "design_tracker", "jacobians", "zoh", "STEP"]
+__all__ = ["TrackerDesign", "design_tracker", "jacobians", "zoh", "linearised_plan", "STEP"]
 
 #: The central differences' step, relative to ``1 + |value|`` (the error is of its square).
 STEP = 1e-6
@@ -95,6 +95,28 @@ def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     return phi[..., :n, :n], phi[..., :n, n:]
 
 
+#: The plans' discretised linearisations, kept for the last few plans: they depend on the plan
+#: and the design plant, not the weights, so a tune's candidates of one plan share them.
+_LINEARISED: dict[tuple[int, CartPoleParams], tuple[Plan, np.ndarray, np.ndarray]] = {}
+_LINEARISED_KEPT = 8
+
+
+def linearised_plan(plan: Plan, params: CartPoleParams) -> tuple[np.ndarray, np.ndarray]:
+    """``zoh(jacobians(...))`` along ``plan`` on ``params``: (K, 4, 4) and (K, 4, 1), read-only,
+    computed once per plan object and plant."""
+    key = (id(plan), params)
+    kept = _LINEARISED.get(key)
+    if kept is not None and kept[0] is plan:
+        return kept[1], kept[2]
+    a, b = zoh(*jacobians(plan.states[:-1], plan.forces, params, plan.configuration), plan.dt)
+    a.setflags(write=False)
+    b.setflags(write=False)
+    if len(_LINEARISED) >= _LINEARISED_KEPT:
+        _LINEARISED.pop(next(iter(_LINEARISED)))
+    _LINEARISED[key] = (plan, a, b)
+    return a, b
+
+
 def _gain(a: np.ndarray, b: np.ndarray, p: np.ndarray, r: float) -> np.ndarray:
     btp = b.T @ p
     return np.linalg.solve(r + btp @ b, btp @ a)
@@ -122,7 +144,7 @@ def design_tracker(plan: Plan, params: CartPoleParams, q_diag, r: float, *, forc
     ad_goal, bd_goal = discretise(lin, dt, method="zoh")
     p = scipy.linalg.solve_discrete_are(ad_goal, bd_goal, q_hold, np.array([[r]]))
     hold_gain = _gain(ad_goal, bd_goal, p, r).ravel()
-    a, b = zoh(*jacobians(plan.states[:-1], plan.forces, params, plan.configuration), dt)
+    a, b = linearised_plan(plan, params)
     gains = np.empty((plan.ticks, 4))
     for k in range(plan.ticks - 1, -1, -1):
         kk = _gain(a[k], b[k], p, r)
