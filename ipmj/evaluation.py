@@ -17,7 +17,10 @@ status and reason stand in their place.
 The swing-up (``ipmj.references.SWINGUP``) is judged on its own measure, ``swing-up``: the
 swing-up time (``ipmj.metrics.swingup_time``: the pendulum in the task's upright band and the
 cart in its band about 0, both to the end of the record; under a random disturbance each band
-is the larger of the task's and five times the RMS of the last 20% of the record, as above),
+is the larger of the task's and five times the signal's fluctuation over the last 20% of the
+record, its RMS about its own mean there (``settling.fluctuation_level``: an offset is not
+noise, and a cart held off centre is not swung up), and a fluctuation of half the swing or
+half the track is the motion itself, not a swing-up),
 reported as ``settling_time`` too (the name the tables and sweeps read), with the same rule
 that a swing-up first reached inside the final window is not one; beside it the peak cart
 travel (m), the peak force (N), the control effort and the energy error
@@ -149,11 +152,18 @@ def _swingup_indices(run: Run, task: Task) -> dict[str, float]:
     t, theta, x = run.time, run.state[:, 0], run.state[:, 2]
     reference = float(task.reference.amplitude)
     angle_band, cart_band = task.bands.angle, task.bands.cart
+    floor = True  # whether the final window is a noise floor (always, without noise)
     if np.any(run.disturbance[np.isfinite(run.disturbance)] != 0.0):
         m = settling.NOISE_MULTIPLE
-        angle_band = max(angle_band, m * settling.noise_level(t, theta))
-        cart_band = max(cart_band, m * settling.noise_level(t, x - reference))
+        angle_noise = m * settling.fluctuation_level(t, theta)
+        cart_noise = m * settling.fluctuation_level(t, x)
+        # A fluctuation of half the swing or half the track is the motion itself (a pendulum
+        # still swinging, a cart still travelling), not noise: nothing has swung up.
+        floor = angle_noise <= math.pi / 2 and cart_noise <= task.track_limit / 2
+        angle_band, cart_band = max(angle_band, angle_noise), max(cart_band, cart_noise)
     swung = metrics.swingup_time(t, theta, x, angle_band=angle_band, cart_band=cart_band, reference=reference)
+    if not floor:
+        swung = math.inf
     window_start = t[-1] - FINAL_WINDOW * (t[-1] - t[0])
     if math.isfinite(swung) and t[0] + swung > window_start:
         swung = math.inf  # reached only in the final window: not shown to stay

@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike
 
 from ipmj.samples import as_band, as_pair, settle_index, start_index
 
-__all__ = ["NOISE_WINDOW", "NOISE_MULTIPLE", "noise_level", "noise_band", "noisy_regulation_settling_time",
+__all__ = ["NOISE_WINDOW", "NOISE_MULTIPLE", "noise_level", "fluctuation_level", "noise_band", "noisy_regulation_settling_time",
            "noisy_step_band"]
 
 #: Fraction of the record at its end over which the noise level is measured.
@@ -70,6 +70,16 @@ def noise_level(t: ArrayLike, y: ArrayLike, *, window: float = NOISE_WINDOW) -> 
     edge = ta[-1] - w * (ta[-1] - ta[0]) - 1e-9 * max(ta[-1] - ta[0], 1.0)
     tail = ya[ta >= edge]
     return float(np.sqrt(np.mean(tail * tail)))
+
+
+def fluctuation_level(t: ArrayLike, y: ArrayLike, *, window: float = NOISE_WINDOW) -> float:
+    """RMS of ``y`` about its own mean over the last ``window`` of the record (units of ``y``):
+    the noise alone, without the offset a signal may keep (``noise_level`` counts that too)."""
+    ta, ya = as_pair(t, y)
+    w = _window(window)
+    edge = ta[-1] - w * (ta[-1] - ta[0]) - 1e-9 * max(ta[-1] - ta[0], 1.0)
+    tail = ya[ta >= edge]
+    return float(np.sqrt(np.mean(np.square(tail - tail.mean()))))
 
 
 def noise_band(

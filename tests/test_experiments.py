@@ -443,7 +443,10 @@ def test_the_reproduction_writes_a_foxglove_layout_per_controller_that_resolves_
     layouts = doc["logs"]["layouts"]
     group = lambda sc: f"{sc['controller']}_{sc['configuration']}_{sc['task']}"  # noqa: E731
     assert set(layouts) == {group(r["scenario"]) for r in doc["runs"] if r["log"]}
-    assert {g.split("_")[0] for g in layouts} == {"hybrid", "lqr", "pid", *BEYOND_PAPER}
+    from ipmj.experiments import swingup_section
+
+    swingup = {spec for spec, _ in swingup_section.ROWS} if doc.get("swingup") else set()
+    assert {g.split("_")[0] for g in layouts} == {"hybrid", "lqr", "pid", *BEYOND_PAPER, *swingup}
     for g, name in layouts.items():
         lay = json.loads((out / name).read_text())
         for r in doc["runs"]:

@@ -179,3 +179,22 @@ def test_a_catch_that_does_not_exist_is_one_line_and_status_2(capsys):
     assert main(["run", "--task", "swingup", "--controller", "lqr", "--catch", "pid"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--catch pid needs --controller energy" in err
+
+
+def test_under_noise_an_offset_cart_or_a_swinging_pendulum_is_not_swung_up():
+    # The noisy bands widen to five times the final window's fluctuation about its own mean:
+    # an offset is not noise (about 0, a cart held 15 mm off centre would get a 75 mm band),
+    # and a pendulum still swinging is not a noise floor (its band would cover every angle).
+    import dataclasses
+
+    run = run_scenario(Scenario(controller="energy", task="swingup", condition="disturbance", seed=1))
+    indices = evaluate(run, SWINGUP, "swing-up")["indices"]
+    assert indices["swingup_time"] < SWUNG_BY and indices["cart_band"] == SWINGUP.bands.cart  # the noise is small
+    late = run.time > indices["swingup_time"]
+    offset = run.state.copy()
+    offset[late, 2] += 0.015
+    not_swung = lambda state: evaluate(dataclasses.replace(run, state=state), SWINGUP, "swing-up")["indices"]  # noqa: E731
+    assert not_swung(offset)["swingup_time"] is None  # not swung up (inf is None in the indices)
+    swinging = run.state.copy()
+    swinging[:, 0] = np.angle(np.exp(1j * (math.pi + 2.5 * np.sin(2 * math.pi * 0.8 * run.time))))
+    assert not_swung(swinging)["swingup_time"] is None

@@ -94,7 +94,7 @@ def register(sub: Any) -> None:
     from ipmj.conditions import CONDITIONS
     from ipmj.gainsets import FAMILIES, GAIN_SETS
     from ipmj.params import ACTUATOR_LIMIT
-    from ipmj.references import TASKS
+    from ipmj.references import ALL_TASKS
     from ipmj.sweep.grid import AXES
 
     p = sub.add_parser("sweep", help="robustness maps: controllers x plant-parameter axes x seeds",
@@ -105,7 +105,9 @@ def register(sub: Any) -> None:
     p.add_argument("--controller", nargs="+", required=True, metavar="CONTROLLER",
                    help=f"families ({', '.join(FAMILIES)}) or plug-in specs (module.path:NAME or a registered "
                         "name: ipmj.plugins)")
-    p.add_argument("--task", choices=tuple(TASKS), default="balance")
+    p.add_argument("--task", choices=tuple(ALL_TASKS), default="balance",
+                   help="the paper's position, velocity, balance, or swingup (from hanging to upright, beyond it: "
+                        "upright only, e.g. --controller energy; a run holds when it swung up)")
     p.add_argument("--configuration", choices=("upright", "hanging"), default="upright")
     p.add_argument("--condition", choices=tuple(CONDITIONS), default="nominal")
     p.add_argument("--gains", choices=GAIN_SETS + ("default",), default=None,

@@ -1,5 +1,5 @@
-"""The reproduction's figures: response plots like the paper's Figs. 7-12 and 17-22, and
-grouped bar charts like its summary Figs. 13-16 and 23-26.
+"""The reproduction's figures: response plots like the paper's Figs. 7-12 and 17-22, grouped
+bar charts like its summary Figs. 13-16 and 23-26, and beyond the paper the swing-up's run.
 
 Each figure is made from a small JSON-friendly *spec* (built in the parent from the runs'
 decimated trajectories and indices) by ``make_figure``, which runs in the worker processes:
@@ -14,7 +14,8 @@ from typing import Any
 
 from ipmj.files import atomic_path
 
-__all__ = ["make_figure", "response_spec", "summary_spec", "time_span", "COLORS", "DPI", "SPAN_FACTOR"]
+__all__ = ["make_figure", "response_spec", "summary_spec", "swingup_spec", "time_span", "COLORS", "DPI",
+           "SPAN_FACTOR"]
 
 DPI = 90
 #: One colour per controller, the same in every figure.
@@ -58,6 +59,21 @@ def summary_spec(name: str, title: str, paper_figures: str, groups: list[dict[st
     with sources ``paper`` (reported), ``tuned`` and ``paper_gains`` (ours)."""
     return {"kind": "summary", "name": name, "path": path, "title": title,
             "paper_figures": paper_figures, "groups": groups}
+
+
+def swingup_spec(path: str, trajectory: dict[str, Any], *, title: str, swingup_time: float | None,
+                 track: float, force_limit: float, angle_band: float, mode: str = "energy_mode") -> dict[str, Any]:
+    """Spec of the swing-up figure: angle (rad), cart position (m), force (N) and the pendulum's
+    energy error (J) of one run against time (s), each switch of its ``mode`` signal marked.
+
+    ``trajectory``: the run's decimated trajectory (``ipmj.experiments.runner.Job``: ``t``,
+    ``theta``, ``x``, ``force_applied``, ``pendulum_energy_error``, and ``events[mode]``: the
+    switches at full rate, 1 a catch, 0 a release). ``swingup_time`` s (None: not swung up);
+    ``track`` the track's half-travel (m), ``force_limit`` N and ``angle_band`` rad, drawn as
+    limits."""
+    return {"kind": "swingup", "path": path, "trajectory": trajectory, "title": title,
+            "swingup_time": swingup_time, "track": track, "force_limit": force_limit,
+            "angle_band": angle_band, "mode": mode}
 
 
 def time_span(runs: dict[str, dict[str, Any]], horizon: float) -> float:
@@ -154,6 +170,64 @@ def _bound_panel(ax: Any, bound: dict[str, Any], ylabel: str) -> None:
     ax.grid(True, alpha=0.3)
 
 
+def _wrapped(t: list[float], theta: list[float]) -> tuple[Any, Any]:
+    """``theta`` wrapped to (-pi, pi], its line broken where it wraps (no vertical stroke)."""
+    import numpy as np
+
+    tt, th = np.asarray(t, dtype=float), np.asarray(theta, dtype=float)
+    th = np.mod(th + np.pi, 2 * np.pi) - np.pi
+    jumps = np.flatnonzero(np.abs(np.diff(th)) > np.pi) + 1
+    return np.insert(tt, jumps, np.nan), np.insert(th, jumps, np.nan)
+
+
+def _swingup(spec: dict[str, Any], path: Path) -> None:
+    plt = _plt()
+    tr = spec["trajectory"]
+    t = tr["t"]
+    switches = (tr.get("events") or {}).get(spec["mode"], [])
+    ts = spec["swingup_time"]
+    fig, axes = plt.subplots(4, 1, figsize=(8.0, 8.2), sharex=True)
+    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.07, top=0.93, hspace=0.12)
+    panels = (
+        ("theta", "angle theta (rad)", ((spec["angle_band"], "upright band"),)),
+        ("x", "cart position x (m)", ((spec["track"], "track limit"),)),
+        ("force_applied", "force on the cart (N)", ((spec["force_limit"], "force limit"),)),
+        ("pendulum_energy_error", "E - E_up (J)", ()),
+    )
+    for ax, (key, label, limits) in zip(axes, panels):
+        if key == "theta":
+            ax.plot(*_wrapped(t, tr[key]), color="tab:blue", lw=1.2)
+        elif key in tr:
+            ax.plot(t, tr[key], color="tab:blue", lw=1.0)
+        for value, what in limits:
+            for sign in (1, -1):
+                ax.axhline(sign * value, color="0.5", ls=":", lw=0.9, label=what if sign == 1 else None)
+        if key == "pendulum_energy_error":
+            ax.axhline(0.0, color="0.5", ls=":", lw=0.9, label="upright at rest")
+        named: set[str] = set()
+        for when, value in switches:
+            caught = value == 1.0
+            what = "catch (pump -> catch)" if caught else "release (catch -> pump)"
+            ax.axvline(when, color="tab:green" if caught else "tab:red", ls="-" if caught else "--", lw=1.0,
+                       label=None if what in named else what)
+            named.add(what)
+        if ts is not None:
+            ax.axvline(ts, color="k", ls="-.", lw=1.0, label=f"swung up ({ts:.3f} s)")
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(True, alpha=0.3)
+    for ax in axes:
+        ax.legend(fontsize=6, loc="upper right" if ax is not axes[-1] else "lower right", ncol=2)
+    axes[-1].set_xlabel("time t (s)")
+    full = t[-1] if t else 1.0
+    axes[-1].set_xlim(0, full if ts is None else min(full, max(3.0, 2.0 * ts)))
+    catches = sum(1 for _, v in switches if v == 1.0)
+    fig.suptitle(f"{spec['title']}: {catches} catch{'es' if catches != 1 else ''}, "
+                 f"{len(switches) - catches} release{'s' if len(switches) - catches != 1 else ''}"
+                 + (f"; swung up at {ts:.3f} s" if ts is not None else "; not swung up"), fontsize=9)
+    fig.savefig(path, dpi=DPI, format="png")  # the temporary name says nothing of the format
+    plt.close(fig)
+
+
 _SOURCES = (("paper", "paper (reported)"), ("tuned", "ours, tuned gains"), ("paper_gains", "ours, paper's gains"))
 _INDICES = (("settling_time", "settling time (s)"), ("overshoot_pct", "overshoot (%)"))
 
@@ -199,8 +273,9 @@ def _summary(spec: dict[str, Any], path: Path) -> None:
 
 
 def make_figure(spec: dict[str, Any]) -> str:
-    """Draw ``spec`` (from ``response_spec`` or ``summary_spec``) to its PNG; returns the path."""
+    """Draw ``spec`` (from ``response_spec``, ``summary_spec`` or ``swingup_spec``) to its PNG;
+    returns the path."""
     Path(spec["path"]).parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(spec["path"]) as tmp:
-        {"response": _response, "summary": _summary}[spec["kind"]](spec, tmp)
+        {"response": _response, "summary": _summary, "swingup": _swingup}[spec["kind"]](spec, tmp)
     return spec["path"]

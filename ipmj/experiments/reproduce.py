@@ -4,7 +4,8 @@
 asks for hybrid, LQR and PID with the tuned and the paper's gains, and the ``design`` LQR, on
 both configurations, at seed 0 (seeds 0..K-1 under noise), every run with the actuator limit
 ``tables.FORCE_LIMIT``; runs are keyed so that tables sharing a simulation share the run.
-Claims are judged against every baseline of ``tables.BASELINES``.
+Claims are judged against every baseline of ``tables.BASELINES``. A whole reproduction (no
+``tables``) also runs the swing-up beyond the paper (``swingup_section``).
 
 ``REPORT_SECTIONS``: the sections other parts of ipmj add to REPORT.md (``report.ReportSection``),
 in order, after the claims.
@@ -25,7 +26,7 @@ from typing import Any
 
 from ipmj import files
 from ipmj.experiments import (
-    analysis, beyond_paper, physical_limit, plugin_rows, readings, report, tuning_report, tunes,
+    analysis, beyond_paper, physical_limit, plugin_rows, readings, report, swingup_section, tuning_report, tunes,
 )
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
@@ -58,7 +59,12 @@ def _limit_section(doc: dict[str, Any], out: Path) -> list[str]:
     return beyond_paper.limit_render(doc)
 
 
-REPORT_SECTIONS: tuple[report.ReportSection, ...] = (_mpc_section, _limit_section, _plugin_section, tuning_section)
+def _swingup_section(doc: dict[str, Any], out: Path) -> list[str]:
+    return swingup_section.render(doc)
+
+
+REPORT_SECTIONS: tuple[report.ReportSection, ...] = (_mpc_section, _limit_section, _swingup_section, _plugin_section,
+                                                     tuning_section)
 
 #: The gain sets the response figures show.
 FIGURE_GAINS = ("paper", "tuned")
@@ -252,6 +258,7 @@ def reproduce(
     address: str | None = None,
     controller: str | None = None,
     plugin_gains: str | os.PathLike | None = None,
+    swingup: bool | None = None,
 ) -> dict[str, Any]:
     """Run ``tables`` (roman ids; default all twelve) and write the reproduction into ``out``.
 
@@ -278,6 +285,10 @@ def reproduce(
             (``ipmj.gainsets.BEYOND_PAPER``) is a row of every table whatever ``controller``
             is, with its shipped tuned gains (``controller="mpc"`` sets its gains as above),
             and has its section (``ipmj.experiments.beyond_paper``).
+        swingup: run the swing-up beyond the paper and write its section
+            (``ipmj.experiments.swingup_section``: a few 10 s runs, whatever ``quick``; with
+            ``quick`` its bound is looked up, never computed). Default: only a whole
+            reproduction (``tables`` None), since the swing-up is no table of the paper.
     Returns the results document (what ``results.json`` holds).
 
     Raises:
@@ -301,7 +312,7 @@ def reproduce(
         settings = {"quick": quick, "jobs": jobs, "seeds": seeds, "videos": videos, "logs": logs,
                     "figures": figures, "progress": progress, "command": command or "ipmj reproduce",
                     "backend": backend, "address": address, "rows": rows,
-                    "previous_bounds": out / "bounds.json"}
+                    "previous_bounds": out / "bounds.json", "swingup": tables is None if swingup is None else swingup}
         for row in rows:
             _check_plugin(row, tdefs)  # before any run: a spec or gains that cannot be used
         with files.staged_folder(out, OUTPUTS, last="REPORT.md") as stage:
@@ -337,9 +348,10 @@ def _check_replaceable(out: Path) -> None:
 def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick: bool, jobs: int, seeds: int,
                     videos: bool, logs: str, figures: bool, progress: bool, command: str, backend: str = "local",
                     address: str | None = None, rows: Sequence[plugin_rows.Row] = (),
-                    previous_bounds: Path | None = None) -> dict[str, Any]:
+                    previous_bounds: Path | None = None, swingup: bool = False) -> dict[str, Any]:
     """The reproduction written into ``stage`` (an empty folder); returns results.json's document.
-    ``previous_bounds``: the output's bound file before this run (its bounds are not recomputed)."""
+    ``previous_bounds``: the output's bound file before this run (its bounds are not recomputed);
+    ``swingup``: run the swing-up's section too."""
     duration = QUICK_HORIZON if quick else None
     log_dir = None if logs == "none" else str(stage / "logs")
     video_dir = str(stage / "videos") if videos else None
@@ -350,6 +362,12 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     for row in rows:
         job_list += plugin_rows.jobs(tdefs, row, seeds=seeds, duration=duration, log_dir=log_dir,
                                      all_logs=logs == "all")
+    swingup_specs = [spec for spec, _ in swingup_section.ROWS if swingup_section.loadable(spec) is None] \
+        if swingup else []
+    job_list += swingup_section.jobs(seeds=seeds, log_dir=log_dir, all_logs=logs == "all", video_dir=video_dir,
+                                     specs=swingup_specs)
+    swingup_figure = swingup_section.scenario(swingup_section.FIGURE_SPEC, "nominal").key \
+        if figures and swingup_section.FIGURE_SPEC in swingup_specs else None
 
     # The physical limit of each table (ipmj.bounds): cached, else computed here, first.
     bounds = physical_limit.table_bounds(tdefs, stage / "bounds.json", previous=previous_bounds)
@@ -373,7 +391,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     failure_logs = FailureLogs(stage) if logs == "default" else None
 
     def on_result(fn: Any, r: Any) -> list[tuple[Any, Any]]:
-        if fn in (_errata_job, _convergence_job, _extents_job):
+        if fn in (_errata_job, _convergence_job, _extents_job, swingup_section.bound_job):
             extra[fn.__name__] = r
             return []
         if fn is not run_job:
@@ -386,6 +404,11 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         key = Scenario.from_dict(r["scenario"]).key
         done[key] = r
         follow = []
+        if key == swingup_figure:
+            spec = swingup_section.figure_spec(r, str(stage / swingup_section.FIGURE))
+            if spec is not None:
+                follow.append((make_figure, spec))
+                extra["swingup_figure"] = swingup_section.FIGURE
         for (tid, conf), keys in waiting.items():
             if key in keys:
                 keys.discard(key)
@@ -403,6 +426,9 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         urgent = [(_errata_job, None), (_extents_job, (duration, readings.task_configurations(tdefs)))]
         if figures:
             urgent.append((_convergence_job, str(stage / tuning_report.FIGURE)))
+        if swingup:  # the time-optimal swing-up, beside the runs (computed only without --quick)
+            previous = str(previous_bounds) if previous_bounds is not None and previous_bounds.is_file() else None
+            urgent.append((swingup_section.bound_job, (previous, not quick)))
         results = run_jobs(job_list, ex, progress=progress, description="runs and figures",
                            urgent=urgent, on_result=on_result)
         phases = {"runs_and_figures": time.perf_counter() - t_start}
@@ -445,6 +471,16 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     physical_limit.judge_feasibility(claims["tuned_primary"], table_json, bounds)
     readings_doc = readings.section(readings.judge(tdefs, results, seeds=seeds, duration=duration),
                                     extra["_extents_job"])
+    swingup_doc = None
+    if swingup:
+        found = extra.get(swingup_section.bound_job.__name__) or {}
+        if found.get("entry") is not None:  # every bound the report shows, kept in the output
+            from ipmj.bounds import BoundSpec, cache
+
+            cache.store(stage / "bounds.json", BoundSpec(swingup_section.TASK, swingup_section.CONFIGURATION,
+                                                         force_limit=FORCE_LIMIT), found["entry"])
+        swingup_doc = swingup_section.summarise(results, seeds=seeds, bound=found.get("bound"),
+                                                figure=extra.get("swingup_figure"))
     made_videos = sorted(r["video"] for r in results.values() if r.get("video"))
     video_errors = sorted({r["video_error"] for r in results.values() if r.get("video_error")})
     for e in video_errors:
@@ -472,6 +508,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
         "tables": table_json,
         "claims": claims,
         "readings": readings_doc,
+        "swingup": swingup_doc,
         **{row.key: plugin_rows.judge(table_json, row.spec, row.gains, row=row.key) for row in rows},
         **({"mpc_settling_floor": settling_floor.load()}
            if any(row.key == beyond_paper.SPEC for row in rows) else {}),

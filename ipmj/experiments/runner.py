@@ -29,7 +29,7 @@ from ipmj.plugins import PluginError, load as load_plugin
 from ipmj.scenario import Scenario
 
 __all__ = ["Job", "run_job", "run_jobs_together", "Executor", "run_jobs", "DECIMATE", "short_reason", "BATCH_JOBS",
-           "environment_failure"]
+           "environment_failure", "DERIVED_SIGNALS"]
 
 #: A unit of work for the pool: a picklable module-level function and its one argument.
 Task = tuple[Callable[[Any], Any], Any]
@@ -56,6 +56,9 @@ def environment_failure(exc: BaseException, controller: str) -> bool:
 DECIMATE = 20
 #: Signals of the trajectories sent back (paper-order state names and the reference).
 TRAJECTORY_SIGNALS = ("theta", "x", "x_dot", "reference")
+#: Signals a job may ask for (``Job.signals``) that are no column of the run but computed from it:
+#: the pendulum's energy less the upright one, J (``ipmj.evaluation.swingup_energy_error``).
+DERIVED_SIGNALS = ("pendulum_energy_error",)
 #: Most jobs of one configuration and horizon stepped together in a worker (``run_jobs_together``).
 BATCH_JOBS = 16
 
@@ -73,6 +76,11 @@ class Job:
         log_always: with a ``log_dir``, log the run whatever its end; False: only a run that
             did not complete (fell, diverged, erred), which a caller may delete once it knows
             which it keeps (``reproduce.FailureLogs``).
+        signals: more signals in the trajectory, decimated as the others: names of
+            ``Run.signal`` (a force, an internal signal) or of ``DERIVED_SIGNALS``; one the run
+            does not have is left out.
+        events: step signals (a controller's mode) whose changes go back at full rate, in the
+            trajectory's ``events``: ``{name: [[t, value], ...]}``, the value taken at each t (s).
     """
 
     scenario: Scenario
@@ -81,6 +89,8 @@ class Job:
     log_dir: str | None = None
     video_dir: str | None = None
     log_always: bool = True
+    signals: tuple[str, ...] = ()
+    events: tuple[str, ...] = ()
 
     @property
     def cost(self) -> float:
@@ -98,14 +108,37 @@ def short_reason(reason: str) -> str:
     return first if len(first) <= 60 else first[:57] + "..."
 
 
-def _decimated(run: Any) -> dict[str, list[float]]:
+def _signal(run: Any, name: str) -> np.ndarray | None:
+    """A signal of ``run`` by name (``Run.signal`` or ``DERIVED_SIGNALS``); None if it has none."""
+    if name == "pendulum_energy_error":
+        from ipmj.evaluation import swingup_energy_error
+
+        return swingup_energy_error(run)
+    try:
+        return run.signal(name)
+    except KeyError:
+        return None
+
+
+def _decimated(run: Any, signals: tuple[str, ...] = (), events: tuple[str, ...] = ()) -> dict[str, Any]:
     n = len(run.time)
     idx = np.arange(0, n, DECIMATE)
     if n and idx[-1] != n - 1:
         idx = np.append(idx, n - 1)  # keep the last sample: where a fallen run ended
-    out = {"t": run.time[idx].tolist()}
-    for name in TRAJECTORY_SIGNALS:
-        out[name] = run.signal(name)[idx].tolist()
+    out: dict[str, Any] = {"t": run.time[idx].tolist()}
+    for name in dict.fromkeys(TRAJECTORY_SIGNALS + tuple(signals)):
+        y = _signal(run, name)
+        if y is not None:
+            out[name] = y[idx].tolist()
+    if events:
+        out["events"] = {}
+        for name in events:
+            y = _signal(run, name)
+            if y is None:
+                continue
+            finite = np.isfinite(y[1:]) & np.isfinite(y[:-1])  # a last tick left unevaluated is no change
+            changed = np.flatnonzero(finite & (y[1:] != y[:-1])) + 1
+            out["events"][name] = [[float(run.time[k]), float(y[k])] for k in changed]
     return out
 
 
@@ -205,7 +238,7 @@ def _result(job: Job, run: Any, out: dict[str, Any], t0: float) -> dict[str, Any
         return out
     out.update(status=run.status, reason=run.reason, end_time=float(run.end_time))
     if job.trajectory:
-        out["trajectory"] = _decimated(run)
+        out["trajectory"] = _decimated(run, job.signals, job.events)
     _log(job, run, out)
     if job.video_dir is not None:
         _video(run, job.video_dir, s, out)
@@ -326,7 +359,9 @@ def run_jobs(
             measures = tuple(dict.fromkeys(old.measures + j.measures))
             merged[k] = dataclasses.replace(old, measures=measures, trajectory=old.trajectory or j.trajectory,
                                             video_dir=old.video_dir or j.video_dir,
-                                            log_always=old.log_always or j.log_always)
+                                            log_always=old.log_always or j.log_always,
+                                            signals=tuple(dict.fromkeys(old.signals + j.signals)),
+                                            events=tuple(dict.fromkeys(old.events + j.events)))
         else:
             merged[k] = j
     ordered = sorted(merged.values(), key=lambda j: -j.cost)

@@ -6,7 +6,9 @@ time of the tracked output over the seeds that held (blank where none did). With
 maps are one row; with three or more, one PNG per slice (per value of the third and later
 axes). ``SUMMARY.md`` names, per controller, the bounds of the stable region: the smallest
 and largest value of each axis over the cells where every seed held, and says whether that
-region is a box (every cell inside the bounds held).
+region is a box (every cell inside the bounds held). A swing-up sweep (``--task swingup``) maps
+the fraction of seeds that swung up (a run that left the track is ``fell``) and the median
+swing-up time.
 """
 
 from __future__ import annotations
@@ -84,6 +86,18 @@ def _slices(grid: Grid) -> Iterator[tuple[tuple[float, ...], str]]:
         yield values, "".join(f"_{a.name}={v:g}" for a, v in zip(rest, values))
 
 
+def _words(task: str) -> dict[str, str]:
+    """The maps' titles and the summary's sentence on what holding means, for ``task``."""
+    if task == "swingup":
+        return {"held": "fraction of seeds that swung up", "time": "median swing-up time, s",
+                "holds": "A run *holds* when it completed (did not leave the track, diverge or err) and swung up: "
+                         "the pendulum in the task's upright band and the cart in its band about 0, to the end of "
+                         "the run (`ipmj.evaluation`'s swing-up time)."}
+    return {"held": "fraction of seeds that held", "time": "median settling time, s",
+            "holds": "A run *holds* when it completed (did not fall, diverge or err) and its tracked output "
+                     f"({index_columns(task)[0][1]}) settled within the run."}
+
+
 def _label(name: str) -> str:
     kind = AXES[name]
     return f"{name}, {kind.unit}"
@@ -98,6 +112,7 @@ def draw_maps(grid: Grid, out: Path) -> list[Path]:
     from matplotlib import patheffects
 
     acc = aggregate(grid, out)
+    words = _words(grid.task)
     xa = grid.axes[0]
     ya = grid.axes[1] if len(grid.axes) > 1 else None
     xs, ys = xa.values, (ya.values if ya else (None,))
@@ -113,8 +128,8 @@ def draw_maps(grid: Grid, out: Path) -> list[Path]:
                     settle[i, j] = statistics.median(e["settling"]) if e["settling"] else np.nan
             fig, axs = plt.subplots(1, 2, figsize=(10, 3.2 + 0.25 * len(ys)), constrained_layout=True)
             for ax, data, title, cmap, fmt, lim in (
-                    (axs[0], held, "fraction of seeds that held", "RdYlGn", "{:.2f}", (0.0, 1.0)),
-                    (axs[1], settle, "median settling time, s", "viridis_r", "{:.2f}", (None, None))):
+                    (axs[0], held, words["held"], "RdYlGn", "{:.2f}", (0.0, 1.0)),
+                    (axs[1], settle, words["time"], "viridis_r", "{:.2f}", (None, None))):
                 masked = np.ma.masked_invalid(data)
                 cm = plt.get_cmap(cmap).with_extremes(bad="0.85")
                 im = ax.imshow(masked, origin="lower", aspect="auto", cmap=cm, vmin=lim[0], vmax=lim[1])
@@ -155,8 +170,7 @@ def write_summary(grid: Grid, out: Path, *, command: str = "") -> Path:
               f"{'none' if math.isinf(grid.force_limit) else f'{grid.force_limit:g} N'}, {grid.seeds} seed(s) per cell. "
               f"Controllers designed on the nominal model (Table I); the axes vary the plant they run on.",
               "", f"Axes: {axes}.", "",
-              "A run *holds* when it completed (did not fall, diverge or err) and its tracked output "
-              f"({index_columns(grid.task)[0][1]}) settled within the run. The *stable region* is the set of "
+              _words(grid.task)["holds"] + " The *stable region* is the set of "
               "cells where every seed held; its bounds are the smallest and largest value of each axis there.", ""]
     ends = endings(grid, out)
     for c in grid.controllers:

@@ -29,7 +29,8 @@ from ipmj.evaluation import MEASURES, measures_for
 from ipmj.files import atomic_path
 from ipmj.sweep.grid import Cell, Grid
 
-__all__ = ["columns", "index_columns", "STEP_INDICES", "REGULATION_INDICES", "EFFORT_INDICES", "format_row",
+__all__ = ["columns", "index_columns", "STEP_INDICES", "REGULATION_INDICES", "SWINGUP_INDICES", "EFFORT_INDICES",
+           "format_row",
            "parse_row", "ResultsTable", "read_rows", "TABLE_NAME", "SORT_PIECE", "SORT_FAN_IN"]
 
 TABLE_NAME = "results.csv"
@@ -37,6 +38,10 @@ TABLE_NAME = "results.csv"
 #: whole run, once).
 STEP_INDICES = ("settling_time", "overshoot_pct", "steady_state_error", "rise_time")
 REGULATION_INDICES = ("settling_time", "overshoot_pct", "peak")
+#: The swing-up's (``ipmj.evaluation``'s ``swing-up`` measure): the swing-up time (s, the tracked
+#: index: a run holds when it has one), the peak cart travel (m), the energy error's integral
+#: of magnitude (J s) and its mean over the final 5% (J). Their columns are named by the index.
+SWINGUP_INDICES = ("swingup_time", "peak_travel", "energy_error_iae", "energy_error_final")
 EFFORT_INDICES = ("peak_force", "control_effort")
 #: The columns before the indices (after the axes) and the last one.
 RUN_COLUMNS = ("controller", "gains", "task", "condition", "configuration", "seed_index", "seed", "status",
@@ -45,11 +50,15 @@ LAST_COLUMNS = ("wall_s",)
 
 
 def index_columns(task: str) -> list[tuple[str, str, str]]:
-    """``(column, measure, index)`` of the task's indices: ``x_settling_time`` is the cart
-    position's settling time (columns named by the measure's signal)."""
+    """``(column, measure, index)`` of the task's indices, the tracked one first: ``x_settling_time``
+    is the cart position's settling time (columns named by the measure's signal); the swing-up's
+    are named by the index alone (``swingup_time``)."""
     out = []
     for measure in measures_for(task):
         signal, kind = MEASURES[measure]
+        if kind == "swingup":
+            out += [(name, measure, name) for name in SWINGUP_INDICES]
+            continue
         for name in STEP_INDICES if kind == "step" else REGULATION_INDICES:
             out.append((f"{signal}_{name}", measure, name))
     first = measures_for(task)[0]

@@ -4,7 +4,9 @@ are appended as each batch finishes; the maps and the summary are drawn once all
 A run **holds** when it completed (did not fall, diverge or err) and its tracked output (the
 task's first measure: the cart position for ``position`` and ``balance``, the cart velocity
 for ``velocity``) settled within the run (``ipmj.evaluation``'s 2% band, still inside it over
-the record's final 5%).
+the record's final 5%). A swing-up (``swingup``) holds when it swung up: it has a swing-up time
+(the pendulum in its upright band and the cart in its band about 0 to the end of the run); a
+run that left the track is ``fell``, with the reason.
 
 A row is a result of the run itself: it fell, diverged, its law refused the cell's plant or
 erred inside the loop (``error``, with the reason). A failure of the environment (``OSError``:

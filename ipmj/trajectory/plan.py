@@ -123,7 +123,7 @@ def _entry(spec: BoundSpec) -> dict:
             from None
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=256)
 def _plan(task: str, configuration: str, params: CartPoleParams, force_limit: float, margin: float, band: float,
           user: str | None) -> Plan:
     spec = _spec(task, configuration, params, force_limit, margin, band)

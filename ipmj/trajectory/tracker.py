@@ -95,10 +95,11 @@ def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     return phi[..., :n, :n], phi[..., :n, n:]
 
 
-#: The plans' discretised linearisations, kept for the last few plans: they depend on the plan
+#: The plans' discretised linearisations, kept for the last 128 plans (a tune visits up to 72, 9 margins
+#: times 8 bands; each a few MB at most): they depend on the plan
 #: and the design plant, not the weights, so a tune's candidates of one plan share them.
 _LINEARISED: dict[tuple[int, CartPoleParams], tuple[Plan, np.ndarray, np.ndarray]] = {}
-_LINEARISED_KEPT = 8
+_LINEARISED_KEPT = 128
 
 
 def linearised_plan(plan: Plan, params: CartPoleParams) -> tuple[np.ndarray, np.ndarray]:
