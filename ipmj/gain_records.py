@@ -18,9 +18,11 @@ from ipmj.controllers.base import check_finite, check_nonnegative, check_positiv
 from ipmj.controllers.fuzzy import DEFAULTS as FUZZY_DEFAULTS
 from ipmj.controllers.mrac import DEFAULTS as MRAC_DEFAULTS
 from ipmj.references import OUTPUT_INDEX
+from ipmj.swingup import CATCH_SPECS
 
 __all__ = [
-    "FAMILIES", "BEYOND_PAPER", "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet",
+    "FAMILIES", "BEYOND_PAPER", "SWINGUP_TUNED", "SHARED_GAINS", "PIDGains", "AdaptiveGains", "FuzzyGains",
+    "HybridGains", "LQRGains", "GainSet",
     "LoopGains", "CHANNEL_RECORDS", "FUZZY_SCALING", "MRAC_ADAPTATION", "check_family",
 ]
 
@@ -32,6 +34,20 @@ FAMILIES = ("hybrid", "lqr", "pid", "mrac", "fuzzy")
 #: reproduction gives each a row in every table and a section of its own. Not part of the
 #: paper's claims.
 BEYOND_PAPER = ("mpc",)
+#: ipmj's own swing-up controller (``ipmj.swingup``, issue 47), tuned on the swing-up alone
+#: (``ipmj tune --controllers energy --configurations upright --tasks swingup``): its tuned gains
+#: ship in ipmj's tuned-gains file and a run of it gets them unless told, as a ``BEYOND_PAPER``
+#: controller does; it is no row of the paper's tables, whose tasks are not its task.
+SWINGUP_TUNED = ("energy",)
+#: Plug-ins that run another's tuned gains where the tuned-gains file has none of their own:
+#: the energy controller with another catch (``energy-FAMILY``, ``ipmj.swingup``) pumps with
+#: ``energy``'s (one law, one set of pump parameters; the catch keeps its own tuned gains), where
+#: they swing it up at least as well as the defaults: the PID, MRAC, fuzzy and MPC catches, each
+#: sooner. Not the hybrid catch: it swings up nominally with neither, and under the paper's noise
+#: on fewer seeds with the tuned pump (docs/controllers.md); it runs the defaults unless tuned
+#: itself (``ipmj tune --controllers energy-hybrid``).
+SHARED_GAINS: Mapping[str, str] = MappingProxyType({spec: "energy" for catch, spec in CATCH_SPECS.items()
+                                                   if catch not in ("lqr", "hybrid")})
 
 #: Input and output scaling factors of every fuzzy loop in the ``paper`` gain set (see
 #: FuzzyDefaults for why: the universe edge is a 20 N action, about 1.5 (M+m) g).

@@ -59,15 +59,16 @@ from typing import Any, Protocol
 from ipmj import paper
 from ipmj.environ import environment_variable
 from ipmj.gain_records import (
-    BEYOND_PAPER, CHANNEL_RECORDS, FAMILIES, FUZZY_SCALING, MRAC_ADAPTATION, AdaptiveGains, FuzzyGains, GainSet,
-    HybridGains, LoopGains, LQRGains, PIDGains, check_family,
+    BEYOND_PAPER, CHANNEL_RECORDS, FAMILIES, FUZZY_SCALING, MRAC_ADAPTATION, SHARED_GAINS, SWINGUP_TUNED, AdaptiveGains,
+    FuzzyGains, GainSet, HybridGains, LoopGains, LQRGains, PIDGains, check_family,
 )
 from ipmj.params import check_configuration
 from ipmj.readings import DEFAULT_READING, check_reading, reading as get_reading
 from ipmj.references import task as get_task
 
 __all__ = [
-    "FAMILIES", "BEYOND_PAPER", "GAIN_SETS", "DESIGN_FAMILIES", "TUNED_GAINS_FILE", "TUNED_GAINS_ENV",
+    "FAMILIES", "BEYOND_PAPER", "SWINGUP_TUNED", "SHARED_GAINS", "SHIPPED_PLUGINS", "GAIN_SETS", "DESIGN_FAMILIES",
+    "TUNED_GAINS_FILE", "TUNED_GAINS_ENV",
     "FUZZY_SCALING", "MRAC_ADAPTATION",
     "PIDGains", "AdaptiveGains", "FuzzyGains", "HybridGains", "LQRGains", "GainSet", "LoopGains", "CHANNEL_RECORDS",
     "check_family", "check_gain_set", "channels_for", "paper_gain_set", "paper_gains", "design_gain_set",
@@ -77,6 +78,10 @@ __all__ = [
     "ENDINGS", "search_ending", "search_record", "ending_note",
 ]
 
+#: ipmj's own plug-ins whose tuned gains ship in ipmj's tuned-gains file, theirs by default
+#: where it has them: the MPC (``BEYOND_PAPER``) and the swing-up's energy controller
+#: (``SWINGUP_TUNED``), and the catches that share its gains (``SHARED_GAINS``).
+SHIPPED_PLUGINS = (*BEYOND_PAPER, *SWINGUP_TUNED, *SHARED_GAINS)
 #: Gain sets (docs/design.md).
 GAIN_SETS = ("paper", "design", "tuned")
 #: Gain sets of a plug-in controller (``ipmj.plugins``): ``default``, its own defaults (empty
@@ -234,13 +239,14 @@ def check_gain_set(gain_set: str, family: str | None = None) -> str:
 
 def default_gain_set(controller: str, *, task: str | None = None, configuration: str | None = None) -> str:
     """The gain set a run of ``controller`` gets unless told: ``tuned`` for the five families,
-    ``default`` (its own defaults) for a plug-in; for ipmj's own plug-ins (``BEYOND_PAPER``)
-    ``tuned`` where the tuned-gains file has them for ``task`` and ``configuration`` (both given),
-    else ``default`` (``ipmj run`` says so)."""
+    ``default`` (its own defaults) for a plug-in; for ipmj's own plug-ins whose tuned gains ship
+    (``SHIPPED_PLUGINS``: the MPC, the swing-up's ``energy``...) ``tuned`` where the tuned-gains
+    file has them for ``task`` and ``configuration`` (both given), else ``default`` (``ipmj
+    run`` says so)."""
     if controller in FAMILIES:
         return "tuned"
-    if controller in BEYOND_PAPER and (task is None or configuration is None
-                                       or has_plugin_gains(controller, configuration, task)):
+    if controller in SHIPPED_PLUGINS and (task is None or configuration is None
+                                          or has_plugin_gains(controller, configuration, task)):
         return "tuned"
     return "default"
 
@@ -392,16 +398,18 @@ def _plugin_entry(entry: Any, where: str) -> dict[str, float]:
 
 def plugin_gains(spec: str, configuration: str, task_name: str) -> dict[str, float]:
     """The tuned gains of the plug-in ``spec`` for a configuration and task: its entry in the
-    file ``IPMJ_PLUGIN_GAINS`` names, else in the tuned-gains file (``tuned_gains_path``);
-    ``ValueError`` saying how to make one where neither has it."""
+    file ``IPMJ_PLUGIN_GAINS`` names, else in the tuned-gains file (``tuned_gains_path``), else
+    for a plug-in of ``SHARED_GAINS`` the entry of the one whose gains it shares; ``ValueError``
+    saying how to make one where none has it."""
     # The plug-in file where one is given, then the tuned-gains file in use (None: ipmj's own).
     sources = [p for p in (os.environ.get(PLUGIN_GAINS_ENV) or None,) if p] + [tuned_gains_path()]
-    for path in dict.fromkeys(sources):
-        data = _tune_json(path)  # parsed once per process and file: looked up per run
-        entry = data.get("gains", {}).get(spec, {}).get(configuration, {}).get(task_name) \
-            if isinstance(data, Mapping) and isinstance(data.get("gains", {}), Mapping) else None
-        if entry is not None:
-            return _plugin_entry(entry, f"{path or TUNED_GAINS_FILE}, gains.{spec}.{configuration}.{task_name}")
+    for name in (spec, *((SHARED_GAINS[spec],) if spec in SHARED_GAINS else ())):
+        for path in dict.fromkeys(sources):
+            data = _tune_json(path)  # parsed once per process and file: looked up per run
+            entry = data.get("gains", {}).get(name, {}).get(configuration, {}).get(task_name) \
+                if isinstance(data, Mapping) and isinstance(data.get("gains", {}), Mapping) else None
+            if entry is not None:
+                return _plugin_entry(entry, f"{path or TUNED_GAINS_FILE}, gains.{name}.{configuration}.{task_name}")
     where = " or ".join(p for p in dict.fromkeys(sources) if p) or TUNED_GAINS_FILE
     raise ValueError(f"no tuned gains for {spec} / {configuration} / {task_name} in {where}; run "
                      f"`ipmj tune --controller {spec} --out FILE` and pass the file (--tuned-gains FILE, "

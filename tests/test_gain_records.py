@@ -24,7 +24,8 @@ from ipmj.tuning import TUNED_FAMILIES
 CONFIGS = ("upright", "hanging")
 COMBOS = [(f, c, t) for f in FAMILIES for c in CONFIGS for t in TASKS]
 #: The gain sets the shipped file tunes: the paper's families' (the full tune's others, ipmj's
-#: MPC, are a plug-in's entries, parameters by name: ipmj.gainsets.plugin_gains).
+#: MPC, and the swing-up's energy controller are a plug-in's entries, parameters by name:
+#: ipmj.gainsets.plugin_gains).
 TUNED_COMBOS = [(f, c, t) for f in FAMILIES for c in CONFIGS for t in TASKS]
 
 
@@ -32,9 +33,12 @@ def test_the_data_file_round_trips_exactly():
     table = tuned_gains()["gains"]
     sets = tuned_gain_sets()
     assert set(sets) == set(TUNED_COMBOS)  # every family, configuration and task is tuned
-    assert set(table) == set(TUNED_FAMILIES)  # and the MPC, every configuration and task
+    # and the MPC, every configuration and task; and the swing-up's energy controller, its one problem
+    assert set(table) == set(TUNED_FAMILIES) | set(gainsets.SWINGUP_TUNED)
     for f in set(TUNED_FAMILIES) - set(FAMILIES):
         assert {(c, t) for c in table[f] for t in table[f][c]} == {(c, t) for c in CONFIGS for t in TASKS}
+    for f in gainsets.SWINGUP_TUNED:
+        assert {(c, t) for c in table[f] for t in table[f][c]} == {("upright", "swingup")}
     for (f, c, t), gain_set in sets.items():
         data = table[f][c][t]
         assert gain_set.family == f

@@ -13,7 +13,7 @@ import ipmj
 from ipmj import log
 from ipmj.cli import main
 from ipmj.experiments.convergence import plot_all_convergence, plot_convergence
-from ipmj.gainsets import TUNED_GAINS_ENV, TUNED_GAINS_FILE, GainSet
+from ipmj.gainsets import SWINGUP_TUNED, TUNED_GAINS_ENV, TUNED_GAINS_FILE, GainSet
 from ipmj.params import ACTUATOR_LIMIT
 from ipmj.scenario import Scenario, run_scenario
 from ipmj.references import TASKS
@@ -150,15 +150,18 @@ SPIKES = ["fuzzy/upright/position"]
 
 def test_every_shipped_search_converged_within_its_box():
     # Done-when 2 of issues 14 and 21 (and 1 of issue 34: the MPC), on the file ipmj ships: every
-    # family, configuration and task (36 searches), every search converged (no box restart of
+    # family, configuration and task (36 searches) and the swing-up's energy controller (issue 47:
+    # upright, its one task), every search converged (no box restart of
     # ipmj.tuning.check beat it) but those SPIKES names, which ended at an isolated spike, and every
     # adaptive gain set's reference model settles within half its search's horizon (the box
     # of ipmj.tuning.problems: a model still moving after the runs let the loop drift unseen).
     data = json.loads((Path(ipmj.__file__).with_name(TUNED_GAINS_FILE)).read_text())
     records = [(f, c, t, rec) for f, per_c in data["search"].items() for c, per_t in per_c.items()
                for t, rec in per_t.items()]
-    assert sorted((f, c, t) for f, c, t, _ in records) == sorted(
-        (f, c, t) for f in TUNED_FAMILIES for c in ("upright", "hanging") for t in TASKS) and len(records) == 36
+    paper_tasks = [(f, c, t) for f in TUNED_FAMILIES for c in ("upright", "hanging") for t in TASKS]
+    swingup = [(f, "upright", "swingup") for f in SWINGUP_TUNED]
+    assert sorted((f, c, t) for f, c, t, _ in records) == sorted(paper_tasks + swingup)
+    assert len(records) == 36 + len(SWINGUP_TUNED)
     from ipmj.gainsets import search_ending
 
     assert {f"{f}/{c}/{t}": search_ending(rec) for f, c, t, rec in records if search_ending(rec) != "converged"} \

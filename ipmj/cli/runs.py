@@ -36,7 +36,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from ipmj import log
-    from ipmj.gainsets import BEYOND_PAPER, FAMILIES
+    from ipmj.gainsets import FAMILIES, SHIPPED_PLUGINS
     from ipmj.live import DEFAULT_WAIT
     from ipmj.scenario import Scenario
 
@@ -56,13 +56,13 @@ def _run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(str(exc)) from None
     args.plant_data = plant
-    if scenario.gains == "tuned" and (scenario.controller in FAMILIES or scenario.controller in BEYOND_PAPER):
+    if scenario.gains == "tuned" and (scenario.controller in FAMILIES or scenario.controller in SHIPPED_PLUGINS):
         from ipmj.gainsets import ending_note
 
         note = ending_note(scenario.tune, scenario.controller, scenario.configuration, scenario.task)
         if note is not None:
             print(f"ipmj run: note: {note}", file=sys.stderr)
-    elif scenario.controller in BEYOND_PAPER and args.gains is None:  # its tuned gains lack this problem
+    elif scenario.controller in SHIPPED_PLUGINS and args.gains is None:  # its tuned gains lack this problem
         print(f"ipmj run: note: the tuned gains have no {scenario.controller} / {scenario.configuration} / "
               f"{scenario.task}: it runs its default gains", file=sys.stderr)
     live_options = [f"--{n}" for n in ("port", "speed", "wait") if getattr(args, n) is not None]
@@ -218,12 +218,24 @@ def _backend_of(args: argparse.Namespace) -> dict[str, Any]:
 
 def _check_tunable(controllers: list[str], configurations: list[str], tasks: list[str]) -> None:
     """``CliError`` (one line) for a controller that is neither a family nor a plug-in spec with
-    a well-formed, non-empty tunable space and a factory that builds with its defaults: refused
+    a well-formed, non-empty tunable space and a factory that builds with its defaults, and for a
+    task its configuration or controller cannot run (the swing-up: upright, a plug-in): refused
     before any run starts."""
     from ipmj.gainsets import FAMILIES
+    from ipmj.references import task as get_task
     from ipmj.scenario import Scenario, check_plugins
     from ipmj.tuning.problems import problem
 
+    for t in dict.fromkeys(tasks):
+        own = get_task(t).configuration
+        wrong = [c for c in dict.fromkeys(configurations) if own is not None and c != own]
+        if wrong:
+            raise CliError(f"--configurations {wrong[0]}: the task {t} is tuned {own} only (it ends {own}: its "
+                           f"angle is the {own} one); use --configurations {own} with --tasks {t}")
+        families = [c for c in dict.fromkeys(controllers) if c in FAMILIES]
+        if own is not None and families:
+            raise CliError(f"--controllers {families[0]}: the task {t} is beyond the paper, whose families do not "
+                           f"run it; name its own controller (--controllers energy, or energy-FAMILY)")
     specs = [c for c in dict.fromkeys(controllers) if c not in FAMILIES]
     try:
         for c in specs:
@@ -353,7 +365,9 @@ def register(sub: Any) -> None:
                         "or plug-in specs (module.path:NAME or a registered name, with tunable_parameters: "
                         "ipmj.plugins)")
     p.add_argument("--configurations", nargs="+", choices=("upright", "hanging"), default=["upright", "hanging"])
-    p.add_argument("--tasks", nargs="+", choices=tuple(TASKS), default=list(TASKS))
+    p.add_argument("--tasks", nargs="+", choices=tuple(ALL_TASKS), default=list(TASKS),
+                   help="the paper's position, velocity, balance (default: all three), or swingup (beyond it: "
+                        "upright only, for its own controllers: --controllers energy --configurations upright)")
     p.add_argument("--plant", default=None, metavar="FILE",
                    help="tune on the plant of FILE (ipmj identify writes one: ipmj.plant_files) in place of "
                         "Table I; the gains file records it")
@@ -365,7 +379,7 @@ def register(sub: Any) -> None:
                         f"(default {MAX_RESTARTS})")
     p.add_argument("--horizon", type=DURATION, default=None,
                    help=f"s, of every tuning run (default {HORIZONS['cart']:g} for VI.A's loops on the hanging "
-                        f"cart, {HORIZONS['pendulum']:g} otherwise)")
+                        f"cart, {HORIZONS['swingup']:g} for the swing-up, {HORIZONS['pendulum']:g} otherwise)")
     p.add_argument("--seed", type=SEED, default=0, help="seed of the searches' generators (default 0)")
     p.add_argument("--jobs", type=JOBS, default=min(2, JOBS.maximum), help=f"worker processes, 1 to {JOBS.maximum}")
     p.add_argument("--out", type=JSON_PATH, default=Path(DEFAULT_TUNE_OUT),

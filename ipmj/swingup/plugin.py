@@ -3,7 +3,10 @@ catch, registered as ``energy``) and one per other catch (``energy-pid``...: ``i
 
 ``Energy(*, task, configuration, params, control_period, gains, force_limit)``: the upright
 configuration only (its angle is the upright one); ``gains`` by name (``DEFAULTS``, all
-tunable); the catch is built with its family's tuned gains for the upright balance task,
+tunable, fill what they leave out). A run gets the shipped tuned gains unless told
+(``ipmj.gainsets.default_gain_set``: ``energy``'s, tuned on the swing-up, which the other
+catches but the hybrid share, ``ipmj.gainsets.SHARED_GAINS``); ``--gains default`` runs
+``DEFAULTS``. The catch is built with its family's tuned gains for the upright balance task,
 designed on ``params`` (an MPC catch: its tuned upright-balance gains where the tuned-gains
 file has them, else its defaults).
 """
@@ -19,9 +22,10 @@ from ipmj.swingup import CATCHES, DEFAULT_CATCH
 
 __all__ = ["Energy", "DEFAULTS", "make_factory", "build_catch"] + [f"Energy_{c}" for c in CATCHES if c != DEFAULT_CATCH]
 
-#: The untuned gains (a coarse grid on Table I under 20 N and the paper's noise, ``ipmj tune``
-#: tunes them): energy gain (m/s^2 per J), pumping acceleration limit (m/s^2), the track term's
-#: gains (1/s^2, 1/s), the catch and release angles (rad).
+#: The untuned gains (a coarse grid on Table I under 20 N and the paper's noise; ``ipmj tune``
+#: tunes them, and the tuned ones ship in ipmj's tuned-gains file): energy gain (m/s^2 per J),
+#: pumping acceleration limit (m/s^2), the track term's gains (1/s^2, 1/s), the catch and
+#: release angles (rad).
 DEFAULTS: dict[str, float] = {"k_energy": 20.0, "accel_limit": 6.0, "k_x": 10.0, "k_v": 5.0, "theta_catch": 0.4,
                               "theta_release": 0.9}
 

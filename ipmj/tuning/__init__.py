@@ -21,7 +21,9 @@ file. The parts, one module each:
   VI.B also the pendulum angle's settling time) and an ITAE term that shapes the landscape;
   falls are a large, graded penalty. Every tuning run has the hard actuator limit
   ``ipmj.params.ACTUATOR_LIMIT`` (20 N, saturated in the plant, the same for every family),
-  and is 4 s (VI.A's loops on the hanging cart) or 6 s (the rest) long (``horizon_for``).
+  and is 4 s (VI.A's loops on the hanging cart) or 6 s (the rest) long (``horizon_for``). The
+  swing-up (``--tasks swingup``, upright only, its own controllers only: ``energy``) is VI.B's
+  conditions and costs the swing-up time plus the energy error's ITAE, in 8 s runs.
 - ``ipmj.tuning.search``: CMA-ES (``cma``) with its default population ``4 + 3 ln n``; the
   first restart from the initial guess with a step of a fifth of the box, every later one from
   the best point so far moved by a small random step, with a small step size (a local search
@@ -61,9 +63,11 @@ velocity search most of all: its landscape is rugged). MRAC's and fuzzy's twelve
 followed, one ``--merge`` each (the file's ``merges``; a search's seed depends on its
 combination alone, so this is what one command of all five gives); the file records each
 search's wall time and whether it converged (``ipmj.experiments.tuning_report`` reports them).
-Each worker's share of a generation's runs is stepped together in one MuJoCo model
-(``ipmj.sim.simulate_batch``: the same runs, bit for bit, at a higher throughput than one run
-at a time, ``benchmarks/bench_batch.py``).
+The swing-up's energy controller followed (issue 47), one ``--merge`` of ``--controllers energy
+--configurations upright --tasks swingup`` with ``--budget 20000`` (the default cap ends before
+its box restart). Each worker's share of a generation's runs is stepped together in one MuJoCo
+model (``ipmj.sim.simulate_batch``: the same runs, bit for bit, at a higher throughput than one
+run at a time, ``benchmarks/bench_batch.py``).
 """
 
 from ipmj.tuning.cost import (

@@ -3,7 +3,7 @@
 The runs of a candidate (``tuning_runs``): the task's section's conditions (section VI.A,
 position and velocity: nominal, disturbance, cart mass +20%; VI.B, balance: nominal,
 disturbance, pendulum length +5% with cart mass +15%), the disturbance over ``NOISE_SEEDS``,
-every run ``horizon_for`` the task (4 or 6 s) long with the hard actuator limit ``ACTUATOR_LIMIT`` (the plant
+every run ``horizon_for`` the task (4, 6 or 8 s) long with the hard actuator limit ``ACTUATOR_LIMIT`` (the plant
 saturates the force, the same for every family). The candidate's cost is the mean over the
 three conditions of the run costs (the disturbance's being the mean over its seeds).
 
@@ -26,6 +26,27 @@ set its law refuses (a ``ValueError``, a plug-in's refusal of the candidate's ga
 costs as one that erred; a failure of the environment is raised instead: an ``OSError``, a
 ``MemoryError``, a plug-in that cannot be loaded at all
 (``ipmj.experiments.runner.environment_failure``).
+
+The swing-up (``ipmj.references.SWINGUP``, upright only; issue 47) is an upright task: VI.B's
+conditions, every run ``HORIZONS["swingup"]`` (8 s) long. Its run cost, in seconds::
+
+    J = T_up + ITAE_WEIGHT * ITAE(E - E_up) / ENERGY_SCALE
+
+with ``T_up`` the swing-up time of the ``swing-up`` measure (``ipmj.evaluation``: the
+pendulum in its upright band and the cart in its band about 0 to the end of the run, the bands
+widened to the noise floor under the disturbance, so that it counts in every condition), a run
+not swung up counting ``T_up = horizon + NOT_SETTLED_PENALTY``; and the smooth term the
+time-weighted integral of the pendulum's energy error (``ipmj.evaluation.swingup_energy_error``:
+its energy less the upright one on the run's own plant, J) over the energy it must gain from
+hanging at rest, ``ENERGY_SCALE = 2 m g l`` of Table I (in s^2: 1.0 for the energy
+controller's defaults, which swing up in 3.9 s, so ``T_up`` weighs most). ``T_up`` moves in
+steps as the pump needs one swing more or less and as the catch holds or not; the energy term
+ranks the candidates between them and among those not swung up (one that pumps to the upright
+energy and misses the catch ranks above one that never gets there). A run that left the track
+(``fell``), diverged or erred is ``INFEASIBLE`` as above, and so is one whose cart came within
+``TRACK_MARGIN`` of the track's end (beyond 90% of the half-travel, 0.36 m of 0.4 m), from the
+time it did: without that margin the search rides the track's end (its best came within 13 mm
+of it), and another noise seed or a heavier cart than the tuning runs' then leaves the track.
 """
 
 from __future__ import annotations
@@ -33,14 +54,18 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ipmj.evaluation import evaluate
-from ipmj.params import ACTUATOR_LIMIT
-from ipmj.references import task as get_task
+import numpy as np
+
+from ipmj import metrics
+from ipmj.evaluation import evaluate, swingup_energy_error
+from ipmj.params import ACTUATOR_LIMIT, TABLE_I
+from ipmj.references import SWINGUP, check_task_configuration, task as get_task
 from ipmj.gain_records import FAMILIES
 
 __all__ = [
     "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "ANGLE_SCALE",
-    "NOT_SETTLED_PENALTY", "INFEASIBLE", "SECTION_CONDITIONS", "conditions_for", "tuning_runs", "run_cost",
+    "ENERGY_SCALE", "TRACK_MARGIN", "NOT_SETTLED_PENALTY", "INFEASIBLE", "SECTION_CONDITIONS", "conditions_for",
+    "tuning_runs", "run_cost",
     "evaluate_batch", "evaluate_singly", "candidate_cost", "describe",
 ]
 
@@ -49,14 +74,24 @@ __all__ = [
 #: with the pendulum hanging, loops on the cart alone that settle within about 0.5 s;
 #: ``pendulum``: the rest, where the pendulum is held up or regulated (about 1 to 3 s). At 4 s
 #: these stalled in regions where some run has not settled (costs 1.5 times those at 5 s).
-HORIZONS = {"cart": 4.0, "pendulum": 6.0}
+#: ``swingup``: the swing-up's (its task runs 10 s). A pumped swing-up of Table I's pendulum
+#: takes about 4 s (the energy controller's defaults: 3.9 s nominal, 4.3 s with the longer
+#: pendulum), and a run must go on as long again: it shows the catch holding and the cart
+#: settling for as long as the swing-up took, past the final window (5%, 0.4 s) that must find
+#: it settled; a candidate twice as slow as the defaults is still graded by its time. At 6 s a
+#: catch that drifts to the track's end after 2 s would pass unseen.
+HORIZONS = {"cart": 4.0, "pendulum": 6.0, "swingup": 8.0}
 #: The longest of them (what ``ipmj tune --horizon`` replaces).
 TUNING_HORIZON = max(HORIZONS.values())
 
 
 def horizon_for(task_name: str, configuration: str) -> float:
-    """The horizon of the tuning runs of ``task_name`` on ``configuration``, s (``HORIZONS``)."""
+    """The horizon of the tuning runs of ``task_name`` on ``configuration``, s (``HORIZONS``);
+    ``ValueError`` (one line) for the swing-up on any configuration but upright."""
     get_task(task_name)
+    if task_name == SWINGUP.name:
+        check_task_configuration(task_name, configuration)
+        return HORIZONS["swingup"]
     return HORIZONS["cart" if configuration == "hanging" and task_name != "balance" else "pendulum"]
 #: Seeds of the disturbance runs of every candidate (the same for all: common random numbers).
 NOISE_SEEDS = (1, 2, 3)
@@ -66,6 +101,12 @@ OVERSHOOT_WEIGHT = 0.05
 ITAE_WEIGHT = 1.0
 #: Scale of the pendulum angle's ITAE, rad: about the largest excursion of a 0.3 m move.
 ANGLE_SCALE = 0.1
+#: Scale of the swing-up's energy-error ITAE, J: the energy the pendulum gains from hanging at
+#: rest to upright at rest, ``2 m g l`` of Table I (1.41 J).
+ENERGY_SCALE = 2.0 * TABLE_I.m * TABLE_I.g * TABLE_I.l
+#: Fraction of the swing-up's half-travel its tuning runs keep clear at each end of the track
+#: (module docstring): room for the noise seeds and plants the search does not run.
+TRACK_MARGIN = 0.1
 #: Added to the horizon as the settling time of a response that has not settled, s.
 NOT_SETTLED_PENALTY = 5.0
 #: Base cost of a run that fell, diverged or raised.
@@ -76,9 +117,10 @@ SECTION_CONDITIONS = {"VI.A": ("nominal", "disturbance", "mass_variation"),
 
 
 def conditions_for(task_name: str) -> tuple[str, ...]:
-    """The conditions a task's candidates run under (module docstring)."""
+    """The conditions a task's candidates run under (module docstring): VI.B's for the upright
+    tasks (balance and the swing-up), VI.A's for the others."""
     get_task(task_name)
-    return SECTION_CONDITIONS["VI.B" if task_name == "balance" else "VI.A"]
+    return SECTION_CONDITIONS["VI.B" if task_name in ("balance", SWINGUP.name) else "VI.A"]
 
 
 def tuning_runs(family: str, configuration: str, task_name: str, *, horizon: float | None = None,
@@ -114,6 +156,8 @@ def run_cost(run, task_name: str, *, angle_settling: bool = True) -> tuple[float
     horizon = float(run.metadata.get("scenario", {}).get("duration") or t.duration)
     if run.status != "completed":
         return INFEASIBLE + (horizon - run.end_time), {"status": run.status, "end_time": run.end_time}
+    if task_name == SWINGUP.name:
+        return _swingup_cost(run, t, horizon)
     measure = "cart velocity" if t.output == "velocity" else "cart position"
     idx = evaluate(run, t, measure)["indices"]
     j = (_settling(idx["settling_time"], horizon) + OVERSHOOT_WEIGHT * idx["overshoot_pct"]
@@ -127,6 +171,21 @@ def run_cost(run, task_name: str, *, angle_settling: bool = True) -> tuple[float
             j += _settling(angle["settling_time"], horizon)
         info.update(angle_settling_time=angle["settling_time"], angle_itae=angle["itae"])
     return float(j), info
+
+
+def _swingup_cost(run, t, horizon: float) -> tuple[float, dict[str, Any]]:
+    """The swing-up's cost of a completed run (module docstring) and the indices behind it."""
+    limit = (1.0 - TRACK_MARGIN) * t.track_limit
+    over = np.flatnonzero(np.abs(run.state[:, 2] - t.reference.amplitude) > limit)
+    if over.size:  # into the margin: as a run that left the track there
+        end = float(run.time[over[0]])
+        return INFEASIBLE + (horizon - end), {"status": "fell", "end_time": end,
+                                              "reason": f"cart beyond the tuning track of +-{limit:g} m"}
+    idx = evaluate(run, t, "swing-up")["indices"]
+    itae = metrics.itae(run.time, swingup_energy_error(run), 0.0)
+    j = _settling(idx["swingup_time"], horizon) + ITAE_WEIGHT * itae / ENERGY_SCALE
+    return float(j), {"status": run.status, "swingup_time": idx["swingup_time"], "energy_error_itae": itae,
+                      "peak_travel": idx["peak_travel"], "peak_force": idx["peak_force"]}
 
 
 def _one(item) -> tuple[float, dict[str, Any]]:
@@ -192,10 +251,14 @@ def describe() -> dict[str, Any]:
     """The cost's constants, as the gains file records them."""
     return {"terms": "T_s(y) + overshoot_weight OS(y) + itae_weight ITAE(y)/|r|; balance also "
                      "T_s(theta) (noise-free conditions) + itae_weight ITAE(theta)/angle_scale (ipmj.tuning.cost)",
+            "swingup_terms": "T_up (the swing-up time, every condition) + itae_weight ITAE(E - E_up)/energy_scale "
+                             "(the pendulum's energy error on the run's plant); infeasible from where the cart "
+                             "comes within track_margin of the track's end; upright only (ipmj.tuning.cost)",
             "aggregate": "mean over the task's conditions (disturbance: mean over its seeds)",
             "overshoot_weight_s_per_pct": OVERSHOOT_WEIGHT, "itae_weight_per_s": ITAE_WEIGHT,
-            "angle_scale_rad": ANGLE_SCALE, "not_settled_penalty_s": NOT_SETTLED_PENALTY,
+            "angle_scale_rad": ANGLE_SCALE, "energy_scale_J": ENERGY_SCALE, "track_margin": TRACK_MARGIN,
+            "not_settled_penalty_s": NOT_SETTLED_PENALTY,
             "infeasible": INFEASIBLE, "horizon_s": dict(HORIZONS), "noise_seeds": list(NOISE_SEEDS),
-            "conditions": {"position": list(conditions_for("position")), "velocity": list(conditions_for("velocity")),
-                           "balance": list(conditions_for("balance"))},
+            "conditions": {name: list(conditions_for(name)) for name in ("position", "velocity", "balance",
+                                                                         SWINGUP.name)},
             "actuator_limit_N": ACTUATOR_LIMIT}

@@ -24,7 +24,7 @@ import numpy as np
 
 from ipmj.files import write_text
 from ipmj.gainsets import BEYOND_PAPER, FAMILIES, channels_for
-from ipmj.references import TASKS
+from ipmj.references import ALL_TASKS, TASKS
 from ipmj.tuning import cost as tc
 from ipmj.tuning.problems import UNIT, problem
 from ipmj.tuning.search import MAX_RESTARTS, default_evaluations, search
@@ -150,7 +150,9 @@ def search_generator(seed: int, family: str, configuration: str, task: str) -> n
     # result does not depend on which other combinations were tuned with it, nor in what order.
     # A plug-in spec: a number of its own from its text (crc32: the same in every process).
     which = FAMILIES.index(family) if family in FAMILIES else len(FAMILIES) + zlib.crc32(family.encode())
-    return np.random.default_rng([seed, which, ("upright", "hanging").index(configuration), tuple(TASKS).index(task)])
+    # ALL_TASKS begins with the paper's TASKS: their searches' streams are those they always had.
+    return np.random.default_rng([seed, which, ("upright", "hanging").index(configuration),
+                                  tuple(ALL_TASKS).index(task)])
 
 
 def tune_one(family: str, configuration: str, task: str, *, evaluations: int | None = None,
@@ -203,10 +205,10 @@ def tune_one(family: str, configuration: str, task: str, *, evaluations: int | N
 
 def problem_key(family: str, configuration: str, task: str) -> tuple:
     """What makes two searches the same search: the family, the configuration, the loops (or
-    LQR's output), the reference, the limits, the conditions and the cost's terms."""
-    t = TASKS[task]
+    LQR's output), the reference, the start, the limits, the conditions and the cost's terms."""
+    t = ALL_TASKS[task]
     return (family, configuration, channels_for(task, configuration) if family != "lqr" else t.output, t.reference,
-            t.angle_limit, t.track_limit, tc.conditions_for(task), task == "balance")
+            t.start, t.angle_limit, t.track_limit, tc.conditions_for(task), task == "balance", t.bands)
 
 
 def order(families: Sequence[str], configurations: Sequence[str], tasks: Sequence[str]) -> list[tuple[str, str, str]]:

@@ -54,7 +54,7 @@ from ipmj.gainsets import (
     FAMILIES, MRAC_ADAPTATION, AdaptiveGains, FuzzyGains, GainSet, HybridGains, LQRGains, PIDGains, channels_for,
 )
 from ipmj.params import TABLE_I, check_configuration
-from ipmj.references import task as get_task
+from ipmj.references import SWINGUP, check_task_configuration, task as get_task
 from ipmj.tuning.cost import horizon_for
 
 __all__ = ["Parameter", "TuningProblem", "problem", "UNIT", "GAIN_RANGE", "INITIAL_KI", "BOUNDS",
@@ -296,9 +296,15 @@ def problem(family: str, configuration: str, task: str, *, horizon: float | None
     """The tuning problem of one family, configuration and task (module docstring); ``horizon``:
     s, of the search's runs (default ``ipmj.tuning.cost.horizon_for``), which bounds the
     reference model's settling time. ``family`` may be a plug-in spec: its declared tunable
-    parameters (``ipmj.plugins.Tunable``) on their scales, from their defaults."""
+    parameters (``ipmj.plugins.Tunable``) on their scales, from their defaults. The swing-up is
+    tuned upright only, and for a plug-in only (``ValueError``, one line, otherwise)."""
     check_configuration(configuration)
     get_task(task)
+    if task == SWINGUP.name:
+        check_task_configuration(task, configuration)
+        if family in FAMILIES:
+            raise ValueError(f"controller for the task {task!r} must be a plug-in spec (the swing-up's own: energy, "
+                             f"energy-FAMILY): it is beyond the paper, whose families do not run it; got {family!r}")
     if family not in FAMILIES:
         return _plugin_problem(family, configuration, task)
     if horizon is None:
