@@ -32,8 +32,8 @@ FAMILIES = ("hybrid", "lqr", "pid", "mrac", "fuzzy")
 #: (entry points of ``ipmj.plugins``), whose tuned gains ship in ipmj's tuned-gains file. A run
 #: of one gets those unless told, ``ipmj tune`` tunes them with the families, and the
 #: reproduction gives each a row in every table and a section of its own. Not part of the
-#: paper's claims.
-BEYOND_PAPER = ("mpc",)
+#: paper's claims. The MPC (``ipmj.mpc``) and the trajectory tracker (``ipmj.trajectory``).
+BEYOND_PAPER = ("mpc", "trajectory")
 #: ipmj's own swing-up controller (``ipmj.swingup``, issue 47), tuned on the swing-up alone
 #: (``ipmj tune --controllers energy --configurations upright --tasks swingup``): its tuned gains
 #: ship in ipmj's tuned-gains file and a run of it gets them unless told, as a ``BEYOND_PAPER``

@@ -767,12 +767,13 @@ def test_the_mpc_row_runs_its_defaults_where_the_tuned_gains_lack_it(tmp_path, m
     own = tmp_path / "own.json"
     own.write_text(json.dumps(data))
     problems = [("position", "hanging"), ("velocity", "hanging")]
-    assert rows_for(None, "default", problems) == [Row("mpc", "mpc", "tuned")]  # both shipped
+    assert rows_for(None, "default", problems) == [Row(s, s, "tuned") for s in gainsets.BEYOND_PAPER]  # shipped
     monkeypatch.setenv(gainsets.TUNED_GAINS_ENV, str(own))
-    (row,) = rows_for(None, "default", problems)
+    row, *others = rows_for(None, "default", problems)
+    assert others == [Row(s, s, "tuned") for s in gainsets.BEYOND_PAPER if s != "mpc"]
     assert row == Row("mpc", "mpc", "tuned", frozenset(problems)) and row.gains_for("position", "hanging") == "default"
     assert capsys.readouterr().err == ("ipmj reproduce: note: the tuned gains have no mpc for hanging position, "
                                        "hanging velocity: it runs its default gains there\n")
-    assert rows_for("mpc", "tuned", problems) == [Row("mpc", "mpc", "tuned")]
-    assert rows_for("examples.pole_placement:PolePlacement", "default", problems)[1:] == [
+    assert rows_for("mpc", "tuned", problems)[0] == Row("mpc", "mpc", "tuned")
+    assert rows_for("examples.pole_placement:PolePlacement", "default", problems)[len(gainsets.BEYOND_PAPER):] == [
         Row(ROW, "examples.pole_placement:PolePlacement", "default")]

@@ -156,8 +156,19 @@ def test_ipmj_run_completes_with_the_defaults_and_refuses_a_plan_in_one_line(tmp
 
     from ipmj.cli import main
 
+    from ipmj.gainsets import plugin_gains
+
+    # By default its shipped tuned gains (ipmj.gainsets.BEYOND_PAPER): their plan is shipped too.
     assert main(["run", "--controller", "trajectory", "--task", "balance", "--configuration", "upright",
-                 "--duration", "4", "--out", str(tmp_path)]) == 0
+                 "--duration", "4", "--out", str(tmp_path / "tuned")]) == 0
+    out = json.loads(next((tmp_path / "tuned").glob("*.json")).read_text())
+    assert out["status"] == "completed" and "tuned gains" in capsys.readouterr().out
+    tuned = plugin_gains("trajectory", "upright", "balance")
+    assert out["scenario"]["gains"] == "tuned" and tuned["margin"] > 1
+    # The tuned margin leaves more to the feedback than the default's, and costs nominal ticks.
+    assert 0.448 <= out["measures"]["cart position"]["settling_time"] <= 0.448 * 1.15
+    assert main(["run", "--controller", "trajectory", "--task", "balance", "--configuration", "upright",
+                 "--gains", "default", "--duration", "4", "--out", str(tmp_path)]) == 0
     out = json.loads(next(tmp_path.glob("*.json")).read_text())
     assert out["status"] == "completed"
     # The default gains' plan is shipped: 1 N of margin costs it ticks, not tenths of a second.
@@ -165,7 +176,7 @@ def test_ipmj_run_completes_with_the_defaults_and_refuses_a_plan_in_one_line(tmp
     capsys.readouterr()
     # A limit that leaves the default margin no plan: one line, status 2.
     assert main(["run", "--controller", "trajectory", "--task", "balance", "--configuration", "upright",
-                 "--force-limit", "0.5", "--out", str(tmp_path / "no")]) == 2
+                 "--gains", "default", "--force-limit", "0.5", "--out", str(tmp_path / "no")]) == 2
     err = capsys.readouterr().err.strip()
     assert err == ("ipmj run: error: controller spec 'trajectory': its factory raised PlanError: margin must be "
                    "at most 0.9 of the force limit (0.45 N), got 1.0")

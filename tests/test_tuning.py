@@ -150,7 +150,8 @@ SPIKES = ["fuzzy/upright/position"]
 
 def test_every_shipped_search_converged_within_its_box():
     # Done-when 2 of issues 14 and 21 (and 1 of issue 34: the MPC), on the file ipmj ships: every
-    # family, configuration and task (36 searches) and the swing-up's energy controller (issue 47:
+    # family, configuration and task (six searches each: the paper's five families, ipmj's MPC and
+    # its trajectory tracker) and the swing-up's energy controller (issue 47:
     # upright, its one task), every search converged (no box restart of
     # ipmj.tuning.check beat it) but those SPIKES names, which ended at an isolated spike, and every
     # adaptive gain set's reference model settles within half its search's horizon (the box
@@ -161,7 +162,7 @@ def test_every_shipped_search_converged_within_its_box():
     paper_tasks = [(f, c, t) for f in TUNED_FAMILIES for c in ("upright", "hanging") for t in TASKS]
     swingup = [(f, "upright", "swingup") for f in SWINGUP_TUNED]
     assert sorted((f, c, t) for f, c, t, _ in records) == sorted(paper_tasks + swingup)
-    assert len(records) == 36 + len(SWINGUP_TUNED)
+    assert len(records) == 6 * len(TUNED_FAMILIES) + len(SWINGUP_TUNED)
     from ipmj.gainsets import search_ending
 
     assert {f"{f}/{c}/{t}": search_ending(rec) for f, c, t, rec in records if search_ending(rec) != "converged"} \

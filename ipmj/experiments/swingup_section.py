@@ -324,10 +324,10 @@ def render(doc: Mapping[str, Any]) -> list[str]:
         *(_row_line(r) for r in d["rows"]), _bound_line(d["bound"]), "",
         f"VI.B's variation: {d['variation']}. Peaks are the nominal run's. Under noise the mean is over the "
         "seeds that swung up; the others are "
-        "counted, never averaged. The index widens each band to five times the last RMS of its signal under "
-        "noise, an offset included; the cell says where that exceeds the task's band. A time below the "
-        "time-optimal lower bound is no swing-up (the widened band held a pendulum that never rose): it is "
-        "counted as below the floor.",
+        "counted, never averaged. Under noise the index widens each band to five times its signal's "
+        "fluctuation over the last 20% of the run, about its own mean (an offset is not noise); the cell "
+        "says where that exceeds the task's band. A time below the time-optimal lower bound could be no "
+        "swing-up: it would be counted as below the floor.",
     ]
     figure_row = next((r for r in d["rows"] if r["spec"] == FIGURE_SPEC), None)
     if d.get("figure"):

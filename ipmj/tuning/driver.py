@@ -40,7 +40,7 @@ PRIMARY = {"families": ("hybrid", "lqr", "pid"),
            "problems": (("hanging", "position"), ("hanging", "velocity"), ("upright", "balance"))}
 #: The families of the full tune (``ipmj tune`` without ``--controllers``), those the shipped
 #: gains file holds: all five, the primary tables' first (``order``), and ipmj's own plug-ins
-#: beyond the paper (``ipmj.gainsets.BEYOND_PAPER``: the MPC).
+#: beyond the paper (``ipmj.gainsets.BEYOND_PAPER``: the MPC and the trajectory tracker).
 TUNED_FAMILIES = (*FAMILIES, *BEYOND_PAPER)
 #: Most runs per batch sent to a worker (one model holds a batch's runs: ``ipmj.sim.simulate_batch``).
 BATCH_RUNS = 64
