@@ -64,7 +64,7 @@ from typing import Any
 
 from ipmj.gain_records import FAMILIES
 
-__all__ = ["ENTRY_POINT_GROUP", "KEYWORDS", "SCALES", "PluginError", "Tunable", "Plugin", "is_plugin", "registered", "load",
+__all__ = ["ENTRY_POINT_GROUP", "KEYWORDS", "SCALES", "PluginError", "Tunable", "Plugin", "is_plugin", "registered", "load", "with_defaults",
            "build", "tunable_parameters", "check_gains", "spec_stem", "versions"]
 
 #: The entry-point group an installed package registers its controllers under.
@@ -288,6 +288,16 @@ def tunable_parameters(plugin: Plugin | str, *, task: str, configuration: str) -
         dup = next(n for n in names if names.count(n) > 1)
         raise PluginError(f"controller spec {plugin.spec!r}: tunable parameter {dup!r} is declared twice")
     return tuple(out)
+
+
+def with_defaults(name: str, defaults: Mapping[str, Any], gains: Mapping[str, Any]) -> dict[str, Any]:
+    """``defaults`` updated by ``gains``, for a factory of ipmj's own plug-ins (``name``: its
+    registered name, in the message); ``ValueError`` naming the first gain ``defaults`` lacks and
+    the ones allowed."""
+    unknown = sorted(set(gains) - set(defaults))
+    if unknown:
+        raise ValueError(f"{name}: unknown gain {unknown[0]!r}; allowed: {', '.join(defaults)}")
+    return {**defaults, **gains}
 
 
 def check_gains(spec: str, gains: Any, *, task: str, configuration: str) -> dict[str, float]:

@@ -19,7 +19,7 @@ import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from ipmj.plugins import Tunable
+from ipmj.plugins import Tunable, with_defaults
 
 if TYPE_CHECKING:
     from ipmj.controllers.mpc import MPCController
@@ -46,13 +46,10 @@ def MPC(*, task: str, configuration: str, params: Any, control_period: float,
     from ipmj.mpc.formulation import TICK, design_mpc
     from ipmj.params import ACTUATOR_LIMIT
 
-    unknown = sorted(set(gains) - set(DEFAULTS))
-    if unknown:
-        raise ValueError(f"mpc: unknown gain {unknown[0]!r}; allowed: {', '.join(DEFAULTS)}")
+    g = with_defaults("mpc", DEFAULTS, gains)
     if abs(control_period - TICK) > 1e-12:
         raise ValueError(f"mpc: its period is a whole number of {TICK:g} s ticks (period_ticks); "
                          f"the control period must be {TICK:g} s, got {control_period!r}")
-    g = {**DEFAULTS, **gains}
     for name in ("horizon", "period_ticks"):  # whole numbers, also as floats from a gains file
         if isinstance(g[name], float) and g[name].is_integer():
             g[name] = int(g[name])

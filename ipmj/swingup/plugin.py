@@ -17,7 +17,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from ipmj.plugins import Tunable
+from ipmj.plugins import Tunable, with_defaults
 from ipmj.swingup import CATCHES, DEFAULT_CATCH
 
 __all__ = ["Energy", "DEFAULTS", "make_factory", "build_catch"] + [f"Energy_{c}" for c in CATCHES if c != DEFAULT_CATCH]
@@ -67,10 +67,7 @@ def make_factory(catch: str):
         if configuration != "upright":
             raise ValueError(f"energy: configuration must be 'upright' (the swing-up's angle is the upright one), "
                              f"got {configuration!r}")
-        unknown = sorted(set(gains) - set(DEFAULTS))
-        if unknown:
-            raise ValueError(f"energy: unknown gain {unknown[0]!r}; allowed: {', '.join(DEFAULTS)}")
-        g = {**DEFAULTS, **{k: float(v) for k, v in gains.items()}}
+        g = {k: float(v) for k, v in with_defaults("energy", DEFAULTS, gains).items()}
         caught = build_catch(catch, params=params, control_period=control_period, force_limit=force_limit)
         controller = EnergyController(params, catch=caught, force_limit=force_limit, control_period=control_period,
                                       **g)

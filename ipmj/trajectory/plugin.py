@@ -25,7 +25,7 @@ import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from ipmj.plugins import Tunable
+from ipmj.plugins import Tunable, with_defaults
 
 if TYPE_CHECKING:
     from ipmj.trajectory.controller import TrajectoryController
@@ -60,14 +60,10 @@ def Trajectory(*, task: str, configuration: str, params: Any, control_period: fl
     from ipmj.trajectory.plan import plan
     from ipmj.trajectory.tracker import design_tracker
 
-    defaults = DEFAULTS[check_configuration(configuration)]
-    unknown = sorted(set(gains) - set(defaults))
-    if unknown:
-        raise ValueError(f"trajectory: unknown gain {unknown[0]!r}; allowed: {', '.join(defaults)}")
+    g = with_defaults("trajectory", DEFAULTS[check_configuration(configuration)], gains)
     if abs(control_period - CONTROL_TICK) > 1e-12:
         raise ValueError(f"trajectory: the plan is per {CONTROL_TICK:g} s tick; the control period must be "
                          f"{CONTROL_TICK:g} s, got {control_period!r}")
-    g = {**defaults, **gains}
     limit = force_limit if math.isfinite(force_limit) else ACTUATOR_LIMIT
     p = plan(task, configuration, params, limit, float(g["margin"]), band=float(g["band_tenths"]) / 10.0)
     design = design_tracker(p, params, [g[k] for k in _WEIGHTS], R_WEIGHT, force_limit=limit, ramp=float(g["ramp"]),
