@@ -1,4 +1,4 @@
-"""Batched runs (``ipmj.sim``) against one run at a time, all from one run of this script.
+"""Batched runs (``ipmj.loop.simulation``) against one run at a time, all from one run of this script.
 
 1. In one process: the runs of a tuning generation (every candidate's runs over the task's
    conditions, ``ipmj.tuning.cost.tuning_runs``) one at a time (``run_scenario``, the native
@@ -6,7 +6,7 @@
    and a check that both gave the same runs (every array equal, bit for bit).
 2. The tuner's throughput on 2 local workers: candidate evaluations per second of whole
    generations, each worker running its runs one at a time in batches of 4 (the tuner before
-   ``ipmj.sim``) or batched (``ipmj.tuning.driver.split``, the tuner now); the ratio.
+   ``ipmj.loop.simulation``) or batched (``ipmj.tuning.driver.split``, the tuner now); the ratio.
 
 Every rate is the best of three turns, the two ways measured in turn (the machine is shared:
 the best is the least disturbed).
@@ -57,7 +57,7 @@ def _generation(family: str, configuration: str, task: str, seed: int = 0, horiz
 def in_process(repeats: int, horizon: float | None = None) -> dict[str, dict]:
     """Per problem: runs per second one at a time and batched, their ratio, and whether the
     runs were the same."""
-    from ipmj.scenario import run_scenario, run_scenarios
+    from ipmj.runs.scenario import run_scenario, run_scenarios
 
     out = {}
     for family, configuration, task in PROBLEMS:

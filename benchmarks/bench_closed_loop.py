@@ -42,14 +42,14 @@ for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import ipmj  # noqa: E402,F401  (MUJOCO_GL before mujoco)
 import mujoco  # noqa: E402
 
-from ipmj.conditions import CONDITIONS, condition
-from ipmj.build import build_controller
-from ipmj.gainsets import BEYOND_PAPER, FAMILIES, default_gain_set, resolve
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import task
-from ipmj.scenario import Scenario, run_scenario, scenario_run
-from ipmj.sim import simulate
+from ipmj.problem.conditions import CONDITIONS, condition
+from ipmj.gains.build import build_controller
+from ipmj.gains.sets import BEYOND_PAPER, FAMILIES, default_gain_set, resolve
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import task
+from ipmj.runs.scenario import Scenario, run_scenario, scenario_run
+from ipmj.loop.simulation import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # examples/ from any working folder
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside this script

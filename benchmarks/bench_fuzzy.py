@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/bench_fuzzy.py [--quick] [--write-docs [DIR]]``. Prints medians in
 microseconds and the speed-ups of the Python evaluator (``CompiledFuzzyInference``) and of its
-numba twin (``ipmj.native.fuzzy``, what the native engine runs; goal 30,000x or more).
+numba twin (``ipmj.loop.native.fuzzy``, what the native engine runs; goal 30,000x or more).
 ``--quick`` (what the tests run): every evaluator, a few calls each. ``--write-docs`` also
 writes this run's results page (``benchmarks/results_page.py``).
 """
@@ -20,8 +20,8 @@ import warnings
 import numpy as np
 
 from ipmj.controllers.fuzzy import CompiledFuzzyInference, FuzzyPIDController, SkfuzzyReference
-from ipmj.native.fuzzy import evaluate_grid
-from ipmj.native.lower import fuzzy_block
+from ipmj.loop.native.fuzzy import evaluate_grid
+from ipmj.loop.native.lower import fuzzy_block
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside this script
 import results_page  # noqa: E402
@@ -108,7 +108,7 @@ def measure(args) -> dict:
     print(f"CompiledFuzzyInference.__call__():         {comp_us:10.2f} us per call "
           f"(median over {compiled_calls} calls, batches of {BATCH})")
     print(f"FuzzyPIDController.__call__():             {ctl_us:10.2f} us per call")
-    print(f"ipmj.native.fuzzy.infer (numba):           {nat_us:10.3f} us per call "
+    print(f"ipmj.loop.native.fuzzy.infer (numba):           {nat_us:10.3f} us per call "
           f"(median of {repeats} loops of {compiled_calls} calls)")
     print(f"speed-up of the Python evaluator: {sk_us / comp_us:,.0f}x")
     print(f"speed-up of the native evaluator: {sk_us / nat_us:,.0f}x (goal >= {GOAL:,}x)")

@@ -38,8 +38,8 @@ def main(argv=None) -> dict:
 def measure(duration: float) -> dict:
     from ipmj.identification import Recording, identify
     from ipmj.identification.excitation import multisine, simulate
-    from ipmj.params import TABLE_I
-    from ipmj.sensors import SensorModel
+    from ipmj.plant.parameters import TABLE_I
+    from ipmj.plant.sensors import SensorModel
 
     run = simulate(multisine(duration), params=TABLE_I.replace(**TRUTH),
                    sensors=SensorModel((1e-3, 0, 1e-4, 0), (0.0015, 0, 1e-5, 0), 1), seed=0)

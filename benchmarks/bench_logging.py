@@ -31,13 +31,14 @@ from pathlib import Path
 from mcap.stream_reader import StreamReader
 
 import ipmj  # noqa: F401  (MUJOCO_GL before mujoco)
-from ipmj import log, paper
+from ipmj import log
+from ipmj.paper import printed as paper
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
-from ipmj.dynamics import linearise
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.sim import Run, simulate
+from ipmj.plant.equations import linearise
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import Run, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # results_page, beside this script
 import results_page  # noqa: E402
@@ -98,7 +99,7 @@ def measure(args) -> dict:
             t0 = time.perf_counter()
             run = run_once()
             t1 = time.perf_counter()
-            run.model_xml  # built on first use (ipmj.sim): the attachment's share of the cost
+            run.model_xml  # built on first use (ipmj.loop.simulation): the attachment's share of the cost
             t_xml = time.perf_counter()
             log.write(run, path)
             t2 = time.perf_counter()

@@ -44,7 +44,7 @@ def bare_steps_per_second(repeats: int = 5, steps: int = 20_000) -> float:
     import ipmj  # noqa: F401  (MUJOCO_GL before mujoco)
     import mujoco
 
-    from ipmj.plant import CartPolePlant
+    from ipmj.plant.mjcf import CartPolePlant
 
     plant = CartPolePlant()
     rates = []

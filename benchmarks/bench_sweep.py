@@ -1,6 +1,6 @@
 """Throughput and memory of ``ipmj sweep`` (issue 13), all from one run of this script.
 
-1. Runs per second of one grid's batches with 1 and 2 local workers (``ipmj.backends``, the
+1. Runs per second of one grid's batches with 1 and 2 local workers (``ipmj.runs.backends``, the
    pools started and warmed up before the clock starts): parallel efficiency = rate(2) /
    (2 x rate(1)), goal 0.85 or more. Then the same batches as Ray tasks on a local Ray
    instance of the same 2 workers: Ray's rate / the local pool's, goal 0.9 or more.
@@ -51,7 +51,7 @@ def _batches(grid, size: int) -> list:
 
 def _rate(pool, batches: list) -> float:
     """Runs per second of ``batches`` on ``pool``."""
-    from ipmj.backends import map_batches
+    from ipmj.runs.backends import map_batches
     from ipmj.sweep.run import run_batch
 
     runs = sum(len(b[1]) for b in batches)
@@ -65,7 +65,7 @@ def _rate(pool, batches: list) -> float:
 def throughput(quick: bool, repeats: int) -> dict[str, float]:
     """Best of ``repeats`` rates per pool, the pools measured in turn (the machine is shared:
     the best is the least disturbed)."""
-    from ipmj.backends import map_batches, open_pool
+    from ipmj.runs.backends import map_batches, open_pool
     from ipmj.sweep.run import batch_size, run_batch
 
     grid = _grid(1.0, 4, 3, 2 if quick else 12)  # 48 or 288 runs of 1 s

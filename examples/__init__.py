@@ -1,4 +1,4 @@
-"""Plug-in controllers written only against ipmj's public API (``ipmj.plugins``: the contract).
+"""Plug-in controllers written only against ipmj's public API (``ipmj.gains.plugins``: the contract).
 
 Run from the repository's root, where ``examples`` imports::
 

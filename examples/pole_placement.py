@@ -1,7 +1,7 @@
 """Pole placement on the linearised cart-pole: ``u = -K x + N r``.
 
 ``K`` places the closed loop's poles at ``-bandwidth * POLE_PATTERN`` (rad/s) on the
-linearisation of the nominal plant (``ipmj.dynamics.linearise``) with python-control's
+linearisation of the nominal plant (``ipmj.plant.equations.linearise``) with python-control's
 ``place``; ``N`` is the paper's equation (11) reference gain (``ipmj.controllers.lqr
 .reference_gain``), which makes the DC gain from the position reference to the cart 1. A
 velocity reference has no finite ``N``: the reference state ``[0, 0, integral of r, r]`` is
@@ -17,8 +17,8 @@ import control
 import numpy as np
 
 from ipmj.controllers.lqr import reference_gain
-from ipmj.dynamics import linearise
-from ipmj.plugins import Tunable
+from ipmj.plant.equations import linearise
+from ipmj.gains.plugins import Tunable
 
 #: The poles' pattern, times ``-bandwidth``: four distinct real poles.
 POLE_PATTERN = np.array([1.0, 1.25, 1.5, 1.75])

@@ -23,9 +23,9 @@ from collections.abc import Callable
 import numpy as np
 
 from ipmj.controllers.lqr import lqr_design, reference_gain
-from ipmj.dynamics import linearise
-from ipmj.params import TABLE_I
-from ipmj.plugins import Tunable
+from ipmj.plant.equations import linearise
+from ipmj.plant.parameters import TABLE_I
+from ipmj.gains.plugins import Tunable
 
 #: The names of ``linear_policy``'s weights, in the observation's order.
 WEIGHTS = ("w_theta", "w_theta_dot", "w_x", "w_x_dot", "w_reference")

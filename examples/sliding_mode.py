@@ -3,7 +3,7 @@
 The sliding variable is ``s = w . e`` with ``e`` the state's error from the reference state
 (``[0, 0, r, 0]`` for a position, ``[0, 0, integral of r, r]`` for a velocity) and ``w`` the
 left eigenvector of ``A - B K`` for its fastest pole, where ``K`` places the poles
-``-bandwidth * POLE_PATTERN`` on the linearised plant (``ipmj.dynamics.linearise``,
+``-bandwidth * POLE_PATTERN`` on the linearised plant (``ipmj.plant.equations.linearise``,
 python-control's ``place``). Under ``u = -K e`` the sliding variable obeys ``s_dot = p s``
 (``p`` that pole) and on ``s = 0`` the other three poles govern. The law adds the switching
 term that drives ``s`` to zero against what the linear model leaves out::
@@ -17,7 +17,7 @@ is the reaching gain, the rate at which ``s`` is driven to zero outside the laye
 ``sliding_mode_step`` is the law as a function of float64 arrays only (``parameters``,
 ``memory``, the measured state, the time, the reference, the signals it writes): the Python
 object calls it, and its ``numba.njit`` twin is the object's ``compiled_step``, which the
-native engine calls from MuJoCo's control callback (``ipmj.plugins``: a compiled step).
+native engine calls from MuJoCo's control callback (``ipmj.gains.plugins``: a compiled step).
 
     ipmj run --controller examples.sliding_mode:SlidingMode
 """
@@ -28,8 +28,8 @@ import control
 import numba
 import numpy as np
 
-from ipmj.dynamics import linearise
-from ipmj.plugins import Tunable
+from ipmj.plant.equations import linearise
+from ipmj.gains.plugins import Tunable
 
 #: The poles' pattern, times ``-bandwidth`` (the last, fastest, is the sliding variable's).
 POLE_PATTERN = np.array([1.0, 1.25, 1.5, 3.0])
@@ -88,7 +88,7 @@ class SlidingMode:
         self.parameters = np.array([*k, *w, g["eta"] / wb, g["phi"], float(task == "velocity"), control_period])
         self.memory = np.zeros(1)
         self._signals = np.zeros(2)
-        self.compiled_step = compiled_sliding_mode_step  # ipmj.plugins: the native engine runs it
+        self.compiled_step = compiled_sliding_mode_step  # ipmj.gains.plugins: the native engine runs it
 
     def reset(self) -> None:
         self.memory[:] = 0.0

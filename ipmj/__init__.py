@@ -11,7 +11,7 @@ The public API, importable from here::
 
 Names are loaded on first use (PEP 562), so ``import ipmj`` stays cheap for the command line:
 mujoco, python-control and scipy are imported only when a name that needs them is asked for.
-Nothing here or below loads OpenGL until a frame is rendered (``ipmj.render``).
+Nothing here or below loads OpenGL until a frame is rendered (``ipmj.output.render``).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from typing import Any
 
 # ipmj sets no environment variable: importing it, building a plant or simulating loads no
 # OpenGL library (safe beside PyTorch); the backend is loaded at the first rendered frame
-# (``ipmj.render``).
+# (``ipmj.output.render``).
 
 __version__ = "0.1.0"
 
@@ -46,31 +46,31 @@ __all__ = [
 def __getattr__(name: str) -> Any:
     # Plain imports, one branch per module: a reader sees where each name comes from.
     if name in ("TABLE_I", "CartPoleParams"):
-        from ipmj import params
+        from ipmj.plant import parameters as params
 
         return getattr(params, name)
     if name == "CartPolePlant":
-        from ipmj.plant import CartPolePlant
+        from ipmj.plant.mjcf import CartPolePlant
 
         return CartPolePlant
     if name == "Step":
-        from ipmj.references import Step
+        from ipmj.problem.tasks import Step
 
         return Step
     if name == "build_controller":
-        from ipmj.build import build_controller
+        from ipmj.gains.build import build_controller
 
         return build_controller
     if name in ("simulate", "simulate_analytic", "Run"):
-        from ipmj import sim
+        from ipmj.loop import simulation as sim
 
         return getattr(sim, name)
     if name in ("Scenario", "run_scenario", "replay"):
-        from ipmj import scenario
+        from ipmj.runs import scenario
 
         return getattr(scenario, name)
     if name == "evaluate":
-        from ipmj.evaluation import evaluate
+        from ipmj.indices.evaluation import evaluate
 
         return evaluate
     if name in ("read", "write"):

@@ -1,8 +1,8 @@
 """One environment variable set within a block and restored after it.
 
 How ipmj hands a setting to the worker processes started in a block (they inherit the
-environment): the tuned-gains file (``ipmj.gainsets.gains_file``), a plant file
-(``ipmj.plant_files.plant_file``), no OpenGL (``ipmj.cli.gl.gl_off``).
+environment): the tuned-gains file (``ipmj.gains.sets.gains_file``), a plant file
+(``ipmj.plant.files.plant_file``), no OpenGL (``ipmj.cli.gl.gl_off``).
 """
 
 from __future__ import annotations

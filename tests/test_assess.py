@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from ipmj.assessment import assess, errata
+from ipmj.paper.assessment import assess, errata
 from ipmj.cli import main
-from ipmj.params import TABLE_I
+from ipmj.plant.parameters import TABLE_I
 
 
 def test_ranks_eigenvalues_and_verdicts():

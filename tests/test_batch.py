@@ -1,4 +1,4 @@
-"""Runs stepped together in one model (``ipmj.sim.simulate_batch``, ``ipmj.native.batch``)
+"""Runs stepped together in one model (``ipmj.loop.simulation.simulate_batch``, ``ipmj.loop.native.batch``)
 are the runs ``simulate`` gives one at a time, bit for bit: every array, status, reason,
 end time, final state and metadata, whatever the batch holds."""
 
@@ -11,12 +11,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj.native.batch import BatchPlant, batch_plant
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.scenario import Scenario, run_scenario, run_scenarios, scenario_run
-from ipmj.sim import RunSpec, simulate, simulate_batch
+from ipmj.loop.native.batch import BatchPlant, batch_plant
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.runs.scenario import Scenario, run_scenario, run_scenarios, scenario_run
+from ipmj.loop.simulation import RunSpec, simulate, simulate_batch
 
 
 def assert_same_run(a, b) -> None:
@@ -171,9 +171,9 @@ def test_simulate_batch_takes_only_run_specs():
 
 def test_a_batch_runs_through_the_dispatcher_beside_another_plants_callback():
     # With another plant's handler installed, the batch's compiled callback is called through
-    # ipmj.callbacks' Python dispatcher (its _handler) instead of as MuJoCo's native pointer:
+    # ipmj.loop.callbacks' Python dispatcher (its _handler) instead of as MuJoCo's native pointer:
     # the same runs, and the other plant's handler never sees the batch's data.
-    from ipmj.callbacks import control_callback
+    from ipmj.loop.callbacks import control_callback
 
     scenarios = [Scenario(controller=c, task="balance", condition="disturbance", configuration="upright", seed=k,
                           duration=1.0) for c, k in (("lqr", 1), ("hybrid", 2), ("pid", 3))]
@@ -200,9 +200,9 @@ def test_runs_from_their_own_initial_states_match_in_a_batch():
 
 
 def test_run_scenarios_raises_or_returns_what_a_scenario_cannot_run(monkeypatch):
-    import ipmj.gainsets
+    import ipmj.gains.sets
 
-    monkeypatch.setattr(ipmj.gainsets, "tuned_gain_sets", lambda: {})  # no tuned gains: the second cannot be built
+    monkeypatch.setattr(ipmj.gains.sets, "tuned_gain_sets", lambda: {})  # no tuned gains: the second cannot be built
     good = Scenario(controller="lqr", task="balance", configuration="upright", gains="design", duration=0.5)
     bad = Scenario(controller="pid", task="balance", configuration="upright", duration=0.5)
     with pytest.raises(ValueError, match="no tuned gains"):

@@ -31,7 +31,7 @@ def test_every_benchmark_has_a_quick_mode_that_a_test_runs():
 
 
 def test_closed_loop_benchmark_prints_a_ratio_per_family_and_the_set_up_in_bare_steps(capsys):
-    from ipmj.gainsets import FAMILIES
+    from ipmj.gains.sets import FAMILIES
 
     # The same 20 s runs as the measurement, once: each family's own shipped gains hold the
     # pendulum to the end on both engines (closed() asserts it), or this fails.

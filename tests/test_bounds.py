@@ -1,6 +1,6 @@
 """The physical limit (issue 33): ``ipmj.bounds`` and ``ipmj bound``.
 
-References: the CasADi tick against ``ipmj.dynamics.rk4_step``; the relaxation's double
+References: the CasADi tick against ``ipmj.plant.equations.rk4_step``; the relaxation's double
 integrator against a linear program's (scipy's HiGHS); the upper bound against its MuJoCo
 replay (ipmj's metrics, to a tick, and the states to 1e-6); the bounds against each other.
 """
@@ -12,15 +12,17 @@ import math
 
 import numpy as np
 import pytest
+
+from ipmj.experiments import physical_limit
 import scipy.optimize
 
-from ipmj import dynamics
+from ipmj.plant import equations as dynamics
 from ipmj.bounds import BoundError, BoundSpec, double_integrator_time, lower_bound, simulate_forces, time_optimal
 from ipmj.bounds import cache
 from ipmj.bounds.model import tick_function
 from ipmj.bounds.replay import replay
 from ipmj.cli import main
-from ipmj.params import TABLE_I
+from ipmj.plant.parameters import TABLE_I
 
 
 @pytest.mark.parametrize("configuration", ["upright", "hanging"])
@@ -95,7 +97,7 @@ def test_the_velocity_floor_is_certified_by_mujoco_and_a_longer_hold_changes_not
 
 def test_the_shipped_bounds_replay_on_mujoco_within_a_tick_above_their_lower_bounds():
     entries = json.loads(cache.SHIPPED.read_text())["bounds"]
-    shown = {(s.task, s.configuration, s.condition): s for s in cache.report_specs()}
+    shown = {(s.task, s.configuration, s.condition): s for s in physical_limit.report_specs()}
     assert set(shown) == {("position", "hanging", "nominal"), ("position", "hanging", "mass_variation"),
                           ("velocity", "hanging", "nominal"), ("velocity", "hanging", "mass_variation"),
                           ("balance", "upright", "nominal"), ("balance", "upright", "mass_length_variation"),
@@ -314,7 +316,7 @@ def test_the_shipped_bounds_are_found_under_their_full_keys(monkeypatch):
     # The report's bounds: found without computing; their keys hold the task's definition,
     # the models' hash and the method's version.
     _no_compute(monkeypatch)
-    for spec in cache.report_specs():
+    for spec in physical_limit.report_specs():
         entry = cache.bound(spec)
         key = entry["key"]
         assert key == spec.key() and key["version"] == 2 and len(key["model"]) == 16
@@ -326,8 +328,8 @@ def test_the_shipped_bounds_are_found_under_their_full_keys(monkeypatch):
 def test_a_changed_task_finds_no_bound_in_the_cache(change, monkeypatch):
     import dataclasses
 
-    from ipmj import references
-    from ipmj.references import Step
+    from ipmj.problem import tasks as references
+    from ipmj.problem.tasks import Step
 
     spec = BoundSpec("position", "hanging")
     assert cache.bound(spec)["settling_time"] == pytest.approx(0.235)  # the shipped one
@@ -348,7 +350,8 @@ def test_a_changed_task_finds_no_bound_in_the_cache(change, monkeypatch):
 
 @pytest.mark.parametrize("change", ["mjcf", "equations"])
 def test_a_changed_model_finds_no_bound_in_the_cache(change, monkeypatch):
-    from ipmj import dynamics, plant
+    from ipmj.plant import equations as dynamics
+    from ipmj.plant import mjcf as plant
     from ipmj.bounds import problem
 
     spec = BoundSpec("position", "hanging")

@@ -10,8 +10,8 @@ import pytest
 
 from ipmj.cli import main
 from ipmj.cli.options import DURATION, JOBS, PIXELS, SEED, CliError, output_folder
-from ipmj.gainsets import FAMILIES
-from ipmj.scenario import Scenario
+from ipmj.gains.sets import FAMILIES
+from ipmj.runs.scenario import Scenario
 
 
 def _run(tmp_path, *extra: str) -> int:

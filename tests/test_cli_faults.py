@@ -21,7 +21,7 @@ import ipmj
 from ipmj import log
 from ipmj.cli import main
 from ipmj.cli.faults import describe_os_error
-from ipmj.scenario import Scenario
+from ipmj.runs.scenario import Scenario
 
 ROOT = Path(ipmj.__file__).resolve().parent.parent
 
@@ -182,7 +182,7 @@ def test_a_ctrl_c_while_the_pool_starts_acts_once_every_worker_has_started(monke
     # has started (a worker cut off mid-write dies printing an EOFError traceback), then act,
     # and the pool it started is ended, not left behind.
 
-    from ipmj import backends
+    from ipmj.runs import backends
 
     events: list[str] = []
 
@@ -331,16 +331,16 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(small_tmpfs):
 
 
 def test_a_folder_made_read_only_mid_run_is_one_line_and_leaves_nothing(small_tmpfs, monkeypatch, capsys):
-    import ipmj.scenario
+    import ipmj.runs.scenario
 
-    real = ipmj.scenario.run_scenario
+    real = ipmj.runs.scenario.run_scenario
 
     def run_then_remount(*args, **kwargs):
         run = real(*args, **kwargs)
         subprocess.run(["mount", "-o", "remount,ro", str(small_tmpfs)], check=True)
         return run
 
-    monkeypatch.setattr(ipmj.scenario, "run_scenario", run_then_remount)
+    monkeypatch.setattr(ipmj.runs.scenario, "run_scenario", run_then_remount)
     assert main(["run", "--controller", "pid", "--gains", "paper", "--duration", "0.1", "--out", str(small_tmpfs)]) == 1
     err = capsys.readouterr().err
     assert err.startswith("ipmj run: error: Read-only file system: ") and err.count("\n") == 1

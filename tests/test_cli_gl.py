@@ -14,7 +14,7 @@ import mujoco
 import pytest
 
 import ipmj
-from ipmj import render
+from ipmj.output import render
 from ipmj.cli import gl
 
 ROOT = Path(ipmj.__file__).resolve().parent.parent
@@ -75,7 +75,7 @@ def test_rendering_after_gl_was_disabled_loads_the_backend_then():
     # loads the backend it chooses (egl here) and renders all the same, in a fresh process.
     code = ("import os; os.environ['MUJOCO_GL'] = 'disable'; import mujoco; "
             "from mujoco.rendering.classic import gl_context; assert not hasattr(gl_context, 'GLContext'); "
-            "from ipmj import render; print(render.backend(), render.gl_available())")
+            "from ipmj.output import render; print(render.backend(), render.gl_available())")
     env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0, done.stderr

@@ -23,9 +23,9 @@ from ipmj.cli.options import (
 )
 from ipmj.cli.reproduce import add_common_options
 from ipmj.experiments.tables import TABLES as TABLE_DEFS
-from ipmj.gainsets import tuned_gains
-from ipmj.scenario import Scenario, run_scenario
-from ipmj.sim import simulate
+from ipmj.gains.sets import tuned_gains
+from ipmj.runs.scenario import Scenario, run_scenario
+from ipmj.loop.simulation import simulate
 
 NUMERIC = {"DURATION": DURATION, "JOBS": JOBS, "BUDGET": BUDGET, "SEED": SEED, "SEED_COUNT": SEED_COUNT,
            "FPS": FPS, "PIXELS": PIXELS, "CART_DAMPING": CART_DAMPING, "PIVOT_DAMPING": PIVOT_DAMPING,

@@ -10,15 +10,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj import paper
+from ipmj.paper import printed as paper
 from ipmj.controllers.base import ControllerBase
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
-from ipmj.disturbances import InputNoise
-from ipmj.dynamics import linearise, rk4_step
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.sim import simulate, simulate_analytic
+from ipmj.plant.disturbances import InputNoise
+from ipmj.plant.equations import linearise, rk4_step
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import simulate, simulate_analytic
 
 NOISE = InputNoise(std=0.5, hold=0.01)
 

@@ -8,13 +8,13 @@ import control
 import numpy as np
 import pytest
 
-from ipmj import paper
-from ipmj.build import build_controller
-from ipmj.gainsets import FAMILIES, channels_for, paper_gains
+from ipmj.paper import printed as paper
+from ipmj.gains.build import build_controller
+from ipmj.gains.sets import FAMILIES, channels_for, paper_gains
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
 from ipmj.controllers.pid import PID, LoopSum, loop_sign
-from ipmj.dynamics import LinearModel, linearise
-from ipmj.params import TABLE_I
+from ipmj.plant.equations import LinearModel, linearise
+from ipmj.plant.parameters import TABLE_I
 
 CONTROLLERS_DIR = pathlib.Path(__file__).resolve().parents[1] / "ipmj" / "controllers"
 
@@ -37,11 +37,11 @@ def test_no_controller_module_imports_mujoco():
 
 
 def test_controllers_hold_control_laws_only():
-    # Gain sets and the building of controllers from them live above (ipmj.gainsets,
-    # ipmj.build): a controller module imports only other controllers and, for LQR's
+    # Gain sets and the building of controllers from them live above (ipmj.gains.sets,
+    # ipmj.gains.build): a controller module imports only other controllers and, for LQR's
     # design, the linear model; the MPC, its condensed QP and its solver (ipmj.mpc); the
-    # energy swing-up, the plant's physical parameters (ipmj.params, below the dynamics).
-    allowed = ("ipmj.controllers", "ipmj.dynamics", "ipmj.mpc", "ipmj.params")
+    # energy swing-up, the plant's physical parameters (ipmj.plant.parameters, below the dynamics).
+    allowed = ("ipmj.controllers", "ipmj.plant.equations", "ipmj.mpc", "ipmj.plant.parameters")
     imports = {}
     for path in sorted(CONTROLLERS_DIR.glob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):

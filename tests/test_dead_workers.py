@@ -16,7 +16,7 @@ import sys
 from contextlib import redirect_stderr
 from pathlib import Path
 
-from ipmj.backends import WorkerLost
+from ipmj.runs.backends import WorkerLost
 
 #: Guards only against a hang: a dead worker ends the command in seconds.
 HANG = 120.0
@@ -52,7 +52,7 @@ def refuse(x: int) -> int:
 
 _POOL_SCRIPT = """
 import json, multiprocessing
-from ipmj.backends import WorkerLost, map_batches, spawn_pool
+from ipmj.runs.backends import WorkerLost, map_batches, spawn_pool
 from test_dead_workers import die_at, exit_at, refuse
 
 def outcome(work):

@@ -9,12 +9,12 @@ import control
 import numpy as np
 import pytest
 
-from ipmj import paper
-from ipmj.build import build_controller, lqr_law
+from ipmj.paper import printed as paper
+from ipmj.gains.build import build_controller, lqr_law
 from ipmj.cli import main
-from ipmj.gainsets import FAMILIES, GAIN_SETS, check_gain_set, resolve
-from ipmj.params import TABLE_I
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.gains.sets import FAMILIES, GAIN_SETS, check_gain_set, resolve
+from ipmj.plant.parameters import TABLE_I
+from ipmj.runs.scenario import Scenario, run_scenario
 
 CONFIGS = ("upright", "hanging")
 DT = 0.001

@@ -61,7 +61,7 @@ FIGURE = re.compile(
 #: (file under ipmj/, phrase) that ``FIGURE`` matches but that is no measurement, with why.
 ALLOWED = {
     # A probability written as simulated time: 1 / 5.7e-7 samples of noise at 1 kHz.
-    ("settling.py", "about once in 30 minutes of"),
+    ("indices/settling.py", "about once in 30 minutes of"),
 }
 
 
@@ -100,7 +100,7 @@ MODULES = sorted(PACKAGE.rglob("*.py"))
 
 
 def test_modules_found():
-    assert len(MODULES) > 50 and PACKAGE / "sim.py" in MODULES
+    assert len(MODULES) > 50 and PACKAGE / "loop" / "simulation.py" in MODULES
 
 
 def test_no_docstring_quotes_a_measured_figure():

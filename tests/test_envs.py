@@ -15,7 +15,7 @@ gymnasium = pytest.importorskip("gymnasium")  # the `envs` extra; the test extra
 
 import ipmj.envs  # noqa: E402  (registers the ids)
 from ipmj.envs.core import ANGLE_MARGIN, EnvOptions, tolerance  # noqa: E402
-from ipmj.scenario import Scenario, run_scenario, scenario_run  # noqa: E402
+from ipmj.runs.scenario import Scenario, run_scenario, scenario_run  # noqa: E402
 
 
 @pytest.mark.parametrize("env_id", list(ipmj.envs.IDS))
@@ -64,7 +64,7 @@ def test_an_lqr_episode_at_1_ms_is_the_simulate_run_of_that_lqr():
     assert np.allclose(observations[:-1, :4], run.state, rtol=0, atol=1e-12)
     assert np.allclose(episode.final_state, run.final_state, rtol=0, atol=1e-12)
     assert info["indices"]["cart position"]["settling_time"] == pytest.approx(
-        __import__("ipmj").evaluate(run, __import__("ipmj.references").references.task("balance"),
+        __import__("ipmj").evaluate(run, __import__("ipmj.problem.tasks").problem.tasks.task("balance"),
                                     "cart position")["indices"]["settling_time"], rel=1e-12)
     assert np.all((0.0 <= rewards) & (rewards <= 1.0))
 
@@ -156,7 +156,7 @@ def test_the_reward_terms_are_dm_control_s_tolerance():
 
 
 def test_render_gives_an_rgb_frame_of_the_plant():
-    from ipmj import render
+    from ipmj.output import render
 
     ok, why = render.gl_available()
     if not ok:

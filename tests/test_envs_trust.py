@@ -55,14 +55,14 @@ def test_resets_recompute_the_batch_s_constants_once_a_step_and_only_where_param
 
 
 def test_the_episode_s_evaluation_is_opt_in(monkeypatch):
-    import ipmj.evaluation
+    import ipmj.indices.evaluation
 
     def refuse(*args, **kwargs):
         raise AssertionError("evaluate called without evaluate_episodes")
 
     env = gymnasium.make("ipmj/CartPoleBalance-v0", horizon=0.05)
     env.reset(seed=0)
-    monkeypatch.setattr(ipmj.evaluation, "evaluate", refuse)
+    monkeypatch.setattr(ipmj.indices.evaluation, "evaluate", refuse)
     for _ in range(5):
         _, _, terminated, truncated, info = env.step(np.zeros(1, dtype=np.float32))
     assert truncated and not terminated and info["status"] == "completed" and "indices" not in info

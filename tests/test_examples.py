@@ -126,8 +126,8 @@ def test_the_pole_placement_places_its_poles_and_unit_dc_gain():
     import control
 
     from examples.pole_placement import POLE_PATTERN, PolePlacement
-    from ipmj.dynamics import linearise
-    from ipmj.params import TABLE_I
+    from ipmj.plant.equations import linearise
+    from ipmj.plant.parameters import TABLE_I
 
     for configuration in ("upright", "hanging"):
         c = PolePlacement(task="position", configuration=configuration, params=TABLE_I, control_period=0.001,
@@ -141,7 +141,7 @@ def test_the_pole_placement_places_its_poles_and_unit_dc_gain():
 
 def test_the_sliding_mode_object_is_its_step_function():
     from examples.sliding_mode import SlidingMode, sliding_mode_step
-    from ipmj.params import TABLE_I
+    from ipmj.plant.parameters import TABLE_I
 
     c = SlidingMode(task="velocity", configuration="upright", params=TABLE_I, control_period=0.001, gains={})
     rng = np.random.default_rng(7)
@@ -173,7 +173,7 @@ def test_the_docs_own_controller_runs_as_written(tmp_path, monkeypatch, capsys):
 
 
 def test_a_plugin_s_log_renders_to_a_video(tmp_path, capsys):
-    from ipmj import render
+    from ipmj.output import render
 
     ok, why = render.gl_available()
     if not ok:

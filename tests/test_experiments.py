@@ -21,9 +21,9 @@ from ipmj.experiments.tables import (
     TABLES, paper_data, table,
 )
 from ipmj.experiments.verdict_text import final_verdict
-from ipmj.gainsets import BEYOND_PAPER
+from ipmj.gains.sets import BEYOND_PAPER
 from ipmj.experiments.verdicts import DEPENDS
-from ipmj.scenario import Scenario
+from ipmj.runs.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_TABLES = Path(__file__).resolve().parents[2] / "shared" / "paper" / "tables.json"
@@ -42,7 +42,7 @@ def quick(tmp_path_factory) -> tuple[Path, dict]:
 
 
 def test_the_report_says_how_the_tuned_gains_were_found_and_draws_their_convergence(quick):
-    from ipmj import gainsets
+    from ipmj.gains import sets as gainsets
     from ipmj.experiments.convergence import searches
 
     out, doc = quick
@@ -190,9 +190,9 @@ def test_same_seeds_same_numbers(quick):
 
 
 def test_missing_tuned_gains_is_a_status_not_a_crash(monkeypatch):
-    import ipmj.gainsets
+    import ipmj.gains.sets
 
-    monkeypatch.setattr(ipmj.gainsets, "tuned_gain_sets", lambda: {})
+    monkeypatch.setattr(ipmj.gains.sets, "tuned_gain_sets", lambda: {})
     r = run_job(Job(Scenario("pid", "position", duration=0.5, configuration="hanging"), ("cart position",)),
                 reuse_plant=False)
     assert r["status"] == "error" and analysis.status_text(r) == "error: no tuned gains"
@@ -501,9 +501,9 @@ def _fall_from_seed_1(monkeypatch, cell: Scenario) -> None:
     """Runs of ``cell`` from noise seed 1 on fall (a track limit of 5 cm), seed 0 completes."""
     import dataclasses
 
-    import ipmj.scenario
+    import ipmj.runs.scenario
 
-    real = ipmj.scenario.scenario_run
+    real = ipmj.runs.scenario.scenario_run
 
     def scenario_run(s, **kw):
         spec = real(s, **kw)
@@ -511,17 +511,17 @@ def _fall_from_seed_1(monkeypatch, cell: Scenario) -> None:
             spec = dataclasses.replace(spec, track_limit=0.05)
         return spec
 
-    monkeypatch.setattr(ipmj.scenario, "scenario_run", scenario_run)
+    monkeypatch.setattr(ipmj.runs.scenario, "scenario_run", scenario_run)
 
 
 def test_the_extra_log_of_a_cell_is_its_lowest_seed_that_did_not_complete(tmp_path, monkeypatch):
     import numpy as np
 
     from ipmj import log
-    from ipmj.evaluation import evaluate
+    from ipmj.indices.evaluation import evaluate
     from ipmj.experiments.reproduce import reproduce
-    from ipmj.references import task as get_task
-    from ipmj.scenario import run_scenario
+    from ipmj.problem.tasks import task as get_task
+    from ipmj.runs.scenario import run_scenario
 
     t = TABLES["VI"]
     cell = t.scenario("hybrid", "hanging", "tuned", 0, QUICK_HORIZON)
@@ -625,7 +625,7 @@ def test_the_report_runs_each_reading_and_says_whether_a_verdict_changes(quick):
 
 
 def test_jobs_run_together_give_the_results_of_jobs_run_one_by_one(monkeypatch):
-    # The reproduction's workers step their jobs together (ipmj.sim.simulate_batch): every
+    # The reproduction's workers step their jobs together (ipmj.loop.simulation.simulate_batch): every
     # result, indices and trajectories included, is run_job's (wall times aside), and a job
     # that cannot be built is still an error result.
     from ipmj.experiments.runner import run_jobs_together
@@ -635,9 +635,9 @@ def test_jobs_run_together_give_the_results_of_jobs_run_one_by_one(monkeypatch):
             ("cart position", "pendulum angle"), trajectory=True),
         Job(Scenario("pid", "position", duration=0.5, configuration="hanging"), ("cart position",)),
     ]
-    import ipmj.gainsets
+    import ipmj.gains.sets
 
-    monkeypatch.setattr(ipmj.gainsets, "tuned_gain_sets", lambda: {})  # the last job's tuned gains: none
+    monkeypatch.setattr(ipmj.gains.sets, "tuned_gain_sets", lambda: {})  # the last job's tuned gains: none
     strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}  # noqa: E731
     together = run_jobs_together(jobs)
     assert [strip(r) for r in together] == [strip(run_job(j)) for j in jobs]
@@ -657,7 +657,7 @@ def test_a_figure_s_time_axis_shows_the_transient():
 
 def test_the_tuned_panel_draws_the_design_lqr_beside_the_tuned_controllers(quick):
     from ipmj.experiments.reproduce import _panels
-    from ipmj.scenario import Scenario
+    from ipmj.runs.scenario import Scenario
 
     out, doc = quick
     results = {Scenario.from_dict(r["scenario"]).key: r for r in doc["runs"]}
@@ -716,7 +716,7 @@ def test_the_mpc_is_a_row_of_every_table_and_has_its_section(quick):
     # Issue 34, Done-when 4: ipmj's MPC runs every table (both configurations) with its shipped
     # tuned gains, and the report judges it against the tuned hybrid and the time-optimal bound.
     from ipmj.experiments import beyond_paper
-    from ipmj.gainsets import has_plugin_gains
+    from ipmj.gains.sets import has_plugin_gains
 
     out, doc = quick
     for tid, tj in doc["tables"].items():
@@ -759,7 +759,7 @@ def test_the_mpc_row_runs_its_defaults_where_the_tuned_gains_lack_it(tmp_path, m
     # A tuned-gains file of your own (ipmj reproduce --tuned-gains FILE) without MPC entries: the
     # MPC's row runs its defaults, and says so; --controller mpc sets its gains; a plug-in of
     # yours is a row of its own after it.
-    from ipmj import gainsets
+    from ipmj.gains import sets as gainsets
     from ipmj.experiments.plugin_rows import ROW, Row, rows_for
 
     data = gainsets.tuned_gains()

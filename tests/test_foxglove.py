@@ -31,8 +31,8 @@ from mcap.reader import make_reader
 from ipmj import log
 from ipmj.log.layout import layout, message_paths
 from ipmj.log.scene import DEFAULT_SCENE_RATE, frame_ticks
-from ipmj.params import TABLE_I
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.plant.parameters import TABLE_I
+from ipmj.runs.scenario import Scenario, run_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 TOL = 1e-9  # m
@@ -241,7 +241,7 @@ def test_a_live_run_is_served_to_a_foxglove_client_and_its_results_are_unchanged
 
     from websockets.sync.client import connect
 
-    from ipmj.live import SUBPROTOCOL
+    from ipmj.output.live import SUBPROTOCOL
 
     args = ["run", "--controller", "lqr", "--duration", "2"]
     p = _ipmj(*args, "--out", str(tmp_path / "live"), "--live", "--port", "0", "--speed", "4", "--wait", "60")

@@ -1,4 +1,4 @@
-"""Gain sets as typed, frozen records (ipmj.gainsets) and controllers built from them (ipmj.build), issue 9."""
+"""Gain sets as typed, frozen records (ipmj.gains.sets) and controllers built from them (ipmj.gains.build), issue 9."""
 
 import dataclasses
 import json
@@ -6,26 +6,28 @@ import json
 import numpy as np
 import pytest
 
-from ipmj import gainsets, paper
-from ipmj.build import build_controller, lqr_law
+from ipmj.gains import sets as gainsets
+
+from ipmj.paper import printed as paper
+from ipmj.gains.build import build_controller, lqr_law
 from ipmj.controllers.lqr import lqr_design, reference_gain
 from ipmj.controllers.mrac import AdaptivePID
 from ipmj.controllers.pid import PID
-from ipmj.dynamics import linearise
-from ipmj.gainsets import (
+from ipmj.plant.equations import linearise
+from ipmj.gains.sets import (
     FAMILIES, AdaptiveGains, FuzzyGains, GainSet, HybridGains, LQRGains, PIDGains, channels_for, paper_gain_set,
     resolve, resolve_gains, tuned_gain_sets, tuned_gains,
 )
-from ipmj.params import TABLE_I
-from ipmj.references import TASKS
-from ipmj.scenario import Scenario
+from ipmj.plant.parameters import TABLE_I
+from ipmj.problem.tasks import TASKS
+from ipmj.runs.scenario import Scenario
 from ipmj.tuning import TUNED_FAMILIES
 
 CONFIGS = ("upright", "hanging")
 COMBOS = [(f, c, t) for f in FAMILIES for c in CONFIGS for t in TASKS]
 #: The gain sets the shipped file tunes: the paper's families' (the full tune's others, ipmj's
 #: MPC, and the swing-up's energy controller are a plug-in's entries, parameters by name:
-#: ipmj.gainsets.plugin_gains).
+#: ipmj.gains.sets.plugin_gains).
 TUNED_COMBOS = [(f, c, t) for f in FAMILIES for c in CONFIGS for t in TASKS]
 
 

@@ -4,13 +4,13 @@ import json
 
 import pytest
 
-from ipmj.params import ACTUATOR_LIMIT
+from ipmj.plant.parameters import ACTUATOR_LIMIT
 
 from ipmj.cli import main
-from ipmj.gainsets import FAMILIES
-from ipmj.evaluation import evaluate, measures_for
-from ipmj.references import TASKS
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.gains.sets import FAMILIES
+from ipmj.indices.evaluation import evaluate, measures_for
+from ipmj.problem.tasks import TASKS
+from ipmj.runs.scenario import Scenario, run_scenario
 from ipmj.tuning import TUNED_FAMILIES
 
 CONFIGS = ("upright", "hanging")

@@ -18,8 +18,8 @@ import pytest
 from ipmj.cli import main
 from ipmj.identification import IdentificationError, identify, read_recording
 from ipmj.identification.excitation import multisine, simulate
-from ipmj.params import TABLE_I
-from ipmj.sensors import SensorModel
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.sensors import SensorModel
 
 #: Two rigs unlike Table I (heavier and lighter, longer and shorter, with friction).
 RIGS = {
@@ -110,7 +110,7 @@ def test_ipmj_run_and_reproduce_run_on_the_identified_plant_and_name_it(heavy_lo
 def test_ipmj_sweep_centres_its_axes_on_the_plant_file(heavy_log, tmp_path):
     # The axes vary the file's plant: the cell at the file's own M is the run on the file's
     # plant (its friction included), and the file is part of the grid (a resume elsewhere is refused).
-    from ipmj.scenario import Scenario, run_scenario
+    from ipmj.runs.scenario import Scenario, run_scenario
     from ipmj.sweep.results import read_rows
 
     plant, out = heavy_log / "true.json", tmp_path / "sweep"
@@ -125,8 +125,8 @@ def test_ipmj_sweep_centres_its_axes_on_the_plant_file(heavy_log, tmp_path):
     run = run_scenario(s, params={"M": 1.5, "m": rig["m"], "l": rig["l"], "g": TABLE_I.g,
                                   "bob_inertia": TABLE_I.bob_inertia})
     assert float(row["end_time"]) == run.end_time and row["status"] == run.status
-    from ipmj.evaluation import evaluate
-    from ipmj.references import task
+    from ipmj.indices.evaluation import evaluate
+    from ipmj.problem.tasks import task
 
     indices = evaluate(run, task("position"), "cart position")["indices"]
     assert float(row["control_effort"]) == pytest.approx(indices["control_effort"], rel=1e-12)

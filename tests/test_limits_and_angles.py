@@ -9,14 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from ipmj import paper
+from ipmj.paper import printed as paper
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
-from ipmj.disturbances import Impulse, StepDisturbance
-from ipmj.dynamics import controller_angle, linearise, wrap_angle
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.sim import simulate, simulate_analytic
+from ipmj.plant.disturbances import Impulse, StepDisturbance
+from ipmj.plant.equations import controller_angle, linearise, wrap_angle
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import simulate, simulate_analytic
 
 
 def lqr(configuration):

@@ -19,14 +19,15 @@ from mcap.reader import make_reader
 from mcap.stream_reader import CRCValidationError, StreamReader
 
 import ipmj
-from ipmj import log, paper
+from ipmj import log
+from ipmj.paper import printed as paper
 from ipmj.cli import main
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
-from ipmj.dynamics import linearise
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.sim import Run, simulate
+from ipmj.plant.equations import linearise
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import Run, simulate
 
 ARRAYS = ("time", "state", "reference", "force_commanded", "force_applied", "disturbance", "internals")
 
@@ -133,7 +134,7 @@ def test_metadata_records_and_versions(edited, tmp_path):
     v = i.metadata["versions"]
     assert v["ipmj"] == ipmj.__version__ and v["mujoco"] == mujoco.__version__ and v["numpy"] == np.__version__
     assert v["python"] and v["platform"]
-    run_md = i.metadata["ipmj.run"]
+    run_md = i.metadata["ipmj.loop.record"]
     assert run_md["configuration"] == "hanging"  # strings as they are
     assert json.loads(run_md["controller"])["name"] == "lqr"  # nested values as JSON
     assert json.loads(run_md["params"])["l"] == pytest.approx(TABLE_I.l * 1.05)
@@ -160,7 +161,7 @@ def test_mcap_library_reads_the_log(edited, tmp_path):
         state = [(m.log_time, m.data) for _, c, m in reader.iter_messages(topics=["/state"])]
         status = [json.loads(m.data) for _, c, m in reader.iter_messages(topics=["/status"])]
         assert [a.name for a in reader.iter_attachments()] == ["model.xml"]
-        assert {m.name for m in reader.iter_metadata()} == {"ipmj.log", "ipmj.run", "versions"}
+        assert {m.name for m in reader.iter_metadata()} == {"ipmj.log", "ipmj.loop.record", "versions"}
     # simulated time in ns; protobuf fields 1-5 (tag, 8 bytes): t, theta, theta_dot, x, x_dot
     assert [t for t, _ in state] == [round(t * 1e9) for t in run.time]
     k = 777
@@ -198,7 +199,7 @@ def _message_class(full_name: str, file_descriptor_set: bytes):
 
 
 def test_protobuf_runtime_decodes_controller_internals(tmp_path):
-    from ipmj.scenario import Scenario, run_scenario
+    from ipmj.runs.scenario import Scenario, run_scenario
 
     run = run_scenario(Scenario(controller="hybrid", task="balance", configuration="upright", duration=0.3))
     assert len(run.internal_names) > 15  # two-byte tags from field 16 on
@@ -516,7 +517,7 @@ def test_cli_log_summary(chunked_log, tmp_path, capsys):
     assert main(["log", str(chunked_log)]) == 0
     out = capsys.readouterr().out
     for text in ("complete", "status:   completed", "/state", "/control", "/status", "2000 messages",
-                 "ipmj.run:", "versions:", "model.xml (application/xml", "duration 2 s"):
+                 "ipmj.loop.record:", "versions:", "model.xml (application/xml", "duration 2 s"):
         assert text in out, text
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(chunked_log.read_bytes()[: chunked_log.stat().st_size // 2])

@@ -22,14 +22,16 @@ from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Chunk
 
-from ipmj import log, paper
+from ipmj import log
+
+from ipmj.paper import printed as paper
 from ipmj.controllers.lqr import LQRController, lqr_design
-from ipmj.dynamics import linearise
+from ipmj.plant.equations import linearise
 from ipmj.log.mcap_writer import record_bytes
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.sim import Run, simulate
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import Run, simulate
 
 FUZZ = settings(max_examples=200, derandomize=True, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -21,9 +21,9 @@ from ipmj import log
 from ipmj.cli import main
 from ipmj.log.mcap_writer import record_bytes
 from ipmj.log.model_guard import check_model_xml
-from ipmj.params import TABLE_I
-from ipmj.plant import build_xml
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import build_xml
+from ipmj.runs.scenario import Scenario, run_scenario
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Tests for ipmj.metrics: agreement with control.step_info, closed forms, validation."""
+"""Tests for ipmj.indices.metrics: agreement with control.step_info, closed forms, validation."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from ipmj import metrics as m
+from ipmj.indices import metrics as m
 
 DT = 1e-3  # s; sampling period of all step responses
 TIME_TOL = DT * (1 + 1e-9)  # "within one sample period"
@@ -297,7 +297,7 @@ def test_validation_messages():
 #   https://www.mathworks.com/help/control/ug/obtain-system-characteristics.html
 # For a model MATLAB uses yinit = 0 and yfinal = the DC gain, the band 2 % of the step (its
 # definition, 2 % of the peak error, is the same here: the largest error is |yfinal| at t = 0,
-# asserted below) and RiseTimeLimits [0.1 0.9]; ipmj.metrics matches with final_value = DC
+# asserted below) and RiseTimeLimits [0.1 0.9]; ipmj.indices.metrics matches with final_value = DC
 # gain (its default is the last sample), initial_value = 0, band 0.02 and limits (0.1, 0.9).
 MATLAB_STEPINFO = [
     ("tf([1 5 5],[1 1.65 5 6.5 2])", [1.0, 5.0, 5.0], [1.0, 1.65, 5.0, 6.5, 2.0], 30.0,

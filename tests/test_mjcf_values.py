@@ -1,6 +1,6 @@
-"""The shipped MJCF (models/cartpole.xml) holds Table I's values, read without ipmj.plant.
+"""The shipped MJCF (models/cartpole.xml) holds Table I's values, read without ipmj.plant.mjcf.
 
-``ipmj.plant.build_xml`` rewrites masses, length and gravity from the parameters, so tests
+``ipmj.plant.mjcf.build_xml`` rewrites masses, length and gravity from the parameters, so tests
 of ``CartPolePlant`` cannot see what the file itself says. Here the file is parsed with plain
 ``xml.etree`` and compiled by MuJoCo directly.
 """
@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj.params import BOB_INERTIA, TABLE_I
+from ipmj.plant.parameters import BOB_INERTIA, TABLE_I
 
 MJCF = Path(__file__).resolve().parents[1] / "models" / "cartpole.xml"
 
@@ -61,7 +61,7 @@ def test_joints_actuator_and_keyframes_in_the_file(root):
     for j in root.iter("joint"):  # the default class and both joints: nothing passive
         for attr in ("damping", "armature", "frictionloss", "stiffness"):
             assert float(j.get(attr, "0")) == 0.0, (j.get("name"), attr)
-    # ... which is what Table I's plant options say (ipmj.params: default 0, no force limit).
+    # ... which is what Table I's plant options say (ipmj.plant.parameters: default 0, no force limit).
     assert (TABLE_I.cart_damping, TABLE_I.pivot_damping, TABLE_I.cart_coulomb) == (0.0, 0.0, 0.0)
     motors = list(root.find("actuator"))
     assert [(a.tag, a.get("name"), a.get("joint")) for a in motors] == [("motor", "cart_force", "cart_slide")]
@@ -104,7 +104,7 @@ def test_compiled_file_holds_table_i(model):
 
 def test_compiled_file_has_the_lagrangian_dynamics(model):
     # Mass matrix and bias of the compiled file at a few states equal H(q) and b(q, q_dot) of
-    # docs/design.md with Table I (independent of ipmj.dynamics: written out here).
+    # docs/design.md with Table I (independent of ipmj.plant.equations: written out here).
     M, m_, l, g, J = TABLE_I.M, TABLE_I.m, TABLE_I.l, TABLE_I.g, BOB_INERTIA
     data = mujoco.MjData(model)
     full = np.zeros((2, 2))

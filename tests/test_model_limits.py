@@ -16,9 +16,9 @@ from ipmj.log import model_guard
 from ipmj.log.model_guard import (
     MAX_DOFS, MAX_ELEMENTS, MAX_MEMORY, MAX_REPLICATE, check_model_xml, parse_memory,
 )
-from ipmj.params import TABLE_I
-from ipmj.plant import build_xml
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import build_xml
+from ipmj.runs.scenario import Scenario, run_scenario
 
 ROOT = '<mujoco model="ipmj_cartpole_scene">'
 

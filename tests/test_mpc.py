@@ -11,18 +11,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ipmj.controllers.mpc import MPCController
-from ipmj.dynamics import linearise
+from ipmj.mpc.controller import MPCController
+from ipmj.plant.equations import linearise
 from ipmj.mpc import design_mpc
 from ipmj.mpc.box_qp import CAP, iteration_cap, kkt_residual, solve_box_qp
 from ipmj.mpc.layout import workspace_size
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import task as get_task
-from ipmj.sim import simulate
-from ipmj.build import build_controller
-from ipmj.disturbances import StepDisturbance
-from ipmj.gainsets import resolve
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import task as get_task
+from ipmj.loop.simulation import simulate
+from ipmj.gains.build import build_controller
+from ipmj.plant.disturbances import StepDisturbance
+from ipmj.gains.sets import resolve
 
 
 def _osqp(H, g, lo, hi):
@@ -229,10 +229,10 @@ def test_scaling_every_weight_leaves_the_plan_unchanged():
 
 
 def test_ipmj_run_gives_the_mpc_its_shipped_tuned_gains_unless_told():
-    from ipmj.gainsets import default_gain_set, plugin_gains
+    from ipmj.gains.sets import default_gain_set, plugin_gains
     from ipmj.mpc.plugin import MPC
-    from ipmj.plugins import check_gains
-    from ipmj.scenario import Scenario
+    from ipmj.gains.plugins import check_gains
+    from ipmj.runs.scenario import Scenario
 
     s = Scenario(controller="mpc", task="position", configuration="hanging")
     assert s.gains == default_gain_set("mpc") == "tuned"
@@ -244,7 +244,7 @@ def test_ipmj_run_gives_the_mpc_its_shipped_tuned_gains_unless_told():
 @pytest.mark.parametrize("force_limit, planned", [(10.0, 10.0), (np.inf, 20.0)])
 def test_the_mpc_plans_with_the_runs_actuator_limit(force_limit, planned):
     # The constraint is the plant's force box (a run without a limit: the motor's 20 N).
-    from ipmj.scenario import Scenario, scenario_run
+    from ipmj.runs.scenario import Scenario, scenario_run
 
     s = Scenario(controller="mpc", task="position", configuration="hanging", force_limit=force_limit, duration=0.5)
     controller = scenario_run(s).controller
@@ -258,7 +258,7 @@ def test_an_mpc_run_logs_its_tuned_gains_and_replays_with_difference_0(tmp_path,
     # its log records the gains it ran, and `ipmj replay` re-simulates it exactly.
     from ipmj import log
     from ipmj.cli import main
-    from ipmj.gainsets import plugin_gains
+    from ipmj.gains.sets import plugin_gains
 
     assert main(["run", "--controller", "mpc", "--task", "position", "--configuration", "upright", "--duration", "1",
                  "--out", str(tmp_path)]) == 0

@@ -20,7 +20,7 @@ from ipmj.mpc.box_qp import (CAP, NOT_POSITIVE_DEFINITE, TOLERANCE, iteration_ca
                              solve_box_qp)
 from ipmj.mpc.layout import workspace_size
 from ipmj.mpc.plugin import MPC
-from ipmj.params import TABLE_I
+from ipmj.plant.parameters import TABLE_I
 
 LD = np.longdouble
 #: The settling-only tune's Table X gains as first shipped (ipmj/mpc/settling_floor.json, 22
@@ -236,7 +236,7 @@ def test_the_shipped_mpc_numbers_come_from_solved_qps(monkeypatch):
     import importlib.util
     from pathlib import Path
 
-    import ipmj.controllers.mpc as controller
+    import ipmj.mpc.controller as controller
     from ipmj.mpc import settling_floor
     from ipmj.tuning.cost import evaluate_batch, tuning_runs
 
@@ -268,7 +268,7 @@ def test_an_osqp_answer_that_misses_the_optimality_conditions_is_an_error():
     # all zeros, where the limit binds).
     import types
 
-    from ipmj.controllers.mpc import MPCController
+    from ipmj.mpc.controller import MPCController
 
     d = _design("balance", "upright", _tuned_designs()[5][2])
     c = MPCController(d, solver="osqp")

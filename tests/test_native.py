@@ -2,7 +2,7 @@
 
 Every comparison here is bit for bit (``np.array_equal``, NaN where NaN), which is stronger
 than the 1e-12 relative the issue asks: the compiled laws repeat the Python classes'
-arithmetic operation for operation (ipmj/native/laws.py, fuzzy.py).
+arithmetic operation for operation (ipmj/loop/native/laws.py, fuzzy.py).
 """
 
 from __future__ import annotations
@@ -17,20 +17,20 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj.conditions import CONDITIONS
-from ipmj.build import build_controller
-from ipmj.gainsets import FAMILIES
+from ipmj.problem.conditions import CONDITIONS
+from ipmj.gains.build import build_controller
+from ipmj.gains.sets import FAMILIES
 from ipmj.controllers.lqr import LQRController
 from ipmj.controllers.mrac import AdaptivePID
 from ipmj.controllers.pid import PID, LoopSum
-from ipmj.disturbances import Impulse, InputNoise, StepDisturbance
-from ipmj.plant import CartPolePlant
-from ipmj.references import TASKS, Step
-from ipmj.run import Run
-from ipmj.gainsets import resolve_gains
-from ipmj.readings import DEFAULT_READING, READINGS, reading
-from ipmj.scenario import Scenario, run_scenario
-from ipmj.sim import PythonEngineFallback, control_callback, simulate
+from ipmj.plant.disturbances import Impulse, InputNoise, StepDisturbance
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import TASKS, Step
+from ipmj.loop.record import Run
+from ipmj.gains.sets import resolve_gains
+from ipmj.paper.readings import DEFAULT_READING, READINGS, reading
+from ipmj.runs.scenario import Scenario, run_scenario
+from ipmj.loop.simulation import PythonEngineFallback, control_callback, simulate
 
 CONFIGURATIONS = ("upright", "hanging")
 GAINS = ("paper", "tuned")
@@ -97,7 +97,7 @@ def test_a_fallen_paper_run_has_its_reason_and_time():
 
 
 def test_every_family_runs_natively_and_other_controllers_do_not():
-    from ipmj.native.lower import supports
+    from ipmj.loop.native.lower import supports
 
     for family in FAMILIES:
         for task, conf in itertools.product(TASKS, CONFIGURATIONS):
@@ -155,8 +155,8 @@ def test_a_loop_alone_and_a_force_limit_and_a_slower_period(name):
 
 
 def _native_loop(plant, controller, ticks, steps_per_tick=1):
-    from ipmj.native.engine import NativeLoop
-    from ipmj.native.lower import lower
+    from ipmj.loop.native.engine import NativeLoop
+    from ipmj.loop.native.lower import lower
 
     plant.reset()
     ref = np.full(ticks, 0.3)
@@ -406,7 +406,7 @@ def test_own_controllers_fall_back_once_per_class_with_a_warning():
 
 SUBPROCESS = """
 import sys
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.runs.scenario import Scenario, run_scenario
 run = run_scenario(Scenario("hybrid", "balance", condition="disturbance", seed=5, duration=1.0))
 sys.stdout.write(run.state.tobytes().hex() + " " + run.internals.tobytes().hex())
 """
@@ -422,7 +422,7 @@ def test_native_runs_are_bit_identical_across_repeats_and_processes():
 
 
 def test_compile_note_is_printed_once_by_a_process_that_compiled(monkeypatch, capsys):
-    from ipmj.native import engine, kernel
+    from ipmj.loop.native import engine, kernel
 
     monkeypatch.setattr(kernel, "COMPILED_NOW", True)
     monkeypatch.setattr(engine, "_noted", False)
@@ -433,8 +433,8 @@ def test_compile_note_is_printed_once_by_a_process_that_compiled(monkeypatch, ca
 
 
 def test_lqr_position_law_is_the_python_expression():
-    from ipmj.native.kernel import evaluate_arrays
-    from ipmj.native.lower import lower
+    from ipmj.loop.native.kernel import evaluate_arrays
+    from ipmj.loop.native.lower import lower
 
     rng = np.random.default_rng(0)
     c = LQRController(rng.normal(size=4) * 10, N=3.7)
@@ -448,7 +448,7 @@ def test_lqr_position_law_is_the_python_expression():
 def test_one_shared_plant_per_configuration_and_thread():
     import threading
 
-    from ipmj.plant import shared_plant
+    from ipmj.plant.mjcf import shared_plant
 
     a, b = shared_plant("upright"), shared_plant("hanging")
     assert a is shared_plant("upright") and b is shared_plant("hanging") and a is not b

@@ -1,4 +1,4 @@
-"""The compiled fuzzy evaluator (ipmj.native.fuzzy) against skfuzzy and the Python evaluator."""
+"""The compiled fuzzy evaluator (ipmj.loop.native.fuzzy) against skfuzzy and the Python evaluator."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from ipmj.controllers.fuzzy import (CompiledFuzzyInference, FuzzyTerm, LinguisticVariable, SkfuzzyReference,
                                     default_rule_base)
-from ipmj.native.fuzzy import evaluate
+from ipmj.loop.native.fuzzy import evaluate
 
 TOL = 1e-9  # agreement with skfuzzy on the normalised output universe (as tests/test_fuzzy.py)
 GRID = np.linspace(-1.5, 1.5, 101)  # beyond the [-1, 1] universes on purpose

@@ -15,15 +15,15 @@ import math
 import numpy as np
 import pytest
 
-from ipmj.build import build_controller
-from ipmj.disturbances import InputNoise
-from ipmj.gainsets import FAMILIES, resolve_gains
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.run import Run
-from ipmj.scenario import Scenario, run_scenario
-from ipmj.sim import simulate, simulate_analytic
+from ipmj.gains.build import build_controller
+from ipmj.plant.disturbances import InputNoise
+from ipmj.gains.sets import FAMILIES, resolve_gains
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.record import Run
+from ipmj.runs.scenario import Scenario, run_scenario
+from ipmj.loop.simulation import simulate, simulate_analytic
 
 LIMIT = 10.0  # N: below the forces the tuned gains command at the start of a step
 OPTIONS = dict(cart_damping=0.5, pivot_damping=0.01, cart_coulomb=1.0, force_limit=LIMIT)

@@ -57,7 +57,7 @@ def test_the_check_sees_a_backend_when_one_is_loaded(tmp_path):
     # The check itself: mujoco imported under MUJOCO_GL=egl maps libEGL (where Mesa is installed).
     maps = _maps_after("import os; os.environ['MUJOCO_GL'] = 'egl'\ntry:\n    import mujoco\nexcept Exception:\n    pass",
                        tmp_path)
-    from ipmj import render
+    from ipmj.output import render
 
     if render.gl_available()[0]:
         assert any(n.startswith("libEGL") for n in gl_libraries(maps)), gl_libraries(maps)

@@ -1,5 +1,5 @@
-"""The settling band of a noisy regulated signal (``ipmj.settling``; issue 14, item 4), on
-synthetic signals with closed forms, and where ``ipmj.evaluation`` uses it."""
+"""The settling band of a noisy regulated signal (``ipmj.indices.settling``; issue 14, item 4), on
+synthetic signals with closed forms, and where ``ipmj.indices.evaluation`` uses it."""
 
 from __future__ import annotations
 
@@ -8,11 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from ipmj import metrics, settling
-from ipmj.evaluation import evaluate
-from ipmj.params import ACTUATOR_LIMIT
-from ipmj.references import TASKS
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.indices import metrics
+
+from ipmj.indices import settling
+from ipmj.indices.evaluation import evaluate
+from ipmj.plant.parameters import ACTUATOR_LIMIT
+from ipmj.problem.tasks import TASKS
+from ipmj.runs.scenario import Scenario, run_scenario
 
 DT = 0.001
 T = np.arange(0.0, 10.0, DT)

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from ipmj.params import TABLE_I, VARIATIONS, CartPoleParams, Variation
+from ipmj.plant.parameters import TABLE_I, VARIATIONS, CartPoleParams, Variation
 
 
 def test_table_i_values():

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ipmj import dynamics as dyn
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
+from ipmj.plant import equations as dyn
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
 
 CONFIGS = ("upright", "hanging")
 PARAM_SETS = {

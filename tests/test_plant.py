@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant, build_xml
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant, build_xml
 
 
 def dynamics_at(plant, states, forces):

@@ -11,8 +11,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant, build_xml, compile_xml
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant, build_xml, compile_xml
 
 #: The only fields allowed to differ, and why.
 EXCEPTIONS = {

@@ -1,7 +1,7 @@
 """Plant options (issue 12, part A): viscous damping, dry friction and a force limit.
 
 MuJoCo (joint ``damping``, ``frictionloss``, the motor's ``ctrlrange``) against the analytic
-model (``ipmj.dynamics``: damping as generalised forces, the force clipped to the limit):
+model (``ipmj.plant.equations``: damping as generalised forces, the force clipped to the limit):
 accelerations, linearisation, one RK4 step, a closed loop; what MuJoCo's dry friction does;
 and the parameters' round trip through a real run log.
 """
@@ -13,13 +13,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj import dynamics as dyn
-from ipmj import log, paper
+from ipmj.plant import equations as dyn
+from ipmj import log
+from ipmj.paper import printed as paper
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
-from ipmj.params import TABLE_I, CartPoleParams
-from ipmj.plant import CartPolePlant, build_xml
-from ipmj.references import Step
-from ipmj.sim import simulate, simulate_analytic
+from ipmj.plant.parameters import TABLE_I, CartPoleParams
+from ipmj.plant.mjcf import CartPolePlant, build_xml
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import simulate, simulate_analytic
 
 CONFIGS = ("upright", "hanging")
 #: Damping large enough to matter (the cart's time constant (M+m)/b is ~3 s, the hinge's

@@ -15,10 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ipmj import log, plugins
+from ipmj import log
+
+from ipmj.gains import plugins
 from ipmj.cli import main
-from ipmj.plugins import PluginError, Tunable
-from ipmj.scenario import Scenario, replay, run_scenario
+from ipmj.gains.plugins import PluginError, Tunable
+from ipmj.runs.scenario import Scenario, replay, run_scenario
 
 _names = itertools.count()
 
@@ -89,7 +91,7 @@ BAD_SPECS = [
 @pytest.mark.parametrize("source, attr, says", BAD_SPECS, ids=[s for _, _, s in BAD_SPECS])
 def test_a_bad_spec_is_one_line_naming_it_with_status_2_before_any_run(source, attr, says, tmp_path, monkeypatch,
                                                                          capsys):
-    name = plugin_module(tmp_path, monkeypatch, "from ipmj.plugins import Tunable\n" + source)
+    name = plugin_module(tmp_path, monkeypatch, "from ipmj.gains.plugins import Tunable\n" + source)
     spec = f"{name}:{attr}"
     out = tmp_path / "out"
     line = one_line_error(capsys, ["run", "--controller", spec, "--out", str(out)])
@@ -123,7 +125,7 @@ def test_bad_specs_are_refused_by_tune_and_reproduce_before_any_run(tmp_path, mo
                                    "--out", str(tmp_path / "rep"), "--no-progress"])
     assert "its factory raised ValueError: no position" in line
     assert not (tmp_path / "rep" / "REPORT.md").exists()
-    shipped = str(Path(plugins.__file__).parent / "tuned_gains.json")
+    shipped = str(Path(plugins.__file__).parents[1] / "tuned_gains.json")
     line = one_line_error(capsys, ["reproduce", "--quick", "--tables", "VI", "--gains", shipped,
                                    "--out", str(tmp_path / "rep")])
     assert line == "ipmj reproduce: error: --gains FILE is the gains of --controller SPEC; pass --controller too"
@@ -217,8 +219,8 @@ def test_a_plugin_with_gains_runs_them_and_replays_them_from_the_log(tmp_path, m
 def test_a_law_that_ignores_the_reference_completes_without_a_settling_time(tmp_path, monkeypatch):
     name = plugin_module(tmp_path, monkeypatch, GOOD + "\nclass Idle(Damped):\n    def __call__(self, t, s, r):\n"
                                                        "        return 0.0\n")
-    from ipmj.evaluation import evaluate
-    from ipmj.references import task as get_task
+    from ipmj.indices.evaluation import evaluate
+    from ipmj.problem.tasks import task as get_task
 
     # Upright at rest, no force: the cart stays at exactly 0 (the step size is 0.0: it raised before)
     run = run_scenario(Scenario(controller=f"{name}:Idle", task="velocity", configuration="upright", duration=1.0))
@@ -355,8 +357,8 @@ class NotCompiled(Compiled):
 def test_a_compiled_step_runs_natively_equal_to_its_python_run(tmp_path, monkeypatch, recwarn):
     import numpy as np
 
-    from ipmj.native.lower import supports
-    from ipmj.scenario import run_scenarios
+    from ipmj.loop.native.lower import supports
+    from ipmj.runs.scenario import run_scenarios
 
     spec = plugin_module(tmp_path, monkeypatch, COMPILED) + ":Compiled"
     s = Scenario(controller=spec, task="velocity", configuration="hanging", duration=0.5)

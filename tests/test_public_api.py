@@ -25,7 +25,10 @@ def test_public_names_are_exported_and_resolve():
         assert getattr(ipmj, name) is not None, name
         assert name in dir(ipmj)
     # The names are the real objects of their modules, not copies.
-    from ipmj import log, plant, scenario, sim
+    from ipmj import log
+    from ipmj.plant import mjcf as plant
+    from ipmj.runs import scenario
+    from ipmj.loop import simulation as sim
 
     assert ipmj.simulate is sim.simulate and ipmj.CartPolePlant is plant.CartPolePlant
     assert ipmj.run_scenario is scenario.run_scenario and ipmj.read is log.read and ipmj.write is log.write

@@ -16,20 +16,20 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from ipmj import paper
-from ipmj.build import build_controller
+from ipmj.paper import printed as paper
+from ipmj.gains.build import build_controller
 from ipmj.controllers.hybrid import HybridLoop
 from ipmj.controllers.mrac import AdaptivePID
 from ipmj.controllers.pid import DERIVATIVE_FILTER_TIME
-from ipmj.dynamics import linearise
-from ipmj.evaluation import evaluate
+from ipmj.plant.equations import linearise
+from ipmj.indices.evaluation import evaluate
 from ipmj.experiments import readings as rx
 from ipmj.experiments.tables import TABLES
-from ipmj.gainsets import PIDGains, paper_gain_set, resolve
-from ipmj.params import TABLE_I
-from ipmj.readings import DEFAULT_READING, READINGS, check_reading, reading
-from ipmj.references import task
-from ipmj.scenario import Scenario, replay, run_scenario
+from ipmj.gains.sets import PIDGains, paper_gain_set, resolve
+from ipmj.plant.parameters import TABLE_I
+from ipmj.paper.readings import DEFAULT_READING, READINGS, check_reading, reading
+from ipmj.problem.tasks import task
+from ipmj.runs.scenario import Scenario, replay, run_scenario
 
 VELOCITY_LOOP, UNNORMALISED = "table2-velocity-loop", "mit-unnormalised"
 POSITION, VELOCITY = paper.PID_TABLE_II["position"], paper.PID_TABLE_II["velocity"]

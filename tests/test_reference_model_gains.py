@@ -5,10 +5,10 @@ both engines."""
 import numpy as np
 import pytest
 
-from ipmj.build import build_controller
+from ipmj.gains.build import build_controller
 from ipmj.controllers.mrac import DEFAULTS
-from ipmj.gainsets import AdaptiveGains, GainSet, paper_gains
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.gains.sets import AdaptiveGains, GainSet, paper_gains
+from ipmj.runs.scenario import Scenario, run_scenario
 
 OLD = {"kp": 12.0, "ki": 0.5, "kd": 9.0, "gamma_p": 0.05, "gamma_i": 0.05, "gamma_d": 0.05, "gamma_feedback": 0.05}
 MODEL = {"reference_damping": 0.6, "reference_frequency": 3.5}

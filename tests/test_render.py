@@ -1,4 +1,4 @@
-"""Offscreen videos of logged runs (ipmj.render) and ``ipmj video``."""
+"""Offscreen videos of logged runs (ipmj.output.render) and ``ipmj video``."""
 
 from __future__ import annotations
 
@@ -9,14 +9,18 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj import log, paper, render
+from ipmj import log
+
+from ipmj.paper import printed as paper
+
+from ipmj.output import render
 from ipmj.cli import main
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
-from ipmj.dynamics import linearise
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.sim import simulate
+from ipmj.plant.equations import linearise
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import simulate
 
 # Tries a tiny mujoco.Renderer: False only where no OpenGL backend can be created.
 GL_OK, GL_WHY = render.gl_available()

@@ -15,11 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ipmj import log, plugins
+from ipmj import log
+
+from ipmj.gains import plugins
 from ipmj.cli import main
-from ipmj.run import compare_runs, difference
+from ipmj.loop.record import compare_runs, difference
 from ipmj.log.schemas import proto_schema
-from ipmj.scenario import Scenario, replay, replay_controller, run_scenario
+from ipmj.runs.scenario import Scenario, replay, replay_controller, run_scenario
 
 #: A module that, imported, leaves a marker file beside itself: what a crafted log would run.
 EVIL = '''

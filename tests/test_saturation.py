@@ -8,14 +8,14 @@ leaves many ticks inside it.
 import mujoco
 import numpy as np
 
-from ipmj import paper
+from ipmj.paper import printed as paper
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
-from ipmj.disturbances import InputNoise
-from ipmj.dynamics import linearise
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.sim import simulate, simulate_analytic
+from ipmj.plant.disturbances import InputNoise
+from ipmj.plant.equations import linearise
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import simulate, simulate_analytic
 
 LIMIT = 3.0  # N
 NOISE = InputNoise(std=4.0, hold=0.01)  # N, s: often beyond the limit, often inside it

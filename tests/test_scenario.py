@@ -10,16 +10,16 @@ import math
 
 import pytest
 
-from ipmj.params import ACTUATOR_LIMIT
+from ipmj.plant.parameters import ACTUATOR_LIMIT
 
-from ipmj.conditions import CONDITIONS
-from ipmj.gainsets import FAMILIES, GAIN_SETS
-from ipmj.evaluation import MEASURES, measures_for
+from ipmj.problem.conditions import CONDITIONS
+from ipmj.gains.sets import FAMILIES, GAIN_SETS
+from ipmj.indices.evaluation import MEASURES, measures_for
 from ipmj.experiments.tables import TABLES
-from ipmj.references import TASKS
-from ipmj.params import TABLE_I, CartPoleParams
-from ipmj.plant import CartPolePlant
-from ipmj.scenario import PLANT_OPTIONS, Scenario, run_scenario
+from ipmj.problem.tasks import TASKS
+from ipmj.plant.parameters import TABLE_I, CartPoleParams
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.runs.scenario import PLANT_OPTIONS, Scenario, run_scenario
 
 
 def _grid(seeds=(0, 1, 10), durations=(None, 2.5, 6.0, 6.000000000000001, 20.0)):
@@ -88,7 +88,7 @@ def test_measures_for_each_task():
 def test_table_cells_are_scenarios_of_the_table():
     t = TABLES["XII"]
     s = t.scenario("lqr", "upright", "paper", 2, 6.0)
-    # With the reproduction's hard actuator limit (ipmj.params.ACTUATOR_LIMIT, 20 N).
+    # With the reproduction's hard actuator limit (ipmj.plant.parameters.ACTUATOR_LIMIT, 20 N).
     assert s == Scenario("lqr", "balance", "disturbance", "upright", "paper", 2, 6.0, force_limit=20.0)
     assert TABLES["XIII"].scenario("lqr", "upright", "paper", 2, 6.0).key == s.key  # XII/XIII share runs
 

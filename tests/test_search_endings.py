@@ -11,10 +11,10 @@ import pytest
 
 import ipmj
 
-from ipmj import gainsets
+from ipmj.gains import sets as gainsets
 from ipmj.cli import main
-from ipmj.params import ACTUATOR_LIMIT
-from ipmj.scenario import Scenario
+from ipmj.plant.parameters import ACTUATOR_LIMIT
+from ipmj.runs.scenario import Scenario
 from ipmj.tuning import neighbourhood as nb
 from ipmj.tuning.search import agreeing, confirmed, has_converged, locally_converged
 

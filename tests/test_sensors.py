@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from ipmj.controllers.base import Controller
-from ipmj.scenario import Scenario, run_scenario
-from ipmj.sensors import IDEAL, SensorModel, delay_ticks, quantise
-from ipmj.plant import shared_plant
-from ipmj.references import Step
-from ipmj.run import Run
-from ipmj.gainsets import FAMILIES
-from ipmj.sim import simulate
+from ipmj.runs.scenario import Scenario, run_scenario
+from ipmj.plant.sensors import IDEAL, SensorModel, delay_ticks, quantise
+from ipmj.plant.mjcf import shared_plant
+from ipmj.problem.tasks import Step
+from ipmj.loop.record import Run
+from ipmj.gains.sets import FAMILIES
+from ipmj.loop.simulation import simulate
 
 TRAJECTORY = Run.ARRAY_FIELDS
 

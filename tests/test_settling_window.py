@@ -1,4 +1,4 @@
-"""``ipmj.evaluation``'s final-window rule: a response still moving in the last 5 % has not settled.
+"""``ipmj.indices.evaluation``'s final-window rule: a response still moving in the last 5 % has not settled.
 
 The final value is the mean over the last ``FINAL_WINDOW`` of the record, and a response that
 enters the band only inside that window reports ``settling_time`` None; one that enters just
@@ -11,10 +11,10 @@ import math
 import numpy as np
 import pytest
 
-from ipmj import metrics
-from ipmj.evaluation import FINAL_WINDOW, evaluate
-from ipmj.references import Step, Task
-from ipmj.sim import Run
+from ipmj.indices import metrics
+from ipmj.indices.evaluation import FINAL_WINDOW, evaluate
+from ipmj.problem.tasks import Step, Task
+from ipmj.loop.simulation import Run
 
 DT = 1.0 / 128  # s
 T_END = 10.0  # s, last sample

@@ -17,13 +17,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj.conditions import CONDITIONS
-from ipmj.disturbances import PAPER_NOISE, Impulse, NoDisturbance, StepDisturbance
-from ipmj.params import TABLE_I, CartPoleParams
-from ipmj.plant import CartPolePlant, warning_counts
-from ipmj.references import TASKS, Step
-from ipmj.scenario import SENSOR_OPTIONS, Scenario, _copy_json, run_scenario, scenario_run
-from ipmj.sensors import SensorModel, delay_ticks
+from ipmj.problem.conditions import CONDITIONS
+from ipmj.plant.disturbances import PAPER_NOISE, Impulse, NoDisturbance, StepDisturbance
+from ipmj.plant.parameters import TABLE_I, CartPoleParams
+from ipmj.plant.mjcf import CartPolePlant, warning_counts
+from ipmj.problem.tasks import TASKS, Step
+from ipmj.runs.scenario import SENSOR_OPTIONS, Scenario, _copy_json, run_scenario, scenario_run
+from ipmj.plant.sensors import SensorModel, delay_ticks
 
 
 def _stat(plant: CartPolePlant) -> tuple[float, ...]:
@@ -48,7 +48,7 @@ def test_plant_statistics_cache_equals_recomputing_them():
 
 
 def test_plant_statistics_cache_is_bounded():
-    from ipmj.plant import _STATISTICS_KEPT
+    from ipmj.plant.mjcf import _STATISTICS_KEPT
 
     plant = CartPolePlant()
     for k in range(_STATISTICS_KEPT + 5):
@@ -195,7 +195,7 @@ def test_runs_repeat_bit_for_bit_across_conditions():
 
 
 def test_address_equals_ctypes_data():
-    from ipmj.native.engine import address
+    from ipmj.loop.native.engine import address
 
     read_only = np.arange(5.0)
     read_only.flags.writeable = False
@@ -209,7 +209,7 @@ def test_address_equals_ctypes_data():
 
 
 def test_lowered_fuzzy_block_equals_the_rule_base_list():
-    from ipmj.native.lower import fuzzy_block, lower
+    from ipmj.loop.native.lower import fuzzy_block, lower
 
     for family in ("hybrid", "fuzzy"):
         s = Scenario(family, "balance", gains="paper")
@@ -224,7 +224,7 @@ def test_lowered_fuzzy_block_equals_the_rule_base_list():
 
 def test_runs_that_draw_nothing_skip_the_generator_and_change_nothing():
     from ipmj.controllers.pid import PID
-    from ipmj.sim import simulate
+    from ipmj.loop.simulation import simulate
 
     plant = CartPolePlant(configuration="hanging")
     quiet = SensorModel(quantization=(0.001, 0.0, 0.0, 0.0), delay_ticks=2)  # active, draws nothing

@@ -8,15 +8,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj import paper
+from ipmj.paper import printed as paper
 from ipmj.controllers.base import ControllerBase
 from ipmj.controllers.lqr import LQRController, lqr_design, reference_gain
-from ipmj.disturbances import Impulse, InputNoise, StepDisturbance
-from ipmj.dynamics import linearise
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.sim import control_callback, simulate, simulate_analytic, ticks_per_step
+from ipmj.plant.disturbances import Impulse, InputNoise, StepDisturbance
+from ipmj.plant.equations import linearise
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import control_callback, simulate, simulate_analytic, ticks_per_step
 
 
 def lqr_for(configuration, params=TABLE_I):
@@ -235,10 +235,10 @@ SUBPROCESS = """
 import numpy as np, sys
 sys.path.insert(0, {tests!r})
 from test_sim import lqr_for
-from ipmj.plant import CartPolePlant
-from ipmj.sim import simulate
-from ipmj.references import Step
-from ipmj.disturbances import InputNoise
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.loop.simulation import simulate
+from ipmj.problem.tasks import Step
+from ipmj.plant.disturbances import InputNoise
 run = simulate(CartPolePlant(), lqr_for("upright"), reference=Step(0.3), duration=1.0,
                disturbance=InputNoise(std=0.5, hold=0.01), seed=42)
 sys.stdout.write(run.state.tobytes().hex())

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from ipmj.controllers.base import ControllerBase
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.sim import simulate, simulate_analytic
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import simulate, simulate_analytic
 
 
 class Constant(ControllerBase):

@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from ipmj import metrics as m
-from ipmj.evaluation import evaluate
-from ipmj.references import Step, Task
-from ipmj.sim import Run
+from ipmj.indices import metrics as m
+from ipmj.indices.evaluation import evaluate
+from ipmj.problem.tasks import Step, Task
+from ipmj.loop.simulation import Run
 
 WN = 4.0  # rad/s
 

@@ -87,9 +87,9 @@ def test_the_import_check_finds_each_kind_of_offence():
                            "def _f(): pass\nclass A:\n    def g(self): return self._x\n") == []
 
 
-#: The one module allowed a dynamic import: ``ipmj.plugins`` imports a user's controller by the
+#: The one module allowed a dynamic import: ``ipmj.gains.plugins`` imports a user's controller by the
 #: ``module.path:NAME`` it is given (issue 22); nothing of ipmj's own is imported that way.
-DYNAMIC_IMPORTER = PACKAGE / "plugins.py"
+DYNAMIC_IMPORTER = PACKAGE / "gains" / "plugins.py"
 
 
 def test_no_module_of_ipmj_imports_dynamically_or_a_private_name():

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from ipmj.cli import main
-from ipmj.params import TABLE_I
-from ipmj.scenario import Scenario, replay, run_scenario
+from ipmj.plant.parameters import TABLE_I
+from ipmj.runs.scenario import Scenario, replay, run_scenario
 from ipmj.sweep import Axis, Grid, GridChanged, parse_axis, sweep
 from ipmj.sweep.grid import AXES, cell_seed
 from ipmj.sweep.maps import stable_region, aggregate
@@ -137,7 +137,7 @@ def test_params_vary_the_plant_not_the_design():
 
 
 def test_a_batch_of_cells_stepped_together_gives_the_rows_of_each_cell_alone(tmp_path):
-    # run_batch steps a batch's runs in one model (ipmj.sim.simulate_batch): its rows are
+    # run_batch steps a batch's runs in one model (ipmj.loop.simulation.simulate_batch): its rows are
     # run_cell's, wall times aside, with gravity and dry friction on axes (cells of another g
     # batch apart; dry friction runs alone) and a cell that cannot be built (MRAC handed gains
     # its law refuses: a row, not a crash).
@@ -295,7 +295,7 @@ def test_address_needs_the_ray_backend(tmp_path):
 
 
 def test_no_ray_is_one_line_naming_the_extra(monkeypatch):
-    from ipmj.backends import RAY_MISSING, BackendUnavailable, open_pool
+    from ipmj.runs.backends import RAY_MISSING, BackendUnavailable, open_pool
 
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
     with pytest.raises(BackendUnavailable) as e:
@@ -361,7 +361,7 @@ def test_changed_tuned_gains_are_a_changed_grid(reference, tmp_path):
     import json
 
     from ipmj.cli.options import use_tuned_gains
-    from ipmj.gainsets import tuned_gains_path
+    from ipmj.gains.sets import tuned_gains_path
 
     out = tmp_path / "s"
     out.mkdir()

@@ -255,12 +255,12 @@ def test_a_missing_gains_file_fails_the_sweep_in_one_line_and_writes_no_row(tmp_
 def test_an_environment_failure_in_a_run_fails_the_sweep_and_writes_no_row(tmp_path, monkeypatch, exc, words):
     # What a worker meets when its environment fails (a file gone, no memory) ends the sweep
     # in one line (status 1): no "error" row that a resume would count as done.
-    import ipmj.scenario
+    import ipmj.runs.scenario
 
     def fail(*args, **kwargs):
         raise exc
 
-    monkeypatch.setattr(ipmj.scenario, "scenario_run", fail)
+    monkeypatch.setattr(ipmj.runs.scenario, "scenario_run", fail)
     got, err = run_main([*COMMAND, "--out", str(tmp_path)])
     assert got == 1 and err.count("\n") == 1 and words in err, err
     assert table_rows(tmp_path / "results.csv") == []
@@ -295,7 +295,7 @@ def test_a_plugin_a_worker_cannot_import_fails_the_sweep_in_one_line(tmp_path, m
     import importlib
 
     import ipmj.sweep.run as run
-    from ipmj import plugins
+    from ipmj.gains import plugins
 
     name = "plugin_gone_in_the_worker"
     (tmp_path / f"{name}.py").write_text(PLUGIN)
@@ -320,8 +320,8 @@ def test_a_plugin_a_worker_cannot_import_fails_the_sweep_in_one_line(tmp_path, m
 def test_a_plugin_that_refuses_its_options_is_a_row_not_a_failure(tmp_path, monkeypatch):
     # A plug-in that loads but whose factory refuses the cell (a PluginError too) fails that run
     # alone, as a law's ValueError does.
-    from ipmj.experiments.runner import environment_failure
-    from ipmj.plugins import PluginError
+    from ipmj.runs.failures import environment_failure
+    from ipmj.gains.plugins import PluginError
 
     assert environment_failure(PluginError("its factory raised ValueError: no"), "mpc") is False
     assert environment_failure(PluginError("does not import"), "no_such_module_here:X") is True
@@ -333,10 +333,10 @@ def test_the_reproduction_and_the_tuning_raise_an_environment_failure(monkeypatc
     # The same rule outside the sweeps: a reproduction's job and a tuning candidate's run raise
     # a missing file or an unloadable plug-in; a plug-in's refusal of its gains is still a cost.
     import ipmj.experiments.runner as runner
-    import ipmj.scenario
+    import ipmj.runs.scenario
     from ipmj.experiments.runner import Job, run_job, run_jobs_together
-    from ipmj.plugins import PluginError
-    from ipmj.scenario import Scenario
+    from ipmj.gains.plugins import PluginError
+    from ipmj.runs.scenario import Scenario
     from ipmj.tuning.cost import INFEASIBLE, evaluate_batch
 
     job = Job(Scenario("lqr", "balance", duration=0.1), ("cart position",))
@@ -346,7 +346,7 @@ def test_the_reproduction_and_the_tuning_raise_an_environment_failure(monkeypatc
     def fail(*args, **kwargs):
         raise raised[0]
 
-    monkeypatch.setattr(ipmj.scenario, "scenario_run", fail)
+    monkeypatch.setattr(ipmj.runs.scenario, "scenario_run", fail)
     raised[:] = [FileNotFoundError(2, "No such file or directory", "/gone/tuned_gains.json")]
     for call in (lambda: run_job(job), lambda: run_jobs_together([job]), lambda: evaluate_batch([(mpc, {})])):
         with pytest.raises(FileNotFoundError):
@@ -359,7 +359,9 @@ def test_the_reproduction_and_the_tuning_raise_an_environment_failure(monkeypatc
     def unloadable(spec):
         raise PluginError(f"controller spec {spec!r}: module x does not import")
 
-    monkeypatch.setattr(runner, "load_plugin", unloadable)
+    import ipmj.runs.failures as failures
+
+    monkeypatch.setattr(failures, "load_plugin", unloadable)
     with pytest.raises(PluginError):
         evaluate_batch([(mpc, {})])
     with pytest.raises(PluginError):

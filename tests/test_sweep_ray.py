@@ -8,7 +8,7 @@ import operator
 import pytest
 import ray  # the test extra installs it: CI runs these on a local instance
 
-from ipmj.backends import map_batches, open_pool
+from ipmj.runs.backends import map_batches, open_pool
 from ipmj.experiments.runner import Executor
 from ipmj.sweep import sweep
 
@@ -81,7 +81,7 @@ def test_a_task_whose_worker_dies_is_retried_on_ray(tmp_path):
 
 
 def test_a_task_whose_worker_always_dies_is_one_line_on_ray(tmp_path):
-    from ipmj.backends import RAY_RETRIES, WorkerLost
+    from ipmj.runs.backends import RAY_RETRIES, WorkerLost
 
     def always_dies(log):
         import os

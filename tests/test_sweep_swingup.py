@@ -8,9 +8,9 @@ import csv
 import pytest
 
 from ipmj.cli import main
-from ipmj.evaluation import evaluate
-from ipmj.references import SWINGUP
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.indices.evaluation import evaluate
+from ipmj.problem.tasks import SWINGUP
+from ipmj.runs.scenario import Scenario, run_scenario
 from ipmj.sweep.results import SWINGUP_INDICES, index_columns
 
 #: Table I's cart, the nominal pendulum and one twice as long (2 runs of 10 s, about a second).

@@ -8,16 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from ipmj import metrics
+from ipmj.indices import metrics
 from ipmj.cli import main
 from ipmj.controllers.energy import EnergyController, energy_step, pack, pendulum_energy
-from ipmj.dynamics import energy
-from ipmj.evaluation import evaluate, measures_for, swingup_energy_error
-from ipmj.params import TABLE_I
-from ipmj.plant import CartPolePlant
-from ipmj.references import SWINGUP, TRACK_HALF_TRAVEL, task
-from ipmj.scenario import Scenario, run_scenario, scenario_run
-from ipmj.sim import simulate
+from ipmj.plant.equations import energy
+from ipmj.indices.evaluation import evaluate, measures_for, swingup_energy_error
+from ipmj.plant.parameters import TABLE_I
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import SWINGUP, TRACK_HALF_TRAVEL, task
+from ipmj.runs.scenario import Scenario, run_scenario, scenario_run
+from ipmj.loop.simulation import simulate
 from ipmj.swingup.plugin import DEFAULTS, build_catch
 
 #: How far the two engines' runs may differ (state, forces): they run one law, so 0 is measured.

@@ -22,8 +22,8 @@ from ipmj.bounds.problem import unwrap_to_start
 from ipmj.bounds.relaxation import swingup_energy_time
 from ipmj.bounds.replay import replay
 from ipmj.cli import main
-from ipmj.params import TABLE_I
-from ipmj.references import SWINGUP
+from ipmj.plant.parameters import TABLE_I
+from ipmj.problem.tasks import SWINGUP
 
 time_optimal_module = importlib.import_module("ipmj.bounds.time_optimal")
 
@@ -80,9 +80,9 @@ def _pendulum_energy(states, p):
 def test_the_pendulums_energy_never_rises_faster_than_the_bound_allows_on_mujoco_runs():
     # The inequality the lower bound integrates, e_dot <= f(e), checked where it is tightest
     # (the optimal swing-up, at the limit) and on an energy-pumping run of the controller.
-    from ipmj.plant import shared_plant
-    from ipmj.references import Step
-    from ipmj.sim import simulate
+    from ipmj.plant.mjcf import shared_plant
+    from ipmj.problem.tasks import Step
+    from ipmj.loop.simulation import simulate
     from ipmj.swingup.plugin import Energy
 
     spec = BoundSpec("swingup", "upright")

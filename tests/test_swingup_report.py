@@ -10,7 +10,7 @@ import pytest
 from ipmj.experiments import swingup_section as section
 from ipmj.experiments.figures import make_figure
 from ipmj.experiments.runner import run_job
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.runs.scenario import Scenario, run_scenario
 
 SEEDS = 2
 HEADER = ("| controller | gains | swing-up time, nominal (s) | mean under noise, 2 seeds (s) | VI.B's variation (s) "
@@ -154,7 +154,7 @@ def test_a_whole_reproduction_has_the_section_and_a_subset_of_tables_not(monkeyp
 
 
 def test_a_band_the_noise_widened_is_named_in_its_cell(results):
-    from ipmj.references import SWINGUP
+    from ipmj.problem.tasks import SWINGUP
 
     wide = {}
     for k, r in results.items():

@@ -9,11 +9,11 @@ import pytest
 
 from ipmj import log
 from ipmj.cli import main
-from ipmj.evaluation import evaluate
-from ipmj.gainsets import SHARED_GAINS, SWINGUP_TUNED, default_gain_set, plugin_gains
-from ipmj.params import TABLE_I
-from ipmj.references import SWINGUP
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.indices.evaluation import evaluate
+from ipmj.gains.sets import SHARED_GAINS, SWINGUP_TUNED, default_gain_set, plugin_gains
+from ipmj.plant.parameters import TABLE_I
+from ipmj.problem.tasks import SWINGUP
+from ipmj.runs.scenario import Scenario, run_scenario
 from ipmj.swingup.plugin import DEFAULTS, TUNABLE
 from ipmj.tuning import INFEASIBLE, ITAE_WEIGHT, NOISE_SEEDS, NOT_SETTLED_PENALTY, run_cost, tuning_runs
 from ipmj.tuning.cost import TRACK_MARGIN, horizon_for
@@ -141,7 +141,7 @@ def test_every_catch_pumps_with_the_energy_controllers_tuned_gains():
     for spec in SHARED_GAINS:
         assert plugin_gains(spec, "upright", "swingup") == shipped
         assert default_gain_set(spec, task="swingup", configuration="upright") == "tuned"
-    # The hybrid catch keeps the defaults (ipmj.gain_records.SHARED_GAINS says why).
+    # The hybrid catch keeps the defaults (ipmj.gains.records.SHARED_GAINS says why).
     assert default_gain_set("energy-hybrid", task="swingup", configuration="upright") == "default"
     times = {}
     for gains in ("tuned", "default"):

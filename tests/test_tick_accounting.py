@@ -13,15 +13,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipmj import callbacks
-from ipmj.build import build_controller
+from ipmj.loop import callbacks
+from ipmj.gains.build import build_controller
 from ipmj.controllers.base import ControllerBase
 from ipmj.controllers.lqr import LQRController
 from ipmj.controllers.mrac import AdaptivePID, ReferenceModel
 from ipmj.controllers.pid import PID
-from ipmj.plant import CartPolePlant
-from ipmj.references import Step
-from ipmj.sim import RunSpec, check_sample_times, simulate, simulate_analytic, simulate_batch
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.problem.tasks import Step
+from ipmj.loop.simulation import RunSpec, check_sample_times, simulate, simulate_analytic, simulate_batch
 
 HANGING_K = np.array([0.0, 0.0, 10.0, 5.0])
 
@@ -148,7 +148,7 @@ def test_every_loop_of_a_built_controller_is_checked():
 
 
 def _gains(family):
-    from ipmj.gainsets import paper_gain_set
+    from ipmj.gains.sets import paper_gain_set
 
     return paper_gain_set(family, "position", "upright")
 

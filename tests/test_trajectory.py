@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ipmj.params import TABLE_I
-from ipmj.plugins import PluginError, build
+from ipmj.plant.parameters import TABLE_I
+from ipmj.gains.plugins import PluginError, build
 from ipmj.trajectory import PlanError, design_tracker, plan
 from ipmj.trajectory.plugin import DEFAULTS, R_WEIGHT
 
@@ -58,7 +58,7 @@ def test_the_compiled_tick_is_the_python_tick(task, configuration):
 @pytest.mark.parametrize("task, configuration", [("balance", "upright"), ("position", "hanging")])
 def test_without_noise_or_margin_the_tracker_follows_the_plan_in_mujoco(task, configuration, engine, balance_plan,
                                                                         hanging_plan):
-    from ipmj.scenario import Scenario, run_scenario
+    from ipmj.runs.scenario import Scenario, run_scenario
 
     p = balance_plan if configuration == "upright" else hanging_plan
     run = run_scenario(Scenario(controller="trajectory", task=task, configuration=configuration, duration=2.0),
@@ -77,9 +77,9 @@ def test_the_tracker_swings_up_along_the_swingups_plan_in_mujoco(engine):
     # modulo whole turns, so MuJoCo's wrapped angle follows the unwrapped plan.
     from ipmj.bounds import BoundSpec
     from ipmj.bounds.cache import bound
-    from ipmj.evaluation import evaluate
-    from ipmj.references import SWINGUP
-    from ipmj.scenario import Scenario, run_scenario
+    from ipmj.indices.evaluation import evaluate
+    from ipmj.problem.tasks import SWINGUP
+    from ipmj.runs.scenario import Scenario, run_scenario
 
     p = plan("swingup", "upright", TABLE_I, 20.0, 0.0)
     assert p.states[0, 0] == pytest.approx(np.pi) and np.ptp(p.states[:, 0]) > 3.0
@@ -97,7 +97,7 @@ def test_the_tracker_swings_up_along_the_swingups_plan_in_mujoco(engine):
 def test_the_gains_are_dlqr_s_where_the_plan_is_at_rest(balance_plan):
     import control
 
-    from ipmj.dynamics import discretise, linearise
+    from ipmj.plant.equations import discretise, linearise
 
     hold_x = 100.0  # the hold's Q is not the tracker's: the terminal cost is the hold's
     d = design_tracker(balance_plan, TABLE_I, WEIGHTS, R_WEIGHT, force_limit=20.0, hold_x=hold_x)
@@ -156,9 +156,9 @@ def test_ipmj_run_completes_with_the_defaults_and_refuses_a_plan_in_one_line(tmp
 
     from ipmj.cli import main
 
-    from ipmj.gainsets import plugin_gains
+    from ipmj.gains.sets import plugin_gains
 
-    # By default its shipped tuned gains (ipmj.gainsets.BEYOND_PAPER): their plan is shipped too.
+    # By default its shipped tuned gains (ipmj.gains.sets.BEYOND_PAPER): their plan is shipped too.
     assert main(["run", "--controller", "trajectory", "--task", "balance", "--configuration", "upright",
                  "--duration", "4", "--out", str(tmp_path / "tuned")]) == 0
     out = json.loads(next((tmp_path / "tuned").glob("*.json")).read_text())

@@ -9,8 +9,8 @@ import math
 
 import pytest
 
-from ipmj import gainsets
-from ipmj.scenario import Scenario, run_scenario
+from ipmj.gains import sets as gainsets
+from ipmj.runs.scenario import Scenario, run_scenario
 
 
 @pytest.fixture

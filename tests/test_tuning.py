@@ -13,10 +13,10 @@ import ipmj
 from ipmj import log
 from ipmj.cli import main
 from ipmj.experiments.convergence import plot_all_convergence, plot_convergence
-from ipmj.gainsets import SWINGUP_TUNED, TUNED_GAINS_ENV, TUNED_GAINS_FILE, GainSet
-from ipmj.params import ACTUATOR_LIMIT
-from ipmj.scenario import Scenario, run_scenario
-from ipmj.references import TASKS
+from ipmj.gains.sets import SWINGUP_TUNED, TUNED_GAINS_ENV, TUNED_GAINS_FILE, GainSet
+from ipmj.plant.parameters import ACTUATOR_LIMIT
+from ipmj.runs.scenario import Scenario, run_scenario
+from ipmj.problem.tasks import TASKS
 from ipmj.tuning import (
     TUNED_FAMILIES, INFEASIBLE, NOISE_SEEDS, agreeing, default_evaluations, has_converged, merge, order, problem, run_cost, search,
     locally_converged, restart_kind, box_generations, full_test,
@@ -163,7 +163,7 @@ def test_every_shipped_search_converged_within_its_box():
     swingup = [(f, "upright", "swingup") for f in SWINGUP_TUNED]
     assert sorted((f, c, t) for f, c, t, _ in records) == sorted(paper_tasks + swingup)
     assert len(records) == 6 * len(TUNED_FAMILIES) + len(SWINGUP_TUNED)
-    from ipmj.gainsets import search_ending
+    from ipmj.gains.sets import search_ending
 
     assert {f"{f}/{c}/{t}": search_ending(rec) for f, c, t, rec in records if search_ending(rec) != "converged"} \
         == {name: "spike" for name in SPIKES}
@@ -481,7 +481,7 @@ def test_the_shipped_convergence_figure_was_drawn_from_the_shipped_gains_by_this
 
 
 def test_the_tuned_figure_is_the_shipped_one_copied_or_drawn_under_its_own_key(tmp_path, monkeypatch):
-    from ipmj import gainsets
+    from ipmj.gains import sets as gainsets
     from ipmj.experiments import convergence
 
     shipped = Path(ipmj.__file__).parent / convergence.SHIPPED_FIGURE
@@ -620,7 +620,7 @@ def test_merge_replaces_only_what_was_tuned():
 def test_the_neighbourhood_of_a_shipped_optimum_recomputes_its_cost_and_refuses_bad_steps(capsys):
     # The cost at the shipped gains is the shipped cost (to SHIPPED_RTOL: another machine's
     # numbers); each step has two neighbours a line, their ratios to the best as computed.
-    from ipmj import gainsets
+    from ipmj.gains import sets as gainsets
     from ipmj.tuning import neighbourhood as nb
 
     data = gainsets.tuned_gains()

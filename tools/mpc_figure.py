@@ -28,12 +28,12 @@ def main(argv: list[str] | None = None) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from ipmj.gainsets import plugin_gains
+    from ipmj.gains.sets import plugin_gains
     from ipmj.mpc.plugin import MPC
-    from ipmj.params import ACTUATOR_LIMIT, TABLE_I
-    from ipmj.plant import CartPolePlant
-    from ipmj.references import task
-    from ipmj.sim import simulate
+    from ipmj.plant.parameters import ACTUATOR_LIMIT, TABLE_I
+    from ipmj.plant.mjcf import CartPolePlant
+    from ipmj.problem.tasks import task
+    from ipmj.loop.simulation import simulate
 
     t = task("position")
     controller = MPC(task="position", configuration="hanging", params=TABLE_I, control_period=0.001,

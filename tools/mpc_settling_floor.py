@@ -48,10 +48,10 @@ def gains_at(x) -> dict[str, float]:
 def settling(table_id: str, gains: dict[str, float] | None) -> float:
     """The nominal settling time (s) of the table's measure in its primary configuration, the
     MPC run with ``gains`` (None: its shipped tuned gains); inf where it fails or never settles."""
-    from ipmj.evaluation import evaluate
+    from ipmj.indices.evaluation import evaluate
     from ipmj.experiments.tables import TABLES
-    from ipmj.references import task
-    from ipmj.scenario import Scenario, run_scenario
+    from ipmj.problem.tasks import task
+    from ipmj.runs.scenario import Scenario, run_scenario
 
     t = TABLES[table_id]
     s = Scenario(controller="mpc", task=t.task, configuration=t.primary_configuration, condition="nominal",
@@ -73,7 +73,7 @@ def search_table(table_id: str, *, evaluations: int, seed: int, generations: int
     from ipmj.bounds import BoundSpec
     from ipmj.bounds.cache import bound
     from ipmj.experiments.tables import FORCE_LIMIT, TABLES
-    from ipmj.references import task
+    from ipmj.problem.tasks import task
 
     t = TABLES[table_id]
     duration = task(t.task).duration

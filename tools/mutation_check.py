@@ -49,17 +49,17 @@ class Mutant:
 
 
 M = Mutant
-REC = "ipmj/recorder.py"
-SIM, PLANT, DYN, MET, EVA = "ipmj/sim.py", "ipmj/plant.py", "ipmj/dynamics.py", "ipmj/metrics.py", "ipmj/evaluation.py"
-SAMP = "ipmj/samples.py"
+REC = "ipmj/loop/recorder.py"
+SIM, PLANT, DYN, MET, EVA = "ipmj/loop/simulation.py", "ipmj/plant/mjcf.py", "ipmj/plant/equations.py", "ipmj/indices/metrics.py", "ipmj/indices/evaluation.py"
+SAMP = "ipmj/indices/samples.py"
 XML = "models/cartpole.xml"
 PID, LQR, MRAC, FUZ = ("ipmj/controllers/pid.py", "ipmj/controllers/lqr.py", "ipmj/controllers/mrac.py",
                        "ipmj/controllers/fuzzy.py")
 FUZI = "ipmj/controllers/fuzzy_inference.py"
-NK, NL = "ipmj/native/kernel.py", "ipmj/native/laws.py"
+NK, NL = "ipmj/loop/native/kernel.py", "ipmj/loop/native/laws.py"
 
 MUTANTS: list[Mutant] = [
-    # --- ipmj/sim.py: the loop (written against the text before the sim.py split) ---------
+    # --- ipmj/loop/simulation.py: the loop (written against the text before the sim.py split) ---------
     M(REC, "applied = lim if applied > lim else (-lim if applied < -lim else applied)",
       "applied = applied", "saturation removed"),
     M(REC, "applied = lim if applied > lim else (-lim if applied < -lim else applied)",
@@ -101,7 +101,7 @@ MUTANTS: list[Mutant] = [
       "    derivative = d_raw", "native PID: derivative filter dropped"),
     M(NL, "    integral = mem[m + L.AD_INTEGRAL] + l2 * dt", "    integral = mem[m + L.AD_INTEGRAL] + l3 * dt",
       "native adaptive PID: integral of lambda_3"),
-    # --- ipmj/dynamics.py --------------------------------------------------------------------
+    # --- ipmj/plant/equations.py --------------------------------------------------------------------
     M(DYN, "    out[..., 0] = -params.m * params.l * q_dot**2 * s", "    out[..., 0] = params.m * params.l * q_dot**2 * s",
       "sign of the centrifugal term in the bias force"),
     M(DYN, "    r0 = force + ml * q_dot**2 * s", "    r0 = force - ml * q_dot**2 * s",
@@ -127,7 +127,7 @@ MUTANTS: list[Mutant] = [
       "plant option: sign of the pivot damping's A[3, 1]"),
     M(DYN, "    if math.isinf(limit):\n        return force", "    if True:\n        return force",
       "plant option: force limit ignored by the analytic model"),
-    # --- ipmj/plant.py -----------------------------------------------------------------------
+    # --- ipmj/plant/mjcf.py -----------------------------------------------------------------------
     M(PLANT, '    model.geom_aabb[ids["rod"], 5] = ROD_RADIUS + half\n', "",
       "rod bounding box not updated by set_params",
       equivalent="mj_setConst (MuJoCo 4.0.1) recomputes geom_aabb from geom_size right after"),
@@ -162,7 +162,7 @@ MUTANTS: list[Mutant] = [
     M(XML, '<inertial pos="0 0 0.36" mass="0.2"', '<inertial pos="0 0 0.35" mass="0.2"', "bob position off Table I"),
     M(XML, 'integrator="RK4"', 'integrator="Euler"', "MJCF integrator not RK4"),
     M(XML, '<joint damping="0" armature="0"', '<joint damping="0.01" armature="0"', "default joint damping"),
-    # --- ipmj/metrics.py ---------------------------------------------------------------------
+    # --- ipmj/indices/metrics.py ---------------------------------------------------------------------
     M(MET, "    return 100.0 * excess / abs(step) if excess > 0 else 0.0",
       "    return 100.0 * excess / abs(yf) if excess > 0 else 0.0",
       "overshoot relative to the final value, not to the step size"),
@@ -179,7 +179,7 @@ MUTANTS: list[Mutant] = [
       "    return float(ta[int(np.argmax(np.abs(ya[k0:])))] - t0)", "peak time indexes from the record start"),
     M(MET, "    return float(np.mean(r[sel] - ya[sel]))", "    return float(np.mean(ya[sel] - r[sel]))",
       "sign of the steady-state error"),
-    # --- ipmj/evaluation.py ------------------------------------------------------------------
+    # --- ipmj/indices/evaluation.py ------------------------------------------------------------------
     M(EVA, "        idx[\"settling_time\"] = math.inf  # still moving in the final window: not settled",
       "        pass", "a response still moving in the final window counts as settled"),
     M(EVA, "    settled_at = idx[\"settling_time\"] + (task.reference.start if kind == \"step\" else t[0])",

@@ -2,7 +2,7 @@
 
 One run (the tuned hybrid, upright balance, nominal, seed 0, the 20 N motor: ``ipmj run --controller
 hybrid --task balance --configuration upright --force-limit 20``), rendered offscreen from its positions at ``--at``
-seconds (``ipmj.render.render_frames``, as ``ipmj video`` renders) and plotted: the pendulum
+seconds (``ipmj.output.render.render_frames``, as ``ipmj video`` renders) and plotted: the pendulum
 angle, the cart position with its reference, and the force. Writes
 ``docs/img/hybrid_frame.png`` and ``docs/img/hybrid_run.png``.
 
@@ -30,9 +30,9 @@ def main(argv: list[str] | None = None) -> list[Path]:
     import matplotlib.pyplot as plt
     from PIL import Image
 
-    from ipmj import render
+    from ipmj.output import render
 
-    from ipmj.params import ACTUATOR_LIMIT
+    from ipmj.plant.parameters import ACTUATOR_LIMIT
 
     scenario = ipmj.Scenario(controller="hybrid", task="balance", configuration="upright",
                              force_limit=ACTUATOR_LIMIT)  # the reproduction's 20 N motor

@@ -33,10 +33,10 @@ def main(argv: list[str] | None = None) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from ipmj.gainsets import default_gain_set
-    from ipmj.params import ACTUATOR_LIMIT, TABLE_I
-    from ipmj.scenario import Scenario, run_scenario
-    from ipmj.references import task
+    from ipmj.gains.sets import default_gain_set
+    from ipmj.plant.parameters import ACTUATOR_LIMIT, TABLE_I
+    from ipmj.runs.scenario import Scenario, run_scenario
+    from ipmj.problem.tasks import task
     from ipmj.trajectory import plan
     from ipmj.trajectory.plugin import DEFAULTS
 

@@ -8,6 +8,9 @@ by a relaxation of the dynamics that no controller can beat.
 - ``time_optimal``: the upper bound (multiple shooting, bisection over the settling tick);
 - ``replay``: the optimal forces replayed open loop on the MuJoCo plant;
 - ``cache``: bounds computed once per plant, task and limit, kept in a file.
+
+It may import the layers below ``ipmj.runs``: the plant, the controllers, the problem, the loop and
+the indices (and CasADi); never ``ipmj.experiments``, which decides which bounds the report shows.
 """
 
 from ipmj.bounds.problem import CONTROL_TICK, DEFAULT_HOLD, BoundSpec

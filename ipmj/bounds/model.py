@@ -1,6 +1,6 @@
-"""The Lagrange model of ``ipmj.dynamics`` in CasADi's symbols: one 1 ms control tick.
+"""The Lagrange model of ``ipmj.plant.equations`` in CasADi's symbols: one 1 ms control tick.
 
-``tick_function`` is ``ipmj.dynamics.rk4_step`` (the scheme MuJoCo's RK4 integrator runs) with
+``tick_function`` is ``ipmj.plant.equations.rk4_step`` (the scheme MuJoCo's RK4 integrator runs) with
 the force held over the tick, written in CasADi's ``SX`` so that IPOPT gets exact derivatives:
 the same equations, operation for operation (``tests/test_bounds.py`` checks it against
 ``rk4_step`` to 1e-13). The force is the applied one: the optimiser bounds it by the limit
@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ipmj.dynamics import hinge_offset
-from ipmj.params import CartPoleParams
+from ipmj.plant.equations import hinge_offset
+from ipmj.plant.parameters import CartPoleParams
 
 __all__ = ["state_derivative", "tick_function"]
 
 
 def state_derivative(state: ca.SX, force: ca.SX, params: CartPoleParams, configuration: str) -> ca.SX:
     """``d/dt [theta, theta_dot, x, x_dot]`` (4,) for the applied ``force`` (N): Cramer's rule on
-    ``H [x_ddot, q_ddot] = [F, 0] - b + p`` (``ipmj.dynamics.accelerations``)."""
+    ``H [x_ddot, q_ddot] = [F, 0] - b + p`` (``ipmj.plant.equations.accelerations``)."""
     theta_dot, x_dot = state[1], state[3]
     q = state[0] + hinge_offset(configuration)
     s, c = ca.sin(q), ca.cos(q)
@@ -33,7 +33,7 @@ def state_derivative(state: ca.SX, force: ca.SX, params: CartPoleParams, configu
 
 def tick_function(params: CartPoleParams, configuration: str, dt: float) -> ca.Function:
     """``tick(state (4,), force) -> next state (4,)``: one classical Runge-Kutta step of ``dt``
-    seconds with the force held (``ipmj.dynamics.rk4_step``)."""
+    seconds with the force held (``ipmj.plant.equations.rk4_step``)."""
     state, force = ca.SX.sym("state", 4), ca.SX.sym("force")
     k1 = state_derivative(state, force, params, configuration)
     k2 = state_derivative(state + 0.5 * dt * k1, force, params, configuration)

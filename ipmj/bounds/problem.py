@@ -3,14 +3,14 @@
 The run the bound speaks of starts, as every ipmj run does, at rest at the configuration's
 equilibrium, with the task's step at t = 0. The force is piecewise constant over the 1 ms
 control tick and within the limit; the pendulum stays within the task's fall limit and the cart
-within its track. "Settled" is ipmj's own definition (``ipmj.metrics.settling_time``): the 2%
+within its track. "Settled" is ipmj's own definition (``ipmj.indices.metrics.settling_time``): the 2%
 band of the step around the reference, entered at a sample and not left at any later one. A
 record needs an end: the output must stay in the band for ``hold`` seconds after it settles,
 and on the upright cart the record ends at rest (``ipmj.bounds.time_optimal``), so that a longer
 hold cannot lower the bound.
 
-The swing-up (``ipmj.references.SWINGUP``) starts where its task says, hanging at rest, and is
-settled by its own index (``ipmj.metrics.swingup_time``): the angle in its upright band and the
+The swing-up (``ipmj.problem.tasks.SWINGUP``) starts where its task says, hanging at rest, and is
+settled by its own index (``ipmj.indices.metrics.swingup_time``): the angle in its upright band and the
 cart in its band about 0, both to the end of the record. Its bands are the task's, scaled by
 ``band / 0.02`` (they are ipmj's 2% rule). It ends at rest upright, as the other upright tasks do.
 """
@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from ipmj.conditions import condition as get_condition
-from ipmj.metrics import settling_time, swingup_time
-from ipmj.params import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration, field_values
-from ipmj.references import Task, check_task_configuration, task as get_task
+from ipmj.problem.conditions import condition as get_condition
+from ipmj.indices.metrics import settling_time, swingup_time
+from ipmj.plant.parameters import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration, field_values
+from ipmj.problem.tasks import Task, check_task_configuration, task as get_task
 
 __all__ = ["BoundSpec", "Band", "CONTROL_TICK", "DEFAULT_HOLD", "METHOD_VERSION", "model_hash", "unwrap_to_start"]
 
@@ -46,12 +46,12 @@ METHOD_VERSION = 2
 @functools.lru_cache(maxsize=64)
 def model_hash(params: CartPoleParams, configuration: str) -> str:
     """16 hex digits over the models a bound of ``params`` in ``configuration`` is computed on:
-    the MuJoCo plant's MJCF (``ipmj.plant.build_xml``, what the replay runs) and the analytic
-    model's tick (``ipmj.dynamics.rk4_step``, which the CasADi model is tested equal to)
+    the MuJoCo plant's MJCF (``ipmj.plant.mjcf.build_xml``, what the replay runs) and the analytic
+    model's tick (``ipmj.plant.equations.rk4_step``, which the CasADi model is tested equal to)
     sampled at fixed states and forces, to 10 significant digits (a change of the model's
     equations changes them; the last bits of a platform's libm do not)."""
-    from ipmj import dynamics
-    from ipmj.plant import build_xml
+    from ipmj.plant import equations as dynamics
+    from ipmj.plant.mjcf import build_xml
 
     h = hashlib.sha256(build_xml(params, scene=False).encode())
     h.update(configuration.encode())
@@ -65,11 +65,11 @@ def model_hash(params: CartPoleParams, configuration: str) -> str:
 @dataclasses.dataclass(frozen=True)
 class BoundSpec:
     """Attributes:
-        task: ``position``, ``velocity``, ``balance`` (``ipmj.references.TASKS``) or
-            ``swingup`` (``ipmj.references.SWINGUP``, upright only).
+        task: ``position``, ``velocity``, ``balance`` (``ipmj.problem.tasks.TASKS``) or
+            ``swingup`` (``ipmj.problem.tasks.SWINGUP``, upright only).
         configuration: ``upright`` or ``hanging``.
         force_limit: largest force on the cart, N (positive, finite).
-        condition: a condition of ``ipmj.conditions`` whose plant the bound is on (its
+        condition: a condition of ``ipmj.problem.conditions`` whose plant the bound is on (its
             parameter variation); ``disturbance`` adds random force, which no bound of a
             deterministic plant speaks of, so it is refused.
         params: the plant's parameters (default: Table I under the condition's variation);
@@ -77,7 +77,7 @@ class BoundSpec:
         band: relative half-width of the settling band (0.02: ipmj's 2%).
         hold: s the output stays in the band after settling.
         track_limit: the cart's half-travel, m, in place of the task's (None: the task's; the
-            swing-up's track is part of its task, ``ipmj.references.TRACK_HALF_TRAVEL``).
+            swing-up's track is part of its task, ``ipmj.problem.tasks.TRACK_HALF_TRAVEL``).
     """
 
     task: str
@@ -165,8 +165,8 @@ class BoundSpec:
 
     def settling_ticks(self, states: np.ndarray) -> int | None:
         """Ticks to settle of the states (K+1, 4) sampled at ticks 0, 1, ... (ipmj's definition
-        against the reference, ``ipmj.metrics.settling_time``; the swing-up's index,
-        ``ipmj.metrics.swingup_time``, on the wrapped angle), or None if the last sample is outside."""
+        against the reference, ``ipmj.indices.metrics.settling_time``; the swing-up's index,
+        ``ipmj.indices.metrics.swingup_time``, on the wrapped angle), or None if the last sample is outside."""
         x = np.asarray(states, dtype=float)
         if x.ndim != 2 or x.shape[1] != 4:
             raise ValueError(f"states must be (K+1, 4) in paper order, got shape {x.shape}")

@@ -1,6 +1,6 @@
 """The optimal forces replayed open loop on the MuJoCo plant: the upper bound's check.
 
-``replay`` runs ``ipmj.sim.simulate`` on the plant of the bound (its parameters and force limit)
+``replay`` runs ``ipmj.loop.simulation.simulate`` on the plant of the bound (its parameters and force limit)
 with a controller that plays the optimiser's force of each tick, whatever it measures; ipmj's
 metrics then give the replay's settling time (``BoundSpec.settling_ticks``), and its states are
 compared with the optimiser's.
@@ -31,9 +31,9 @@ class Replay:
 def replay(spec: BoundSpec, forces: np.ndarray, states: np.ndarray | None = None) -> Replay:
     """``forces`` (K,) replayed on the MuJoCo plant of ``spec``; compared with ``states`` (K+1,
     4), the optimiser's, where given."""
-    from ipmj.plant import shared_plant
-    from ipmj.references import Step
-    from ipmj.sim import simulate
+    from ipmj.plant.mjcf import shared_plant
+    from ipmj.problem.tasks import Step
+    from ipmj.loop.simulation import simulate
 
     plant = shared_plant(spec.configuration)
     plant.set_params(spec.params)

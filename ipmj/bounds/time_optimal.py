@@ -18,7 +18,7 @@ The smallest feasible ``n`` is found by bisection between the relaxation's bound
 (``ipmj.bounds.relaxation``: no tick before it can be feasible) and the settling tick of the
 best starting trajectory. Starts are saturated LQR responses on the analytic model with several
 weightings; a tick counts as infeasible only once every start has failed at it. Each answer is
-checked by simulation: the optimal forces, replayed through ``ipmj.dynamics.rk4_step``, settle
+checked by simulation: the optimal forces, replayed through ``ipmj.plant.equations.rk4_step``, settle
 by ipmj's definition at that tick, with the band shrunk by ``MARGIN`` in the program so that
 the replay is strictly inside. The result is an upper bound on the true minimum (IPOPT finds
 local optima); the relaxation's is the lower one.
@@ -35,7 +35,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ipmj import dynamics
+from ipmj.plant import equations as dynamics
 from ipmj.bounds.model import tick_function
 from ipmj.bounds.problem import CONTROL_TICK, BoundSpec
 from ipmj.bounds.relaxation import lower_bound
@@ -140,8 +140,8 @@ def _swingup_start(spec: BoundSpec, weights, ticks: int) -> tuple[np.ndarray, np
     4), the angle unwrapped and ending near 0: ``unwrap_to_start``; forces (ticks,)) on the
     analytic model, its gains ``SWINGUP_STARTS`` by the weights' place in ``START_WEIGHTS``."""
     from ipmj.controllers.energy import EnergyController
-    from ipmj.references import Step
-    from ipmj.sim import simulate_analytic
+    from ipmj.problem.tasks import Step
+    from ipmj.loop.simulation import simulate_analytic
 
     from ipmj.bounds.problem import unwrap_to_start
 

@@ -23,8 +23,8 @@ def cmd_assess(args: argparse.Namespace) -> int:
     """Print (or dump as JSON) the linearisations' assessment and the computed errata."""
     import numpy as np
 
-    from ipmj.assessment import assess, errata
-    from ipmj.params import TABLE_I
+    from ipmj.paper.assessment import assess, errata
+    from ipmj.plant.parameters import TABLE_I
 
     configs = ("upright", "hanging") if args.configuration == "both" else (args.configuration,)
     result = {"assessment": {c: assess(TABLE_I, c) for c in configs}, "errata": errata(TABLE_I)}

@@ -32,7 +32,7 @@ def cmd_bound(args: argparse.Namespace) -> int:
 
     params = None
     if args.plant is not None:
-        from ipmj.plant_files import load_plant
+        from ipmj.plant.files import load_plant
 
         try:
             params = load_plant(args.plant)
@@ -44,7 +44,7 @@ def cmd_bound(args: argparse.Namespace) -> int:
     if any(math.isinf(f) for f in limits):
         raise CliError("--force-limit none: a bound needs a limit, a number of N (without one any settling "
                        "time can be reached)")
-    from ipmj.references import task as get_task
+    from ipmj.problem.tasks import task as get_task
 
     configuration = args.configuration or get_task(args.task).configuration
     if configuration is None:
@@ -89,7 +89,7 @@ def _shipped() -> Path:
 
 
 def _condition_params(condition: str, params):
-    from ipmj.conditions import condition as get_condition
+    from ipmj.problem.conditions import condition as get_condition
 
     try:
         return get_condition(condition).params(params)
@@ -127,9 +127,9 @@ def draw_floor(rows: list[tuple[float, dict[str, Any]]], path: Path, *, title: s
 
 def register(sub: Any) -> None:
     """Add ``ipmj bound`` to ``sub`` (what ``add_subparsers`` returned)."""
-    from ipmj.conditions import CONDITIONS
-    from ipmj.params import ACTUATOR_LIMIT, CONFIGURATIONS
-    from ipmj.references import ALL_TASKS
+    from ipmj.problem.conditions import CONDITIONS
+    from ipmj.plant.parameters import ACTUATOR_LIMIT, CONFIGURATIONS
+    from ipmj.problem.tasks import ALL_TASKS
 
     p = sub.add_parser("bound", help="the time-optimal settling time under the force limit (CasADi + IPOPT)")
     p.add_argument("--task", choices=tuple(ALL_TASKS), required=True)
@@ -140,7 +140,7 @@ def register(sub: Any) -> None:
     p.add_argument("--force-limit", type=FORCE_LIMIT, nargs="+", default=[ACTUATOR_LIMIT], metavar="N",
                    help=f"force limits, N (default {ACTUATOR_LIMIT:g}); several draw the floor against the limit")
     p.add_argument("--plant", default=None, metavar="FILE",
-                   help="a plant file (JSON of CartPoleParams fields: ipmj.plant_files) instead of Table I")
+                   help="a plant file (JSON of CartPoleParams fields: ipmj.plant.files) instead of Table I")
     p.add_argument("--hold", type=HOLD, default=None, metavar="S",
                    help="s the output must stay in the band after settling (default 0.5)")
     p.add_argument("--track", type=TRACK, default=None, metavar="M",

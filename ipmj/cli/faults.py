@@ -12,7 +12,7 @@ an operating-system error          1            ``ipmj CMD: error: <why>: <file>
 unwritable folder, ...)
 out of memory (``MemoryError``)    1            ``ipmj CMD: error: out of memory (...)``
 a worker process died              1            ``ipmj CMD: error: a worker process died
-(``ipmj.backends.WorkerLost``)                  (signal SIGKILL); rerun to resume``
+(``ipmj.runs.backends.WorkerLost``)                  (signal SIGKILL); rerun to resume``
 stdout closed early (``| head``)   141          none (the shell's status for SIGPIPE)
 =================================  ===========  ==============================================
 
@@ -34,7 +34,7 @@ import threading
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
-from ipmj.backends import WorkerLost
+from ipmj.runs.backends import WorkerLost
 from ipmj.cli.options import CliError, one_line
 from ipmj.files import PARTIAL_NAME, remove_partials
 
@@ -104,15 +104,15 @@ def _silence_stdout() -> None:
 
 @contextlib.contextmanager
 def notes_as_lines(prog: str) -> Iterator[None]:
-    """Within: a warning of ipmj's own (``ipmj.sim.PythonEngineFallback``: a controller without a
+    """Within: a warning of ipmj's own (``ipmj.loop.simulation.PythonEngineFallback``: a controller without a
     compiled twin) prints as one line, ``{prog}: note: ...``, not as Python's two."""
     import warnings
 
     shown = warnings.showwarning
 
     def show(message, category, filename, lineno, file=None, line=None):
-        # By name: importing ipmj.sim here would import mujoco before MUJOCO_GL is checked.
-        if category.__name__ == "PythonEngineFallback" and category.__module__ == "ipmj.sim":
+        # By name: importing ipmj.loop.simulation here would import mujoco before MUJOCO_GL is checked.
+        if category.__name__ == "PythonEngineFallback" and category.__module__ == "ipmj.loop.simulation":
             _say(prog, f"note: {one_line(str(message))}")
         else:
             shown(message, category, filename, lineno, file, line)

@@ -3,7 +3,7 @@ settings render here.
 
 ``import mujoco`` loads the OpenGL backend that ``MUJOCO_GL`` names (and fails if that backend
 is missing or the value is not one mujoco knows), although only rendering uses it (ipmj's own
-frames load theirs at the first frame: ``ipmj.render``). So every
+frames load theirs at the first frame: ``ipmj.output.render``). So every
 command but ``video`` and ``reproduce --videos`` runs with ``MUJOCO_GL=disable`` in force
 when mujoco is first imported (``gl_off``; its worker processes inherit it), and works
 whatever ``MUJOCO_GL`` says. The rendering commands first try the setting in a child process
@@ -31,10 +31,10 @@ _OFF = "disable"
 #: Seconds a probe may take (an import of mujoco and one 16x16 frame take about one).
 PROBE_TIMEOUT = 60.0
 
-# ipmj's own first frame (ipmj.render: the backend MUJOCO_GL names, else egl).
+# ipmj's own first frame (ipmj.output.render: the backend MUJOCO_GL names, else egl).
 _PROBE = """
 import mujoco
-from ipmj.render import gl_available
+from ipmj.output.render import gl_available
 ok, why = gl_available()
 if not ok:
     raise SystemExit(why)
@@ -97,7 +97,7 @@ def check_rendering() -> None:
     settings that do, or saying that none does and what to install."""
     setting = os.environ.get("MUJOCO_GL", "")
     if "mujoco" in sys.modules:  # its backend is fixed already: try it in this process
-        from ipmj.render import gl_available
+        from ipmj.output.render import gl_available
 
         ok, why = gl_available()
         why = one_line(why)[:200]

@@ -101,12 +101,12 @@ def cmd_excite(args: argparse.Namespace) -> int:
     print(f"excitation: {len(forces)} samples at 1 ms, peak {abs(forces).max():.3g} N -> {out}")
     if args.simulate:
         from ipmj import log
-        from ipmj.params import TABLE_I
-        from ipmj.sensors import SensorModel
+        from ipmj.plant.parameters import TABLE_I
+        from ipmj.plant.sensors import SensorModel
 
         params = TABLE_I
         if args.plant:
-            from ipmj.plant_files import load_plant
+            from ipmj.plant.files import load_plant
 
             try:
                 params = load_plant(args.plant)
@@ -123,7 +123,7 @@ def cmd_excite(args: argparse.Namespace) -> int:
 def register(sub: Any) -> None:
     """Add ``ipmj identify`` and ``ipmj excite`` to ``sub``."""
     from ipmj.identification.model import PARAMETERS
-    from ipmj.params import CONFIGURATIONS
+    from ipmj.plant.parameters import CONFIGURATIONS
 
     p = sub.add_parser("identify", help="identify a cart-pole from a recording (CSV or ipmj log)")
     p.add_argument("data", metavar="DATA", help="a CSV (t, x, theta, force) or an ipmj run log (.mcap)")

@@ -68,7 +68,7 @@ def cmd_video(args: argparse.Namespace) -> int:
     """Render a logged run to an mp4 (written whole: nothing is left if it fails); ``main``
     has checked that the ``MUJOCO_GL`` in force renders here."""
     from ipmj.log import IncompleteLogError, LogError, check_writable, read
-    from ipmj.render import RenderError, render_video
+    from ipmj.output.render import RenderError, render_video
 
     try:
         out = check_writable(args.output)
@@ -98,11 +98,11 @@ def cmd_video(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """Re-simulate a logged run; exit status 1 unless it matches the log exactly (every value,
-    the length, status and reason: ``ipmj.run.compare_runs``). A plug-in module the log names is imported
-    only when ``--controller`` names it too (``ipmj.scenario.replay_controller``)."""
+    the length, status and reason: ``ipmj.loop.record.compare_runs``). A plug-in module the log names is imported
+    only when ``--controller`` names it too (``ipmj.runs.scenario.replay_controller``)."""
     from ipmj import log
-    from ipmj.run import compare_runs
-    from ipmj.scenario import replay, replay_controller
+    from ipmj.loop.record import compare_runs
+    from ipmj.runs.scenario import replay, replay_controller
 
     try:
         logged = log.read(args.file, check_crcs=True)

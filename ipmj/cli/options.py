@@ -68,11 +68,11 @@ def _range(low: str, high: str, unit: str, low_why: str, high_why: str) -> str:
     return f"from {first} to {high}{u}" + (f" ({high_why})" if high_why else "")
 
 
-#: Control period of every run, s (``ipmj.sim.simulate``'s default, which ``run_scenario`` uses).
+#: Control period of every run, s (``ipmj.loop.simulation.simulate``'s default, which ``run_scenario`` uses).
 CONTROL_TICK = 0.001
 #: Memory a run keeps per simulated second, bytes: 19 float64 per tick at 1 kHz (time, the
 #: state's 4, reference, commanded and applied force, disturbance, and up to 10 controller
-#: internals: the hybrid's), as ``ipmj.sim.Run`` holds them; its log takes about as much on disk.
+#: internals: the hybrid's), as ``ipmj.loop.simulation.Run`` holds them; its log takes about as much on disk.
 RUN_BYTES_PER_SECOND = 19 * 8 * round(1 / CONTROL_TICK)
 #: Longest ``--duration``, s: about 91 MB of run in memory (and as much of log on disk).
 MAX_DURATION = 600.0
@@ -260,7 +260,7 @@ class TunedGainsFile:
     gain set is valid; returns its absolute path."""
 
     def __call__(self, text: str) -> Path:
-        from ipmj.gainsets import parse_tuned_gains
+        from ipmj.gains.sets import parse_tuned_gains
 
         text = str(text)
         try:
@@ -293,14 +293,14 @@ SPEED = FloatRange(0.01, 1000.0, "times real time", "", "")
 WAIT = FloatRange(0.0, 3600.0, "s", "", "")
 TUNE = IntRange(0, 99, "", "ipmj's tuned-gains file", "")
 PIXELS = IntRange(MIN_PIXELS, MAX_PIXELS, "", "", "4K; even for H.264", even=True, kind="an even number of pixels")
-# The plant options (ipmj.params.CartPoleParams). The damping bounds keep the decay time
+# The plant options (ipmj.plant.parameters.CartPoleParams). The damping bounds keep the decay time
 # constants ((M + m) / b for the cart, 1.4 kg; I / c for the hinge, 0.026 kg m^2) at ten
 # physics steps or more, where RK4 at 1 ms still resolves them.
 CART_DAMPING = FloatRange(0.0, 100.0, "N s/m", "", "the cart's time constant is then 14 ms")
 PIVOT_DAMPING = FloatRange(0.0, 1.0, "N m s/rad", "", "the hinge's time constant is then 26 ms")
 CART_COULOMB = FloatRange(0.0, 100.0, "N", "", "seven times the weight of cart and pendulum")
 FORCE_LIMIT = FloatRangeOrNone(0.01, 10_000.0, "N", "", "")
-# The sensor options (ipmj.sensors): bounds far beyond any encoder's, finite so the text is checked.
+# The sensor options (ipmj.plant.sensors): bounds far beyond any encoder's, finite so the text is checked.
 SENSOR_NOISE = ChannelNumbers(1000.0)
 QUANTIZATION = ChannelNumbers(1000.0)
 DELAY = WholeTicks(0.0, 1.0, "s", "", "a second of dead time")
@@ -347,8 +347,8 @@ def writable_file(path: Path) -> Path:
 
 def use_tuned_gains(path: Path | None):
     """Within the block (and in the worker processes started in it) the ``tuned`` gain sets
-    come from ``path`` (``ipmj.gainsets.gains_file``); None: no change."""
-    from ipmj.gainsets import gains_file
+    come from ``path`` (``ipmj.gains.sets.gains_file``); None: no change."""
+    from ipmj.gains.sets import gains_file
 
     return gains_file(path)
 
@@ -356,9 +356,9 @@ def use_tuned_gains(path: Path | None):
 @contextlib.contextmanager
 def use_plant_file(path: str | None) -> Iterator[None]:
     """``--plant FILE``: within the block (and its worker processes) every run meets that
-    file's plant (``ipmj.plant_files.plant_file``); None: no change. A file that fails
+    file's plant (``ipmj.plant.files.plant_file``); None: no change. A file that fails
     validation is a ``CliError`` (one line), raised before the block runs."""
-    from ipmj.plant_files import plant_file
+    from ipmj.plant.files import plant_file
 
     stack = contextlib.ExitStack()
     try:

@@ -42,13 +42,13 @@ def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--no-logs", dest="logs", action="store_const", const="none", help="the same as --logs none")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
     p.add_argument("--plant", default=None, metavar="FILE",
-                   help="every table on the plant of FILE (ipmj identify writes one: ipmj.plant_files) in place "
+                   help="every table on the plant of FILE (ipmj identify writes one: ipmj.plant.files) in place "
                         "of Table I, its name in the report")
     add_backend_options(p)
 
 
 def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv: Sequence[str]) -> dict:
-    from ipmj.backends import BackendUnavailable
+    from ipmj.runs.backends import BackendUnavailable
     from ipmj.experiments.reproduce import command_line, reproduce
 
     check_backend_options(args)
@@ -61,7 +61,7 @@ def _run(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv
 
 
 def _reproduce(args: argparse.Namespace, prog: str, tables: Sequence[str] | None, argv: Sequence[str]) -> dict:
-    from ipmj.backends import BackendUnavailable
+    from ipmj.runs.backends import BackendUnavailable
     from ipmj.experiments.reproduce import command_line, reproduce
 
     controller = getattr(args, "controller", None)
@@ -110,9 +110,9 @@ def register(sub: Any) -> None:
     p.add_argument("--tables", type=TABLES, default=None,
                    help="comma-separated subset, e.g. IV,X or 4,10 (default: all twelve)")
     p.add_argument("--videos", action="store_true",
-                   help="also render videos of the primary runs (ipmj.render; needs OpenGL)")
+                   help="also render videos of the primary runs (ipmj.output.render; needs OpenGL)")
     p.add_argument("--controller", default=None, metavar="SPEC",
-                   help="your controller (module.path:NAME or a registered name, ipmj.plugins): a row in every "
+                   help="your controller (module.path:NAME or a registered name, ipmj.gains.plugins): a row in every "
                         "table and figure, and a report section judging it against the tuned hybrid, LQR, PID "
                         "and the design LQR")
     p.add_argument("--gains", type=TUNED_GAINS, default=None, metavar="FILE",

@@ -36,9 +36,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from ipmj import log
-    from ipmj.gainsets import FAMILIES, SHIPPED_PLUGINS
-    from ipmj.live import DEFAULT_WAIT
-    from ipmj.scenario import Scenario
+    from ipmj.gains.sets import FAMILIES, SHIPPED_PLUGINS
+    from ipmj.output.live import DEFAULT_WAIT
+    from ipmj.runs.scenario import Scenario
 
     plant = _plant_file(args)
     options = {"cart_damping": args.cart_damping, "pivot_damping": args.pivot_damping,
@@ -57,7 +57,7 @@ def _run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     args.plant_data = plant
     if scenario.gains == "tuned" and (scenario.controller in FAMILIES or scenario.controller in SHIPPED_PLUGINS):
-        from ipmj.gainsets import ending_note
+        from ipmj.gains.sets import ending_note
 
         note = ending_note(scenario.tune, scenario.controller, scenario.configuration, scenario.task)
         if note is not None:
@@ -102,14 +102,14 @@ def _swingup_choices(args: argparse.Namespace) -> tuple[str, str]:
         controller = spec_with_catch(catch)
     configuration = getattr(args, "configuration", None)
     if configuration is None:
-        from ipmj.references import task
+        from ipmj.problem.tasks import task
 
         configuration = task(args.task).configuration or "hanging"
     return controller, configuration
 
 
 def _live_server(args: argparse.Namespace):
-    from ipmj.live import DEFAULT_PORT, LiveError, LiveServer
+    from ipmj.output.live import DEFAULT_PORT, LiveError, LiveServer
 
     try:
         return LiveServer(port=DEFAULT_PORT if args.port is None else args.port,
@@ -120,10 +120,10 @@ def _live_server(args: argparse.Namespace):
 
 def _simulate_and_write(args: argparse.Namespace, scenario, json_path: Path, log_path: Path) -> int:
     from ipmj import log
-    from ipmj.evaluation import evaluate, measures_for
-    from ipmj.readings import DEFAULT_READING
-    from ipmj.references import task
-    from ipmj.scenario import run_scenario
+    from ipmj.indices.evaluation import evaluate, measures_for
+    from ipmj.paper.readings import DEFAULT_READING
+    from ipmj.problem.tasks import task
+    from ipmj.runs.scenario import run_scenario
 
     out = json_path.parent
     plant = getattr(args, "plant_data", None)
@@ -182,7 +182,7 @@ def _plant_file(args: argparse.Namespace) -> dict[str, Any] | None:
         return None
     import re
 
-    from ipmj.plant_files import load_plant, plant_name
+    from ipmj.plant.files import load_plant, plant_name
 
     try:
         params = load_plant(path)
@@ -195,7 +195,7 @@ def _plant_file(args: argparse.Namespace) -> dict[str, Any] | None:
 
 
 def _read_tuned_file(path: Path) -> dict[str, Any]:
-    from ipmj.gainsets import parse_tuned_gains
+    from ipmj.gains.sets import parse_tuned_gains
 
     try:
         data = json.loads(path.read_text())
@@ -221,9 +221,9 @@ def _check_tunable(controllers: list[str], configurations: list[str], tasks: lis
     a well-formed, non-empty tunable space and a factory that builds with its defaults, and for a
     task its configuration or controller cannot run (the swing-up: upright, a plug-in): refused
     before any run starts."""
-    from ipmj.gainsets import FAMILIES
-    from ipmj.references import task as get_task
-    from ipmj.scenario import Scenario, check_plugins
+    from ipmj.gains.sets import FAMILIES
+    from ipmj.problem.tasks import task as get_task
+    from ipmj.runs.scenario import Scenario, check_plugins
     from ipmj.tuning.problems import problem
 
     for t in dict.fromkeys(tasks):
@@ -266,7 +266,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         _read_tuned_file(out)
     _check_tunable(args.controllers, args.configurations, args.tasks)
     command = shlex.join(["ipmj", *getattr(args, "argv", ["tune"])])
-    from ipmj.plant_files import active_plant
+    from ipmj.plant.files import active_plant
 
     with use_plant_file(getattr(args, "plant", None)):
         plant = active_plant()
@@ -277,7 +277,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                                seed=args.seed, jobs=args.jobs, command=command,
                                progress=lambda msg: print(msg, file=sys.stderr, flush=True), **backend)
         if plant is not None:
-            from ipmj.params import field_values
+            from ipmj.plant.parameters import field_values
 
             data["plant"] = {"name": plant[1], "path": plant[2], "params": field_values(plant[0])}
     if args.merge and out.exists():  # read again: the file as it is now, not as it was
@@ -289,19 +289,19 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     """Add ``ipmj run`` and ``ipmj tune`` to ``sub`` (what ``add_subparsers`` returned)."""
-    from ipmj.conditions import CONDITIONS
-    from ipmj.gainsets import BEYOND_PAPER, FAMILIES, GAIN_SETS
-    from ipmj.readings import DEFAULT_READING, READINGS
-    from ipmj.params import ACTUATOR_LIMIT
-    from ipmj.references import ALL_TASKS, TASKS
+    from ipmj.problem.conditions import CONDITIONS
+    from ipmj.gains.sets import BEYOND_PAPER, FAMILIES, GAIN_SETS
+    from ipmj.paper.readings import DEFAULT_READING, READINGS
+    from ipmj.plant.parameters import ACTUATOR_LIMIT
+    from ipmj.problem.tasks import ALL_TASKS, TASKS
     from ipmj.cli.sweep import add_backend_options
-    from ipmj.scenario import ENGINES
+    from ipmj.runs.scenario import ENGINES
     from ipmj.swingup import CATCHES
 
     p = sub.add_parser("run", help="one closed-loop run: indices as JSON and an MCAP log")
     p.add_argument("--controller", default="hybrid", metavar="CONTROLLER",
                    help=f"a family ({', '.join(FAMILIES)}; default hybrid), ipmj's MPC ({', '.join(BEYOND_PAPER)}) "
-                        "or a plug-in spec (module.path:NAME or a registered name: ipmj.plugins)")
+                        "or a plug-in spec (module.path:NAME or a registered name: ipmj.gains.plugins)")
     p.add_argument("--task", choices=tuple(ALL_TASKS), default="position",
                    help="the paper's position, velocity, balance, or swingup (from hanging to upright, beyond it)")
     p.add_argument("--condition", choices=tuple(CONDITIONS), default="nominal")
@@ -323,7 +323,7 @@ def register(sub: Any) -> None:
     p.add_argument("--cart-coulomb", type=CART_COULOMB, default=0.0, metavar="F",
                    help=f"dry friction of the cart, N, 0 to {CART_COULOMB.maximum:g} (default 0)")
     p.add_argument("--plant", default=None, metavar="FILE",
-                   help="a plant file (ipmj identify writes one: ipmj.plant_files) in place of Table I; its "
+                   help="a plant file (ipmj identify writes one: ipmj.plant.files) in place of Table I; its "
                         "friction unless --cart-damping, --pivot-damping or --cart-coulomb gives one")
     p.add_argument("--force-limit", type=FORCE_LIMIT, default=ACTUATOR_LIMIT, metavar="N",
                    help=f"largest force the motor applies, N, {FORCE_LIMIT.minimum:g} to {FORCE_LIMIT.maximum:g} "
@@ -338,7 +338,7 @@ def register(sub: Any) -> None:
                    help=f"measurement delay, s, 0 to {DELAY.maximum:g}, whole ticks of 1 ms (default 0)")
     p.add_argument("--reading", choices=tuple(READINGS), default=DEFAULT_READING,
                    help=f"a reading of the paper where it is ambiguous (default {DEFAULT_READING}; "
-                        "ipmj.readings and docs/design.md say what each changes)")
+                        "ipmj.paper.readings and docs/design.md say what each changes)")
     p.add_argument("--tune", type=TUNE, default=0, metavar="S",
                    help="the tuned gains of independent tune S (ipmj/tunes/tune_S.json; default 0: "
                         "ipmj's tuned-gains file)")
@@ -363,13 +363,13 @@ def register(sub: Any) -> None:
     p.add_argument("--controllers", "--controller", nargs="+", default=list(TUNED_FAMILIES), metavar="CONTROLLER",
                    help=f"families to tune (default {' '.join(TUNED_FAMILIES)}: the full tune, what ipmj ships), "
                         "or plug-in specs (module.path:NAME or a registered name, with tunable_parameters: "
-                        "ipmj.plugins)")
+                        "ipmj.gains.plugins)")
     p.add_argument("--configurations", nargs="+", choices=("upright", "hanging"), default=["upright", "hanging"])
     p.add_argument("--tasks", nargs="+", choices=tuple(ALL_TASKS), default=list(TASKS),
                    help="the paper's position, velocity, balance (default: all three), or swingup (beyond it: "
                         "upright only, for its own controllers: --controllers energy --configurations upright)")
     p.add_argument("--plant", default=None, metavar="FILE",
-                   help="tune on the plant of FILE (ipmj identify writes one: ipmj.plant_files) in place of "
+                   help="tune on the plant of FILE (ipmj identify writes one: ipmj.plant.files) in place of "
                         "Table I; the gains file records it")
     p.add_argument("--budget", type=BUDGET, default=None,
                    help=f"most cost evaluations per search, {BUDGET.minimum} to {BUDGET.maximum} "

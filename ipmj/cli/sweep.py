@@ -25,8 +25,8 @@ __all__ = ["register", "cmd_sweep", "add_backend_options", "check_backend_option
 
 
 def add_backend_options(p: argparse.ArgumentParser) -> None:
-    """``--backend local|ray`` and ``--address`` (``ipmj.backends``)."""
-    from ipmj.backends import BACKENDS
+    """``--backend local|ray`` and ``--address`` (``ipmj.runs.backends``)."""
+    from ipmj.runs.backends import BACKENDS
 
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="where the runs go: local (a process pool here, default) or ray (the ipmj[ray] extra: "
@@ -44,10 +44,10 @@ def check_backend_options(args: argparse.Namespace) -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run the grid's missing cells into ``--out``; write the maps and SUMMARY.md."""
-    from ipmj.backends import BackendUnavailable
-    from ipmj.references import task
-    from ipmj.gainsets import FAMILIES
-    from ipmj.scenario import Scenario, check_plugins
+    from ipmj.runs.backends import BackendUnavailable
+    from ipmj.problem.tasks import task
+    from ipmj.gains.sets import FAMILIES
+    from ipmj.runs.scenario import Scenario, check_plugins
     from ipmj.sweep import Grid, sweep
 
     check_backend_options(args)
@@ -59,7 +59,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             gains = "tuned"  # as before plug-ins: a sweep of the families resumes as it was
         plant = None
         if args.plant is not None:  # the grid's centre: the axes vary its parameters
-            from ipmj.plant_files import BODY, load_plant
+            from ipmj.plant.files import BODY, load_plant
 
             params = load_plant(args.plant)
             plant = tuple((k, float(getattr(params, k))) for k in (*BODY, "cart_damping", "pivot_damping",
@@ -91,10 +91,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     """Add ``ipmj sweep`` to ``sub`` (what ``add_subparsers`` returned)."""
-    from ipmj.conditions import CONDITIONS
-    from ipmj.gainsets import FAMILIES, GAIN_SETS
-    from ipmj.params import ACTUATOR_LIMIT
-    from ipmj.references import ALL_TASKS
+    from ipmj.problem.conditions import CONDITIONS
+    from ipmj.gains.sets import FAMILIES, GAIN_SETS
+    from ipmj.plant.parameters import ACTUATOR_LIMIT
+    from ipmj.problem.tasks import ALL_TASKS
     from ipmj.sweep.grid import AXES
 
     p = sub.add_parser("sweep", help="robustness maps: controllers x plant-parameter axes x seeds",
@@ -104,7 +104,7 @@ def register(sub: Any) -> None:
                                    "OUT/SUMMARY.md. Run it again into the same OUT to finish an interrupted sweep.")
     p.add_argument("--controller", nargs="+", required=True, metavar="CONTROLLER",
                    help=f"families ({', '.join(FAMILIES)}) or plug-in specs (module.path:NAME or a registered "
-                        "name: ipmj.plugins)")
+                        "name: ipmj.gains.plugins)")
     p.add_argument("--task", choices=tuple(ALL_TASKS), default="balance",
                    help="the paper's position, velocity, balance, or swingup (from hanging to upright, beyond it: "
                         "upright only, e.g. --controller energy; a run holds when it swung up)")
@@ -122,7 +122,7 @@ def register(sub: Any) -> None:
                    help=f"largest force the motor applies, N, or none (default {ACTUATOR_LIMIT:g}: the "
                         "reproduction's and the tuning's)")
     p.add_argument("--plant", default=None, metavar="FILE",
-                   help="a plant file (ipmj identify's plant.json: ipmj.plant_files) as the grid's centre: the axes "
+                   help="a plant file (ipmj identify's plant.json: ipmj.plant.files) as the grid's centre: the axes "
                         "vary its parameters, its friction holds where no axis varies it (default Table I)")
     p.add_argument("--out", required=True, help="output folder (resumed if it holds this sweep)")
     p.add_argument("--jobs", type=JOBS, default=None,

@@ -1,7 +1,7 @@
 """The controller protocol shared by every controller of ipmj.
 
 A controller is a plain Python object (no mujoco import): the same object runs on the MuJoCo
-plant (``ipmj.sim.simulate``) and on the analytic model (``ipmj.sim.simulate_analytic``).
+plant (``ipmj.loop.simulation.simulate``) and on the analytic model (``ipmj.loop.simulation.simulate_analytic``).
 It is sampled once per control tick with zero-order hold in between.
 """
 
@@ -59,7 +59,7 @@ class ControllerBase:
     def sample_times(self) -> tuple[float, ...]:
         """The sample times (s) its laws were built for, one per loop that integrates,
         differentiates or counts ticks; () for a law that does not depend on one.
-        ``ipmj.sim`` refuses a run whose control period differs from any of them."""
+        ``ipmj.loop.simulation`` refuses a run whose control period differs from any of them."""
         return ()
 
     def describe(self) -> dict:

@@ -11,7 +11,7 @@ A hybrid controller of the classic kind: two laws and a switch between them.
   theta))`` drives ``E`` to ``E_up`` (``sign(0)`` counts as +1, so a pendulum hanging at rest is
   pushed). A cart term ``- k_x (x - r) - k_v x_dot`` keeps the cart on the track, about the
   task's reference ``r``. The acceleration becomes a force through the design model's
-  dynamics (``ipmj.dynamics``'s Lagrangian: ``F = (M + m) a + m l cos(theta) theta_ddot - m l
+  dynamics (``ipmj.plant.equations``'s Lagrangian: ``F = (M + m) a + m l cos(theta) theta_ddot - m l
   theta_dot^2 sin(theta)``, ``theta_ddot = (m g l sin(theta) - m l cos(theta) a) / I``),
   clipped to the force limit.
 - **Catch.** Once ``|theta| < theta_catch`` (the angle wrapped to (-pi, pi], as every run
@@ -21,7 +21,7 @@ A hybrid controller of the classic kind: two laws and a switch between them.
   means it failed: back to pumping.
 
 The law is one plain-Python function, ``energy_step`` (the plug-in contract's step signature,
-``ipmj.plugins``), on flat ``parameters`` and ``memory`` arrays; ``ipmj.swingup.step`` compiles
+``ipmj.gains.plugins``), on flat ``parameters`` and ``memory`` arrays; ``ipmj.swingup.step`` compiles
 the very same function with numba for the native engine, so the two engines run one law.
 No mujoco or numba import here.
 """
@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from ipmj.controllers.base import ControllerBase, check_finite, check_positive
-from ipmj.params import CartPoleParams
+from ipmj.plant.parameters import CartPoleParams
 
 __all__ = ["EnergyController", "energy_step", "pendulum_energy", "pack", "PARAMETERS", "MEMORY", "PUMP", "CATCH",
            "SIGNAL_NAMES"]
@@ -55,7 +55,7 @@ SIGNAL_NAMES = ("energy_error", "energy_mode", "energy_catches")
 def pendulum_energy(theta, theta_dot, params: CartPoleParams):
     """The pendulum's own energy (J) at upright angle ``theta`` (rad) and rate ``theta_dot``
     (rad/s): ``1/2 I theta_dot^2 + m g l cos(theta)``; ``E_up = m g l`` upright at rest. It is
-    ``ipmj.dynamics.energy`` of the upright configuration without the cart's terms (equal to
+    ``ipmj.plant.equations.energy`` of the upright configuration without the cart's terms (equal to
     it where the cart is at rest). Arrays broadcast."""
     return 0.5 * params.pendulum_inertia * np.square(theta_dot) + params.m * params.g * params.l * np.cos(theta)
 
@@ -175,7 +175,7 @@ class EnergyController(ControllerBase):
         self.memory = np.zeros(len(MEMORY))
         self._memory0 = self.memory.copy()
         self._signals = np.zeros(len(SIGNAL_NAMES))
-        #: The native engine's step (``ipmj.plugins``): set by ``ipmj.swingup`` where the catch
+        #: The native engine's step (``ipmj.gains.plugins``): set by ``ipmj.swingup`` where the catch
         #: runs inside it; None: the Python engine runs this object.
         self.compiled_step = None
         self.reset()

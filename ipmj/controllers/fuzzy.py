@@ -161,6 +161,6 @@ class FuzzyPIDController:
         return self._signals
 
     def sample_times(self) -> tuple[float, ...]:
-        """``(sample_time,)``: its integral and difference assume that period (``ipmj.sim``
+        """``(sample_time,)``: its integral and difference assume that period (``ipmj.loop.simulation``
         refuses a run at another)."""
         return (self.sample_time,)

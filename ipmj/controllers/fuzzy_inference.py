@@ -1,5 +1,5 @@
 """A closed-form, exact reproduction of what scikit-fuzzy computes for the rule base, in plain
-Python floats (``benchmarks/bench_fuzzy.py`` times it); ``ipmj.native.fuzzy`` is its compiled twin.
+Python floats (``benchmarks/bench_fuzzy.py`` times it); ``ipmj.loop.native.fuzzy`` is its compiled twin.
 """
 
 from __future__ import annotations

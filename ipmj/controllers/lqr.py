@@ -1,7 +1,7 @@
 """Linear quadratic regulator with the reference scaling of the paper's equation (11).
 
 Gains come from the continuous algebraic Riccati equation of the analytic linearisation
-(``ipmj.dynamics``) of the chosen configuration, solved by SciPy exactly as python-control's
+(``ipmj.plant.equations``) of the chosen configuration, solved by SciPy exactly as python-control's
 ``lqr`` does without slycot (bit for bit, tested), without importing python-control: that
 import is slow, and every worker process would pay for it. The controller itself only holds
 numbers (no mujoco import).
@@ -16,7 +16,7 @@ import numpy as np
 import scipy.linalg
 
 from ipmj.controllers.base import ControllerBase, check_finite
-from ipmj.dynamics import LinearModel
+from ipmj.plant.equations import LinearModel
 
 __all__ = ["LQRDesign", "lqr_design", "reference_gain", "LQRController"]
 

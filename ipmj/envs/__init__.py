@@ -13,6 +13,9 @@ num_envs=N)`` gives ``ipmj.envs.vector.CartPoleVectorEnv``, N copies in one MuJo
 episode they share is ``ipmj.envs.core.Episode``. ``ipmj.envs.dm_env(task=..., **options)`` is the dm_control
 environment (dm_env API) on the same episode. Gymnasium is an optional dependency (``pip
 install ipmj[envs]``).
+
+It may import the plant, the problem, the loop, the indices and ``ipmj.output`` (rendering);
+nothing above ``ipmj.runs``.
 """
 
 from __future__ import annotations

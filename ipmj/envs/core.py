@@ -1,16 +1,16 @@
 """The core both learning interfaces share: one episode of the cart-pole under an agent.
 
-An ``Episode`` is ``ipmj.sim``'s Python engine with the agent in the controller's place: the
-same plant (``ipmj.plant.CartPolePlant``, RK4 at 1 ms), the same tick (``ipmj.recorder
+An ``Episode`` is ``ipmj.loop.simulation``'s Python engine with the agent in the controller's place: the
+same plant (``ipmj.plant.mjcf.CartPolePlant``, RK4 at 1 ms), the same tick (``ipmj.loop.recorder
 .Recorder``: the true state checked for a fall or a non-finite value, the measured state of
-``ipmj.sensors``, the action as the command, the condition's disturbance added, the force
+``ipmj.plant.sensors``, the action as the command, the condition's disturbance added, the force
 limit applied), held over ``control_period`` (the physics steps it spans; MuJoCo holds
 ``ctrl``). Nothing here imports gymnasium or dm_env: ``ipmj.envs.gym`` and
 ``ipmj.envs.dm`` wrap it.
 
 Options (``EnvOptions``), named as ipmj names them elsewhere: ``task`` (``position``,
 ``velocity``, ``balance``: the paper's; ``swingup``: from hanging to upright, beyond it),
-``configuration``, ``condition`` (a name of ``ipmj.conditions.CONDITIONS``, or a sequence of
+``configuration``, ``condition`` (a name of ``ipmj.problem.conditions.CONDITIONS``, or a sequence of
 them: one drawn per episode, domain randomisation over the paper's conditions), the plant
 options (``cart_damping``, ``pivot_damping``, ``cart_coulomb``), the sensor options
 (``sensor_noise``, ``quantization``, ``delay``), ``force_limit`` (N, default 20: the
@@ -39,8 +39,8 @@ at a fall (the task's limits), a non-finite state or a non-finite action (with t
 and is truncated at the horizon. The swing-up's default reward (``reward="dm_control"``;
 ``"tracking"`` is the one above) is dm_control's cartpole's smooth one, ``dm_control_reward``:
 ``(1 + cos theta) / 2`` times its centred, small-control and small-velocity terms. The swing-up
-task (start hanging at rest, track, bands) is the protocol's, ``ipmj.references.SWINGUP``; at its end ``info`` has ``status`` and ``reason``, and with
-``evaluate_episodes`` the task's indices (settling time, overshoot, ``ipmj.evaluation``).
+task (start hanging at rest, track, bands) is the protocol's, ``ipmj.problem.tasks.SWINGUP``; at its end ``info`` has ``status`` and ``reason``, and with
+``evaluate_episodes`` the task's indices (settling time, overshoot, ``ipmj.indices.evaluation``).
 """
 
 from __future__ import annotations
@@ -54,22 +54,22 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from ipmj.conditions import CONDITIONS, condition as get_condition
-from ipmj.dynamics import wrap_angle
-from ipmj.params import TABLE_I, CartPoleParams, check_configuration
-from ipmj.plant import CartPolePlant
-from ipmj.recorder import Recorder, assemble_run
-from ipmj.run import STATE_UNITS
-from ipmj.references import ALL_TASKS, SWINGUP, Task
-from ipmj.sensors import SensorModel, delay_ticks
-from ipmj.sim import ticks_per_step
+from ipmj.problem.conditions import CONDITIONS, condition as get_condition
+from ipmj.plant.equations import wrap_angle
+from ipmj.plant.parameters import TABLE_I, CartPoleParams, check_configuration
+from ipmj.plant.mjcf import CartPolePlant
+from ipmj.loop.recorder import Recorder, assemble_run
+from ipmj.loop.record import STATE_UNITS
+from ipmj.problem.tasks import ALL_TASKS, SWINGUP, Task
+from ipmj.plant.sensors import SensorModel, delay_ticks
+from ipmj.loop.simulation import ticks_per_step
 
 __all__ = ["ACTION_SCALES", "TASK_NAMES", "SinglePlant", "BatchCopy", "SWINGUP", "EnvOptions", "Episode", "reward", "tolerance", "TRACKING_MARGIN",
            "ANGLE_MARGIN", "VALUE_AT_MARGIN", "OBSERVATION_NAMES", "OBSERVATION_BOUNDS", "INITIAL_NOISE",
            "BatchConstants", "SWINGUP_OBSERVATION_NAMES", "REWARDS", "DM_CART_MARGIN", "DM_VELOCITY_MARGIN", "dm_control_reward"]
 
-#: The tasks an environment runs: the protocol's (``ipmj.references.ALL_TASKS``; the swing-up is
-#: ``ipmj.references.SWINGUP`` itself: its start, track and bands are the protocol's).
+#: The tasks an environment runs: the protocol's (``ipmj.problem.tasks.ALL_TASKS``; the swing-up is
+#: ``ipmj.problem.tasks.SWINGUP`` itself: its start, track and bands are the protocol's).
 TASK_NAMES = tuple(ALL_TASKS)
 #: Names of the observation's entries, in order.
 OBSERVATION_NAMES = ("theta", "theta_dot", "x", "x_dot", "reference")
@@ -128,7 +128,7 @@ class EnvOptions:
     control_period: float = 0.01
     horizon: float | None = None
     action_scale: str = "normalized"
-    #: The plant in place of Table I: a plant file's path (``ipmj.plant_files``, what ``ipmj
+    #: The plant in place of Table I: a plant file's path (``ipmj.plant.files``, what ``ipmj
     #: identify`` writes) or a ``CartPoleParams``; its friction where the options give none.
     plant: Any = None
     initial_noise: float = 0.0
@@ -140,7 +140,7 @@ class EnvOptions:
         if self.plant is not None and not isinstance(self.plant, CartPoleParams):
             if not isinstance(self.plant, (str, os.PathLike)):
                 raise ValueError(f"plant must be a plant file's path or a CartPoleParams, got {self.plant!r}")
-            from ipmj.plant_files import load_plant
+            from ipmj.plant.files import load_plant
 
             object.__setattr__(self, "plant", load_plant(self.plant))
         if self.action_scale not in ACTION_SCALES:
@@ -197,7 +197,7 @@ class EnvOptions:
 
     @property
     def task_def(self) -> Task:
-        """The protocol's task (``ipmj.references.ALL_TASKS``)."""
+        """The protocol's task (``ipmj.problem.tasks.ALL_TASKS``)."""
         return ALL_TASKS[self.task]
 
     @property
@@ -360,8 +360,8 @@ class BatchConstants:
 
 class BatchCopy:
     """The body of one episode of a vector environment: copy ``j`` of a shared
-    ``ipmj.native.batch.BatchPlant`` (stepped by the vector environment, all copies at once).
-    Its parameters are written into its own elements (``ipmj.plant.write_params``) where they
+    ``ipmj.loop.native.batch.BatchPlant`` (stepped by the vector environment, all copies at once).
+    Its parameters are written into its own elements (``ipmj.plant.mjcf.write_params``) where they
     changed, and the model's constants recomputed by ``constants`` (``BatchConstants.update``,
     once for all copies)."""
 
@@ -378,7 +378,7 @@ class BatchCopy:
 
     def set_params(self, params) -> None:
         """Copy ``j``'s parameters, written where they changed (``constants`` marked stale)."""
-        from ipmj.plant import write_params
+        from ipmj.plant.mjcf import write_params
 
         if params == self._params:
             return
@@ -404,7 +404,7 @@ class Episode:
     run on it (module docstring).
 
     ``reset(rng)`` starts an episode (every draw from ``rng``: the condition where there are
-    several, then the disturbance, then the sensor noise, as ``ipmj.sim`` draws them, then the
+    several, then the disturbance, then the sensor noise, as ``ipmj.loop.simulation`` draws them, then the
     initial state where ``initial_noise`` is set) and
     returns the first observation and info; ``step(action)`` applies it for one control period
     and returns ``(observation, reward, terminated, truncated, info)``. A vector environment
@@ -494,7 +494,7 @@ class Episode:
     def state_from(self, qpos: Sequence[float], qvel: Sequence[float]) -> tuple[float, float, float, float]:
         """The body's true ``(theta, theta_dot, x, x_dot)`` from the model's ``qpos`` and ``qvel``
         (as lists: a vector environment reads them once for all its copies), the angle wrapped
-        to (-pi, pi] as ``ipmj.sim`` reads it."""
+        to (-pi, pi] as ``ipmj.loop.simulation`` reads it."""
         iq, dq, ix, dx, _ = self.body.ids
         theta = qpos[iq] - self.body.offset
         if theta > math.pi or theta <= -math.pi:
@@ -577,7 +577,7 @@ class Episode:
         return self._observation(seen, k + 1), r, False, truncated, info
 
     def run(self):
-        """The episode so far as an ``ipmj.run.Run``, the Python engine's record of the same run:
+        """The episode so far as an ``ipmj.loop.record.Run``, the Python engine's record of the same run:
         one sample per control tick before the horizon (the state at the horizon is its
         ``final_state``), or up to the tick that ended it (no force there: NaN)."""
         rec = self.recorder
@@ -599,7 +599,7 @@ class Episode:
         info: dict[str, Any] = {"true_state": np.array(self.last_true, dtype=float), "status": status,
                                 "reason": reason}
         if self.options.evaluate_episodes and status == "completed" and self.task.name in ALL_TASKS:
-            from ipmj.evaluation import evaluate, measures_for
+            from ipmj.indices.evaluation import evaluate, measures_for
 
             run = self.run()
             info["indices"] = {m: evaluate(run, self.task, m)["indices"] for m in measures_for(self.task.name)}

@@ -10,7 +10,7 @@ too) is taken. The action space is float32 (what stable-baselines3's checker ask
 action of any real dtype is taken as it is), the observation float64 (the measured state bit
 for bit, as ``ipmj.simulate``'s controller sees it), bounded by
 ``ipmj.envs.core.EnvOptions.observation_bounds``. ``render_mode="rgb_array"`` renders the
-plant offscreen (``ipmj.render``: EGL by default, as ``ipmj video``), 480x640.
+plant offscreen (``ipmj.output.render``: EGL by default, as ``ipmj video``), 480x640.
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ class CartPoleEnv(gymnasium.Env):
         if self.render_mode is None:
             gymnasium.logger.warn("render() without a render_mode: make the environment with render_mode='rgb_array'")
             return None
-        from ipmj import render as ipmj_render
+        from ipmj.output import render as ipmj_render
 
         if self._renderer is None:
             self._renderer = ipmj_render.make_renderer(self.episode.plant.model, width=640, height=480)

@@ -2,7 +2,7 @@
 
 ``gymnasium.make_vec(ID, num_envs=N, **options)`` returns a ``CartPoleVectorEnv`` (each id's
 ``vector_entry_point``, ``ipmj.envs``): copy i of the cart-pole in one
-``ipmj.native.batch.BatchPlant`` (the tuner's batch plant) runs copy i's episode
+``ipmj.loop.native.batch.BatchPlant`` (the tuner's batch plant) runs copy i's episode
 (``ipmj.envs.core.Episode`` on a ``BatchCopy``), and one ``mj_step`` call advances them all
 over the control period. Gymnasium 1.x's conventions: ``reset(seed=s)`` seeds copy i with
 ``s + i`` (any integral ``s``; a list gives each its own, None in it: that copy's generator
@@ -64,7 +64,7 @@ class CartPoleVectorEnv(VectorEnv):
             self._batch = self.constants = None
             bodies = [SinglePlant(self.options.configuration) for _ in range(num_envs)]
         else:
-            from ipmj.native.batch import BatchPlant
+            from ipmj.loop.native.batch import BatchPlant
 
             self._batch = BatchPlant(num_envs, configuration=self.options.configuration)
             self.constants = BatchConstants(self._batch.model)

@@ -1,6 +1,6 @@
 """The report's section "Beyond the paper: MPC": ipmj's MPC against the tuned hybrid and the floor.
 
-The MPC (``ipmj.mpc``, ``ipmj.gainsets.BEYOND_PAPER``) runs every table as a row of its own
+The MPC (``ipmj.mpc``, ``ipmj.gains.sets.BEYOND_PAPER``) runs every table as a row of its own
 (``plugin_rows.Row`` ``mpc``: the same seeds, horizons and actuator limit as the paper's
 controllers, its tuned gains from the shipped file). The section shows, per table on its
 primary configuration, the MPC's settling time beside the tuned hybrid's and the table's
@@ -38,7 +38,7 @@ GOAL_RATIO = 1.15
 def planning(gains: str, configuration: str, task: str) -> dict[str, Any]:
     """The MPC's gains of a table's run (``gains``: ``tuned`` or ``default``), with its
     lookahead ``horizon * period_ticks`` ms as ``lookahead_s``."""
-    from ipmj.gainsets import plugin_gains
+    from ipmj.gains.sets import plugin_gains
     from ipmj.mpc.plugin import DEFAULTS
 
     g = {**DEFAULTS, **(plugin_gains(SPEC, configuration, task) if gains == "tuned" else {})}
@@ -231,7 +231,7 @@ def limit_render(doc: Mapping[str, Any]) -> list[str]:
 
 def _margin(gains: str, configuration: str, task: str) -> str:
     """The tracker's margin (N) in a table's runs: its tuned gains', else its default."""
-    from ipmj.gainsets import has_plugin_gains, plugin_gains
+    from ipmj.gains.sets import has_plugin_gains, plugin_gains
     from ipmj.trajectory.plugin import DEFAULTS
 
     g = dict(DEFAULTS[configuration])

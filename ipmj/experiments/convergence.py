@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj.files import atomic_path
-from ipmj.gainsets import search_ending
+from ipmj.gains.sets import search_ending
 
 __all__ = ["plot_convergence", "plot_all_convergence", "searches", "figure_key", "recorded_key", "tuned_figure",
            "SHIPPED_FIGURE", "KEY_FIELD", "DPI"]
@@ -178,12 +178,12 @@ def _shipped_figure() -> Path:
 
 
 def tuned_figure(path: str | Path) -> str | None:
-    """The convergence figure of the tuned gains in use (``ipmj.gainsets.tuned_gains_text``)
+    """The convergence figure of the tuned gains in use (``ipmj.gains.sets.tuned_gains_text``)
     at ``path``: the shipped figure copied where it was drawn under this file's key, else drawn
     (and keyed). None where the file records no search; its errors (unreadable, not JSON) raise."""
     import json
 
-    from ipmj import gainsets
+    from ipmj.gains import sets as gainsets
 
     text = gainsets.tuned_gains_text()
     data = json.loads(text)
@@ -203,7 +203,7 @@ def _draw_shipped() -> tuple[str, int, str]:
     """The shipped gains' figure drawn into ipmj/ under its key: (path, searches, key)."""
     import json
 
-    from ipmj import gainsets
+    from ipmj.gains import sets as gainsets
 
     text = resources.files("ipmj").joinpath(gainsets.TUNED_GAINS_FILE).read_text()
     data, key = json.loads(text), figure_key(text)

@@ -20,7 +20,7 @@ import numpy as np
 
 from ipmj.experiments.tables import TABLES, TableDef
 
-__all__ = ["limit_section", "FEASIBILITY", "IMPOSSIBLE", "POSSIBLE", "NOT_SHOWN", "table_bounds", "feasibility", "judge_feasibility",
+__all__ = ["report_specs", "regenerate_shipped_bounds", "limit_section", "FEASIBILITY", "IMPOSSIBLE", "POSSIBLE", "NOT_SHOWN", "table_bounds", "feasibility", "judge_feasibility",
            "bound_trajectory", "opening_table", "ruled_out_text"]
 
 IMPOSSIBLE = "impossible under the limit"
@@ -30,12 +30,45 @@ NOT_SHOWN = "not shown either way"
 FEASIBILITY = (IMPOSSIBLE, POSSIBLE, NOT_SHOWN)
 
 
+def report_specs() -> list[BoundSpec]:
+    """The bounds the report shows: each table's task and plant in its primary configuration
+    under the reproduction's limit (a noisy table's is its noise-free plant's), and the
+    swing-up's on Table I (its section's floor)."""
+    from ipmj.bounds import BoundSpec
+    from ipmj.experiments.tables import FORCE_LIMIT
+
+    seen: dict[tuple, BoundSpec] = {}
+    for t in TABLES.values():
+        condition = "nominal" if t.condition == "disturbance" else t.condition
+        spec = BoundSpec(t.task, t.primary_configuration, force_limit=FORCE_LIMIT, condition=condition)
+        seen.setdefault((t.task, t.primary_configuration, condition), spec)
+    seen[("swingup", "upright", "nominal")] = BoundSpec("swingup", "upright", force_limit=FORCE_LIMIT)
+    return list(seen.values())
+
+
+def regenerate_shipped_bounds() -> int:
+    """``python -m ipmj.experiments.physical_limit``: compute the report's bounds
+    (``report_specs``) anew into ``ipmj.bounds.cache.SHIPPED``: the shipped file's regeneration."""
+    import sys
+
+    from ipmj.bounds import cache
+
+    keep: dict[str, Any] = {}
+    for spec in report_specs():
+        entry = cache.compute(spec, progress=lambda line: print(line, file=sys.stderr))
+        keep[cache.key_hash(spec)] = entry
+        print(f"{spec.task} {spec.configuration} {spec.condition}: {entry['settling_time']:.3f} s "
+              f"(lower {entry['lower']:.4f} s, {entry['wall_s']:.1f} s)")
+    cache.write_entries(cache.SHIPPED, keep)
+    return 0
+
+
 def _spec(tdef: TableDef):
     from ipmj.bounds import BoundSpec
     from ipmj.experiments.tables import FORCE_LIMIT
 
-    from ipmj.conditions import condition as get_condition
-    from ipmj.plant_files import active_plant
+    from ipmj.problem.conditions import condition as get_condition
+    from ipmj.plant.files import active_plant
 
     condition = "nominal" if tdef.condition == "disturbance" else tdef.condition
     active = active_plant()  # a plant file's plant (ipmj reproduce --plant), under the condition's variation
@@ -223,3 +256,7 @@ def limit_section(doc: dict[str, Any]) -> list[str]:
             lines.append(f"| {j['id']} | {c['table']} {c['a']}/{c['b']} | {c['paper_pct_text']:g}% | "
                          f"{f['rival_s']:.3f} | {f['target_s']:.3f} | {low}-{f['upper_s']:.3f} | {f['verdict']} |")
     return lines
+
+
+if __name__ == "__main__":
+    raise SystemExit(regenerate_shipped_bounds())

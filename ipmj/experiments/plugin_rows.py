@@ -1,6 +1,6 @@
 """A plug-in controller in the reproduction: ``ipmj reproduce --controller SPEC [--gains FILE]``.
 
-The plug-in (``ipmj.plugins``) is a row of every table the reproduction runs, on both
+The plug-in (``ipmj.gains.plugins``) is a row of every table the reproduction runs, on both
 configurations, with the same seeds, horizons and actuator limit as the paper's controllers;
 its gain set is ``tuned`` (its entry in ``--gains FILE``) or ``default`` (its own defaults).
 The report then judges it, table by table on the configuration the table is judged on, against
@@ -54,7 +54,7 @@ def rows_for(controller: str | None, gains: str, problems: Sequence[tuple[str, s
     (its defaults for the others: ``Row.untuned``, and ``ipmj reproduce`` says so), then
     ``controller``'s (a plug-in spec, None: none) with ``gains``; ``controller`` naming one of
     ipmj's own sets that row's gains instead."""
-    from ipmj.gainsets import BEYOND_PAPER, has_plugin_gains
+    from ipmj.gains.sets import BEYOND_PAPER, has_plugin_gains
 
     out = []
     for spec in BEYOND_PAPER:

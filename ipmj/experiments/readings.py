@@ -1,6 +1,6 @@
 """The report's readings of the paper: the extra runs, the verdicts under each, the section.
 
-Where the paper is ambiguous and the choice can decide a verdict (``ipmj.readings``), the
+Where the paper is ambiguous and the choice can decide a verdict (``ipmj.paper.readings``), the
 reproduction runs each reading beside the default and says, claim by claim, whether the
 verdict changes. Scope: the ``paper`` gain set (readings are of the paper's numbers) on each
 table's primary configuration (where its claims are judged), for the controllers of the
@@ -34,8 +34,8 @@ import numpy as np
 from ipmj.experiments import analysis
 from ipmj.experiments.runner import Job
 from ipmj.experiments.tables import TableDef
-from ipmj.readings import DEFAULT_READING, READINGS, reading as get_reading
-from ipmj.scenario import Scenario
+from ipmj.paper.readings import DEFAULT_READING, READINGS, reading as get_reading
+from ipmj.runs.scenario import Scenario
 
 __all__ = ["GAINS", "ADAPTIVE_FAMILIES", "other_readings", "affected_controllers", "scenarios", "jobs",
            "table_results", "judge", "task_configurations", "adaptation_extents", "facts", "section", "render",
@@ -157,7 +157,7 @@ def adaptation_extents(duration: float | None = None,
     its section's primary configuration; ``task_configurations``) and reading that applies. Rows ``{"controller",
     "task", "configuration", "reading", "status", "end_time", "horizon", "max_change",
     "parameters": {theta1..theta_fb: max |theta - 1|}}``. A handful of native runs (a few s)."""
-    from ipmj.scenario import run_scenario
+    from ipmj.runs.scenario import run_scenario
 
     rows = []
     for task, conf in tasks:
@@ -207,8 +207,8 @@ def section(claims: Mapping[str, Sequence[Mapping[str, Any]]],
 def facts(name: str) -> list[str]:
     """What decides reading ``name``'s effect, computed (sentences for the report)."""
     if name == "table2-velocity-loop":
-        from ipmj import paper
-        from ipmj.params import TABLE_I
+        from ipmj.paper import printed as paper
+        from ipmj.plant.parameters import TABLE_I
 
         rows = paper.PID_TABLE_II
         p, v, mass = rows["position"], rows["velocity"], TABLE_I.M + TABLE_I.m
@@ -244,7 +244,7 @@ def render(doc: Mapping[str, Any] | None) -> str:
              f"Where the paper is ambiguous and the choice can decide a verdict, each reading is run beside "
              f"the default (`{doc['default']}`: {doc['default_changes']}), with the {doc['gains']} gains on "
              f"{doc['configuration']}; the cells a reading does not touch keep their runs. "
-             "`ipmj run --reading NAME` runs one (ipmj/readings.py, docs/design.md).", ""]
+             "`ipmj run --reading NAME` runs one (ipmj/paper/readings.py, docs/design.md).", ""]
     for r in doc["readings"]:
         lines += [f"### `{r['name']}`", "", f"Changes: {r['changes']} ({', '.join(r['controllers'])}; "
                   f"tables {', '.join(r['tables'])}).", ""]
@@ -288,8 +288,8 @@ def cart_loop_matrix(loops: Mapping[str, Mapping[str, float]], *, params: Any = 
     eigenvalue 0 of the invariant ``integral + x``). Returns (n, n), 1/s.
     """
     from ipmj.controllers.pid import DERIVATIVE_FILTER_TIME, loop_sign
-    from ipmj.dynamics import linearise
-    from ipmj.params import TABLE_I
+    from ipmj.plant.equations import linearise
+    from ipmj.plant.parameters import TABLE_I
 
     lin = linearise(TABLE_I if params is None else params, configuration)
     tf = DERIVATIVE_FILTER_TIME if filter_time is None else float(filter_time)

@@ -300,10 +300,10 @@ def write_report(out: Path, doc: dict[str, Any], *, sections: Sequence[ReportSec
         "- **Baselines.** Each claim is judged three times: every controller tuned (the fair comparison); the "
         "tuned hybrid and PID against the `design` LQR (the paper's own procedure, done right); and every "
         "controller with the paper's printed gains. The tables show the `design` LQR as a row of its own.",
-        "- **Indices** (`ipmj.evaluation`): settling time in a 2% band (steps: of the step, around the final "
+        "- **Indices** (`ipmj.indices.evaluation`): settling time in a 2% band (steps: of the step, around the final "
         "value, the mean of the last 5% of the record; the pendulum angle, regulated to 0: of its largest "
         "excursion; under input noise the angle's band is the larger of that and 5 times the RMS of the last "
-        "20% of the record, so that the noise cannot keep a settled angle out of it, `ipmj.settling`), a "
+        "20% of the record, so that the noise cannot keep a settled angle out of it, `ipmj.indices.settling`), a "
         "response counting as settled only if it stays in its band over that last 5%; percent overshoot; "
         "steady-state error (reference − output, mean of the last 5% of the record). A run that fell shows "
         f"`fell at t s`, one that could not be made `error: ...`; every index of a response that did not settle "
@@ -358,7 +358,7 @@ def write_report(out: Path, doc: dict[str, Any], *, sections: Sequence[ReportSec
                   "in their place).", ""]
         for name, path in doc["summary_figures"].items():
             lines += [f"### {SUMMARIES[name]['title']}", "", f"![{name}]({path})", ""]
-    lines += ["## Errata of the paper's equations (computed by `ipmj.assessment.errata`)", ""]
+    lines += ["## Errata of the paper's equations (computed by `ipmj.paper.assessment.errata`)", ""]
     lines += _errata_section(doc.get("errata"))
     lines += ["", "## The other configuration", "",
               "Each table on the configuration it is not judged on (VI.A upright, VI.B hanging), with every gain set.",

@@ -35,12 +35,12 @@ from ipmj.experiments.tables import (
     BASELINES, CONFIGURATIONS, DEFAULT_SEEDS, FORCE_LIMIT, GAINS, INDEX_KEYS, LOG_CHOICES, LOG_RULES, QUICK_HORIZON,
     QUICK_SEEDS, SUMMARIES, TABLES, TableDef, other_configuration, table,
 )
-from ipmj.gainsets import PLUGIN_GAINS_ENV, gains_file
+from ipmj.gains.sets import PLUGIN_GAINS_ENV, gains_file
 from ipmj.log import versions
 from ipmj.mpc import settling_floor
-from ipmj.plugins import versions as plugin_versions
-from ipmj.references import TASKS
-from ipmj.scenario import Scenario
+from ipmj.gains.plugins import versions as plugin_versions
+from ipmj.problem.tasks import TASKS
+from ipmj.runs.scenario import Scenario
 
 __all__ = ["reproduce", "plan", "cell_key", "FailureLogs", "command_line", "with_all_logs", "DEFAULT_SEEDS",
            "QUICK_SEEDS", "QUICK_HORIZON", "OUTPUTS", "LOG_CHOICES", "LOG_RULES", "REPORT_SECTIONS"]
@@ -143,7 +143,7 @@ class FailureLogs:
 
 def _errata_job(_: object) -> dict[str, Any]:
     try:
-        from ipmj.assessment import errata
+        from ipmj.paper.assessment import errata
 
         return report.clean(errata())
     except Exception as exc:  # the report still gets written, saying why
@@ -168,9 +168,9 @@ def _extents_job(args: tuple[float | None, tuple[tuple[str, str], ...]]) -> list
 
 
 def _plant_meta() -> dict[str, Any] | None:
-    """The plant file every run met (``ipmj.plant_files.plant_file``), or None: Table I."""
-    from ipmj.params import field_values
-    from ipmj.plant_files import active_plant
+    """The plant file every run met (``ipmj.plant.files.plant_file``), or None: Table I."""
+    from ipmj.plant.parameters import field_values
+    from ipmj.plant.files import active_plant
 
     active = active_plant()
     return None if active is None else {"name": active[1], "path": active[2], "params": field_values(active[0])}
@@ -178,7 +178,7 @@ def _plant_meta() -> dict[str, Any] | None:
 
 def _tuned_description() -> str:
     try:
-        from ipmj.gainsets import tuned_gains
+        from ipmj.gains.sets import tuned_gains
 
         d = tuned_gains()
         if not d.get("gains"):
@@ -269,7 +269,7 @@ def reproduce(
     Args:
         quick: every horizon ``QUICK_HORIZON`` s, ``QUICK_SEEDS`` seeds (unless ``seeds`` is given).
         jobs: worker processes (default ``os.cpu_count()``; 1 runs in this process).
-        backend, address: where the runs go (``ipmj.backends``: ``local`` or ``ray``); the
+        backend, address: where the runs go (``ipmj.runs.backends``: ``local`` or ``ray``); the
             workers write logs and figures into ``out``, which a cluster's nodes must share.
         seeds: K noise seeds for the disturbance tables (default ``DEFAULT_SEEDS``, ``QUICK_SEEDS``
             if quick).
@@ -278,11 +278,11 @@ def reproduce(
             all complete, the lowest seed that did not (at most two a cell: the failures of a
             cell mostly repeat one another, and a log of each made the folder large);
             ``"all"`` every run; ``"none"`` none.
-        controller: a plug-in spec (``ipmj.plugins``) added as a row to every table and figure
+        controller: a plug-in spec (``ipmj.gains.plugins``) added as a row to every table and figure
             and judged against the tuned controllers and the design LQR
             (``ipmj.experiments.plugin_rows``); ``plugin_gains``: its tuned gains (a file as
             ``ipmj tune --controller SPEC`` writes; without, its defaults). ipmj's own MPC
-            (``ipmj.gainsets.BEYOND_PAPER``) is a row of every table whatever ``controller``
+            (``ipmj.gains.sets.BEYOND_PAPER``) is a row of every table whatever ``controller``
             is, with its shipped tuned gains (``controller="mpc"`` sets its gains as above),
             and has its section (``ipmj.experiments.beyond_paper``).
         swingup: run the swing-up beyond the paper and write its section
@@ -322,7 +322,7 @@ def reproduce(
 def _check_plugin(row: plugin_rows.Row, tdefs: Sequence[TableDef]) -> None:
     """``ValueError`` (one line) where the plug-in cannot run a table: its spec, its gains, or
     the controller its factory builds (each task and configuration tried once)."""
-    from ipmj.scenario import check_plugins
+    from ipmj.runs.scenario import check_plugins
 
     check_plugins([Scenario(controller=row.spec, task=task, configuration=conf, gains=row.gains_for(task, conf),
                             force_limit=FORCE_LIMIT)

@@ -1,7 +1,7 @@
 """Run many scenarios, once each, in a pool of processes; hand back small results.
 
 A job is one ``Scenario`` and the signals to measure on it. The worker simulates it, computes
-the indices (``ipmj.evaluation``), writes the run's MCAP log if asked, and returns a
+the indices (``ipmj.indices.evaluation``), writes the run's MCAP log if asked, and returns a
 JSON-friendly dict with the indices, the status and, where asked, a decimated trajectory for
 the figures: the parent never receives a whole ``Run``.
 
@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from ipmj.backends import LocalPool, Pool, map_batches, open_pool
-from ipmj.plugins import PluginError, load as load_plugin
-from ipmj.scenario import Scenario
+from ipmj.runs.failures import environment_failure
+from ipmj.runs.backends import LocalPool, Pool, map_batches, open_pool
+from ipmj.runs.scenario import Scenario
 
 __all__ = ["Job", "run_job", "run_jobs_together", "Executor", "run_jobs", "DECIMATE", "short_reason", "BATCH_JOBS",
            "environment_failure", "DERIVED_SIGNALS"]
@@ -35,29 +35,12 @@ __all__ = ["Job", "run_job", "run_jobs_together", "Executor", "run_jobs", "DECIM
 Task = tuple[Callable[[Any], Any], Any]
 
 
-def environment_failure(exc: BaseException, controller: str) -> bool:
-    """Whether ``exc``, raised building or running a run of ``controller``, is a failure of the
-    environment rather than of the run: an ``OSError`` (a missing file, a full disk), a
-    ``MemoryError``, or a ``PluginError`` of a plug-in that cannot be loaded here at all (its
-    ``load`` fails again). Such a failure is raised, never made a result (a reproduction's, a
-    sweep's row, a tuning cost): a resume must not count it as done. A plug-in that loads but
-    refuses its gains or the run's options fails the run alone, as a law's ``ValueError`` does."""
-    if isinstance(exc, (OSError, MemoryError)):
-        return True
-    if isinstance(exc, PluginError):
-        try:
-            load_plugin(controller)
-        except PluginError:
-            return True
-    return False
-
-
 #: Keep every DECIMATE-th control tick (1 kHz -> 50 Hz) in the trajectories sent back.
 DECIMATE = 20
 #: Signals of the trajectories sent back (paper-order state names and the reference).
 TRAJECTORY_SIGNALS = ("theta", "x", "x_dot", "reference")
 #: Signals a job may ask for (``Job.signals``) that are no column of the run but computed from it:
-#: the pendulum's energy less the upright one, J (``ipmj.evaluation.swingup_energy_error``).
+#: the pendulum's energy less the upright one, J (``ipmj.indices.evaluation.swingup_energy_error``).
 DERIVED_SIGNALS = ("pendulum_energy_error",)
 #: Most jobs of one configuration and horizon stepped together in a worker (``run_jobs_together``).
 BATCH_JOBS = 16
@@ -69,10 +52,10 @@ class Job:
 
     Attributes:
         scenario: what to simulate.
-        measures: keys of ``ipmj.evaluation.MEASURES`` to compute.
+        measures: keys of ``ipmj.indices.evaluation.MEASURES`` to compute.
         trajectory: whether to send back a decimated trajectory (for figures).
         log_dir: folder for the MCAP log; None: no log.
-        video_dir: folder for an mp4 of the run (``ipmj.render.render_video``); None: none.
+        video_dir: folder for an mp4 of the run (``ipmj.output.render.render_video``); None: none.
         log_always: with a ``log_dir``, log the run whatever its end; False: only a run that
             did not complete (fell, diverged, erred), which a caller may delete once it knows
             which it keeps (``reproduce.FailureLogs``).
@@ -111,7 +94,7 @@ def short_reason(reason: str) -> str:
 def _signal(run: Any, name: str) -> np.ndarray | None:
     """A signal of ``run`` by name (``Run.signal`` or ``DERIVED_SIGNALS``); None if it has none."""
     if name == "pendulum_energy_error":
-        from ipmj.evaluation import swingup_energy_error
+        from ipmj.indices.evaluation import swingup_energy_error
 
         return swingup_energy_error(run)
     try:
@@ -143,14 +126,14 @@ def _decimated(run: Any, signals: tuple[str, ...] = (), events: tuple[str, ...] 
 
 
 #: Per worker process: the MJCF text per parameter set (building it is an MJCF rewrite). The plant
-#: itself is the process's (``ipmj.plant.shared_plant``, which ``run_scenario`` uses: a reused
+#: itself is the process's (``ipmj.plant.mjcf.shared_plant``, which ``run_scenario`` uses: a reused
 #: plant gives bit-identical runs, ``tests/test_experiments.py`` checks it).
 _XML: dict[Any, str] = {}
 
 
 def _write_log(run: Any, log_dir: str, scenario: Scenario) -> str:
     from ipmj import log
-    from ipmj.params import CartPoleParams
+    from ipmj.plant.parameters import CartPoleParams
 
     src = run.model_xml_source
     if isinstance(src, CartPoleParams):  # the run builds its MJCF lazily: share it between runs
@@ -180,7 +163,7 @@ def run_job(job: Job, *, reuse_plant: bool = True) -> dict[str, Any]:
     Returns ``{"key", "scenario", "status", "reason", "end_time", "horizon", "measures":
     {measure: indices | None}, "trajectory": {...} | None, "log": path | None, "wall_s"}``.
     """
-    from ipmj.scenario import run_scenario
+    from ipmj.runs.scenario import run_scenario
 
     s = job.scenario
     t0 = time.perf_counter()
@@ -189,8 +172,8 @@ def run_job(job: Job, *, reuse_plant: bool = True) -> dict[str, Any]:
         if reuse_plant:
             run = run_scenario(s)
         else:
-            from ipmj.params import TABLE_I
-            from ipmj.plant import CartPolePlant
+            from ipmj.plant.parameters import TABLE_I
+            from ipmj.plant.mjcf import CartPolePlant
 
             run = run_scenario(s, plant=CartPolePlant(TABLE_I, configuration=s.configuration))
     except Exception as exc:  # a scenario that cannot be built is a result, not a crash
@@ -202,9 +185,9 @@ def run_job(job: Job, *, reuse_plant: bool = True) -> dict[str, Any]:
 
 def run_jobs_together(jobs: list[Job]) -> list[dict[str, Any]]:
     """``run_job`` of each of ``jobs``, in order, their runs stepped together in one MuJoCo
-    model per configuration (``ipmj.sim.simulate_batch``: the same runs, bit for bit, at a
+    model per configuration (``ipmj.loop.simulation.simulate_batch``: the same runs, bit for bit, at a
     fraction of the cost); a job's ``wall_s`` is its share of the batch's. Runs in a worker."""
-    from ipmj.scenario import run_scenarios
+    from ipmj.runs.scenario import run_scenarios
 
     t0 = time.perf_counter()
     runs = run_scenarios([job.scenario for job in jobs], return_exceptions=True)
@@ -219,8 +202,8 @@ def run_jobs_together(jobs: list[Job]) -> list[dict[str, Any]]:
 
 def _result(job: Job, run: Any, out: dict[str, Any], t0: float) -> dict[str, Any]:
     """``out`` completed from ``run`` (``run_job``'s result; ``t0``: when its clock started)."""
-    from ipmj.evaluation import evaluate
-    from ipmj.references import task as get_task
+    from ipmj.indices.evaluation import evaluate
+    from ipmj.problem.tasks import task as get_task
 
     s = job.scenario
     t = get_task(s.task)
@@ -258,8 +241,8 @@ def _log(job: Job, run: Any, out: dict[str, Any]) -> None:
 
 
 def _video(run: Any, video_dir: str, scenario: Scenario, out: dict[str, Any]) -> None:
-    """Hand the run to ``ipmj.render``; failures are noted, not raised."""
-    from ipmj import render  # lazily: only runs that are rendered need it
+    """Hand the run to ``ipmj.output.render``; failures are noted, not raised."""
+    from ipmj.output import render  # lazily: only runs that are rendered need it
 
     path = Path(video_dir) / f"{scenario.stem}.mp4"
     try:
@@ -271,7 +254,7 @@ def _video(run: Any, video_dir: str, scenario: Scenario, out: dict[str, Any]) ->
 
 
 class Executor:
-    """A pool of ``jobs`` workers of ``backend`` (``ipmj.backends``): spawned processes on this
+    """A pool of ``jobs`` workers of ``backend`` (``ipmj.runs.backends``): spawned processes on this
     machine (``local``; the calling process itself when ``jobs`` is 1) or Ray tasks (``ray``,
     a local instance, or the cluster at ``address``).
 

@@ -1,7 +1,7 @@
 """The report's section "Beyond the paper: swing-up": from hanging at rest to upright.
 
 A whole reproduction (``ipmj reproduce`` without ``--tables``: the swing-up is no table of the
-paper) runs the task ``swingup`` (``ipmj.references.SWINGUP``: hanging at rest to upright, the
+paper) runs the task ``swingup`` (``ipmj.problem.tasks.SWINGUP``: hanging at rest to upright, the
 cart back at 0, on a +-0.4 m track) with each controller of ``ROWS``: the energy controller
 with its LQR catch and with the hybrid's catch (``ipmj.swingup``), and the trajectory tracker
 (``ipmj.trajectory``). Each runs nominal, under the paper's noise (the ``disturbance``
@@ -16,7 +16,7 @@ marked (``ipmj.experiments.figures.swingup_spec``); ``summarise`` gives results.
 that does not load here) shows its status and reason instead of numbers.
 
 A swing-up time below the time-optimal lower bound cannot be a swing-up: were the index ever
-to give one (its bands widen under noise, ``ipmj.evaluation``), the run is counted as ``below
+to give one (its bands widen under noise, ``ipmj.indices.evaluation``), the run is counted as ``below
 the floor``, never averaged.
 """
 
@@ -34,7 +34,7 @@ __all__ = ["TASK", "CONFIGURATION", "MEASURE", "ROWS", "CONDITIONS", "FIGURE", "
 
 TASK = "swingup"
 CONFIGURATION = "upright"
-#: The index's measure (``ipmj.evaluation.MEASURES``).
+#: The index's measure (``ipmj.indices.evaluation.MEASURES``).
 MEASURE = "swing-up"
 #: The section's rows: (controller spec, label).
 ROWS = (("energy", "energy, LQR catch"), ("energy-hybrid", "energy, hybrid catch"), ("trajectory", "trajectory"))
@@ -54,8 +54,8 @@ def scenario(spec: str, condition: str, seed: int = 0):
     """The ``Scenario`` of a run of the section: ``spec`` on the swing-up under ``condition``,
     with its default gain set there (tuned where ipmj's tuned-gains file has the swing-up),
     the tables' actuator limit (N) and the task's 10 s horizon."""
-    from ipmj.gainsets import default_gain_set
-    from ipmj.scenario import Scenario
+    from ipmj.gains.sets import default_gain_set
+    from ipmj.runs.scenario import Scenario
 
     return Scenario(controller=spec, task=TASK, condition=condition, configuration=CONFIGURATION,
                     gains=default_gain_set(spec, task=TASK, configuration=CONFIGURATION), seed=seed,
@@ -65,7 +65,7 @@ def scenario(spec: str, condition: str, seed: int = 0):
 def loadable(spec: str) -> str | None:
     """None where the plug-in ``spec`` loads here, else why not (one line): such a row is not
     run (its runs would fail the whole reproduction as a failure of the environment)."""
-    from ipmj.plugins import PluginError, load
+    from ipmj.gains.plugins import PluginError, load
 
     try:
         load(spec)
@@ -139,7 +139,7 @@ def figure_spec(result: Mapping[str, Any], path: str) -> dict[str, Any] | None:
     """The figure of the nominal run ``result`` (``runner.run_job``'s; its trajectory with the
     force, the energy error and the mode's switches), or None where it has no trajectory."""
     from ipmj.experiments.figures import swingup_spec
-    from ipmj.references import SWINGUP
+    from ipmj.problem.tasks import SWINGUP
 
     if not result.get("trajectory"):
         return None
@@ -208,8 +208,8 @@ def summarise(results: Mapping[tuple, Mapping[str, Any]], *, seeds: int, bound: 
     gain set, nominal run, runs under noise, run under the variation, the nominal run's peaks
     and switches and its ratio to the bound; the bound (``bound_job``'s ``bound``); ``figure``
     (the figure's path in the reproduction, or None)."""
-    from ipmj.conditions import condition
-    from ipmj.references import SWINGUP
+    from ipmj.problem.conditions import condition
+    from ipmj.problem.tasks import SWINGUP
 
     bound = dict(bound or {"error": "not looked up"})
     lower = bound.get("lower") if "error" not in bound else None
@@ -312,10 +312,10 @@ def render(doc: Mapping[str, Any]) -> list[str]:
     lines = [
         "## Beyond the paper: swing-up", "",
         f"From hanging at rest to upright, the cart back at 0, on a track of +-{d['track']:g} m "
-        f"(`ipmj.references.SWINGUP`). Every run lasts {d['horizon']:g} s at 1 kHz under the {d['force_limit']:g} N "
+        f"(`ipmj.problem.tasks.SWINGUP`). Every run lasts {d['horizon']:g} s at 1 kHz under the {d['force_limit']:g} N "
         "limit. The index is the swing-up time: the pendulum within "
         f"{bands['angle']:.3f} rad of upright and the cart within {bands['cart'] * 1000:g} mm of 0, to the end of "
-        "the run (`ipmj.evaluation`'s `swing-up` measure; under noise each band widens to the noise, as the "
+        "the run (`ipmj.indices.evaluation`'s `swing-up` measure; under noise each band widens to the noise, as the "
         "tables' do). Leaving the track is a fall. None of it is part of the paper's claims.", "",
         f"| controller | gains | swing-up time, nominal (s) | mean under noise, {d['seeds']} "
         f"seed{'s' if d['seeds'] != 1 else ''} (s) | "
@@ -333,7 +333,7 @@ def render(doc: Mapping[str, Any]) -> list[str]:
     if d.get("figure"):
         lines += ["", f"![The nominal {FIGURE_SPEC} run: angle, cart, force and energy error]({d['figure']})", "",
                   f"The nominal `{FIGURE_SPEC}` run: the angle, the cart position, the force and the pendulum's "
-                  "energy less the upright one (`ipmj.evaluation.swingup_energy_error`). Green lines: a catch "
+                  "energy less the upright one (`ipmj.indices.evaluation.swingup_energy_error`). Green lines: a catch "
                   "(pumping to catching); red dashed: a release (back to pumping); dash-dot: swung up."]
     lines += ["", "How this switching relates to the paper's:", "",
               "- The paper's hybrid (eq. 20) runs a fuzzy PI+D and an adaptive PID on the same error at every "

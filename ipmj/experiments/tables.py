@@ -17,9 +17,9 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any
 
-from ipmj.params import ACTUATOR_LIMIT
-from ipmj.references import task as get_task
-from ipmj.scenario import Scenario
+from ipmj.plant.parameters import ACTUATOR_LIMIT
+from ipmj.problem.tasks import task as get_task
+from ipmj.runs.scenario import Scenario
 
 __all__ = [
     "DEFAULT_SEEDS", "QUICK_SEEDS", "QUICK_HORIZON", "FORCE_LIMIT", "BASELINES", "GAIN_CONTROLLERS", "LOG_RULES", "LOG_CHOICES", "CONTROLLERS", "CONFIGURATIONS", "GAINS", "INDEX_KEYS", "SECTION_CONFIGURATION",
@@ -33,7 +33,7 @@ DEFAULT_SEEDS = 20
 #: Noise seeds K under ``--quick``.
 QUICK_SEEDS = 3
 #: The plant's force limit in every run of the reproduction, N: the hard actuator limit the
-#: tuned gains are tuned under (``ipmj.params.ACTUATOR_LIMIT``).
+#: tuned gains are tuned under (``ipmj.plant.parameters.ACTUATOR_LIMIT``).
 FORCE_LIMIT = ACTUATOR_LIMIT
 #: Horizon of every run under ``--quick``, s (a smoke test, not the paper's protocol).
 QUICK_HORIZON = 6.0
@@ -55,7 +55,7 @@ CONTROLLERS = ("hybrid", "lqr", "pid")
 #: Both configurations of the MJCF (docs/design.md).
 CONFIGURATIONS = ("hanging", "upright")
 #: Gain sets, the fair comparison (tuned) first; ``design`` is the paper's LQR procedure on the
-#: correct model, which only LQR has (``ipmj.gainsets``).
+#: correct model, which only LQR has (``ipmj.gains.sets``).
 GAINS = ("tuned", "design", "paper")
 #: The controllers each gain set has in the tables.
 GAIN_CONTROLLERS = {"tuned": CONTROLLERS, "design": ("lqr",), "paper": CONTROLLERS}
@@ -68,7 +68,7 @@ BASELINES: dict[str, dict[str, str]] = {
     "design_lqr": {"hybrid": "tuned", "lqr": "design", "pid": "tuned"},
     "paper": {"hybrid": "paper", "lqr": "paper", "pid": "paper"},
 }
-#: The paper's index names (paper_tables.json) -> ours (``ipmj.evaluation``).
+#: The paper's index names (paper_tables.json) -> ours (``ipmj.indices.evaluation``).
 INDEX_KEYS = {"settling_s": "settling_time", "overshoot_pct": "overshoot_pct", "sse": "steady_state_error"}
 
 #: Where each section runs and why (docs/design.md, "What the paper's equations really describe").
@@ -108,9 +108,9 @@ class TableDef:
         id: roman numeral, ``"IV"`` ... ``"XV"``.
         number: the same as an integer (scripts are ``experiments/table_NN.py``).
         section: ``"VI.A"`` or ``"VI.B"``.
-        task: ``position``, ``velocity`` or ``balance`` (``ipmj.references.TASKS``).
-        measure: ``cart position``, ``cart velocity`` or ``pendulum angle`` (``ipmj.evaluation``).
-        condition: a key of ``ipmj.conditions.CONDITIONS``.
+        task: ``position``, ``velocity`` or ``balance`` (``ipmj.problem.tasks.TASKS``).
+        measure: ``cart position``, ``cart velocity`` or ``pendulum angle`` (``ipmj.indices.evaluation``).
+        condition: a key of ``ipmj.problem.conditions.CONDITIONS``.
         paper_figure: the paper's response figure of this table.
         title: what the table shows, in words.
     """

@@ -25,7 +25,7 @@ from ipmj.experiments import analysis
 from ipmj.experiments.runner import Job
 from ipmj.experiments.tables import CLAIMS, TABLES, ClaimDef, TableDef
 from ipmj.experiments.verdicts import over_tunes, over_tunes_magnitude
-from ipmj.gainsets import available_tunes, tune_search_gap
+from ipmj.gains.sets import available_tunes, tune_search_gap
 
 __all__ = ["claim_tables", "extra_tunes", "table_gaps", "claim_gaps", "gap_text", "tune_tables", "jobs", "judge"]
 

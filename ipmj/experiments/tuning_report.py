@@ -1,11 +1,11 @@
 """REPORT.md's "Tuning" section: how the `tuned` gain sets were found, and whether each search
 converged, with the convergence curves (``ipmj.experiments.convergence``).
 
-It reads the gains file the reproduction used (``ipmj.gainsets.tuned_gains``: the shipped
+It reads the gains file the reproduction used (``ipmj.gains.sets.tuned_gains``: the shipped
 ``ipmj/tuned_gains.json`` or ``IPMJ_TUNED_GAINS``), draws every search's best-so-far cost
 against evaluations to ``figures/tuning_convergence.png`` (``convergence.tuned_figure``: the
 shipped gains' figure is copied) and lists, per search, how it ended
-(``ipmj.gainsets.search_ending``: converged by ``ipmj.tuning``'s rule, an isolated spike, or
+(``ipmj.gains.sets.search_ending``: converged by ``ipmj.tuning``'s rule, an isolated spike, or
 not converged), its evaluations, restarts and best cost. A file without
 search records (written by hand) gets a one-line section saying so.
 """
@@ -15,7 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ipmj import gainsets
+from ipmj.gains import sets as gainsets
 from ipmj.tuning.check_table import how_decided
 from ipmj.experiments.convergence import searches, tuned_figure
 

@@ -7,6 +7,8 @@ reproduce on the identified plant.
 - ``estimate``: equation error, output error, and their intervals and fit;
 - ``plant_fit``: the fit refined on the MuJoCo plant itself;
 - ``document``: the plant file ``ipmj identify`` writes, and its figure.
+
+It may import the plant, the controllers, the problem, the loop and ``ipmj.log`` (a recording).
 """
 
 from ipmj.identification.estimate import IdentificationError, Identified, identify

@@ -3,7 +3,7 @@
 The file holds ``params`` (every field of ``CartPoleParams``: the identified ones, the rest
 Table I's), the 95% ``intervals`` of the identified ones, the ``fit`` (normalised RMS errors on
 the fitted and the held-back parts), the measurement ``delay`` found, the data's file and
-SHA-256, and the command: what ``--plant FILE`` reads (``ipmj.plant_files``).
+SHA-256, and the command: what ``--plant FILE`` reads (``ipmj.plant.files``).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 
 from ipmj.identification.estimate import Identified, hinge_angle, rest_state
 from ipmj.identification.recording import Recording
-from ipmj.params import TABLE_I, field_values
+from ipmj.plant.parameters import TABLE_I, field_values
 
 __all__ = ["plant_document", "draw_fit"]
 

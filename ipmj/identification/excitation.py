@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ipmj.params import CartPoleParams
+from ipmj.plant.parameters import CartPoleParams
 
 __all__ = ["FREQUENCIES", "FADE", "DEFAULT_AMPLITUDE", "multisine", "write_csv", "simulate"]
 
@@ -61,11 +61,11 @@ def write_csv(path: str | Path, forces: np.ndarray, *, period: float = 0.001) ->
 def simulate(forces: np.ndarray, *, params: CartPoleParams, configuration: str = "hanging", sensors=None,
              seed: int = 0):
     """``forces`` played open loop on the MuJoCo plant of ``params``; the ``Run`` (its
-    ``measured_state`` what ``sensors``, an ``ipmj.sensors.SensorModel``, saw)."""
+    ``measured_state`` what ``sensors``, an ``ipmj.plant.sensors.SensorModel``, saw)."""
     from ipmj.controllers.open_loop import ForceSequence
-    from ipmj.plant import CartPolePlant
-    from ipmj.references import Step
-    from ipmj.sim import simulate as run
+    from ipmj.plant.mjcf import CartPolePlant
+    from ipmj.problem.tasks import Step
+    from ipmj.loop.simulation import simulate as run
 
     plant = CartPolePlant(params, configuration=configuration)
     return run(plant, ForceSequence(forces), reference=Step(0.0), duration=len(forces) * 1e-3, sensors=sensors,

@@ -1,6 +1,6 @@
 """The rig model identification fits: the Lagrange cart-pole with viscous and dry friction.
 
-In MuJoCo's hinge angle ``q`` (``ipmj.dynamics``: 0 up; the hanging pendulum's ``q = theta +
+In MuJoCo's hinge angle ``q`` (``ipmj.plant.equations``: 0 up; the hanging pendulum's ``q = theta +
 pi``), with ``s(v)`` a smooth sign (``tanh(v / COULOMB_SPEED)``: MuJoCo's friction loss is a
 soft constraint, not a step)::
 

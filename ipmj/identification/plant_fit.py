@@ -1,7 +1,7 @@
 """The last step of identification: the fit refined on the MuJoCo plant itself.
 
 The analytic model (``ipmj.identification.model``) has no closed form for MuJoCo's dry friction
-(a soft friction-loss constraint: ``ipmj.dynamics``), and a percent of bias in the masses comes
+(a soft friction-loss constraint: ``ipmj.plant.equations``), and a percent of bias in the masses comes
 of it. So the simulation error is minimised once more through the plant ipmj simulates: the
 recording's force played open loop on ``CartPolePlant`` models of the candidate parameters by
 MuJoCo's ``rollout`` (the Jacobian's forward differences as one batch of models, on every
@@ -18,7 +18,7 @@ import numpy as np
 import scipy.optimize
 
 from ipmj.identification.model import PARAMETERS
-from ipmj.params import TABLE_I
+from ipmj.plant.parameters import TABLE_I
 
 __all__ = ["refine_on_plant", "simulate_on_plant", "STEP"]
 
@@ -32,7 +32,7 @@ class _Rollouts:
     def __init__(self, configuration: str, count: int):
         import mujoco
 
-        from ipmj.plant import CartPolePlant
+        from ipmj.plant.mjcf import CartPolePlant
 
         self.plants = [CartPolePlant(TABLE_I, configuration=configuration) for _ in range(count)]
         self.data = [mujoco.MjData(self.plants[0].model) for _ in range(max(1, min(count, os.cpu_count() or 1)))]

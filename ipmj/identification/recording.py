@@ -78,7 +78,7 @@ def _check(rec: dict[str, np.ndarray], source: str) -> None:
 def read_recording(path: str | Path, *, configuration: str, columns: dict[str, str] | None = None,
                    degrees: bool = False) -> Recording:
     """The recording in ``path``: an ipmj log (``.mcap``) or a CSV (module docstring)."""
-    from ipmj.params import check_configuration
+    from ipmj.plant.parameters import check_configuration
 
     check_configuration(configuration)
     path = Path(path)

@@ -27,7 +27,7 @@ would spend most of the per-tick logging budget on float formatting alone:
 with a JSON schema; its non-finite numbers are ``null`` (NaN) or the strings
 ``"Infinity"``/``"-Infinity"``.
 
-Metadata records: ``ipmj.run`` (the run's metadata; strings as they are, other values as JSON
+Metadata records: ``ipmj.loop.record`` (the run's metadata; strings as they are, other values as JSON
 text), ``ipmj.log`` (format version, signal names, sample count), ``versions`` (ipmj, mujoco,
 numpy, mcap, Python, platform). Attachment ``model.xml`` (``application/xml``): the MJCF that
 was simulated. Messages are in zstd-compressed chunks with CRCs, a data-section CRC, and the
@@ -51,6 +51,8 @@ Modules: ``schemas`` (topics, fields, descriptors, payload layout), ``mcap_write
 framing and the vectorised chunk writer), ``writer`` (``write``, ``RunLogger``), ``scanner``
 (one checked pass over a file's records), ``reader`` (``read``), ``describe`` (``info``),
 ``model_guard`` (``check_model_xml``).
+
+It may import ``ipmj.files``, the plant and the loop (the ``Run`` record); never ``ipmj.output``.
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:  # only for the annotation: ipmj.sim is imported by every reader anyway
-    from ipmj.sim import Run
+if TYPE_CHECKING:  # only for the annotation: ipmj.loop.simulation is imported by every reader anyway
+    from ipmj.loop.simulation import Run
 
 __all__ = ["LogError", "LogFormatError", "LogCorruptError", "IncompleteLogError", "UnsafeModelError"]
 

@@ -73,9 +73,9 @@ def _split(ids: Sequence[str], direction: str) -> Any:
 
 
 def _task_output(metadata: Mapping[str, Mapping[str, str]]) -> str:
-    """The reference's kind (``scene.reference_output``) of a log's ``ipmj.run`` metadata record."""
+    """The reference's kind (``scene.reference_output``) of a log's ``ipmj.loop.record`` metadata record."""
     try:
-        task = json.loads(metadata["ipmj.run"]["task"])
+        task = json.loads(metadata["ipmj.loop.record"]["task"])
     except (KeyError, TypeError, ValueError):
         task = None
     return reference_output({"task": task})

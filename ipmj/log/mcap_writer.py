@@ -37,7 +37,7 @@ from mcap.records import (
     SummaryOffset,
 )
 
-import ipmj
+from ipmj.log.schemas import ipmj_version
 from ipmj.log.schemas import field_tag, payload_dtype
 
 __all__ = ["MAGIC", "MESSAGE_HEADER_SIZE", "McapWriter", "record_bytes", "message_record", "tick_dtype",
@@ -155,7 +155,7 @@ class McapWriter:
 
     def start(self) -> None:
         self._emit(MAGIC)
-        self._emit(record_bytes(Header(profile="", library=f"ipmj {ipmj.__version__}")))
+        self._emit(record_bytes(Header(profile="", library=f"ipmj {ipmj_version()}")))
 
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
         schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)

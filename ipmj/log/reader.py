@@ -30,7 +30,7 @@ from ipmj.log.schemas import (
     from_json_number,
     payload_dtype,
 )
-from ipmj.sim import STATE_NAMES, Run
+from ipmj.loop.simulation import STATE_NAMES, Run
 
 __all__ = ["read", "read_log_bytes", "channel_by_topic", "end_event", "incomplete_detail"]
 
@@ -136,15 +136,15 @@ def _build_run(found: Scan, where: str) -> tuple[Run | None, str]:
         raise LogCorruptError(f"{where}: malformed 'ipmj.log' metadata ({exc!r})") from None
     if not all(isinstance(n, str) for n in names):
         raise LogCorruptError(f"{where}: malformed 'ipmj.log' metadata (internal names are not strings)")
-    run_md = found.metadata.get("ipmj.run")
+    run_md = found.metadata.get("ipmj.loop.record")
     if run_md is None:
         if detail:
             return None, detail + "; the run's metadata was not written"
-        raise LogCorruptError(f"{where}: no 'ipmj.run' metadata record")
+        raise LogCorruptError(f"{where}: no 'ipmj.loop.record' metadata record")
     try:
         metadata = {k: (json.loads(v) if k in json_keys else v) for k, v in run_md.items()}
     except (ValueError, RecursionError) as exc:
-        raise LogCorruptError(f"{where}: malformed 'ipmj.run' metadata ({exc!r})") from None
+        raise LogCorruptError(f"{where}: malformed 'ipmj.loop.record' metadata ({exc!r})") from None
     state = _decode_floats(found, TOPIC_STATE, 1 + len(STATE_NAMES))
     control = _decode_floats(found, TOPIC_CONTROL, len(CONTROL_NAMES))
     internals = _decode_floats(found, TOPIC_INTERNALS, len(names)) if names else None

@@ -14,7 +14,7 @@ the rail, z up, the hinge at the origin when the cart is at x = 0) with
 
 Every pose is MuJoCo's own: the logged state is written into the ``qpos`` of the model the run
 simulated (its ``model.xml``, so a varied length is drawn at its length) by the same
-``ipmj.poses.Poser`` a video uses, and ``mj_kinematics`` places the geoms; sizes and colours are
+``ipmj.plant.poses.Poser`` a video uses, and ``mj_kinematics`` places the geoms; sizes and colours are
 the model's. A frame is drawn at the first tick at or after each multiple of ``1 / rate`` s
 (``DEFAULT_SCENE_RATE``), at that tick's log time; a tick whose state is not finite (a diverged
 run) is drawn at the last finite state.
@@ -142,8 +142,8 @@ def _drawn_model(model_xml: str | None, metadata: Mapping[str, Any]) -> tuple[mu
             why = f"model.xml lacks {', '.join(missing)}"
         except (UnsafeModelError, ValueError) as exc:
             why = f"model.xml refused: {exc}"
-    from ipmj.params import TABLE_I, CartPoleParams
-    from ipmj.plant import build_xml
+    from ipmj.plant.parameters import TABLE_I, CartPoleParams
+    from ipmj.plant.mjcf import build_xml
 
     params = metadata.get("params")
     try:
@@ -174,7 +174,7 @@ class SceneDrawer:
     def __init__(self, model_xml: str | None, metadata: Mapping[str, Any]) -> None:
         from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-        from ipmj.poses import Poser
+        from ipmj.plant.poses import Poser
 
         self.model, self.source = _drawn_model(model_xml, metadata)
         self.data = mujoco.MjData(self.model)

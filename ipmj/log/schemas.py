@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from google.protobuf import descriptor_pb2
 
-from ipmj.sim import STATE_NAMES, STATE_UNITS
+from ipmj.loop.simulation import STATE_NAMES, STATE_UNITS
 
 __all__ = [
     "TOPIC_STATE",
@@ -42,13 +42,22 @@ __all__ = [
     "payload_dtype",
     "json_number",
     "from_json_number",
+    "ipmj_version",
 ]
+
+@functools.cache
+def ipmj_version() -> str:
+    """The installed ipmj's version (its package metadata), written into every log's header."""
+    import importlib.metadata
+
+    return importlib.metadata.version("ipmj")
+
 
 TOPIC_STATE = "/state"
 TOPIC_CONTROL = "/control"
 TOPIC_INTERNALS = "/controller/internals"
 TOPIC_STATUS = "/status"
-#: What the controller saw (``Run.measured``, ``ipmj.sensors``): the ``State`` message of
+#: What the controller saw (``Run.measured``, ``ipmj.plant.sensors``): the ``State`` message of
 #: ``/state``; written only for a run with a sensor model.
 TOPIC_MEASURED_STATE = "/measured_state"
 #: Fields of ``/control``, in order (units: the reference's, then N).

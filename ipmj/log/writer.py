@@ -1,6 +1,6 @@
 """Writing a run log: ``write`` a finished ``Run``, or ``RunLogger`` to write one as it runs.
 
-Layout (``ipmj.log``): header; the schemas and channels; metadata ``ipmj.log``, ``ipmj.run``,
+Layout (``ipmj.log``): header; the schemas and channels; metadata ``ipmj.log``, ``ipmj.loop.record``,
 ``versions``; attachment ``model.xml``; then chunks of ticks (``DEFAULT_CHUNK_TICKS`` each,
 with the start status in the first and the end status in the last); then the summary.
 
@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-import ipmj
+from ipmj.log.schemas import ipmj_version
 from ipmj.files import atomic_path
 from ipmj.log.mcap_writer import McapWriter, message_record, tick_records
 from ipmj.log.scene import (
@@ -58,7 +58,7 @@ from ipmj.log.schemas import (
     json_number,
     proto_schema,
 )
-from ipmj.sim import STATE_NAMES, STATE_UNITS, Run
+from ipmj.loop.simulation import STATE_NAMES, STATE_UNITS, Run
 
 __all__ = ["write", "RunLogger", "check_writable", "versions", "DEFAULT_CHUNK_TICKS", "DEFAULT_COMPRESSION_LEVEL",
            "DEFAULT_SCENE_RATE"]
@@ -80,7 +80,7 @@ def _version_pairs() -> tuple[tuple[str, str], ...]:
         mcap_version = version("mcap")
     except PackageNotFoundError:  # pragma: no cover - running from a source tree
         mcap_version = "unknown"
-    return (("ipmj", ipmj.__version__), ("mujoco", mujoco.__version__), ("numpy", np.__version__),
+    return (("ipmj", ipmj_version()), ("mujoco", mujoco.__version__), ("numpy", np.__version__),
             ("mcap", mcap_version), ("python", platform.python_version()), ("platform", platform.platform()))
 
 
@@ -277,7 +277,7 @@ class RunLogger:
             "chunk_ticks": str(self.chunk_ticks),
             "time": "log_time = publish_time = simulated time, ns",
         })
-        w.add_metadata("ipmj.run", run_md)
+        w.add_metadata("ipmj.loop.record", run_md)
         w.add_metadata("versions", versions())
         if model_xml is not None:
             w.add_attachment("model.xml", "application/xml", model_xml.encode())

@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from ipmj.mpc.layout import workspace_size
-from ipmj.native.compiling import njit
+from ipmj.loop.native.compiling import njit
 
 __all__ = ["solve_box_qp", "workspace_size", "kkt_residual", "iteration_cap", "failure_reason", "TOLERANCE",
            "CAP", "NOT_POSITIVE_DEFINITE"]

@@ -1,6 +1,6 @@
 """Linear MPC of the cart-pole as one condensed, box-constrained QP (built once per design).
 
-The prediction model is the linearisation of the run's configuration (``ipmj.dynamics``),
+The prediction model is the linearisation of the run's configuration (``ipmj.plant.equations``),
 discretised by zero-order hold at the MPC's period ``h`` (a whole number of 1 ms ticks), in
 error coordinates ``e = x - x_ref`` (paper state order ``[theta, theta_dot, x, x_dot]``):
 ``x_ref = [0, 0, r, 0]`` for a position reference ``r`` (the position and balance tasks), and
@@ -34,7 +34,7 @@ import math
 import numpy as np
 import scipy.linalg
 
-from ipmj.dynamics import LinearModel
+from ipmj.plant.equations import LinearModel
 
 __all__ = ["MPCDesign", "design_mpc", "discretise", "TICK"]
 

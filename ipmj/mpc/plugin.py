@@ -1,13 +1,13 @@
-"""The MPC as a plug-in controller (``ipmj.plugins``), registered as ``mpc``.
+"""The MPC as a plug-in controller (``ipmj.gains.plugins``), registered as ``mpc``.
 
 ``MPC(*, task, configuration, params, control_period, gains, force_limit)`` designs the condensed MPC
 (``ipmj.mpc.formulation``) on the linearisation of ``params`` in ``configuration`` and returns
-an ``ipmj.controllers.mpc.MPCController``, so ``ipmj run --controller mpc``, ``sweep``, ``tune``
+an ``ipmj.mpc.controller.MPCController``, so ``ipmj run --controller mpc``, ``sweep``, ``tune``
 and ``reproduce --controller`` take it. Its gains: the weights (``q_theta``, ``q_theta_dot``,
 ``q_x``, ``q_x_dot``, ``q_integral``, relative to the force's fixed ``R_WEIGHT``), the
 ``horizon`` (steps) and ``period_ticks`` (1 ms ticks per step), all tunable. Its constraint is
 the run's ``force_limit`` (N, the plant's actuator limit; a run without one plans with
-``ipmj.params.ACTUATOR_LIMIT``, the motor's). As a plug-in its Python object solves each QP
+``ipmj.plant.parameters.ACTUATOR_LIMIT``, the motor's). As a plug-in its Python object solves each QP
 with the compiled step's own active-set solver, so that the two engines agree bit for bit
 (the contract's check); ``MPCController(solver="osqp")`` is the OSQP reference they are
 tested against.
@@ -19,10 +19,10 @@ import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from ipmj.plugins import Tunable, with_defaults
+from ipmj.gains.plugins import Tunable, with_defaults
 
 if TYPE_CHECKING:
-    from ipmj.controllers.mpc import MPCController
+    from ipmj.mpc.controller import MPCController
 
 __all__ = ["MPC", "DEFAULTS", "R_WEIGHT"]
 
@@ -41,10 +41,10 @@ _WEIGHTS = ("q_theta", "q_theta_dot", "q_x", "q_x_dot")
 def MPC(*, task: str, configuration: str, params: Any, control_period: float,
         gains: Mapping[str, Any], force_limit: float = math.inf) -> "MPCController":
     """The factory (module docstring): an ``MPCController``. ``ValueError`` naming a bad gain."""
-    from ipmj.controllers.mpc import MPCController
-    from ipmj.dynamics import linearise
+    from ipmj.mpc.controller import MPCController
+    from ipmj.plant.equations import linearise
     from ipmj.mpc.formulation import TICK, design_mpc
-    from ipmj.params import ACTUATOR_LIMIT
+    from ipmj.plant.parameters import ACTUATOR_LIMIT
 
     g = with_defaults("mpc", DEFAULTS, gains)
     if abs(control_period - TICK) > 1e-12:

@@ -1,7 +1,7 @@
 """The MPC's tick as a function of float64 arrays: its compiled step for the native engine.
 
 ``mpc_step(parameters, memory, state, t, reference, signals) -> force`` follows the plug-in
-contract (``ipmj.plugins``: a compiled step), so the native engine calls it from MuJoCo's
+contract (``ipmj.gains.plugins``: a compiled step), so the native engine calls it from MuJoCo's
 control callback. Every ``period_ticks`` ticks it forms ``z_0`` from the measured state and
 the unconstrained plan ``L z_0``: inside the force box, that is the condensed QP's solution
 (``ipmj.mpc.formulation``); else it solves the QP by the active-set method (``ipmj.mpc.box_qp``),
@@ -15,7 +15,7 @@ import numpy as np
 
 from ipmj.mpc.box_qp import solve_box_qp
 from ipmj.mpc.layout import HEADER, MEMORY_HEADER
-from ipmj.native.compiling import njit
+from ipmj.loop.native.compiling import njit
 
 __all__ = ["mpc_step"]
 

@@ -192,7 +192,7 @@ class Grid:
     plant: tuple[tuple[str, float], ...] | None = None
 
     def __post_init__(self) -> None:
-        from ipmj.scenario import Scenario
+        from ipmj.runs.scenario import Scenario
 
         if not self.controllers:
             raise ValueError("a sweep needs at least one controller")
@@ -209,7 +209,7 @@ class Grid:
         if self.n_runs > MAX_RUNS:
             raise ValueError(f"the grid has {self.n_runs} runs; at most {MAX_RUNS} are allowed")
         if self.plant is not None:
-            from ipmj.params import CartPoleParams
+            from ipmj.plant.parameters import CartPoleParams
 
             CartPoleParams.from_mapping(dict(self.plant))  # ValueError naming a bad field
         for c in self.controllers:  # names checked now, not in a worker
@@ -218,8 +218,8 @@ class Grid:
 
     def gains_of(self, controller: str) -> str:
         """The gain set ``controller`` runs with: ``gains``, or where it is None each
-        controller's default (``ipmj.gainsets.default_gain_set``: a plug-in's own defaults)."""
-        from ipmj.gainsets import default_gain_set
+        controller's default (``ipmj.gains.sets.default_gain_set``: a plug-in's own defaults)."""
+        from ipmj.gains.sets import default_gain_set
 
         return (default_gain_set(controller, task=self.task, configuration=self.configuration)
                 if self.gains is None else self.gains)
@@ -256,8 +256,8 @@ class Grid:
         the same sweep. It holds each controller's resolved gain data too (``gains_data``), so
         that a sweep resumed after the tuned gains changed (``ipmj tune``, ``--tuned-gains``)
         is refused rather than mixed. ``ValueError`` if a controller has no such gain set."""
-        from ipmj.gainsets import resolve_gains
-        from ipmj.scenario import Scenario
+        from ipmj.gains.sets import resolve_gains
+        from ipmj.runs.scenario import Scenario
 
         gains = {c: resolve_gains(Scenario(controller=c, task=self.task, configuration=self.configuration,
                                            gains=self.gains_of(c))) for c in self.controllers}

@@ -25,7 +25,7 @@ import numpy as np
 from ipmj.files import atomic_path, write_text
 from ipmj.sweep.grid import AXES, Grid
 from ipmj.sweep.results import TABLE_NAME, index_columns, read_rows
-from ipmj.plugins import spec_stem
+from ipmj.gains.plugins import spec_stem
 
 __all__ = ["aggregate", "endings", "stable_region", "draw_maps", "write_summary", "SUMMARY_NAME"]
 
@@ -92,7 +92,7 @@ def _words(task: str) -> dict[str, str]:
         return {"held": "fraction of seeds that swung up", "time": "median swing-up time, s",
                 "holds": "A run *holds* when it completed (did not leave the track, diverge or err) and swung up: "
                          "the pendulum in the task's upright band and the cart in its band about 0, to the end of "
-                         "the run (`ipmj.evaluation`'s swing-up time)."}
+                         "the run (`ipmj.indices.evaluation`'s swing-up time)."}
     return {"held": "fraction of seeds that held", "time": "median settling time, s",
             "holds": "A run *holds* when it completed (did not fall, diverge or err) and its tracked output "
                      f"({index_columns(task)[0][1]}) settled within the run."}

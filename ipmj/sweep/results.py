@@ -25,7 +25,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
-from ipmj.evaluation import MEASURES, measures_for
+from ipmj.indices.evaluation import MEASURES, measures_for
 from ipmj.files import atomic_path
 from ipmj.sweep.grid import Cell, Grid
 
@@ -34,11 +34,11 @@ __all__ = ["columns", "index_columns", "STEP_INDICES", "REGULATION_INDICES", "SW
            "parse_row", "ResultsTable", "read_rows", "TABLE_NAME", "SORT_PIECE", "SORT_FAN_IN"]
 
 TABLE_NAME = "results.csv"
-#: The indices kept per measure (``ipmj.evaluation``), by kind, and the force indices (of the
+#: The indices kept per measure (``ipmj.indices.evaluation``), by kind, and the force indices (of the
 #: whole run, once).
 STEP_INDICES = ("settling_time", "overshoot_pct", "steady_state_error", "rise_time")
 REGULATION_INDICES = ("settling_time", "overshoot_pct", "peak")
-#: The swing-up's (``ipmj.evaluation``'s ``swing-up`` measure): the swing-up time (s, the tracked
+#: The swing-up's (``ipmj.indices.evaluation``'s ``swing-up`` measure): the swing-up time (s, the tracked
 #: index: a run holds when it has one), the peak cart travel (m), the energy error's integral
 #: of magnitude (J s) and its mean over the final 5% (J). Their columns are named by the index.
 SWINGUP_INDICES = ("swingup_time", "peak_travel", "energy_error_iae", "energy_error_final")

@@ -3,7 +3,7 @@ are appended as each batch finishes; the maps and the summary are drawn once all
 
 A run **holds** when it completed (did not fall, diverge or err) and its tracked output (the
 task's first measure: the cart position for ``position`` and ``balance``, the cart velocity
-for ``velocity``) settled within the run (``ipmj.evaluation``'s 2% band, still inside it over
+for ``velocity``) settled within the run (``ipmj.indices.evaluation``'s 2% band, still inside it over
 the record's final 5%). A swing-up (``swingup``) holds when it swung up: it has a swing-up time
 (the pendulum in its upright band and the cart in its band about 0 to the end of the run); a
 run that left the track is ``fell``, with the reason.
@@ -11,7 +11,7 @@ run that left the track is ``fell``, with the reason.
 A row is a result of the run itself: it fell, diverged, its law refused the cell's plant or
 erred inside the loop (``error``, with the reason). A failure of the environment (``OSError``:
 a missing file, a full disk; ``MemoryError``; a plug-in that cannot be loaded:
-``ipmj.experiments.runner.environment_failure``) is not a result: it fails the batch, and the
+``ipmj.runs.failures.environment_failure``) is not a result: it fails the batch, and the
 sweep ends with its rows so far kept. A worker runs the gains ``sweep.json`` records,
 handed to it in the batch (``Grid.spec``), never a lookup of its own by gain-set name.
 
@@ -33,9 +33,9 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from ipmj.backends import map_batches, open_pool
+from ipmj.runs.backends import map_batches, open_pool
 from ipmj.files import write_text
-from ipmj.plant_files import BODY
+from ipmj.plant.files import BODY
 from ipmj.sweep.grid import PARAM_AXES, Cell, Grid
 from ipmj.sweep.results import TABLE_NAME, ResultsTable, index_columns
 
@@ -109,7 +109,7 @@ def _head(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
 def _scenario(spec: dict[str, Any], cell: Cell, seed: int):
     """The cell's ``Scenario``, its plant parameters (``run_scenario``'s ``params``) and its gain
     data: those the spec hands over (``sweep.json``'s), not a lookup here."""
-    from ipmj.scenario import Scenario
+    from ipmj.runs.scenario import Scenario
 
     axes = dict(zip(spec["axes"], cell.values))
     options = {k: v for k, v in axes.items() if k not in PARAM_AXES}
@@ -132,7 +132,7 @@ def _scenario(spec: dict[str, Any], cell: Cell, seed: int):
 def _failed(row: dict[str, Any], exc: Exception, t0: float) -> dict[str, Any]:
     """``row`` as a run that erred; a failure of the environment (``environment_failure``) is
     raised instead: it is no result of the cell's."""
-    from ipmj.experiments.runner import environment_failure
+    from ipmj.runs.failures import environment_failure
 
     if environment_failure(exc, row["controller"]):
         raise exc
@@ -143,8 +143,8 @@ def _failed(row: dict[str, Any], exc: Exception, t0: float) -> dict[str, Any]:
 
 def _finish_row(row: dict[str, Any], s, run, t0: float) -> dict[str, Any]:
     """``row`` completed from the cell's ``run``: status, indices, whether it held."""
-    from ipmj.evaluation import evaluate
-    from ipmj.references import task as get_task
+    from ipmj.indices.evaluation import evaluate
+    from ipmj.problem.tasks import task as get_task
 
     try:
         t = get_task(s.task)
@@ -164,7 +164,7 @@ def _finish_row(row: dict[str, Any], s, run, t0: float) -> dict[str, Any]:
 def run_cell(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
     """One run of the grid and its row, alone: the cell's plant, its seed, its indices (the
     reference ``run_batch``'s rows equal)."""
-    from ipmj.scenario import run_scenario
+    from ipmj.runs.scenario import run_scenario
 
     _check_spec(spec, (cell.controller,))
     t0 = time.perf_counter()
@@ -179,9 +179,9 @@ def run_cell(spec: dict[str, Any], cell: Cell, seed: int) -> dict[str, Any]:
 
 def run_batch(batch: tuple[dict[str, Any], list[tuple[Cell, int]]]) -> list[dict[str, Any]]:
     """The rows of a batch ``(spec, [(cell, seed), ...])`` (a module-level function: picklable),
-    its runs stepped together in one MuJoCo model (``ipmj.sim.simulate_batch``: the rows of
+    its runs stepped together in one MuJoCo model (``ipmj.loop.simulation.simulate_batch``: the rows of
     ``run_cell``, bit for bit, wall times aside; a row's ``wall_s`` is its share of the batch's)."""
-    from ipmj.scenario import run_scenarios
+    from ipmj.runs.scenario import run_scenarios
 
     spec, cells = batch
     _check_spec(spec, (cell.controller for cell, _ in cells))

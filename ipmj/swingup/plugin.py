@@ -1,11 +1,11 @@
-"""The factories of the energy controller (``ipmj.plugins``' contract): ``Energy`` (the LQR
+"""The factories of the energy controller (``ipmj.gains.plugins``' contract): ``Energy`` (the LQR
 catch, registered as ``energy``) and one per other catch (``energy-pid``...: ``ipmj.swingup``).
 
 ``Energy(*, task, configuration, params, control_period, gains, force_limit)``: the upright
 configuration only (its angle is the upright one); ``gains`` by name (``DEFAULTS``, all
 tunable, fill what they leave out). A run gets the shipped tuned gains unless told
-(``ipmj.gainsets.default_gain_set``: ``energy``'s, tuned on the swing-up, which the other
-catches but the hybrid share, ``ipmj.gainsets.SHARED_GAINS``); ``--gains default`` runs
+(``ipmj.gains.sets.default_gain_set``: ``energy``'s, tuned on the swing-up, which the other
+catches but the hybrid share, ``ipmj.gains.sets.SHARED_GAINS``); ``--gains default`` runs
 ``DEFAULTS``. The catch is built with its family's tuned gains for the upright balance task,
 designed on ``params`` (an MPC catch: its tuned upright-balance gains where the tuned-gains
 file has them, else its defaults).
@@ -17,7 +17,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from ipmj.plugins import Tunable, with_defaults
+from ipmj.gains.plugins import Tunable, with_defaults
 from ipmj.swingup import CATCHES, DEFAULT_CATCH
 
 __all__ = ["Energy", "DEFAULTS", "make_factory", "build_catch"] + [f"Energy_{c}" for c in CATCHES if c != DEFAULT_CATCH]
@@ -44,8 +44,8 @@ TUNABLE = (
 def build_catch(catch: str, *, params: Any, control_period: float, force_limit: float):
     """The catching controller ``catch`` (``ipmj.swingup.CATCHES``) for the upright balance,
     with its tuned gains (module docstring)."""
-    from ipmj.build import build_controller
-    from ipmj.gainsets import FAMILIES, has_plugin_gains, plugin_gains, resolve
+    from ipmj.gains.build import build_controller
+    from ipmj.gains.sets import FAMILIES, has_plugin_gains, plugin_gains, resolve
 
     if catch in FAMILIES:
         gains = resolve(catch, "tuned", "balance", "upright")

@@ -1,11 +1,11 @@
 """The native engine's step of the energy controller: ``ipmj.controllers.energy.energy_step``
-itself, compiled by numba with the native engine's options (``ipmj.native.compiling``: no
+itself, compiled by numba with the native engine's options (``ipmj.loop.native.compiling``: no
 fastmath, so every operation rounds as CPython's does, cached on disk)."""
 
 from __future__ import annotations
 
 from ipmj.controllers.energy import energy_step as _law
-from ipmj.native.compiling import njit
+from ipmj.loop.native.compiling import njit
 
 __all__ = ["energy_step"]
 

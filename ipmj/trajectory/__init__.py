@@ -13,9 +13,9 @@
   contract's compiled step;
 - ``plugin``: the factory registered as the plug-in ``trajectory``, with its tunables.
 
-What it may import: numpy, scipy, numba (through ``ipmj.native.compiling``), ``ipmj.bounds``
-(planning; its cache's MuJoCo replay is the only way mujoco is reached), ``ipmj.dynamics``,
-``ipmj.params``, ``ipmj.references`` and ``ipmj.controllers.base``. The controller object
+What it may import: numpy, scipy, numba (through ``ipmj.loop.native.compiling``), ``ipmj.bounds``
+(planning; its cache's MuJoCo replay is the only way mujoco is reached), ``ipmj.plant.equations``,
+``ipmj.plant.parameters``, ``ipmj.problem.tasks`` and ``ipmj.controllers.base``. The controller object
 itself holds numbers only (no mujoco import).
 """
 

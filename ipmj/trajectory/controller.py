@@ -2,7 +2,7 @@
 
 The controller holds the tracker's table (``ipmj.trajectory.layout``) and runs its tick
 (``ipmj.trajectory.step``): compiled on the native engine (``compiled_step``, ``parameters``,
-``memory``: the plug-in contract's, ``ipmj.plugins``), the same function uncompiled on the
+``memory``: the plug-in contract's, ``ipmj.gains.plugins``), the same function uncompiled on the
 Python engine. The plan is the task's step from t = 0: the ``reference`` argument is not read.
 No mujoco import.
 """

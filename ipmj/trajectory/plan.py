@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ipmj.bounds import CONTROL_TICK, BoundSpec, simulate_forces
-from ipmj.params import CartPoleParams
+from ipmj.plant.parameters import CartPoleParams
 
 __all__ = ["Plan", "PlanError", "plan", "PLANS_ENV", "SHIPPED", "MAX_MARGIN_FRACTION", "main"]
 
@@ -53,7 +53,7 @@ class PlanError(ValueError):
 @dataclasses.dataclass(frozen=True)
 class Plan:
     """Attributes:
-        task, configuration: what is planned (``ipmj.references.TASKS``, ``upright``/``hanging``).
+        task, configuration: what is planned (``ipmj.problem.tasks.TASKS``, ``upright``/``hanging``).
         force_limit: the plant's limit F_max, N; margin: N left to the feedback;
             planning_limit: ``force_limit - margin``, N, the plan's bound on its force.
         forces: (K,) N, the plan's force over each tick (within ``planning_limit``).
@@ -162,8 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import itertools
 
     from ipmj.bounds import cache
-    from ipmj.params import ACTUATOR_LIMIT, TABLE_I
-    from ipmj.references import ALL_TASKS
+    from ipmj.plant.parameters import ACTUATOR_LIMIT, TABLE_I
+    from ipmj.problem.tasks import ALL_TASKS
 
     ap = argparse.ArgumentParser(prog="python -m ipmj.trajectory", description=main.__doc__)
     ap.add_argument("--margin", type=float, nargs="+", required=True, help="margins, N")

@@ -1,4 +1,4 @@
-"""The trajectory tracker as a plug-in controller (``ipmj.plugins``), registered as ``trajectory``.
+"""The trajectory tracker as a plug-in controller (``ipmj.gains.plugins``), registered as ``trajectory``.
 
 ``Trajectory(*, task, configuration, params, control_period, gains, force_limit)`` plans the
 time-optimal trajectory of ``task`` on the design plant ``params`` (the nominal one, as the
@@ -14,7 +14,7 @@ contract gives it, also on the variation tables: the tracker absorbs the differe
 - ``ramp``: s the hold takes from the plan's end to the reference;
 - ``hold_x``: the hold's cart weights over the tracker's.
 
-A run without a force limit plans with ``ipmj.params.ACTUATOR_LIMIT``. ``PlanError`` (a
+A run without a force limit plans with ``ipmj.plant.parameters.ACTUATOR_LIMIT``. ``PlanError`` (a
 ``ValueError``, one line) where no plan exists: the run that asked ends as ``error`` with the
 reason, and ``ipmj run`` prints it and exits with status 2.
 """
@@ -25,7 +25,7 @@ import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from ipmj.plugins import Tunable, with_defaults
+from ipmj.gains.plugins import Tunable, with_defaults
 
 if TYPE_CHECKING:
     from ipmj.trajectory.controller import TrajectoryController
@@ -55,7 +55,7 @@ def Trajectory(*, task: str, configuration: str, params: Any, control_period: fl
     """The factory (module docstring). ``ValueError`` naming a bad gain; ``PlanError`` where
     no plan exists."""
     from ipmj.bounds import CONTROL_TICK
-    from ipmj.params import ACTUATOR_LIMIT, check_configuration
+    from ipmj.plant.parameters import ACTUATOR_LIMIT, check_configuration
     from ipmj.trajectory.controller import TrajectoryController
     from ipmj.trajectory.plan import plan
     from ipmj.trajectory.tracker import design_tracker

@@ -1,7 +1,7 @@
 """The tracker's tick as a function of float64 arrays: its compiled step for the native engine.
 
 ``trajectory_step(parameters, memory, state, t, reference, signals) -> force`` follows the
-plug-in contract (``ipmj.plugins``: a compiled step). At tick ``k = round(t / dt)`` within the
+plug-in contract (``ipmj.gains.plugins``: a compiled step). At tick ``k = round(t / dt)`` within the
 plan it looks up row ``k`` (``ipmj.trajectory.layout``) and returns ``F_k - K_k (x - x_k)``
 (the angle's error taken modulo whole turns: the swing-up's plan passes the wrap point);
 after the plan, ``b v_goal(t) - K_inf (x - goal(t))`` (``b``: the cart damping); either
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from ipmj.native.compiling import njit
+from ipmj.loop.native.compiling import njit
 from ipmj.trajectory.layout import HEADER, ROW
 
 __all__ = ["trajectory_step", "TWO_PI"]

@@ -1,6 +1,6 @@
 """The tracker: a time-varying LQR along the plan, then the infinite-horizon LQR at the goal.
 
-At each tick ``k`` of the plan the analytic model (``ipmj.dynamics``, no force limit) is
+At each tick ``k`` of the plan the analytic model (``ipmj.plant.equations``, no force limit) is
 linearised at the plan's state and force, ``A_k = df/dx``, ``B_k = df/dF`` (central
 differences of ``state_derivative``), and discretised at the tick with the force held
 (zero-order hold: the matrix exponential). The discrete Riccati recursion runs backward from
@@ -27,8 +27,8 @@ import math
 import numpy as np
 import scipy.linalg
 
-from ipmj.dynamics import discretise, linearise, state_derivative
-from ipmj.params import CartPoleParams
+from ipmj.plant.equations import discretise, linearise, state_derivative
+from ipmj.plant.parameters import CartPoleParams
 from ipmj.trajectory.plan import Plan
 
 __all__ = ["TrackerDesign", "design_tracker", "jacobians", "zoh", "linearised_plan", "STEP"]
@@ -152,7 +152,7 @@ def design_tracker(plan: Plan, params: CartPoleParams, q_diag, r: float, *, forc
         gains[k] = kk.ravel()
         p = q + a[k].T @ p @ (a[k] - b[k] @ kk)
         p = 0.5 * (p + p.T)
-    from ipmj.references import task as get_task
+    from ipmj.problem.tasks import task as get_task
 
     return TrackerDesign(plan=plan, gains=gains, hold_gain=hold_gain, damping=float(params.cart_damping), Q=q, R=float(r),
                          force_limit=float(force_limit), Q_hold=q_hold, reference=float(get_task(plan.task).reference.amplitude),

@@ -20,7 +20,7 @@ file. The parts, one module each:
   made of what the verdicts compare (settling time and overshoot of the tracked output; for
   VI.B also the pendulum angle's settling time) and an ITAE term that shapes the landscape;
   falls are a large, graded penalty. Every tuning run has the hard actuator limit
-  ``ipmj.params.ACTUATOR_LIMIT`` (20 N, saturated in the plant, the same for every family),
+  ``ipmj.plant.parameters.ACTUATOR_LIMIT`` (20 N, saturated in the plant, the same for every family),
   and is 4 s (VI.A's loops on the hanging cart) or 6 s (the rest) long (``horizon_for``). The
   swing-up (``--tasks swingup``, upright only, its own controllers only: ``energy``) is VI.B's
   conditions and costs the swing-up time plus the energy error's ITAE, in 8 s runs.
@@ -40,7 +40,7 @@ file. The parts, one module each:
   hybrid's 15, 13888 for its 10).
 - ``ipmj.tuning.driver``: the searches, their evaluations in parallel (a CMA-ES population's
   runs over ``--jobs`` processes, or the Ray backend, each worker's share stepped together in
-  one MuJoCo model: ``ipmj.sim.simulate_batch``, the same runs bit for bit, at a higher
+  one MuJoCo model: ``ipmj.loop.simulation.simulate_batch``, the same runs bit for bit, at a higher
   throughput than one run at a time: ``benchmarks/bench_batch.py``), the gains file and ``merge``.
 - ``ipmj.tuning.neighbourhood``: how sharp an optimum is (its cost on random lines through
   the best): whether a search that does not converge sits on a spike no restart can re-find
@@ -48,7 +48,7 @@ file. The parts, one module each:
 
 The gains file (``ipmj tune`` writes ``./tuned_gains.json``; the shipped
 ``ipmj/tuned_gains.json`` is only ever read; ``ipmj run --tuned-gains FILE`` uses another)
-holds the gains (``ipmj.gainsets.parse_tuned_gains``) and per search its record: ``converged``,
+holds the gains (``ipmj.gains.sets.parse_tuned_gains``) and per search its record: ``converged``,
 the evaluations and runs used, the caps, every restart (start, seed, best, stall, history) and
 the best-so-far history (``ipmj.experiments.convergence`` draws it). Identical problems are
 searched once and share the result (``same_problem_as``).
@@ -66,8 +66,11 @@ search's wall time and whether it converged (``ipmj.experiments.tuning_report`` 
 The swing-up's energy controller followed (issue 47), one ``--merge`` of ``--controllers energy
 --configurations upright --tasks swingup`` with ``--budget 20000`` (the default cap ends before
 its box restart). Each worker's share of a generation's runs is stepped together in one MuJoCo
-model (``ipmj.sim.simulate_batch``: the same runs, bit for bit, at a higher throughput than one
+model (``ipmj.loop.simulation.simulate_batch``: the same runs, bit for bit, at a higher throughput than one
 run at a time, ``benchmarks/bench_batch.py``).
+
+It may import the plant, the paper, the controllers, the problem, the gains, the indices,
+``ipmj.runs`` and ``ipmj.files``; never ``ipmj.experiments``.
 """
 
 from ipmj.tuning.cost import (

@@ -8,7 +8,7 @@ twice the stagnation horizon), its stall tested from CMA-ES's stagnation horizon
 (``search.box_generations``), under the search's own cost (``ipmj.tuning.cost``), from a Generator seeded with the tune's
 seed, the search's combination and ``CHECK_STREAM``. If it stalls no more than 1% below the
 recorded best, the search is ``confirmed``; else ``beaten``, and the search must be rerun (its
-record then ends ``not converged``: ``ipmj.gainsets.search_ending``).
+record then ends ``not converged``: ``ipmj.gains.sets.search_ending``).
 
 ``python -m ipmj.tuning.check FILE [--searches F/C/T ...] [--jobs N]`` checks the searches of
 a gains file (all that need it, or those named) and writes each verdict into its record's

@@ -1,7 +1,7 @@
 """How each search of some gains files stands under the convergence rule: a Markdown table.
 
 For every search of each file (``ipmj tune``'s records): how it ended
-(``ipmj.gainsets.search_ending``), its cost, and what under issue 32's rule decides it: its own
+(``ipmj.gains.sets.search_ending``), its cost, and what under issue 32's rule decides it: its own
 box restart (``search.confirmed``), a check (``ipmj.tuning.check``) that ran as a full test or
 re-found the best (``check_holds``), a check that beat it and the continued search
 (``ipmj.tuning.continuation``), or nothing yet (a check capped or stalled before the stagnation
@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ipmj.gainsets import search_ending
+from ipmj.gains.sets import search_ending
 from ipmj.tuning.check import check_holds, record_dimension
 from ipmj.tuning.search import confirmed
 

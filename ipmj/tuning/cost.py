@@ -13,7 +13,7 @@ Cost of a run that completed (``run_cost``), in seconds::
         [balance: + T_s(theta) (noise-free conditions) + ITAE_WEIGHT * ITAE(theta) / ANGLE_SCALE]
 
 with ``y`` the tracked output (cart position or velocity), ``T_s`` the 2% settling time, ``OS``
-the percent overshoot and ``ITAE`` as ``ipmj.evaluation`` computes them (the indices the
+the percent overshoot and ``ITAE`` as ``ipmj.indices.evaluation`` computes them (the indices the
 verdicts compare), ``r`` the step. ``T_s`` is piecewise constant in the gains; the ITAE is the
 smooth term that shapes the landscape between its steps. A response that has not settled by
 the end of the run counts ``T_s = horizon + NOT_SETTLED_PENALTY`` (its ITAE still grades
@@ -25,18 +25,18 @@ angle enters by its ITAE only. A run that fell, diverged or erred costs
 set its law refuses (a ``ValueError``, a plug-in's refusal of the candidate's gains included)
 costs as one that erred; a failure of the environment is raised instead: an ``OSError``, a
 ``MemoryError``, a plug-in that cannot be loaded at all
-(``ipmj.experiments.runner.environment_failure``).
+(``ipmj.runs.failures.environment_failure``).
 
-The swing-up (``ipmj.references.SWINGUP``, upright only; issue 47) is an upright task: VI.B's
+The swing-up (``ipmj.problem.tasks.SWINGUP``, upright only; issue 47) is an upright task: VI.B's
 conditions, every run ``HORIZONS["swingup"]`` (8 s) long. Its run cost, in seconds::
 
     J = T_up + ITAE_WEIGHT * ITAE(E - E_up) / ENERGY_SCALE
 
-with ``T_up`` the swing-up time of the ``swing-up`` measure (``ipmj.evaluation``: the
+with ``T_up`` the swing-up time of the ``swing-up`` measure (``ipmj.indices.evaluation``: the
 pendulum in its upright band and the cart in its band about 0 to the end of the run, the bands
 widened to the noise floor under the disturbance, so that it counts in every condition), a run
 not swung up counting ``T_up = horizon + NOT_SETTLED_PENALTY``; and the smooth term the
-time-weighted integral of the pendulum's energy error (``ipmj.evaluation.swingup_energy_error``:
+time-weighted integral of the pendulum's energy error (``ipmj.indices.evaluation.swingup_energy_error``:
 its energy less the upright one on the run's own plant, J) over the energy it must gain from
 hanging at rest, ``ENERGY_SCALE = 2 m g l`` of Table I (in s^2: 1.0 for the energy
 controller's defaults, which swing up in 3.9 s, so ``T_up`` weighs most). ``T_up`` moves in
@@ -56,11 +56,11 @@ from typing import Any
 
 import numpy as np
 
-from ipmj import metrics
-from ipmj.evaluation import evaluate, swingup_energy_error
-from ipmj.params import ACTUATOR_LIMIT, TABLE_I
-from ipmj.references import SWINGUP, check_task_configuration, task as get_task
-from ipmj.gain_records import FAMILIES
+from ipmj.indices import metrics
+from ipmj.indices.evaluation import evaluate, swingup_energy_error
+from ipmj.plant.parameters import ACTUATOR_LIMIT, TABLE_I
+from ipmj.problem.tasks import SWINGUP, check_task_configuration, task as get_task
+from ipmj.gains.records import FAMILIES
 
 __all__ = [
     "TUNING_HORIZON", "HORIZONS", "horizon_for", "NOISE_SEEDS", "OVERSHOOT_WEIGHT", "ITAE_WEIGHT", "ANGLE_SCALE",
@@ -129,7 +129,7 @@ def tuning_runs(family: str, configuration: str, task_name: str, *, horizon: flo
     gains are given explicitly): ``(Scenario, weight)`` pairs, weights summing to 1 (the mean
     over conditions, the disturbance's weight shared by its seeds); every run ``horizon`` s long
     (default ``horizon_for``) with the force limit ``ACTUATOR_LIMIT``."""
-    from ipmj.scenario import Scenario
+    from ipmj.runs.scenario import Scenario
 
     if horizon is None:
         horizon = horizon_for(task_name, configuration)
@@ -189,7 +189,7 @@ def _swingup_cost(run, t, horizon: float) -> tuple[float, dict[str, Any]]:
 
 
 def _one(item) -> tuple[float, dict[str, Any]]:
-    from ipmj.scenario import run_scenario
+    from ipmj.runs.scenario import run_scenario
 
     scenario, gains = item
     try:
@@ -205,7 +205,7 @@ def _refused_gains(scenario, exc: BaseException) -> bool:
     """Whether ``exc`` (raised building or running the candidate's run) is its gain set refused,
     a cost, rather than a failure of the environment, raised: a ``ValueError`` but a plug-in's
     that cannot be loaded at all."""
-    from ipmj.experiments.runner import environment_failure
+    from ipmj.runs.failures import environment_failure
 
     return isinstance(exc, ValueError) and not environment_failure(exc, scenario.controller)
 
@@ -225,9 +225,9 @@ def evaluate_batch(batch: list) -> list[tuple[float, dict[str, Any]]]:
     one function the workers run (a module-level function, so that any backend can ship it).
 
     The runs of each configuration are stepped together in one model
-    (``ipmj.sim.simulate_batch``: the same runs, faster, ``benchmarks/bench_batch.py``); a gain set
+    (``ipmj.loop.simulation.simulate_batch``: the same runs, faster, ``benchmarks/bench_batch.py``); a gain set
     whose law refuses it costs as a run that erred."""
-    from ipmj.scenario import run_scenarios
+    from ipmj.runs.scenario import run_scenarios
 
     runs = run_scenarios([scenario for scenario, _ in batch], gains=[gains for _, gains in batch],
                          return_exceptions=True)

@@ -4,7 +4,7 @@ Every candidate's runs (``ipmj.tuning.cost.tuning_runs``) of a whole CMA-ES popu
 together through one function, :meth:`Evaluations.map` (batches of ``(Scenario, gains)`` to
 ``ipmj.tuning.cost.evaluate_batch``), on ``jobs`` local processes (spawned; they ignore SIGINT:
 a Ctrl-C reaches the whole process group and only the parent acts on it) or, with
-``backend="ray"``, through ``ipmj.backends.map_batches``.
+``backend="ray"``, through ``ipmj.runs.backends.map_batches``.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from ipmj.files import write_text
-from ipmj.gainsets import BEYOND_PAPER, FAMILIES, channels_for
-from ipmj.references import ALL_TASKS, TASKS
+from ipmj.gains.sets import BEYOND_PAPER, FAMILIES, channels_for
+from ipmj.problem.tasks import ALL_TASKS, TASKS
 from ipmj.tuning import cost as tc
 from ipmj.tuning.problems import UNIT, problem
 from ipmj.tuning.search import MAX_RESTARTS, default_evaluations, search
@@ -40,9 +40,9 @@ PRIMARY = {"families": ("hybrid", "lqr", "pid"),
            "problems": (("hanging", "position"), ("hanging", "velocity"), ("upright", "balance"))}
 #: The families of the full tune (``ipmj tune`` without ``--controllers``), those the shipped
 #: gains file holds: all five, the primary tables' first (``order``), and ipmj's own plug-ins
-#: beyond the paper (``ipmj.gainsets.BEYOND_PAPER``: the MPC and the trajectory tracker).
+#: beyond the paper (``ipmj.gains.sets.BEYOND_PAPER``: the MPC and the trajectory tracker).
 TUNED_FAMILIES = (*FAMILIES, *BEYOND_PAPER)
-#: Most runs per batch sent to a worker (one model holds a batch's runs: ``ipmj.sim.simulate_batch``).
+#: Most runs per batch sent to a worker (one model holds a batch's runs: ``ipmj.loop.simulation.simulate_batch``).
 BATCH_RUNS = 64
 #: Batches per worker of a generation's runs: two, so that workers share a population evenly
 #: when some candidates fall early.
@@ -87,12 +87,12 @@ class Evaluations:
 
     def __enter__(self) -> "Evaluations":
         if self.backend == "ray":
-            from ipmj import backends  # the sweeps' backends (Ray), imported only when asked for
+            from ipmj.runs import backends  # the sweeps' backends (Ray), imported only when asked for
 
             # One Ray pool for the whole tune: starting or joining an instance costs seconds.
             self._pool = backends.open_pool("ray", jobs=self.jobs, address=self.address)
         elif self.jobs > 1:
-            from ipmj.backends import spawn_pool
+            from ipmj.runs.backends import spawn_pool
 
             self._pool = spawn_pool(self.jobs)  # as the sweeps' pools: one BLAS thread, SIGINT ignored
         return self
@@ -190,7 +190,7 @@ def tune_one(family: str, configuration: str, task: str, *, evaluations: int | N
                  f"{'converged' if result['converged'] else 'NOT converged'} ({wall:.0f} s)")
     return {"gains": best["gains"], "cost": best["cost"], "initial_cost": initial_cost,
             "converged": result["converged"],
-            # How it ended (ipmj.gainsets.ENDINGS); a spike is marked later, by ipmj.tuning.neighbourhood.
+            # How it ended (ipmj.gains.sets.ENDINGS); a spike is marked later, by ipmj.tuning.neighbourhood.
             "ended": "converged" if result["converged"] else "not converged",
             "evaluations": result["evaluations"],
             "runs": result["evaluations"] * len(runs), "budget_evaluations": cap, "max_restarts": restarts,

@@ -18,7 +18,7 @@ The spike rule (issue 32's decision): a search that did not converge is done all
 its best is an isolated spike, no neighbour at ``SPIKE_STEP`` (0.002 box units) within 1% of
 it along ``LINES`` (6) random lines (``is_spike``). ``--mark FILE`` writes that finding into
 the search's record of a gains file (``ended: "spike"`` and the neighbourhood's figures,
-``mark_spike``), which ships it as the best found and says so (``ipmj.gainsets.ending_note``).
+``mark_spike``), which ships it as the best found and says so (``ipmj.gains.sets.ending_note``).
 """
 
 from __future__ import annotations
@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     import sys
     from pathlib import Path
 
-    from ipmj import gainsets
+    from ipmj.gains import sets as gainsets
     from ipmj.tuning.driver import write
 
     ap = argparse.ArgumentParser(prog="python -m ipmj.tuning.neighbourhood", description=__doc__.splitlines()[0])

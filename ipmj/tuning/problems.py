@@ -1,11 +1,11 @@
 """What one search tunes: the free parameters of a family, their bounds and initial guess.
 
 A :class:`TuningProblem` holds the gain data of its initial guess (the JSON form of an
-``ipmj.gainsets.GainSet``) and one :class:`Parameter` per free number in it. The optimizer
+``ipmj.gains.sets.GainSet``) and one :class:`Parameter` per free number in it. The optimizer
 sees a point ``u`` of the box ``[0, UNIT]^n``: coordinate ``i`` is the logarithm of parameter
 ``i`` mapped linearly from ``[log lower, log upper]`` onto ``[0, UNIT]``, so that every
 coordinate has the same range (CMA-ES's one step size fits all) and no gain can reach zero or
-change sign (each loop keeps the sign ``ipmj.gainsets.channels_for`` documents).
+change sign (each loop keeps the sign ``ipmj.gains.sets.channels_for`` documents).
 
 Free parameters (the choices are the package docstring's, ``ipmj.tuning``):
 
@@ -47,14 +47,14 @@ from typing import Any
 
 import numpy as np
 
-from ipmj import paper
+from ipmj.paper import printed as paper
 from ipmj.controllers.lqr import lqr_design
-from ipmj.dynamics import linearise
-from ipmj.gainsets import (
+from ipmj.plant.equations import linearise
+from ipmj.gains.sets import (
     FAMILIES, MRAC_ADAPTATION, AdaptiveGains, FuzzyGains, GainSet, HybridGains, LQRGains, PIDGains, channels_for,
 )
-from ipmj.params import TABLE_I, check_configuration
-from ipmj.references import SWINGUP, check_task_configuration, task as get_task
+from ipmj.plant.parameters import TABLE_I, check_configuration
+from ipmj.problem.tasks import SWINGUP, check_task_configuration, task as get_task
 from ipmj.tuning.cost import horizon_for
 
 __all__ = ["Parameter", "TuningProblem", "problem", "UNIT", "GAIN_RANGE", "INITIAL_KI", "BOUNDS",
@@ -280,13 +280,13 @@ def _adaptive_parameters(prefix: tuple, role: str, roles: tuple[str, ...], horiz
 
 
 def _plugin_problem(spec: str, configuration: str, task: str) -> TuningProblem:
-    """The search of a plug-in (``ipmj.plugins``): one coordinate per declared parameter."""
-    from ipmj.plugins import PluginError, tunable_parameters
+    """The search of a plug-in (``ipmj.gains.plugins``): one coordinate per declared parameter."""
+    from ipmj.gains.plugins import PluginError, tunable_parameters
 
     space = tunable_parameters(spec, task=task, configuration=configuration)
     if not space:
         raise PluginError(f"controller spec {spec!r} declares no tunable parameters (tunable_parameters: a sequence "
-                          "of ipmj.plugins.Tunable): nothing to tune")
+                          "of ipmj.gains.plugins.Tunable): nothing to tune")
     template = {t.name: t.default for t in space}
     params = tuple(Parameter((t.name,), t.lower, t.upper, scale=t.scale, integer=t.integer) for t in space)
     return TuningProblem(spec, configuration, task, template, params)
@@ -296,7 +296,7 @@ def problem(family: str, configuration: str, task: str, *, horizon: float | None
     """The tuning problem of one family, configuration and task (module docstring); ``horizon``:
     s, of the search's runs (default ``ipmj.tuning.cost.horizon_for``), which bounds the
     reference model's settling time. ``family`` may be a plug-in spec: its declared tunable
-    parameters (``ipmj.plugins.Tunable``) on their scales, from their defaults. The swing-up is
+    parameters (``ipmj.gains.plugins.Tunable``) on their scales, from their defaults. The swing-up is
     tuned upright only, and for a plug-in only (``ValueError``, one line, otherwise)."""
     check_configuration(configuration)
     get_task(task)

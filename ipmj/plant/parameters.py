@@ -1,0 +1,230 @@
+"""Physical parameters of the cart-pole: Table I of the paper, and variations of it.
+
+Plain data, no mujoco import. Every value is validated before anything is built from it:
+a value out of its field's range (zero, negative, NaN or infinite masses, lengths, gravity;
+negative or non-finite damping and friction; a force limit that is not positive), or an
+unknown field, raises ``ValueError`` naming the field and the value.
+
+The plant options (damping, dry friction, force limit) default to 0 / no limit, so that the
+default parameters are Table I's frictionless plant exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = [
+    "ACTUATOR_LIMIT",
+    "CartPoleParams",
+    "TABLE_I",
+    "BOB_INERTIA",
+    "Variation",
+    "VARIATIONS",
+    "CONFIGURATIONS",
+    "check_configuration",
+]
+
+#: Moment of inertia of the bob about its own centre, kg m^2. MuJoCo refuses a moving body
+#: with zero inertia, so the "point mass" of Table I gets this tiny one: 4e-8 of m l^2, and
+#: the analytic model carries it too, so that both describe exactly the same body.
+BOB_INERTIA = 1e-9
+
+#: The two configurations of the same plant (docs/design.md): the inverted pendulum of the
+#: paper's title, and the hanging pendulum that the paper's equations (1)-(7) describe.
+CONFIGURATIONS = ("upright", "hanging")
+
+
+def check_configuration(configuration: str) -> str:
+    """Return ``configuration`` if it is known, else raise ``ValueError`` listing the choices."""
+    if configuration not in CONFIGURATIONS:
+        raise ValueError(
+            f"configuration must be one of {', '.join(CONFIGURATIONS)}; got {configuration!r}"
+        )
+    return configuration
+
+
+def _check_positive_finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    return value
+
+
+def _check_nonnegative_finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value) or value < 0.0:
+        raise ValueError(f"{name} must be non-negative and finite, got {value!r}")
+    return value + 0.0  # -0.0 becomes 0.0: the MJCF and the edited model then hold the same bits
+
+
+def _check_force_limit(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if math.isnan(value) or value <= 0.0:
+        raise ValueError(f"{name} must be positive (math.inf for no limit), got {value!r}")
+    return value
+
+
+#: Validator of each field that is not positive-and-finite.
+_CHECKS = {
+    "cart_damping": _check_nonnegative_finite,
+    "pivot_damping": _check_nonnegative_finite,
+    "cart_coulomb": _check_nonnegative_finite,
+    "force_limit": _check_force_limit,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class CartPoleParams:
+    """Cart-pole parameters in SI units.
+
+    Attributes:
+        M: cart mass, kg.
+        m: bob mass, kg (a point mass at distance ``l`` from the hinge).
+        l: distance from the hinge to the bob, m (the rod is massless).
+        g: gravitational acceleration, m/s^2.
+        bob_inertia: the bob's moment of inertia about its own centre (hinge axis), kg m^2.
+        cart_damping: viscous friction of the cart on its rail, N s/m (force ``-cart_damping
+            * x_dot``); >= 0, default 0.
+        pivot_damping: viscous friction of the hinge, N m s/rad (torque ``-pivot_damping *
+            theta_dot`` on the pendulum); >= 0, default 0.
+        cart_coulomb: dry (Coulomb) friction of the cart on its rail, N: the largest force
+            the rail's friction can exert; >= 0, default 0. MuJoCo carries it (a friction-loss
+            constraint); the analytic model ``ipmj.plant.equations`` does not.
+        force_limit: the largest force the actuator can apply to the cart, N; the plant clips
+            the command to ``[-force_limit, force_limit]``. > 0, default ``math.inf`` (no
+            limit); ``as_dict`` writes an infinite limit as ``None`` (JSON has no infinity).
+    """
+
+    M: float = 1.2
+    m: float = 0.2
+    l: float = 0.36
+    g: float = 9.8
+    bob_inertia: float = BOB_INERTIA
+    cart_damping: float = 0.0
+    pivot_damping: float = 0.0
+    cart_coulomb: float = 0.0
+    force_limit: float = math.inf
+
+    def __post_init__(self) -> None:
+        for name, check in _FIELD_CHECKS:
+            object.__setattr__(self, name, check(name, getattr(self, name)))
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> "CartPoleParams":
+        """Build from a mapping (``as_dict``'s output, e.g. a run log's), refusing unknown
+        fields by name. Missing fields take their defaults (logs written before a field
+        existed); ``force_limit: None`` means no limit."""
+        for key, value in values.items():
+            if key not in _FIELD_NAMES:
+                raise ValueError(
+                    f"unknown parameter {key!r} (value {value!r}); allowed: {', '.join(sorted(_FIELD_NAMES))}"
+                )
+        values = dict(values)
+        if "force_limit" in values and values["force_limit"] is None:
+            values["force_limit"] = math.inf
+        return cls(**values)
+
+    def replace(self, **changes: float) -> "CartPoleParams":
+        """A copy with ``changes`` applied, validated (unknown names are refused)."""
+        return CartPoleParams.from_mapping({**field_values(self), **changes})
+
+    def scaled(self, **factors: float) -> "CartPoleParams":
+        """A copy with fields multiplied by ``factors`` (``M=1.2`` means cart mass x1.2; a
+        zero damping stays zero, an infinite force limit stays infinite)."""
+        known = field_values(self)
+        for key, factor in factors.items():
+            if key not in known:
+                raise ValueError(
+                    f"unknown parameter {key!r} (factor {factor!r}); allowed: {', '.join(sorted(known))}"
+                )
+            _check_positive_finite(f"factor for {key}", factor)
+        return self.replace(**{k: known[k] * float(f) for k, f in factors.items()})
+
+    def as_dict(self) -> dict[str, float | None]:
+        """Every field by name, JSON-safe: an infinite ``force_limit`` is ``None``.
+        ``from_mapping`` reads it back exactly."""
+        out: dict[str, float | None] = field_values(self)
+        if math.isinf(self.force_limit):
+            out["force_limit"] = None
+        return out
+
+    @property
+    def pendulum_inertia(self) -> float:
+        """Moment of inertia of the pendulum about the hinge, kg m^2: m l^2 + bob_inertia."""
+        return self.m * self.l**2 + self.bob_inertia
+
+
+#: The fields of ``CartPoleParams`` in order, and the check of each (``__post_init__``).
+_FIELD_NAMES = tuple(f.name for f in dataclasses.fields(CartPoleParams))
+_FIELD_CHECKS = tuple((name, _CHECKS.get(name, _check_positive_finite)) for name in _FIELD_NAMES)
+
+
+def field_values(obj: Any) -> dict[str, Any]:
+    """The fields of the dataclass instance ``obj`` by name, in order: what ``dataclasses.asdict``
+    gives for a dataclass whose fields hold immutable values (numbers, strings, tuples of them:
+    every caller's), without its recursive deep copy, which copies such values into equal ones
+    at many times the cost (paid for every dataclass of every run's metadata)."""
+    return {name: getattr(obj, name) for name in _field_names(type(obj))}
+
+
+@functools.cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+#: Table I of the paper: g = 9.8 m/s^2, m = 0.2 kg, M = 1.2 kg, l = 0.36 m.
+TABLE_I = CartPoleParams()
+
+#: The actuator limit of the reproduction and of every tuning search, N: the same hard
+#: saturation (the plant's ``force_limit``) for every family. The paper states none; 20 N is
+#: about 1.5 (M+m) g for Table I, the edge of the fuzzy universes, and over twice what a
+#: well-damped 0.3 m step needs.
+ACTUATOR_LIMIT = 20.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Variation:
+    """A parameter variation expressed as multiplicative factors on ``CartPoleParams`` fields.
+
+    Attributes:
+        name: identifier used on the command line and in reports.
+        factors: field name -> factor (1.2 means +20%).
+        description: where the variation comes from.
+    """
+
+    name: str
+    factors: Mapping[str, float]
+    description: str
+
+    def __post_init__(self) -> None:
+        TABLE_I.scaled(**self.factors)  # validates names and factors now, not at run time
+
+    def apply(self, params: CartPoleParams = TABLE_I) -> CartPoleParams:
+        """The parameters ``params`` with this variation applied."""
+        return params.scaled(**self.factors)
+
+
+#: The paper's parameter variations (section VI.A: cart mass +20%; VI.B: length +5%, cart
+#: mass +15%). ``none`` keeps Table I.
+VARIATIONS: dict[str, Variation] = {
+    v.name: v
+    for v in (
+        Variation("none", {}, "Table I as printed"),
+        Variation("mass_variation", {"M": 1.2}, "cart mass +20% (paper section VI.A)"),
+        Variation(
+            "mass_length_variation",
+            {"l": 1.05, "M": 1.15},
+            "pendulum length +5% and cart mass +15% (paper section VI.B)",
+        ),
+    )
+}
