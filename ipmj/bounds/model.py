@@ -2,7 +2,7 @@
 
 ``tick_function`` is ``ipmj.plant.equations.rk4_step`` (the scheme MuJoCo's RK4 integrator runs) with
 the force held over the tick, written in CasADi's ``SX`` so that IPOPT gets exact derivatives:
-the same equations, operation for operation (``tests/test_bounds.py`` checks it against
+the one definition of the equations, ``lagrange_accelerations`` (``tests/test_bounds.py`` checks it against
 ``rk4_step`` to 1e-13). The force is the applied one: the optimiser bounds it by the limit
 itself, so no clip appears here.
 """
@@ -11,24 +11,19 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ipmj.plant.equations import hinge_offset
+from ipmj.plant.equations import coefficients, hinge_offset, lagrange_accelerations
 from ipmj.plant.parameters import CartPoleParams
 
 __all__ = ["state_derivative", "tick_function"]
 
 
 def state_derivative(state: ca.SX, force: ca.SX, params: CartPoleParams, configuration: str) -> ca.SX:
-    """``d/dt [theta, theta_dot, x, x_dot]`` (4,) for the applied ``force`` (N): Cramer's rule on
-    ``H [x_ddot, q_ddot] = [F, 0] - b + p`` (``ipmj.plant.equations.accelerations``)."""
+    """``d/dt [theta, theta_dot, x, x_dot]`` (4,) for the applied ``force`` (N): the one definition
+    of the equations (``ipmj.plant.equations.lagrange_accelerations``) on CasADi's symbols."""
     theta_dot, x_dot = state[1], state[3]
     q = state[0] + hinge_offset(configuration)
-    s, c = ca.sin(q), ca.cos(q)
-    ml = params.m * params.l
-    h00, h01, h11 = params.M + params.m, ml * c, params.pendulum_inertia
-    r0 = force + ml * theta_dot**2 * s - params.cart_damping * x_dot
-    r1 = params.m * params.g * params.l * s - params.pivot_damping * theta_dot
-    det = h00 * h11 - h01 * h01
-    return ca.vertcat(theta_dot, (h00 * r1 - h01 * r0) / det, x_dot, (h11 * r0 - h01 * r1) / det)
+    q_ddot, x_ddot = lagrange_accelerations(ca.sin(q), ca.cos(q), theta_dot, x_dot, force, coefficients(params))
+    return ca.vertcat(theta_dot, q_ddot, x_dot, x_ddot)
 
 
 def tick_function(params: CartPoleParams, configuration: str, dt: float) -> ca.Function:

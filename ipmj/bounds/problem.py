@@ -27,7 +27,7 @@ import numpy as np
 
 from ipmj.problem.conditions import condition as get_condition
 from ipmj.indices.metrics import settling_time, swingup_time
-from ipmj.plant.parameters import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration, field_values
+from ipmj.plant.parameters import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration
 from ipmj.problem.tasks import Task, check_task_configuration, task as get_task
 
 __all__ = ["BoundSpec", "Band", "CONTROL_TICK", "DEFAULT_HOLD", "METHOD_VERSION", "model_hash", "unwrap_to_start"]
@@ -189,7 +189,7 @@ class BoundSpec:
         hash (``model_hash``) and the method's version (``METHOD_VERSION``)."""
         definition = {k: v for k, v in self.task_def.describe().items() if k not in ("description", "duration")}
         return {"task": self.task, "task_definition": definition, "configuration": self.configuration,
-                "force_limit": self.force_limit, "plant": field_values(self.params), "band": self.band,
+                "force_limit": self.force_limit, "plant": self.params.key_values(), "band": self.band,
                 "hold": self.hold, "tick": CONTROL_TICK, "model": model_hash(self.params, self.configuration),
                 "version": METHOD_VERSION}
 

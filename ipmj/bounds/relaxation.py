@@ -90,11 +90,11 @@ def swingup_energy_time(params, force_limit: float, angle_band: float) -> float:
     must be 0). ``ValueError`` where the pivot damping is too large for the closed form."""
     p = params
     inertia = p.pendulum_inertia
-    ml = p.m * p.l
+    ml = p.first_moment
     a = force_limit / p.M + ml * ml * p.g / (2.0 * p.M * inertia)
     b = ml / p.M
     c = ml * p.pivot_damping / (p.M * inertia)
-    top = math.sqrt(2.0 * p.m * p.g * p.l * (1.0 + math.cos(angle_band)) / inertia)
+    top = math.sqrt(2.0 * p.gravity_moment * (1.0 + math.cos(angle_band)) / inertia)
     disc = 4.0 * a * b - c * c
     if not disc > 0:
         raise ValueError(f"pivot_damping {p.pivot_damping!r} is too large for the energy-rate bound")
@@ -115,14 +115,16 @@ def lower_bound(spec: BoundSpec) -> LowerBound:
             return LowerBound(None, "", str(exc))
         return LowerBound(t, "energy: the pendulum's energy fed at most m l |x_ddot| |theta_dot| to reach "
                              "m g l (1 + cos band)")
-    total = p.M + p.m
+    total = p.total_mass
     limit = spec.task_def.angle_limit
     r, w = spec.reference, spec.band_width
     if spec.task_def.output == "position":
-        d = p.m * p.l / total * (1.0 if limit >= math.pi / 2 else math.sin(limit))
+        d = p.first_moment / total * (1.0 if limit >= math.pi / 2 else math.sin(limit))
         t = double_integrator_time(r - w - d, r + w + d, spec.force_limit / total, spec.hold)
         return LowerBound(t, "momentum: the centre of mass under |F| <= F_max, the cart within m l / (M + m) of it")
-    e0 = p.m * p.g * p.l * (1.0 - math.cos(min(limit, math.pi))) if spec.configuration == "upright" else 0.0
+    if p.rod_fraction:
+        return LowerBound(None, "", "the momentum-and-energy relaxation is derived for a point bob (rod_fraction 0)")
+    e0 = p.gravity_moment * (1.0 - math.cos(min(limit, math.pi))) if spec.configuration == "upright" else 0.0
     v = r - w
     s = total * v - math.sqrt(p.m * total * v * v + 2.0 * p.m * e0)
     return LowerBound(max(s, 0.0) / spec.force_limit,

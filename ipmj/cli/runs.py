@@ -277,9 +277,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                                seed=args.seed, jobs=args.jobs, command=command,
                                progress=lambda msg: print(msg, file=sys.stderr, flush=True), **backend)
         if plant is not None:
-            from ipmj.plant.parameters import field_values
-
-            data["plant"] = {"name": plant[1], "path": plant[2], "params": field_values(plant[0])}
+            data["plant"] = {"name": plant[1], "path": plant[2], "params": plant[0].key_values()}
     if args.merge and out.exists():  # read again: the file as it is now, not as it was
         data = tuning.merge(_read_tuned_file(out), data, command=command)
     tuning.write(data, out)

@@ -57,7 +57,7 @@ def pendulum_energy(theta, theta_dot, params: CartPoleParams):
     (rad/s): ``1/2 I theta_dot^2 + m g l cos(theta)``; ``E_up = m g l`` upright at rest. It is
     ``ipmj.plant.equations.energy`` of the upright configuration without the cart's terms (equal to
     it where the cart is at rest). Arrays broadcast."""
-    return 0.5 * params.pendulum_inertia * np.square(theta_dot) + params.m * params.g * params.l * np.cos(theta)
+    return 0.5 * params.pendulum_inertia * np.square(theta_dot) + params.gravity_moment * np.cos(theta)
 
 
 def energy_step(parameters, memory, state, t, reference, signals):
@@ -119,7 +119,7 @@ def pack(params: CartPoleParams, *, k_energy: float, accel_limit: float, k_x: fl
     k = np.zeros(4) if K is None else np.asarray(K, dtype=float).ravel()
     if k.shape != (4,) or not np.all(np.isfinite(k)):
         raise ValueError(f"K must be 4 finite numbers, got {K!r}")
-    values = [params.M + params.m, params.m * params.l, params.m * params.g * params.l, params.pendulum_inertia,
+    values = [params.total_mass, params.first_moment, params.gravity_moment, params.pendulum_inertia,
               k_energy, accel_limit, k_x, k_v, theta_catch, theta_release, force_limit, 1.0 if inside else 0.0,
               *k.tolist(), float(N)]
     return np.array(values, dtype=np.float64)

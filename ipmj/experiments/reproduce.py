@@ -169,11 +169,10 @@ def _extents_job(args: tuple[float | None, tuple[tuple[str, str], ...]]) -> list
 
 def _plant_meta() -> dict[str, Any] | None:
     """The plant file every run met (``ipmj.plant.files.plant_file``), or None: Table I."""
-    from ipmj.plant.parameters import field_values
     from ipmj.plant.files import active_plant
 
     active = active_plant()
-    return None if active is None else {"name": active[1], "path": active[2], "params": field_values(active[0])}
+    return None if active is None else {"name": active[1], "path": active[2], "params": active[0].key_values()}
 
 
 def _tuned_description() -> str:

@@ -15,7 +15,7 @@ from typing import Any
 
 from ipmj.identification.estimate import Identified, hinge_angle, rest_state
 from ipmj.identification.recording import Recording
-from ipmj.plant.parameters import TABLE_I, field_values
+from ipmj.plant.parameters import TABLE_I
 
 __all__ = ["plant_document", "draw_fit"]
 
@@ -23,8 +23,7 @@ __all__ = ["plant_document", "draw_fit"]
 def plant_document(found: Identified, rec: Recording, *, name: str, command: str) -> dict[str, Any]:
     """The plant file's contents (module docstring)."""
     params = TABLE_I.replace(**found.values)
-    values = field_values(params)
-    values["force_limit"] = None if math.isinf(values["force_limit"]) else values["force_limit"]
+    values = params.as_dict()
     return {"name": name, "params": values,
             "intervals": {k: list(v) for k, v in found.intervals.items()},
             "fixed": list(found.fixed), "first_estimate": found.first, "delay_samples": found.delay,

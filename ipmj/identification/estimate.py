@@ -29,6 +29,7 @@ import scipy.stats
 
 from ipmj.identification.model import COULOMB_SPEED, PARAMETERS, simulate
 from ipmj.identification.recording import Recording
+from ipmj.plant.equations import regressors
 
 __all__ = ["SMOOTHING", "MAX_DELAY", "HELD_BACK", "IdentificationError", "Identified", "equation_error",
            "hinge_angle", "rest_state", "output_error", "identify"]
@@ -92,10 +93,12 @@ def equation_error(rec: Recording, *, g: float = 9.8, fixed: dict[str, float] | 
         # The measurement lags the force by d samples: force k moved the state measured at k + d.
         sl = slice(edge + d, len(q) - edge)
         f = rec.force[edge:len(q) - edge - d]
-        s, c = np.sin(q[sl]), np.cos(q[sl])
-        rows1 = np.column_stack([xdd[sl], c * qdd[sl] - s * qd[sl] ** 2, xd[sl], np.tanh(xd[sl] / COULOMB_SPEED),
-                                 0 * s, 0 * s])
-        rows2 = np.column_stack([0 * s, c * xdd[sl] - g * s, 0 * s, 0 * s, qdd[sl], qd[sl]])
+        # The equations' own regressors (ipmj.plant.equations.regressors), m g l tied to m l g.
+        rows1, rows2 = (np.column_stack([row["total_mass"], row["first_moment"] + g * row["gravity_moment"],
+                                         row["cart_damping"], row["cart_friction"], row["hinge_inertia"],
+                                         row["pivot_damping"]])
+                        for row in regressors(np.sin(q[sl]), np.cos(q[sl]), qd[sl], xd[sl], xdd[sl], qdd[sl],
+                                              np.tanh(xd[sl] / COULOMB_SPEED)))
         # Weigh the second equation (torques, N m) like the first (forces, N): by a length.
         w = float(np.std(rows1[:, 0]) / max(np.std(rows2[:, 1]), 1e-12))
         a = np.vstack([rows1, w * rows2])

@@ -9,7 +9,8 @@ soft constraint, not a step)::
 
 with ``b = cart_damping``, ``c = pivot_damping``, ``f = cart_coulomb`` (the bob a point:
 Table I's bob inertia, 1e-9 kg m^2, is far below anything data can see). ``simulate`` integrates
-it (classical RK4 at the data's period, the force held over each sample), compiled by numba.
+it (classical RK4 at the data's period, the force held over each sample), compiled by numba from
+the one definition of the equations (``ipmj.plant.equations.lagrange_terms``).
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import math
 
 import numba
 import numpy as np
+
+from ipmj.plant.equations import Coefficients, cramer, lagrange_terms
 
 __all__ = ["COULOMB_SPEED", "PARAMETERS", "simulate"]
 
@@ -28,15 +31,16 @@ COULOMB_SPEED = 3e-3
 PARAMETERS = ("M", "m", "l", "cart_damping", "pivot_damping", "cart_coulomb")
 
 
+#: The one definition of the equations (``ipmj.plant.equations``), compiled: its terms and their solution.
+_terms = numba.njit(cache=True)(lagrange_terms)
+_cramer = numba.njit(cache=True)(cramer)
+
+
 @numba.njit(cache=True)
 def _derivative(q, qd, xd, force, M, m, l, g, b, c, f, eps):
-    s, co = math.sin(q), math.cos(q)
-    ml = m * l
-    h00, h01, h11 = M + m, ml * co, m * l * l
-    r0 = force + ml * qd * qd * s - b * xd - f * math.tanh(xd / eps)
-    r1 = m * g * l * s - c * qd
-    det = h00 * h11 - h01 * h01
-    return (h00 * r1 - h01 * r0) / det, (h11 * r0 - h01 * r1) / det
+    k = Coefficients(M + m, m * l, m * l * l, m * g * l, b, c, f)
+    h00, h01, h11, r0, r1 = _terms(math.sin(q), math.cos(q), qd, xd, force, k, math.tanh(xd / eps))
+    return _cramer(h00, h01, h11, r0, r1)
 
 
 @numba.njit(cache=True)

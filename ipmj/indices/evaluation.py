@@ -144,7 +144,7 @@ def swingup_energy_error(run: Run) -> np.ndarray:
     from ipmj.controllers.energy import pendulum_energy
 
     p = _run_params(run)
-    return pendulum_energy(run.state[:, 0], run.state[:, 1], p) - p.m * p.g * p.l
+    return pendulum_energy(run.state[:, 0], run.state[:, 1], p) - p.gravity_moment
 
 
 def _swingup_indices(run: Run, task: Task) -> dict[str, float]:

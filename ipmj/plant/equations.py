@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -42,6 +43,12 @@ from ipmj.plant.parameters import TABLE_I, CartPoleParams, check_configuration
 
 __all__ = [
     "LinearModel",
+    "Coefficients",
+    "coefficients",
+    "lagrange_terms",
+    "lagrange_accelerations",
+    "cramer",
+    "regressors",
     "hinge_offset",
     "hinge_angle",
     "controller_angle",
@@ -95,30 +102,114 @@ def controller_angle(q: np.ndarray | float, configuration: str) -> np.ndarray | 
     return np.where((a > -np.pi) & (a <= np.pi), a, w)
 
 
+class Coefficients(NamedTuple):
+    """The constants the equations of motion are linear in (``coefficients(params)``).
+
+    Attributes:
+        total_mass: ``M + m``, kg.
+        first_moment: the pendulum's mass times its centre's distance from the hinge, kg m.
+        hinge_inertia: the pendulum's moment of inertia about the hinge, kg m^2.
+        gravity_moment: ``first_moment * g``, N m (written apart: it is computed as ``m g l``).
+        cart_damping: N s/m; pivot_damping: N m s/rad.
+        cart_friction: the largest dry friction force on the cart, N (scales ``friction_shape``).
+    """
+
+    total_mass: float
+    first_moment: float
+    hinge_inertia: float
+    gravity_moment: float
+    cart_damping: float
+    pivot_damping: float
+    cart_friction: float
+
+
+def coefficients(params: CartPoleParams = TABLE_I, *, cart_friction: float = 0.0) -> Coefficients:
+    """The ``Coefficients`` of ``params``; dry friction (``cart_coulomb``) only where asked for
+    (``cart_friction``, N): the analytic model leaves it out (module docstring)."""
+    return Coefficients(params.total_mass, params.first_moment, params.pendulum_inertia, params.gravity_moment,
+                        params.cart_damping, params.pivot_damping, cart_friction)
+
+
+def lagrange_terms(s, c, q_dot, x_dot, force, k, friction_shape=0.0):
+    """The equations of motion, written once: ``H [x_ddot, q_ddot] = r`` as
+    ``(h00, h01, h11, r0, r1)``, with ``r = [F, 0] - b + p`` (module docstring).
+
+    ``s``, ``c``: sine and cosine of the hinge angle ``q``; ``q_dot`` (rad/s), ``x_dot`` (m/s),
+    ``force`` (N, applied); ``k``: ``Coefficients``; ``friction_shape``: the dry friction's sign
+    of ``x_dot`` in [-1, 1] (used only where ``k.cart_friction`` is not 0). Only ``+ - * /``
+    touch the arguments, so one text serves every scalar type: numpy arrays (``accelerations``),
+    CasADi symbols (``ipmj.bounds.model``), numba's floats (``ipmj.identification.model``), and
+    one-hot coefficients (``regressors``). A damping or friction that is the number 0 adds
+    nothing, not even a signed zero: Table I's accelerations keep their bits.
+    """
+    h01 = k.first_moment * c
+    r0 = force + k.first_moment * (q_dot * q_dot) * s
+    r1 = k.gravity_moment * s
+    if k.cart_damping:
+        r0 = r0 - k.cart_damping * x_dot
+    if k.cart_friction:
+        r0 = r0 - k.cart_friction * friction_shape
+    if k.pivot_damping:
+        r1 = r1 - k.pivot_damping * q_dot
+    return k.total_mass, h01, k.hinge_inertia, r0, r1
+
+
+def cramer(h00, h01, h11, r0, r1):
+    """``(q_ddot, x_ddot)`` solving ``[[h00, h01], [h01, h11]] [x_ddot, q_ddot] = [r0, r1]`` by
+    Cramer's rule (``lagrange_terms``' output; any scalar type)."""
+    det = h00 * h11 - h01 * h01
+    return (h00 * r1 - h01 * r0) / det, (h11 * r0 - h01 * r1) / det
+
+
+def lagrange_accelerations(s, c, q_dot, x_dot, force, k, friction_shape=0.0):
+    """``(q_ddot, x_ddot)``: ``cramer`` of ``lagrange_terms`` (the same arguments). A compiler
+    that cannot call a Python function from compiled code (numba) compiles the two and chains
+    them (``ipmj.identification.model``)."""
+    h00, h01, h11, r0, r1 = lagrange_terms(s, c, q_dot, x_dot, force, k, friction_shape)
+    return cramer(h00, h01, h11, r0, r1)
+
+
+def regressors(s, c, q_dot, x_dot, x_ddot, q_ddot, friction_shape=0.0) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The equations as rows linear in the coefficients: ``(cart, hinge)``, each a mapping
+    from a ``Coefficients`` field to its regressor, so that ``sum(k_i cart[i]) = F`` and
+    ``sum(k_i hinge[i]) = 0`` (N and N m). Derived from ``lagrange_terms`` by linearity: each
+    coefficient one, the others zero, no force: ``H a - r``."""
+    cart, hinge = {}, {}
+    for i, name in enumerate(Coefficients._fields):
+        k = Coefficients(*(1.0 if j == i else 0.0 for j in range(len(Coefficients._fields))))
+        h00, h01, h11, r0, r1 = lagrange_terms(s, c, q_dot, x_dot, 0.0, k, friction_shape)
+        cart[name] = h00 * x_ddot + h01 * q_ddot - r0
+        hinge[name] = h01 * x_ddot + h11 * q_ddot - r1
+    return cart, hinge
+
+
 def mass_matrix(q: np.ndarray | float, params: CartPoleParams = TABLE_I) -> np.ndarray:
-    """Mass matrix ``H(q)``, shape ``(..., 2, 2)``, order ``[x, q]``; kg and kg m, kg m^2."""
+    """Mass matrix ``H(q)``, shape ``(..., 2, 2)``, order ``[x, q]``; kg and kg m, kg m^2
+    (``lagrange_terms``)."""
     q = np.asarray(q, dtype=float)
-    c = params.m * params.l * np.cos(q)
+    h00, h01, h11, _, _ = lagrange_terms(0.0, np.cos(q), 0.0, 0.0, 0.0, coefficients(params))
     out = np.empty(q.shape + (2, 2))
-    out[..., 0, 0] = params.M + params.m
-    out[..., 0, 1] = c
-    out[..., 1, 0] = c
-    out[..., 1, 1] = params.pendulum_inertia
+    out[..., 0, 0] = h00
+    out[..., 0, 1] = h01
+    out[..., 1, 0] = h01
+    out[..., 1, 1] = h11
     return out
 
 
 def bias_force(
     q: np.ndarray | float, q_dot: np.ndarray | float, params: CartPoleParams = TABLE_I
 ) -> np.ndarray:
-    """Coriolis, centrifugal and gravity terms ``b(q, q_dot)``, shape ``(..., 2)``; N and N m.
+    """Coriolis, centrifugal and gravity terms ``b(q, q_dot)``, shape ``(..., 2)``; N and N m
+    (``-r`` of ``lagrange_terms`` without force and friction).
 
     Same sign convention as MuJoCo's ``qfrc_bias``: ``H qacc + b = applied force``.
     """
     q, q_dot = np.broadcast_arrays(np.asarray(q, dtype=float), np.asarray(q_dot, dtype=float))
-    s = np.sin(q)
+    k = coefficients(params)._replace(cart_damping=0.0, pivot_damping=0.0)
+    _, _, _, r0, r1 = lagrange_terms(np.sin(q), 0.0, q_dot, 0.0, 0.0, k)
     out = np.empty(q.shape + (2,))
-    out[..., 0] = -params.m * params.l * q_dot**2 * s
-    out[..., 1] = -params.m * params.g * params.l * s
+    out[..., 0] = -r0
+    out[..., 1] = -r1
     return out
 
 
@@ -154,29 +245,16 @@ def accelerations(
 
     ``force`` (N), the command to the cart's actuator, broadcasts against the leading
     dimensions of ``state``; it is clipped to ``params.force_limit`` (``applied_force``).
-    Solves ``H [x_ddot, q_ddot] = [F, 0] - b + p`` in closed form (Cramer's rule), with the
-    viscous damping ``p`` (``passive_force``); ``cart_coulomb`` is not modelled.
+    ``lagrange_accelerations`` on numpy arrays; ``cart_coulomb`` is not modelled.
     """
     state = np.asarray(state, dtype=float)
     q = hinge_angle(state[..., 0], configuration)
-    q_dot = state[..., 1]
     force = np.asarray(applied_force(force, params), dtype=float)
-    s, c = np.sin(q), np.cos(q)
-    ml = params.m * params.l
-    h00 = params.M + params.m
-    h01 = ml * c
-    h11 = params.pendulum_inertia
-    r0 = force + ml * q_dot**2 * s  # [F, 0] - b + p
-    r1 = params.m * params.g * params.l * s
-    # Zero damping adds nothing, not even a signed zero: Table I's accelerations keep their bits.
-    if params.cart_damping:
-        r0 = r0 - params.cart_damping * state[..., 3]
-    if params.pivot_damping:
-        r1 = r1 - params.pivot_damping * q_dot
-    det = h00 * h11 - h01 * h01
+    q_ddot, x_ddot = lagrange_accelerations(np.sin(q), np.cos(q), state[..., 1], state[..., 3], force,
+                                            coefficients(params))
     out = np.empty(np.broadcast_shapes(q.shape, force.shape) + (2,))
-    out[..., 0] = (h00 * r1 - h01 * r0) / det
-    out[..., 1] = (h11 * r0 - h01 * r1) / det
+    out[..., 0] = q_ddot
+    out[..., 1] = x_ddot
     return out
 
 
@@ -226,12 +304,9 @@ def energy(
     state = np.asarray(state, dtype=float)
     q = hinge_angle(state[..., 0], configuration)
     q_dot, x_dot = state[..., 1], state[..., 3]
-    kinetic = (
-        0.5 * (params.M + params.m) * x_dot**2
-        + params.m * params.l * x_dot * q_dot * np.cos(q)
-        + 0.5 * params.pendulum_inertia * q_dot**2
-    )
-    return kinetic + params.m * params.g * params.l * np.cos(q)
+    k = coefficients(params)
+    kinetic = 0.5 * k.total_mass * x_dot**2 + k.first_moment * x_dot * q_dot * np.cos(q) + 0.5 * k.hinge_inertia * q_dot**2
+    return kinetic + k.gravity_moment * np.cos(q)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -255,8 +330,9 @@ class LinearModel:
 def linearise(params: CartPoleParams = TABLE_I, configuration: str = "upright") -> LinearModel:
     """Linearisation at the equilibrium ``theta = 0`` of ``configuration``, in closed form.
 
-    With ``s = +1`` upright and ``-1`` hanging (``cos q`` at the equilibrium), ``I = m l^2 + J``,
-    ``det = (M+m) I - (m l)^2``, cart damping ``b`` and pivot damping ``c``::
+    With ``s = +1`` upright and ``-1`` hanging (``cos q`` at the equilibrium), ``I`` the pendulum's
+    inertia about the hinge, ``l`` its centre's distance (``rod_fraction``), ``det = (M+m) I -
+    (m l)^2``, cart damping ``b`` and pivot damping ``c``::
 
         theta_ddot = ((M+m) (s m g l theta - c theta_dot) - s m l (F - b x_dot)) / det
         x_ddot     = (I (F - b x_dot) - s m l (s m g l theta - c theta_dot)) / det
@@ -267,26 +343,26 @@ def linearise(params: CartPoleParams = TABLE_I, configuration: str = "upright") 
     (``cart_coulomb``) has no linearisation at rest and is left out.
     """
     s = 1.0 if check_configuration(configuration) == "upright" else -1.0
-    M, m, l, g = params.M, params.m, params.l, params.g
+    M, m, g = params.M, params.m, params.g
     b, c = params.cart_damping, params.pivot_damping
-    inertia = params.pendulum_inertia
-    det = (M + m) * inertia - (m * l) ** 2
+    inertia, ml, lc = params.pendulum_inertia, params.first_moment, params.centre_distance
+    det = (M + m) * inertia - ml**2
     A = np.zeros((4, 4))
     A[0, 1] = 1.0
     A[2, 3] = 1.0
     # Hinge: theta = q - offset, sin q ~ s theta, cos q ~ s.
-    A[1, 0] = s * (M + m) * m * g * l / det
-    A[3, 0] = -((m * l) ** 2) * g / det
+    A[1, 0] = s * (M + m) * m * g * lc / det
+    A[3, 0] = -(ml**2) * g / det
     # Damping, -c theta_dot on the hinge and -b x_dot on the cart, through H^-1 (entries
     # left at +0.0 without it, so that Table I's matrices keep their bits).
     if c:
         A[1, 1] = -(M + m) * c / det
-        A[3, 1] = s * m * l * c / det
+        A[3, 1] = s * ml * c / det
     if b:
-        A[1, 3] = s * m * l * b / det
+        A[1, 3] = s * ml * b / det
         A[3, 3] = -inertia * b / det
     B = np.zeros((4, 1))
-    B[1, 0] = -s * m * l / det
+    B[1, 0] = -s * ml / det
     B[3, 0] = inertia / det
     return LinearModel(A=A, B=B, C=np.eye(4), D=np.zeros((4, 1)), configuration=configuration, params=params)
 

@@ -107,7 +107,8 @@ def build_xml(params: CartPoleParams = TABLE_I, *, scene: bool = True) -> str:
     to the very model ``set_params`` makes.
 
     Args:
-        params: physical parameters; M, m, l, g and the bob inertia are written into the
+        params: physical parameters; M, m, l, g, the bob inertia and the rod fraction (the
+            pendulum's centre and central inertia) are written into the
             inertials, geoms, site and gravity of the shipped MJCF; the plant options into
             the joints (``damping`` of ``cart_slide`` and ``pole_hinge``, ``frictionloss``
             of ``cart_slide``) and the motor (``ctrllimited``/``ctrlrange`` ``-F F``). An
@@ -123,8 +124,9 @@ def build_xml(params: CartPoleParams = TABLE_I, *, scene: bool = True) -> str:
     _element(root, "body", "cart").find("inertial").set("mass", _number(params.M))
     pole = _element(root, "body", "pole").find("inertial")
     pole.set("mass", _number(params.m))
-    pole.set("pos", _numbers(0.0, 0.0, params.l))
-    pole.set("diaginertia", _numbers(params.bob_inertia, params.bob_inertia, params.bob_inertia))
+    pole.set("pos", _numbers(0.0, 0.0, params.centre_distance))
+    inertia = params.central_inertia
+    pole.set("diaginertia", _numbers(inertia, inertia, inertia))
     rod = _element(root, "geom", "rod")
     rod.set("pos", _numbers(0.0, 0.0, params.l / 2))
     rod.set("size", _numbers(ROD_RADIUS, params.l / 2))
@@ -187,8 +189,8 @@ def write_params(model: mujoco.MjModel, ids: dict[str, int], params: CartPolePar
     to the whole model. The caller then runs ``mj_setConst``."""
     model.body_mass[ids["cart"]] = params.M
     model.body_mass[ids["pole"]] = params.m
-    model.body_inertia[ids["pole"]] = params.bob_inertia
-    model.body_ipos[ids["pole"]] = (0.0, 0.0, params.l)
+    model.body_inertia[ids["pole"]] = params.central_inertia
+    model.body_ipos[ids["pole"]] = (0.0, 0.0, params.centre_distance)
     half = params.l / 2
     model.geom_pos[ids["rod"]] = (0.0, 0.0, half)
     model.geom_size[ids["rod"], 1] = half

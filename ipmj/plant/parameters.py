@@ -26,6 +26,7 @@ __all__ = [
     "VARIATIONS",
     "CONFIGURATIONS",
     "check_configuration",
+    "LATER_FIELDS",
 ]
 
 #: Moment of inertia of the bob about its own centre, kg m^2. MuJoCo refuses a moving body
@@ -74,8 +75,22 @@ def _check_force_limit(name: str, value: Any) -> float:
     return value
 
 
+def _check_fraction(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} must be between 0 and 1, got {value!r}")
+    return value + 0.0
+
+
+#: Fields added after shipped data (bounds, gains, logs) existed, with their defaults: at the
+#: default each is left out of ``key_values`` and ``as_dict``, so that such data keeps its key.
+LATER_FIELDS: dict[str, float] = {"rod_fraction": 0.0}
+
 #: Validator of each field that is not positive-and-finite.
 _CHECKS = {
+    "rod_fraction": _check_fraction,
     "cart_damping": _check_nonnegative_finite,
     "pivot_damping": _check_nonnegative_finite,
     "cart_coulomb": _check_nonnegative_finite,
@@ -103,6 +118,9 @@ class CartPoleParams:
         force_limit: the largest force the actuator can apply to the cart, N; the plant clips
             the command to ``[-force_limit, force_limit]``. > 0, default ``math.inf`` (no
             limit); ``as_dict`` writes an infinite limit as ``None`` (JSON has no infinity).
+        rod_fraction: the share of the pendulum's mass ``m`` spread uniformly along the rod from
+            the hinge to the bob, in [0, 1]; the rest is the bob at ``l``. 0 (the default) is
+            Table I's point bob; 1 a uniform rod of length ``l``.
     """
 
     M: float = 1.2
@@ -114,6 +132,7 @@ class CartPoleParams:
     pivot_damping: float = 0.0
     cart_coulomb: float = 0.0
     force_limit: float = math.inf
+    rod_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         for name, check in _FIELD_CHECKS:
@@ -153,15 +172,54 @@ class CartPoleParams:
     def as_dict(self) -> dict[str, float | None]:
         """Every field by name, JSON-safe: an infinite ``force_limit`` is ``None``.
         ``from_mapping`` reads it back exactly."""
-        out: dict[str, float | None] = field_values(self)
+        out: dict[str, float | None] = self.key_values()
         if math.isinf(self.force_limit):
             out["force_limit"] = None
         return out
 
+    def key_values(self) -> dict[str, float]:
+        """Every field by name, but a field added after data was shipped (``LATER_FIELDS``)
+        left out at its default: what cache keys and records hold, so that the bounds, gains
+        and logs written before the field existed keep their keys."""
+        return {k: v for k, v in field_values(self).items() if not (k in LATER_FIELDS and v == LATER_FIELDS[k])}
+
+    @property
+    def total_mass(self) -> float:
+        """``M + m``, kg."""
+        return self.M + self.m
+
+    @property
+    def centre_distance(self) -> float:
+        """The distance from the hinge to the pendulum's centre of mass, m: ``l (1 - f / 2)``
+        with ``f = rod_fraction`` (``l`` exactly for the point bob)."""
+        return self.l * (1.0 - 0.5 * self.rod_fraction) if self.rod_fraction else self.l
+
+    @property
+    def first_moment(self) -> float:
+        """The pendulum's mass times its centre's distance from the hinge, kg m: ``m l_c``."""
+        return self.m * self.centre_distance
+
+    @property
+    def gravity_moment(self) -> float:
+        """The largest gravity torque on the pendulum, N m: ``m g l_c``."""
+        return self.m * self.g * self.centre_distance
+
     @property
     def pendulum_inertia(self) -> float:
-        """Moment of inertia of the pendulum about the hinge, kg m^2: m l^2 + bob_inertia."""
+        """Moment of inertia of the pendulum about the hinge, kg m^2: ``m l^2 (1 - 2 f / 3) +
+        bob_inertia`` (the bob ``(1 - f) m l^2``, the rod ``f m l^2 / 3``); ``m l^2 +
+        bob_inertia`` for the point bob."""
+        if self.rod_fraction:
+            return self.m * self.l**2 * (1.0 - 2.0 * self.rod_fraction / 3.0) + self.bob_inertia
         return self.m * self.l**2 + self.bob_inertia
+
+    @property
+    def central_inertia(self) -> float:
+        """Moment of inertia of the pendulum about its centre of mass, kg m^2 (what the MJCF's
+        inertial holds): ``pendulum_inertia - m l_c^2``; ``bob_inertia`` for the point bob."""
+        if self.rod_fraction:
+            return self.pendulum_inertia - self.m * self.centre_distance**2
+        return self.bob_inertia
 
 
 #: The fields of ``CartPoleParams`` in order, and the check of each (``__post_init__``).
