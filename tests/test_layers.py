@@ -105,3 +105,11 @@ def test_the_check_sees_an_upward_import(tmp_path):
 @pytest.mark.parametrize("name", ["ipmj.plant.mjcf", "ipmj.loop.native.engine", "ipmj.files"])
 def test_units_are_packages_below_the_root_or_root_modules(name):
     assert unit_of(name) in {u for floor in FLOORS for u in floor}
+
+
+def test_the_folders_the_compiled_cache_hashes_exist():
+    # The native cache's key hashes these packages' sources: a folder moved away would leave
+    # a stale compiled step in use (a glob of a missing folder finds nothing, silently).
+    from ipmj.loop.native import compiling
+
+    assert all(folder.is_dir() and any(folder.glob("*.py")) for folder in compiling._SOURCES)

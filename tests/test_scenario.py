@@ -147,7 +147,7 @@ def test_plant_options_round_trip_through_json_and_old_metadata_loads(force_limi
 
 def test_plant_option_defaults_are_the_parameters_defaults_but_the_actuator_limit():
     defaults = {f.name: f.default for f in dataclasses.fields(CartPoleParams)}
-    assert set(PLANT_OPTIONS) == {"cart_damping", "pivot_damping", "cart_coulomb", "force_limit"}
+    assert set(PLANT_OPTIONS) == {"cart_damping", "pivot_damping", "cart_coulomb", "rod_fraction", "force_limit"}
     assert PLANT_OPTIONS == {**{k: defaults[k] for k in PLANT_OPTIONS}, "force_limit": ACTUATOR_LIMIT}
     assert Scenario("lqr", "position").plant_options == PLANT_OPTIONS
 

@@ -20,6 +20,7 @@ import pytest
 from ipmj.problem.conditions import CONDITIONS
 from ipmj.plant.disturbances import PAPER_NOISE, Impulse, NoDisturbance, StepDisturbance
 from ipmj.plant.parameters import TABLE_I, CartPoleParams
+from ipmj.plant.parameters import LATER_FIELDS
 from ipmj.plant.mjcf import CartPolePlant, warning_counts
 from ipmj.problem.tasks import TASKS, Step
 from ipmj.runs.scenario import SENSOR_OPTIONS, Scenario, _copy_json, run_scenario, scenario_run
@@ -92,6 +93,9 @@ def _old_scenario_as_dict(s: Scenario) -> dict:
         del out["reading"]
     if s.tune == 0:
         del out["tune"]
+    for name, default in LATER_FIELDS.items():  # added after records existed: only where set
+        if out.get(name) == default:
+            del out[name]
     return out
 
 
@@ -110,7 +114,7 @@ def test_metadata_dicts_equal_dataclasses_asdict():
     for s in _scenarios():
         assert _typed(s.as_dict()) == _typed(_old_scenario_as_dict(s))
     for params in (TABLE_I, TABLE_I.replace(force_limit=20.0, cart_damping=0.1)):
-        old = dataclasses.asdict(params)
+        old = {k: v for k, v in dataclasses.asdict(params).items() if k not in LATER_FIELDS}
         if math.isinf(params.force_limit):
             old["force_limit"] = None
         assert _typed(params.as_dict()) == _typed(old)

@@ -17,7 +17,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ipmj.cli.options import FORCE_LIMIT, CliError, FloatRange, one_line, output_folder
+from ipmj.cli.options import (FORCE_LIMIT, CliError, FloatRange, add_plant_options, one_line, output_folder,
+                               plant_options_of)
 
 __all__ = ["register", "cmd_bound"]
 #: ``--hold``'s type: s after settling that the output stays in the band.
@@ -40,6 +41,15 @@ def cmd_bound(args: argparse.Namespace) -> int:
             raise CliError(str(exc)) from None
         if args.condition != "nominal":
             params = _condition_params(args.condition, params)
+    options = {k: v for k, v in plant_options_of(args).items() if v}
+    if options:  # on the plant file's plant (its options where none is given here), or Table I
+        from ipmj.plant.parameters import TABLE_I
+
+        base = params if params is not None else _condition_params(args.condition, TABLE_I)
+        try:
+            params = base.replace(**options)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
     limits = list(dict.fromkeys(args.force_limit))
     if any(math.isinf(f) for f in limits):
         raise CliError("--force-limit none: a bound needs a limit, a number of N (without one any settling "
@@ -141,6 +151,7 @@ def register(sub: Any) -> None:
                    help=f"force limits, N (default {ACTUATOR_LIMIT:g}); several draw the floor against the limit")
     p.add_argument("--plant", default=None, metavar="FILE",
                    help="a plant file (JSON of CartPoleParams fields: ipmj.plant.files) instead of Table I")
+    add_plant_options(p)
     p.add_argument("--hold", type=HOLD, default=None, metavar="S",
                    help="s the output must stay in the band after settling (default 0.5)")
     p.add_argument("--track", type=TRACK, default=None, metavar="M",

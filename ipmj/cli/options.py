@@ -24,13 +24,15 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
+from ipmj.plant.parameters import PLANT_OPTIONS
+
 __all__ = [
     "CliError", "OneLineParser", "IntRange", "FloatRange", "FloatRangeOrNone", "TableList", "AxisOption", "AXIS",
     "PathWithSuffix", "TunedGainsFile", "one_line",
     "CONTROL_TICK", "MAX_DURATION", "RUN_BYTES_PER_SECOND", "MAX_JOBS", "MAX_BUDGET", "MAX_RESTARTS", "MAX_SEED",
     "MAX_SEED_COUNT", "MAX_FPS", "MAX_PIXELS", "MIN_PIXELS",
     "DURATION", "JOBS", "BUDGET", "RESTARTS", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
-    "LAYOUT_PATH", "SCENE_RATE", "PORT", "SPEED", "WAIT", "TUNE", "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "FORCE_LIMIT", "ChannelNumbers",
+    "LAYOUT_PATH", "SCENE_RATE", "PORT", "SPEED", "WAIT", "TUNE", "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "ROD_FRACTION", "PLANT_OPTION_TYPES", "add_plant_options", "plant_options_of", "FORCE_LIMIT", "ChannelNumbers",
     "WholeTicks", "SENSOR_NOISE", "QUANTIZATION", "DELAY", "output_folder", "writable_file", "use_tuned_gains", "use_plant_file",
 ]
 
@@ -296,9 +298,12 @@ PIXELS = IntRange(MIN_PIXELS, MAX_PIXELS, "", "", "4K; even for H.264", even=Tru
 # The plant options (ipmj.plant.parameters.CartPoleParams). The damping bounds keep the decay time
 # constants ((M + m) / b for the cart, 1.4 kg; I / c for the hinge, 0.026 kg m^2) at ten
 # physics steps or more, where RK4 at 1 ms still resolves them.
-CART_DAMPING = FloatRange(0.0, 100.0, "N s/m", "", "the cart's time constant is then 14 ms")
-PIVOT_DAMPING = FloatRange(0.0, 1.0, "N m s/rad", "", "the hinge's time constant is then 26 ms")
-CART_COULOMB = FloatRange(0.0, 100.0, "N", "", "seven times the weight of cart and pendulum")
+PLANT_OPTION_TYPES: dict[str, FloatRange] = {o.name: FloatRange(o.low, o.high, o.unit, "", o.why_high)
+                                             for o in PLANT_OPTIONS}
+CART_DAMPING = PLANT_OPTION_TYPES["cart_damping"]
+PIVOT_DAMPING = PLANT_OPTION_TYPES["pivot_damping"]
+CART_COULOMB = PLANT_OPTION_TYPES["cart_coulomb"]
+ROD_FRACTION = PLANT_OPTION_TYPES["rod_fraction"]
 FORCE_LIMIT = FloatRangeOrNone(0.01, 10_000.0, "N", "", "")
 # The sensor options (ipmj.plant.sensors): bounds far beyond any encoder's, finite so the text is checked.
 SENSOR_NOISE = ChannelNumbers(1000.0)
@@ -367,3 +372,18 @@ def use_plant_file(path: str | None) -> Iterator[None]:
         raise CliError(str(exc)) from None
     with stack:
         yield
+
+
+def add_plant_options(p: argparse.ArgumentParser) -> None:
+    """One flag per plant option (``ipmj.plant.parameters.PLANT_OPTIONS``): ``--cart-damping B``
+    and the rest, each with its unit, range and help, default 0."""
+    for o in PLANT_OPTIONS:
+        kind = PLANT_OPTION_TYPES[o.name]
+        unit = f", {o.unit}" if o.unit else ""
+        p.add_argument(o.flag, type=kind, default=o.default, metavar=o.metavar,
+                       help=f"{o.help}{unit}, {kind.minimum:g} to {kind.maximum:g} (default {o.default:g})")
+
+
+def plant_options_of(args: argparse.Namespace) -> dict[str, float]:
+    """The plant options a command was given, by field name (``add_plant_options``)."""
+    return {o.name: getattr(args, o.name) for o in PLANT_OPTIONS}

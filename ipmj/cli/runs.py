@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ipmj.cli.options import (
-    BUDGET, PORT, TUNE, SCENE_RATE, SPEED, WAIT, CART_COULOMB, CART_DAMPING, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, PIVOT_DAMPING, JOBS, JSON_PATH, RESTARTS, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_plant_file, use_tuned_gains,
+    BUDGET, PORT, TUNE, SCENE_RATE, SPEED, WAIT, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, JOBS, JSON_PATH, RESTARTS, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_plant_file, use_tuned_gains, add_plant_options, plant_options_of,
     writable_file,
 )
 from ipmj.files import atomic_path, write_text
@@ -41,9 +41,8 @@ def _run(args: argparse.Namespace) -> int:
     from ipmj.runs.scenario import Scenario
 
     plant = _plant_file(args)
-    options = {"cart_damping": args.cart_damping, "pivot_damping": args.pivot_damping,
-               "cart_coulomb": args.cart_coulomb}
-    if plant is not None:  # the file's friction, where the command line gives none
+    options = plant_options_of(args)
+    if plant is not None:  # the file's options, where the command line gives none
         options = {k: v or getattr(plant["params"], k) for k, v in options.items()}
     controller, configuration = _swingup_choices(args)
     try:
@@ -314,15 +313,10 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=SEED, default=0, help=f"0 to {SEED.maximum}")
     p.add_argument("--duration", type=DURATION, default=None,
                    help=f"s, {DURATION.minimum:g} to {DURATION.maximum:g} (default: the task's)")
-    p.add_argument("--cart-damping", type=CART_DAMPING, default=0.0, metavar="B",
-                   help=f"viscous friction of the cart, N s/m, 0 to {CART_DAMPING.maximum:g} (default 0)")
-    p.add_argument("--pivot-damping", type=PIVOT_DAMPING, default=0.0, metavar="C",
-                   help=f"viscous friction of the hinge, N m s/rad, 0 to {PIVOT_DAMPING.maximum:g} (default 0)")
-    p.add_argument("--cart-coulomb", type=CART_COULOMB, default=0.0, metavar="F",
-                   help=f"dry friction of the cart, N, 0 to {CART_COULOMB.maximum:g} (default 0)")
+    add_plant_options(p)
     p.add_argument("--plant", default=None, metavar="FILE",
                    help="a plant file (ipmj identify writes one: ipmj.plant.files) in place of Table I; its "
-                        "friction unless --cart-damping, --pivot-damping or --cart-coulomb gives one")
+                        "plant options (friction, rod) unless the command line gives one")
     p.add_argument("--force-limit", type=FORCE_LIMIT, default=ACTUATOR_LIMIT, metavar="N",
                    help=f"largest force the motor applies, N, {FORCE_LIMIT.minimum:g} to {FORCE_LIMIT.maximum:g} "
                         f"or none (default {ACTUATOR_LIMIT:g}: the limit the tuned gains were tuned under and the "

@@ -62,8 +62,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             from ipmj.plant.files import BODY, load_plant
 
             params = load_plant(args.plant)
-            plant = tuple((k, float(getattr(params, k))) for k in (*BODY, "cart_damping", "pivot_damping",
-                                                                   "cart_coulomb"))
+            from ipmj.plant.parameters import PLANT_OPTIONS
+
+            plant = tuple((k, float(getattr(params, k))) for k in (*BODY, *(o.name for o in PLANT_OPTIONS)))
         grid = Grid(controllers, args.task, args.configuration, args.condition, gains,
                     args.seeds, float(duration), args.force_limit, tuple(args.axis), plant)
     except ValueError as exc:

@@ -12,7 +12,7 @@ Options (``EnvOptions``), named as ipmj names them elsewhere: ``task`` (``positi
 ``velocity``, ``balance``: the paper's; ``swingup``: from hanging to upright, beyond it),
 ``configuration``, ``condition`` (a name of ``ipmj.problem.conditions.CONDITIONS``, or a sequence of
 them: one drawn per episode, domain randomisation over the paper's conditions), the plant
-options (``cart_damping``, ``pivot_damping``, ``cart_coulomb``), the sensor options
+options (``ipmj.plant.parameters.PLANT_OPTIONS``: ``cart_damping``, ``rod_fraction``, ...), the sensor options
 (``sensor_noise``, ``quantization``, ``delay``), ``force_limit`` (N, default 20: the
 reproduction's), ``control_period`` (s, default 0.01, a whole number of 1 ms physics steps) and
 ``horizon`` (s, default the task's), ``initial_noise`` (default 0: every episode starts at
@@ -56,7 +56,7 @@ import numpy as np
 
 from ipmj.problem.conditions import CONDITIONS, condition as get_condition
 from ipmj.plant.equations import wrap_angle
-from ipmj.plant.parameters import TABLE_I, CartPoleParams, check_configuration
+from ipmj.plant.parameters import PLANT_OPTIONS, TABLE_I, CartPoleParams, check_configuration, plant_option_fields
 from ipmj.plant.mjcf import CartPolePlant
 from ipmj.loop.recorder import Recorder, assemble_run
 from ipmj.loop.record import STATE_UNITS
@@ -90,7 +90,7 @@ DM_VELOCITY_MARGIN = 5.0
 TRACKING_MARGIN = 0.3
 #: Angle from upright (rad) at which its reward term is 0.1.
 ANGLE_MARGIN = 0.5
-_OPTIONS = ("task", "configuration", "condition", "cart_damping", "pivot_damping", "cart_coulomb", "sensor_noise",
+_OPTIONS = ("task", "configuration", "condition", *(o.name for o in PLANT_OPTIONS), "sensor_noise",
             "quantization", "delay", "force_limit", "control_period", "horizon", "action_scale", "plant",
             "initial_noise", "evaluate_episodes", "reward")
 #: The observation space's least bounds, ``[theta, theta_dot, x, x_dot, reference]`` (rad, rad/s,
@@ -111,6 +111,7 @@ ACTION_SCALES = ("normalized", "newtons")
 
 
 @dataclasses.dataclass(frozen=True)
+@plant_option_fields(after="condition")
 class EnvOptions:
     """An environment's options (module docstring), checked: ``ValueError`` naming the option,
     its value and what is allowed."""
@@ -118,9 +119,7 @@ class EnvOptions:
     task: str = "balance"
     configuration: str = "upright"
     condition: str | tuple[str, ...] = "nominal"
-    cart_damping: float = 0.0
-    pivot_damping: float = 0.0
-    cart_coulomb: float = 0.0
+    # Here: one float field per plant option (ipmj.plant.parameters.plant_option_fields).
     sensor_noise: Any = 0.0
     quantization: Any = 0.0
     delay: float = 0.0
@@ -183,8 +182,8 @@ class EnvOptions:
                              f"spread), got {s!r}")
         if not isinstance(self.evaluate_episodes, (bool, np.bool_)):
             raise ValueError(f"evaluate_episodes must be True or False, got {self.evaluate_episodes!r}")
-        TABLE_I.replace(cart_damping=self.cart_damping, pivot_damping=self.pivot_damping,
-                        cart_coulomb=self.cart_coulomb, force_limit=float(fl))  # ValueError naming a bad one
+        TABLE_I.replace(**{o.name: getattr(self, o.name) for o in PLANT_OPTIONS},
+                        force_limit=float(fl))  # ValueError naming a bad one
         self.sensor_model()  # ValueError naming a bad sensor option
 
     @classmethod
@@ -251,9 +250,8 @@ class EnvOptions:
         """Table I (or ``plant``) with the plant options, then the condition's variation (as a
         scenario's)."""
         body = TABLE_I if self.plant is None else self.plant
-        base = body.replace(cart_damping=self.cart_damping or body.cart_damping,
-                            pivot_damping=self.pivot_damping or body.pivot_damping,
-                            cart_coulomb=self.cart_coulomb or body.cart_coulomb, force_limit=float(self.force_limit))
+        base = body.replace(**{o.name: getattr(self, o.name) or getattr(body, o.name) for o in PLANT_OPTIONS},
+                            force_limit=float(self.force_limit))
         return base.scaled(**dict(get_condition(condition_name).variation.factors))
 
 

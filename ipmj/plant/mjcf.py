@@ -99,6 +99,10 @@ def _set(element: ET.Element, attribute: str, value: str | None) -> None:
         element.set(attribute, value)
 
 
+#: The custom numerics a pendulum with a rod carries in its MJCF, read back by ``params_in_model``.
+ROD_NUMERICS = ("rod_fraction", "bob_inertia")
+
+
 def build_xml(params: CartPoleParams = TABLE_I, *, scene: bool = True) -> str:
     """The MJCF (one self-contained string) of the cart-pole with ``params``.
 
@@ -136,6 +140,10 @@ def build_xml(params: CartPoleParams = TABLE_I, *, scene: bool = True) -> str:
     _set(slide, "damping", _number(params.cart_damping) if params.cart_damping else None)
     _set(hinge, "damping", _number(params.pivot_damping) if params.pivot_damping else None)
     _set(slide, "frictionloss", _number(params.cart_coulomb) if params.cart_coulomb else None)
+    if params.rod_fraction:  # what the inertial cannot say exactly: the split of the mass, the bob's own inertia
+        custom = ET.SubElement(root, "custom")
+        for name in ROD_NUMERICS:
+            ET.SubElement(custom, "numeric", name=name, data=_number(getattr(params, name)))
     motor = _element(root, "motor", "cart_force")
     limited = math.isfinite(params.force_limit)
     _set(motor, "ctrllimited", "true" if limited else None)
@@ -369,17 +377,28 @@ class CartPolePlant:
             if low != -high:
                 raise ValueError(f"the motor's ctrlrange must be symmetric [-F, F], got [{low!r}, {high!r}]")
             force_limit = high
-        return CartPoleParams(
+        numerics = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, n) for n in ROD_NUMERICS}
+        if all(i >= 0 for i in numerics.values()):  # a rod: the bob at l, the numerics' split and inertia
+            rod = {n: float(m.numeric_data[m.numeric_adr[i]]) for n, i in numerics.items()}
+            length = float(m.geom_pos[ids["bob"], 2])
+        else:
+            rod = {"bob_inertia": float(m.body_inertia[ids["pole"], 1])}
+            length = float(m.body_ipos[ids["pole"], 2])
+        params = CartPoleParams(
             M=float(m.body_mass[ids["cart"]]),
             m=float(m.body_mass[ids["pole"]]),
-            l=float(m.body_ipos[ids["pole"], 2]),
+            l=length,
             g=float(-m.opt.gravity[2]),
-            bob_inertia=float(m.body_inertia[ids["pole"], 1]),
             cart_damping=float(m.dof_damping[self.dof_x]),
             pivot_damping=float(m.dof_damping[self.dof_theta]),
             cart_coulomb=float(m.dof_frictionloss[self.dof_x]),
             force_limit=force_limit,
+            **rod,
         )
+        if (params.centre_distance, params.central_inertia) != (float(m.body_ipos[ids["pole"], 2]),
+                                                                 float(m.body_inertia[ids["pole"], 1])):
+            raise ValueError("the model's pendulum inertial is not the one its parameters give (ipmj.plant.mjcf.build_xml)")
+        return params
 
     def xml(self) -> str:
         """The MJCF of the model as it is now (after edits): recompiles to the same dynamics."""

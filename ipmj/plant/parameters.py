@@ -27,6 +27,9 @@ __all__ = [
     "CONFIGURATIONS",
     "check_configuration",
     "LATER_FIELDS",
+    "PlantOption",
+    "PLANT_OPTIONS",
+    "plant_option_fields",
 ]
 
 #: Moment of inertia of the bob about its own centre, kg m^2. MuJoCo refuses a moving body
@@ -238,6 +241,70 @@ def field_values(obj: Any) -> dict[str, Any]:
 @functools.cache
 def _field_names(cls: type) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(cls))
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantOption:
+    """One plant option: a ``CartPoleParams`` field that a run, a sweep, a plant file or an
+    environment may set, described once. The command-line flags (``--cart-damping``), the
+    sweep axes, the environment options, a ``Scenario``'s fields, its key and stem tag, and the
+    checks are all derived from ``PLANT_OPTIONS``.
+
+    Attributes:
+        name: the ``CartPoleParams`` field.
+        unit: its unit (``""``: a number).
+        high: the largest value the command line, sweeps and environments accept (the
+            dataclass itself accepts what is physical: its field's check).
+        help: what it is, in a few words.
+        why_high: why the largest is that (an error names it).
+        tag: its tag in a run's file stem (``ipmj.runs.scenario.Scenario.stem``).
+        metavar: the command line's name for the value.
+        low, default: the least value and the default (0: Table I's plant).
+    """
+
+    name: str
+    unit: str
+    high: float
+    help: str
+    why_high: str
+    tag: str
+    metavar: str
+    low: float = 0.0
+    default: float = 0.0
+
+    @property
+    def flag(self) -> str:
+        """The command line's flag: ``--`` and the name with dashes."""
+        return "--" + self.name.replace("_", "-")
+
+
+#: The plant options, in the order of a stem's tags and of a command's help. A new option is
+#: one entry here and its ``CartPoleParams`` field (tests/test_plant_options_once.py checks).
+PLANT_OPTIONS: tuple[PlantOption, ...] = (
+    PlantOption("cart_damping", "N s/m", 100.0, "viscous friction of the cart", "the cart's time constant is then 14 ms",
+                "cd", "B"),
+    PlantOption("pivot_damping", "N m s/rad", 1.0, "viscous friction of the hinge",
+                "the hinge's time constant is then 26 ms", "pd", "C"),
+    PlantOption("cart_coulomb", "N", 100.0, "dry friction of the cart", "seven times the weight of cart and pendulum",
+                "cc", "F"),
+    PlantOption("rod_fraction", "", 1.0, "share of the pendulum's mass spread along the rod (0: Table I's point bob)",
+                "all of it: a uniform rod", "rf", "F"),
+)
+
+
+def plant_option_fields(after: str):
+    """A class decorator, applied before ``dataclasses.dataclass``: one float field per
+    ``PLANT_OPTIONS`` entry, at its default, inserted after the field ``after`` (so that the
+    fields keep the order they had when they were written out)."""
+    def add(cls):
+        names = list(cls.__dict__.get("__annotations__", {}).items())
+        at = [n for n, _ in names].index(after) + 1
+        cls.__annotations__ = dict(names[:at] + [(o.name, "float") for o in PLANT_OPTIONS] + names[at:])
+        for o in PLANT_OPTIONS:
+            setattr(cls, o.name, o.default)
+        return cls
+
+    return add
 
 
 #: Table I of the paper: g = 9.8 m/s^2, m = 0.2 kg, M = 1.2 kg, l = 0.36 m.

@@ -28,7 +28,8 @@ from ipmj.problem.conditions import condition as get_condition
 from ipmj.gains import sets as gainsets
 from ipmj.gains.sets import check_family, check_gain_set, check_tune, default_gain_set, resolve_gains
 from ipmj.gains.plugins import is_plugin, load as load_plugin, spec_stem, versions as plugin_versions
-from ipmj.plant.parameters import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration, field_values
+from ipmj.plant.parameters import ACTUATOR_LIMIT, LATER_FIELDS, TABLE_I, CartPoleParams, check_configuration, field_values
+from ipmj.plant.parameters import PLANT_OPTIONS as PARAMETER_OPTIONS, plant_option_fields
 from ipmj.plant.mjcf import CartPolePlant, shared_plant
 from ipmj.paper.readings import DEFAULT_READING, check_reading
 from ipmj.problem.tasks import check_task_configuration, task as get_task
@@ -44,6 +45,7 @@ __all__ = ["Scenario", "run_scenario", "scenario_run", "run_scenarios", "replay"
 
 
 @dataclasses.dataclass(frozen=True)
+@plant_option_fields(after="duration")
 class Scenario:
     """Attributes:
         controller: a family of ``ipmj.gains.sets.FAMILIES``, or a plug-in spec
@@ -56,9 +58,9 @@ class Scenario:
             family, ``default`` for a plug-in.
         seed: seed of the run's random generator.
         duration: s; None for the task's default horizon.
-        cart_damping: viscous friction of the cart on its rail, N s/m (default 0).
-        pivot_damping: viscous friction of the hinge, N m s/rad (default 0).
-        cart_coulomb: dry friction of the cart on its rail, N (default 0).
+        cart_damping, pivot_damping, cart_coulomb, rod_fraction, ...: the plant options, one
+            float field each (``ipmj.plant.parameters.PLANT_OPTIONS``: unit, range, help),
+            default 0.
         force_limit: largest force the motor applies, N (default ``ACTUATOR_LIMIT``, 20 N: the
             limit the tuned gains were tuned under and the reproduction runs with, so that a
             default run is the reproduction's; ``math.inf``: none).
@@ -84,9 +86,7 @@ class Scenario:
     gains: str | None = None
     seed: int = 0
     duration: float | None = None
-    cart_damping: float = 0.0
-    pivot_damping: float = 0.0
-    cart_coulomb: float = 0.0
+    # Here: one float field per plant option (plant_option_fields).
     force_limit: float = ACTUATOR_LIMIT
     sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     quantization: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
@@ -151,6 +151,9 @@ class Scenario:
                 del out[name]
             elif isinstance(default, tuple):
                 out[name] = list(out[name])
+        for name, default in LATER_FIELDS.items():  # an option added later: only where set
+            if out.get(name) == default:
+                del out[name]
         if self.reading == DEFAULT_READING:
             del out["reading"]
         if self.tune == 0:
@@ -201,7 +204,8 @@ class Scenario:
     def stem(self) -> str:
         """File stem of the run's log and results:
         ``{task}_{condition}_{configuration}_{gains}_{controller}_s{seed}``, with ``_d{horizon}``
-        (s) appended when the horizon is not the task's default, then ``_cd{cart_damping}``,
+        (s) appended when the horizon is not the task's default, then for each plant option not at its
+        default its tag and value (``PlantOption.tag``: ``_cd{cart_damping}``, ``_rf{rod_fraction}``),
         ``_pd{pivot_damping}``, ``_cc{cart_coulomb}``, ``_fl{force_limit}`` for the plant options
         and ``_sn{sensor_noise}``, ``_q{quantization}``, ``_dl{delay}`` for the sensor options
         not at their defaults (four numbers joined by ``x``, or one where all four are equal),
@@ -219,13 +223,12 @@ class Scenario:
 #: The plant options a scenario may set, with a scenario's defaults: ``CartPoleParams``'s, but
 #: the force limit, ``ACTUATOR_LIMIT`` (a default run is the reproduction's; ``math.inf``, no
 #: limit, is then an option set, ``_flinf`` in a stem).
-PLANT_OPTIONS: dict[str, float] = {"cart_damping": 0.0, "pivot_damping": 0.0, "cart_coulomb": 0.0,
-                                   "force_limit": ACTUATOR_LIMIT}
+PLANT_OPTIONS: dict[str, float] = {**{o.name: o.default for o in PARAMETER_OPTIONS}, "force_limit": ACTUATOR_LIMIT}
 #: The sensor options (``ipmj.plant.sensors``) with their defaults.
 SENSOR_OPTIONS: dict[str, Any] = {"sensor_noise": (0.0,) * 4, "quantization": (0.0,) * 4, "delay": 0.0}
 #: The control period of every scenario, s (the sensor delay is a whole number of them).
 CONTROL_PERIOD = 0.001
-_STEM_TAGS = {"cart_damping": "cd", "pivot_damping": "pd", "cart_coulomb": "cc", "force_limit": "fl",
+_STEM_TAGS = {**{o.name: o.tag for o in PARAMETER_OPTIONS}, "force_limit": "fl",
               "sensor_noise": "sn", "quantization": "q", "delay": "dl"}
 
 
@@ -388,8 +391,8 @@ def scenario_run(scenario: Scenario, *, gains: dict[str, Any] | None = None,
             from_file = {"name": name, "path": path}
             params = {k: getattr(body, k) for k in BODY}
             # Its friction where the scenario gives none.
-            friction = {k: getattr(body, k) for k in ("cart_damping", "pivot_damping", "cart_coulomb")
-                        if not getattr(scenario, k) and getattr(body, k)}
+            friction = {o.name: getattr(body, o.name) for o in PARAMETER_OPTIONS
+                        if not getattr(scenario, o.name) and getattr(body, o.name)}
     extra = {} if params is None else {"plant_params": {k: float(v) for k, v in params.items()}}
     if from_file is not None:
         extra["plant_file"] = from_file

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from ipmj.plant.parameters import PLANT_OPTIONS
+
 __all__ = ["AxisKind", "AXES", "PARAM_AXES", "Axis", "parse_axis", "Grid", "Cell", "cell_seed", "MAX_COUNT",
            "MAX_RUNS", "CONTROL_TICK"]
 
@@ -58,9 +60,7 @@ AXES: dict[str, AxisKind] = {
     "m": AxisKind("bob mass", "kg", 0.001, 100.0),
     "l": AxisKind("pendulum length", "m", 0.01, 10.0),
     "g": AxisKind("gravitational acceleration", "m/s^2", 0.01, 100.0),
-    "cart_damping": AxisKind("viscous friction of the cart", "N s/m", 0.0, 100.0),
-    "pivot_damping": AxisKind("viscous friction of the hinge", "N m s/rad", 0.0, 1.0),
-    "cart_coulomb": AxisKind("dry friction of the cart", "N", 0.0, 100.0),
+    **{o.name: AxisKind(o.help, o.unit, o.low, o.high) for o in PLANT_OPTIONS},
     "force_limit": AxisKind("largest force of the motor", "N", 0.01, 10_000.0),
     "sensor_noise": AxisKind("measurement noise std of every channel", "(rad, rad/s, m, m/s)", 0.0, 1000.0),
     "quantization": AxisKind("measurement resolution of every channel", "(rad, rad/s, m, m/s)", 0.0, 1000.0),

@@ -36,6 +36,7 @@ from typing import Any
 from ipmj.runs.backends import map_batches, open_pool
 from ipmj.files import write_text
 from ipmj.plant.files import BODY
+from ipmj.plant.parameters import PLANT_OPTIONS
 from ipmj.sweep.grid import PARAM_AXES, Cell, Grid
 from ipmj.sweep.results import TABLE_NAME, ResultsTable, index_columns
 
@@ -118,7 +119,7 @@ def _scenario(spec: dict[str, Any], cell: Cell, seed: int):
             options[name] = (options[name],) * 4
     options.setdefault("force_limit", spec["force_limit"])
     plant = spec.get("plant") or {}  # a plant file's plant: the grid's centre
-    for name in ("cart_damping", "pivot_damping", "cart_coulomb"):
+    for name in (o.name for o in PLANT_OPTIONS):
         if plant.get(name) and name not in options:
             options[name] = plant[name]
     params = {k: plant[k] for k in BODY if k in plant}

@@ -24,13 +24,14 @@ import numba
 __all__ = ["cache_directory", "njit", "cached", "OPTIONS"]
 
 _PACKAGE = Path(__file__).resolve().parent
-#: The packages whose compiled functions are cached here (their sources make the hash).
-_SOURCES = (_PACKAGE, _PACKAGE.parent / "mpc")
+#: The packages whose compiled functions are cached here (their sources make the hash): the
+#: native engine, and the plug-ins that compile their steps with ``njit``.
+_SOURCES = (_PACKAGE, *(_PACKAGE.parents[1] / name for name in ("mpc", "trajectory", "swingup")))
 
 
 @functools.lru_cache(maxsize=1)
 def source_hash() -> str:
-    """16 hex digits over numba's version and every ``*.py`` file of ``ipmj.loop.native`` and ``ipmj.mpc``."""
+    """16 hex digits over numba's version and every ``*.py`` file of ``_SOURCES``."""
     h = hashlib.sha256(numba.__version__.encode())
     for folder in _SOURCES:
         for path in sorted(folder.glob("*.py")):
