@@ -12,7 +12,7 @@ __all__ = ["FLOORS", "unit_of", "floor_of"]
 
 #: Bottom to top; the packages on one floor are independent of each other.
 FLOORS: tuple[tuple[str, ...], ...] = (
-    ("ipmj.files", "ipmj.environ", "ipmj.layers"),  # utilities: files written whole, the environment
+    ("ipmj.files", "ipmj.settings", "ipmj.layers"),  # utilities: files written whole, a job's settings
     ("ipmj.plant",),  # parameters, equations, MJCF, plant files, sensors, disturbances
     ("ipmj.paper", "ipmj.controllers", "ipmj.problem"),  # the printed paper, the laws, tasks and conditions
     ("ipmj.gains",),  # gain records and sets, building a controller, the plug-in contract

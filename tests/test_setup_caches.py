@@ -96,6 +96,8 @@ def _old_scenario_as_dict(s: Scenario) -> dict:
     for name, default in LATER_FIELDS.items():  # added after records existed: only where set
         if out.get(name) == default:
             del out[name]
+    if s.reference == "step":  # the reference signal, too, only where not the paper's step
+        del out["reference"]
     return out
 
 
@@ -122,7 +124,7 @@ def test_metadata_dicts_equal_dataclasses_asdict():
         # The swing-up's fields (start, configuration, bands) at their default None are left out:
         # a task's dict, and every cache key hashed from it, is what it was before they came.
         old = {k: v for k, v in dataclasses.asdict(t).items()
-               if not (k in ("start", "configuration", "bands") and v is None)}
+               if not (k in ("start", "configuration", "bands") and v is None) and k != "band"}
         old["reference"] = {"kind": "step", **dataclasses.asdict(t.reference)}
         assert _typed(t.describe()) == _typed(old)
     assert _typed(Step(0.3, 1.5, 0.1).describe()) == _typed({"kind": "step", **dataclasses.asdict(Step(0.3, 1.5, 0.1))})

@@ -29,6 +29,7 @@ from ipmj.problem.conditions import condition as get_condition
 from ipmj.indices.metrics import settling_time, swingup_time
 from ipmj.plant.parameters import ACTUATOR_LIMIT, TABLE_I, CartPoleParams, check_configuration
 from ipmj.problem.tasks import Task, check_task_configuration, task as get_task
+from ipmj.settings import SETTLING_BAND
 
 __all__ = ["BoundSpec", "Band", "CONTROL_TICK", "DEFAULT_HOLD", "METHOD_VERSION", "model_hash", "unwrap_to_start"]
 
@@ -85,7 +86,7 @@ class BoundSpec:
     force_limit: float = ACTUATOR_LIMIT
     condition: str = "nominal"
     params: CartPoleParams | None = None
-    band: float = 0.02
+    band: float = SETTLING_BAND
     hold: float = DEFAULT_HOLD
     track_limit: float | None = None
 
@@ -137,7 +138,7 @@ class BoundSpec:
         t = self.task_def
         if t.bands is None:
             return (Band(self.output_index, self.reference, self.band_width),)
-        scale = self.band / 0.02
+        scale = self.band / SETTLING_BAND
         return (Band(2, self.reference, t.bands.cart * scale), Band(0, 0.0, t.bands.angle * scale))
 
     @property
@@ -155,7 +156,7 @@ class BoundSpec:
         """Half-width of the output's band, in its unit: ``band`` times the step (the swing-up:
         its cart band)."""
         if self.task_def.bands is not None:
-            return self.task_def.bands.cart * self.band / 0.02
+            return self.task_def.bands.cart * self.band / SETTLING_BAND
         step = self.task_def.reference
         return self.band * abs(step.amplitude - step.initial)
 

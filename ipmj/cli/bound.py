@@ -17,8 +17,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ipmj.cli.options import (FORCE_LIMIT, CliError, FloatRange, add_plant_options, one_line, output_folder,
-                               plant_options_of)
+from ipmj.cli.options import (FORCE_LIMIT, CliError, FloatRange, add_band_option, add_plant_options, one_line,
+                               output_folder, plant_options_of)
 
 __all__ = ["register", "cmd_bound"]
 #: ``--hold``'s type: s after settling that the output stays in the band.
@@ -62,7 +62,7 @@ def cmd_bound(args: argparse.Namespace) -> int:
     try:
         hold = {} if args.hold is None else {"hold": args.hold}
         specs = [BoundSpec(args.task, configuration, force_limit=f, condition=args.condition, params=params,
-                           track_limit=args.track, **hold) for f in limits]
+                           track_limit=args.track, band=args.band, **hold) for f in limits]
     except ValueError as exc:
         raise CliError(str(exc)) from None
     out = output_folder(args.out)
@@ -152,6 +152,7 @@ def register(sub: Any) -> None:
     p.add_argument("--plant", default=None, metavar="FILE",
                    help="a plant file (JSON of CartPoleParams fields: ipmj.plant.files) instead of Table I")
     add_plant_options(p)
+    add_band_option(p)
     p.add_argument("--hold", type=HOLD, default=None, metavar="S",
                    help="s the output must stay in the band after settling (default 0.5)")
     p.add_argument("--track", type=TRACK, default=None, metavar="M",

@@ -12,7 +12,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 from ipmj.cli import assess, bound, faults, gl, identify, logs, reproduce, runs, sweep
-from ipmj.cli.options import OneLineParser
+from ipmj import settings as job_settings
+from ipmj.cli.options import OneLineParser, job_settings_of
 
 __all__ = ["OneLineParser", "build_parser", "main"]
 
@@ -39,7 +40,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         args.argv = argv
         state["args"] = args
-        return args.func(args)
+        with job_settings.use(job_settings_of(args)):  # the job's settings, one value for every worker
+            return args.func(args)
 
     def output_folders() -> list[str]:
         args = state.get("args")

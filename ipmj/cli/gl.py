@@ -20,7 +20,7 @@ import sys
 from collections.abc import Iterator, Sequence
 
 from ipmj.cli.options import CliError, one_line
-from ipmj.environ import environment_variable
+from ipmj.settings import environment_variable
 
 __all__ = ["BACKENDS", "renders", "gl_off", "probe", "working_settings", "check_rendering"]
 

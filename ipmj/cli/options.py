@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from ipmj.plant.parameters import PLANT_OPTIONS
+from ipmj.settings import SETTLING_BAND, JobSettings
 
 __all__ = [
     "CliError", "OneLineParser", "IntRange", "FloatRange", "FloatRangeOrNone", "TableList", "AxisOption", "AXIS",
@@ -32,7 +33,7 @@ __all__ = [
     "CONTROL_TICK", "MAX_DURATION", "RUN_BYTES_PER_SECOND", "MAX_JOBS", "MAX_BUDGET", "MAX_RESTARTS", "MAX_SEED",
     "MAX_SEED_COUNT", "MAX_FPS", "MAX_PIXELS", "MIN_PIXELS",
     "DURATION", "JOBS", "BUDGET", "RESTARTS", "SEED", "SEED_COUNT", "FPS", "PIXELS", "TABLES", "MP4_PATH", "JSON_PATH",
-    "LAYOUT_PATH", "SCENE_RATE", "PORT", "SPEED", "WAIT", "TUNE", "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "ROD_FRACTION", "PLANT_OPTION_TYPES", "add_plant_options", "plant_options_of", "FORCE_LIMIT", "ChannelNumbers",
+    "LAYOUT_PATH", "SCENE_RATE", "PORT", "SPEED", "WAIT", "TUNE", "TUNED_GAINS", "CART_DAMPING", "PIVOT_DAMPING", "CART_COULOMB", "ROD_FRACTION", "PLANT_OPTION_TYPES", "add_plant_options", "plant_options_of", "BAND", "add_band_option", "add_reference_option", "job_settings_of", "FORCE_LIMIT", "ChannelNumbers",
     "WholeTicks", "SENSOR_NOISE", "QUANTIZATION", "DELAY", "output_folder", "writable_file", "use_tuned_gains", "use_plant_file",
 ]
 
@@ -387,3 +388,26 @@ def add_plant_options(p: argparse.ArgumentParser) -> None:
 def plant_options_of(args: argparse.Namespace) -> dict[str, float]:
     """The plant options a command was given, by field name (``add_plant_options``)."""
     return {o.name: getattr(args, o.name) for o in PLANT_OPTIONS}
+
+
+#: ``--band``'s type: the settling band, a fraction (``ipmj.settings.check_band``'s range).
+BAND = FloatRange(0.001, 0.5, "", "", "half the step")
+
+
+def add_band_option(p: argparse.ArgumentParser) -> None:
+    """``--band B``: the job's settling band (``ipmj.settings.JobSettings.band``)."""
+    p.add_argument("--band", type=BAND, default=SETTLING_BAND, metavar="B",
+                   help=f"the settling band, a fraction of the step, {BAND.minimum:g} to {BAND.maximum:g} "
+                        f"(default {SETTLING_BAND:g}: the paper's 2%%)")
+
+
+def add_reference_option(p: argparse.ArgumentParser) -> None:
+    """``--reference R``: the task's reference signal (``ipmj.problem.tasks.reference_signal``)."""
+    p.add_argument("--reference", default="step", metavar="R",
+                   help="the task's reference: step (default), ramp (a constant-speed move to the step's value "
+                        "over 1 s, then a hold) or ramp:T (over T s)")
+
+
+def job_settings_of(args: argparse.Namespace) -> JobSettings:
+    """The job settings a command was given (``--band``; the defaults for a command without)."""
+    return JobSettings(band=getattr(args, "band", SETTLING_BAND))

@@ -16,7 +16,7 @@ from typing import Any
 from ipmj.cli import faults, gl
 from ipmj.cli.sweep import add_backend_options, check_backend_options
 from ipmj.cli.options import (
-    JOBS, SEED_COUNT, TABLES, TUNED_GAINS, CliError, OneLineParser, output_folder, use_plant_file, use_tuned_gains,
+    JOBS, SEED_COUNT, TABLES, TUNED_GAINS, CliError, OneLineParser, output_folder, use_plant_file, use_tuned_gains, add_band_option,
 )
 
 __all__ = ["register", "cmd_reproduce", "table_main", "add_common_options"]
@@ -44,6 +44,7 @@ def add_common_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--plant", default=None, metavar="FILE",
                    help="every table on the plant of FILE (ipmj identify writes one: ipmj.plant.files) in place "
                         "of Table I, its name in the report")
+    add_band_option(p)
     add_backend_options(p)
 
 

@@ -10,8 +10,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ipmj import settings as job_settings
 from ipmj.cli.options import (
     BUDGET, PORT, TUNE, SCENE_RATE, SPEED, WAIT, DELAY, DURATION, FORCE_LIMIT, QUANTIZATION, SENSOR_NOISE, JOBS, JSON_PATH, RESTARTS, SEED, TUNED_GAINS, CliError, one_line, output_folder, use_plant_file, use_tuned_gains, add_plant_options, plant_options_of,
+    add_band_option, add_reference_option,
     writable_file,
 )
 from ipmj.files import atomic_path, write_text
@@ -51,7 +53,7 @@ def _run(args: argparse.Namespace) -> int:
                             duration=args.duration, **options,
                             force_limit=args.force_limit, sensor_noise=args.sensor_noise,
                             quantization=args.quantization, delay=args.delay, reading=args.reading,
-                            tune=args.tune)
+                            tune=args.tune, reference=args.reference)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     args.plant_data = plant
@@ -132,12 +134,13 @@ def _simulate_and_write(args: argparse.Namespace, scenario, json_path: Path, log
     except ValueError as exc:
         raise CliError(str(exc)) from None
     result = {"scenario": scenario.as_dict(), "status": run.status, "reason": run.reason,
-              "end_time": run.end_time, "log": str(log_path), "measures": {}}
+              "end_time": run.end_time, "log": str(log_path), "measures": {},
+              **job_settings.current().describe()}  # the band the indices are judged in, where not 2%
     if plant is not None:  # the run's log records the plant file's contents
         run.metadata["plant_file"] = result["plant_file"] = {"name": plant["name"], "path": plant["path"],
                                                              "contents": plant["contents"]}
     for measure in measures_for(scenario.task):
-        result["measures"][measure] = evaluate(run, task(scenario.task), measure)["indices"]
+        result["measures"][measure] = evaluate(run, scenario.task_value, measure)["indices"]
     # Both renamed into place only once both are whole (the JSON first, the log last).
     try:
         with atomic_path(log_path) as log_tmp, atomic_path(json_path) as json_tmp:
@@ -314,6 +317,8 @@ def register(sub: Any) -> None:
     p.add_argument("--duration", type=DURATION, default=None,
                    help=f"s, {DURATION.minimum:g} to {DURATION.maximum:g} (default: the task's)")
     add_plant_options(p)
+    add_reference_option(p)
+    add_band_option(p)
     p.add_argument("--plant", default=None, metavar="FILE",
                    help="a plant file (ipmj identify writes one: ipmj.plant.files) in place of Table I; its "
                         "plant options (friction, rod) unless the command line gives one")
@@ -360,6 +365,7 @@ def register(sub: Any) -> None:
     p.add_argument("--tasks", nargs="+", choices=tuple(ALL_TASKS), default=list(TASKS),
                    help="the paper's position, velocity, balance (default: all three), or swingup (beyond it: "
                         "upright only, for its own controllers: --controllers energy --configurations upright)")
+    add_band_option(p)
     p.add_argument("--plant", default=None, metavar="FILE",
                    help="tune on the plant of FILE (ipmj identify writes one: ipmj.plant.files) in place of "
                         "Table I; the gains file records it")

@@ -18,7 +18,8 @@ import shlex
 from typing import Any
 
 from ipmj.cli.options import (
-    AXIS, DURATION, FORCE_LIMIT, JOBS, SEED_COUNT, TUNED_GAINS, CliError, output_folder, use_tuned_gains,
+    AXIS, DURATION, FORCE_LIMIT, JOBS, SEED_COUNT, TUNED_GAINS, CliError, output_folder, use_tuned_gains, add_band_option,
+    add_reference_option,
 )
 
 __all__ = ["register", "cmd_sweep", "add_backend_options", "check_backend_options"]
@@ -66,7 +67,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
             plant = tuple((k, float(getattr(params, k))) for k in (*BODY, *(o.name for o in PLANT_OPTIONS)))
         grid = Grid(controllers, args.task, args.configuration, args.condition, gains,
-                    args.seeds, float(duration), args.force_limit, tuple(args.axis), plant)
+                    args.seeds, float(duration), args.force_limit, tuple(args.axis), plant,
+                    reference=args.reference, band=args.band)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     out = output_folder(args.out)
@@ -122,6 +124,8 @@ def register(sub: Any) -> None:
     p.add_argument("--force-limit", type=FORCE_LIMIT, default=ACTUATOR_LIMIT, metavar="N",
                    help=f"largest force the motor applies, N, or none (default {ACTUATOR_LIMIT:g}: the "
                         "reproduction's and the tuning's)")
+    add_reference_option(p)
+    add_band_option(p)
     p.add_argument("--plant", default=None, metavar="FILE",
                    help="a plant file (ipmj identify's plant.json: ipmj.plant.files) as the grid's centre: the axes "
                         "vary its parameters, its friction holds where no axis varies it (default Table I)")

@@ -56,6 +56,7 @@ import numpy as np
 
 from ipmj.problem.conditions import CONDITIONS, condition as get_condition
 from ipmj.plant.equations import wrap_angle
+from ipmj import settings as job_settings
 from ipmj.plant.parameters import PLANT_OPTIONS, TABLE_I, CartPoleParams, check_configuration, plant_option_fields
 from ipmj.plant.mjcf import CartPolePlant
 from ipmj.loop.recorder import Recorder, assemble_run
@@ -92,7 +93,7 @@ TRACKING_MARGIN = 0.3
 ANGLE_MARGIN = 0.5
 _OPTIONS = ("task", "configuration", "condition", *(o.name for o in PLANT_OPTIONS), "sensor_noise",
             "quantization", "delay", "force_limit", "control_period", "horizon", "action_scale", "plant",
-            "initial_noise", "evaluate_episodes", "reward")
+            "initial_noise", "evaluate_episodes", "reward", "reference")
 #: The observation space's least bounds, ``[theta, theta_dot, x, x_dot, reference]`` (rad, rad/s,
 #: m, m/s, m or m/s): twice the angle's range (a measured angle near pi, plus the sensors' noise,
 #: lies beyond pi), and finite bounds far beyond what the 20 N motor reaches in the paper's
@@ -134,6 +135,9 @@ class EnvOptions:
     evaluate_episodes: bool = False
     #: ``REWARDS``; None: the task's default (the swing-up's ``dm_control``, else ``tracking``).
     reward: str | None = None
+    #: The task's reference signal: ``step`` (the paper's), ``ramp`` or ``ramp:T``
+    #: (``ipmj.problem.tasks.reference_signal``).
+    reference: str = "step"
 
     def __post_init__(self) -> None:
         if self.plant is not None and not isinstance(self.plant, CartPoleParams):
@@ -185,6 +189,7 @@ class EnvOptions:
         TABLE_I.replace(**{o.name: getattr(self, o.name) for o in PLANT_OPTIONS},
                         force_limit=float(fl))  # ValueError naming a bad one
         self.sensor_model()  # ValueError naming a bad sensor option
+        self.task_def  # ValueError (one line) for a reference the task cannot take
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> EnvOptions:
@@ -196,8 +201,9 @@ class EnvOptions:
 
     @property
     def task_def(self) -> Task:
-        """The protocol's task (``ipmj.problem.tasks.ALL_TASKS``)."""
-        return ALL_TASKS[self.task]
+        """The protocol's task (``ipmj.problem.tasks.ALL_TASKS``) with ``reference`` and the
+        job's settling band (``ipmj.settings.current``), as a value."""
+        return ALL_TASKS[self.task].with_options(reference=self.reference, band=job_settings.current().band)
 
     @property
     def observation_names(self) -> tuple[str, ...]:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ipmj import settings as job_settings
 from ipmj.experiments.tables import TABLES, TableDef
 
 __all__ = ["report_specs", "regenerate_shipped_bounds", "limit_section", "FEASIBILITY", "IMPOSSIBLE", "POSSIBLE", "NOT_SHOWN", "table_bounds", "feasibility", "judge_feasibility",
@@ -74,7 +75,7 @@ def _spec(tdef: TableDef):
     active = active_plant()  # a plant file's plant (ipmj reproduce --plant), under the condition's variation
     params = None if active is None else get_condition(condition).params(active[0])
     return BoundSpec(tdef.task, tdef.primary_configuration, force_limit=FORCE_LIMIT, condition=condition,
-                     params=params)
+                     params=params, band=job_settings.current().band)  # the job's band, as its indices
 
 
 def table_bounds(tdefs, path: Path | None, *, previous: Path | None = None) -> dict[str, dict[str, Any]]:

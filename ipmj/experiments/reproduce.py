@@ -24,6 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ipmj import settings as job_settings
 from ipmj import files
 from ipmj.experiments import (
     analysis, beyond_paper, physical_limit, plugin_rows, readings, report, swingup_section, tuning_report, tunes,
@@ -491,6 +492,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     doc = {
         "meta": {
             "command": command, "quick": quick, "jobs": jobs, "seeds": seeds, "force_limit": FORCE_LIMIT,
+            **job_settings.current().describe(),  # a settling band other than 2%, where one was asked for
             "baselines": BASELINES,
             "horizons": horizons, "runs": len(results), "wall_s": time.perf_counter() - t_start,
             "phases_s": phases,

@@ -203,10 +203,8 @@ def run_jobs_together(jobs: list[Job]) -> list[dict[str, Any]]:
 def _result(job: Job, run: Any, out: dict[str, Any], t0: float) -> dict[str, Any]:
     """``out`` completed from ``run`` (``run_job``'s result; ``t0``: when its clock started)."""
     from ipmj.indices.evaluation import evaluate
-    from ipmj.problem.tasks import task as get_task
-
     s = job.scenario
-    t = get_task(s.task)
+    t = s.task_value
     try:
         for m in job.measures:
             out["measures"][m] = evaluate(run, t, m)["indices"]

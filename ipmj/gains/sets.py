@@ -57,7 +57,7 @@ from types import MappingProxyType
 from typing import Any, Protocol
 
 from ipmj.paper import printed as paper
-from ipmj.environ import environment_variable
+from ipmj.settings import environment_variable
 from ipmj.gains.records import (
     BEYOND_PAPER, CHANNEL_RECORDS, FAMILIES, FUZZY_SCALING, MRAC_ADAPTATION, SHARED_GAINS, SWINGUP_TUNED, AdaptiveGains,
     FuzzyGains, GainSet, HybridGains, LoopGains, LQRGains, PIDGains, check_family,

@@ -75,8 +75,9 @@ def _clean(d: dict[str, float]) -> dict[str, float | None]:
     return {k: (v if isinstance(v, (int, float)) and math.isfinite(v) else None) for k, v in d.items()}
 
 
-def evaluate(run: Run, task: Task, measure: str, *, band: float = 0.02) -> dict[str, Any]:
-    """Indices of ``measure`` (a key of ``MEASURES``) in ``run`` for ``task``.
+def evaluate(run: Run, task: Task, measure: str, *, band: float | None = None) -> dict[str, Any]:
+    """Indices of ``measure`` (a key of ``MEASURES``) in ``run`` for ``task``, judged in
+    ``band`` (a fraction; None: the task's own, ``Task.band``).
 
     Returns ``{"status", "reason", "indices": {...} | None}``; indices also include the peak
     force and control effort. A step that never settles within the record has
@@ -88,6 +89,7 @@ def evaluate(run: Run, task: Task, measure: str, *, band: float = 0.02) -> dict[
     if run.status != "completed":
         return out
     signal, kind = MEASURES[measure]
+    band = task.band if band is None else band
     if kind == "swingup":
         out["indices"] = _clean(_swingup_indices(run, task))
         return out
@@ -101,7 +103,7 @@ def evaluate(run: Run, task: Task, measure: str, *, band: float = 0.02) -> dict[
     if kind == "step":
         step_band = band
         if noisy:
-            step = task.reference.amplitude - task.reference.initial
+            step = task.reference.final - task.reference.initial
             step_band = settling.noisy_step_band(t, y, step=step, final_value=final, band=band)
         start = int(np.searchsorted(t, task.reference.start, side="left"))
         if start < t.size and final == float(y[start]):

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ipmj.indices.settling import noisy_regulation_settling_time
+from ipmj.settings import SETTLING_BAND
 from ipmj.indices.samples import (  # the shared checks, under this module's own short names
     Reference, as_band as _band, as_finite as _scalar, as_pair as _pair, as_reference as _reference,
     as_signal as _signal, settle_index as _settle_index, start_index as _from, step_ends as _step_ends,
@@ -70,7 +71,7 @@ def settling_time(
     *,
     final_value: float | None = None,
     initial_value: float | None = None,
-    band: float = 0.02,
+    band: float = SETTLING_BAND,
     reference_start: float | None = None,
 ) -> float:
     """Settling time of a step response, in s.
@@ -264,7 +265,7 @@ def regulation_settling_time(
     t: ArrayLike,
     y: ArrayLike,
     *,
-    band: float = 0.02,
+    band: float = SETTLING_BAND,
     disturbance_start: float | None = None,
 ) -> float:
     """Settling time of a signal regulated to 0, in s.
@@ -365,7 +366,7 @@ def step_info(
     y: ArrayLike,
     *,
     reference: Reference,
-    band: float = 0.02,
+    band: float = SETTLING_BAND,
     final_value: float | None = None,
     initial_value: float | None = None,
     reference_start: float | None = None,
@@ -403,7 +404,7 @@ def regulation_info(
     t: ArrayLike,
     y: ArrayLike,
     *,
-    band: float = 0.02,
+    band: float = SETTLING_BAND,
     disturbance_start: float | None = None,
     noisy: bool = False,
 ) -> RegulationIndices:

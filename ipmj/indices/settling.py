@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ipmj.indices.samples import as_band, as_pair, settle_index, start_index
+from ipmj.settings import SETTLING_BAND
 
 __all__ = ["NOISE_WINDOW", "NOISE_MULTIPLE", "noise_level", "fluctuation_level", "noise_band", "noisy_regulation_settling_time",
            "noisy_step_band"]
@@ -83,7 +84,7 @@ def fluctuation_level(t: ArrayLike, y: ArrayLike, *, window: float = NOISE_WINDO
 
 
 def noise_band(
-    t: ArrayLike, y: ArrayLike, *, band: float = 0.02, window: float = NOISE_WINDOW,
+    t: ArrayLike, y: ArrayLike, *, band: float = SETTLING_BAND, window: float = NOISE_WINDOW,
     multiple: float = NOISE_MULTIPLE,
 ) -> float:
     """Half-width of the settling band of a noisy regulated signal (module docstring):
@@ -100,7 +101,7 @@ def noisy_regulation_settling_time(
     t: ArrayLike,
     y: ArrayLike,
     *,
-    band: float = 0.02,
+    band: float = SETTLING_BAND,
     window: float = NOISE_WINDOW,
     multiple: float = NOISE_MULTIPLE,
     disturbance_start: float | None = None,
@@ -135,7 +136,7 @@ def noisy_regulation_settling_time(
 
 
 def noisy_step_band(
-    t: ArrayLike, y: ArrayLike, *, step: float, final_value: float, band: float = 0.02,
+    t: ArrayLike, y: ArrayLike, *, step: float, final_value: float, band: float = SETTLING_BAND,
     window: float = NOISE_WINDOW, multiple: float = NOISE_MULTIPLE,
 ) -> float:
     """Relative settling band of a noisy step response (module docstring), as a fraction of

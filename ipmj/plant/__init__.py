@@ -8,5 +8,5 @@ sensors, disturbances, and a state written into a MuJoCo model.
 - ``sensors``, ``disturbances``: what the controller measures, and what is added to its force.
 - ``poses``: a logged state written into ``qpos``/``qvel``.
 
-The bottom layer: it may import ``ipmj.files`` and ``ipmj.environ`` only.
+The bottom layer: it may import ``ipmj.files`` and ``ipmj.settings`` only.
 """

@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from ipmj.environ import environment_variable
+from ipmj.settings import environment_variable
 from ipmj.plant.parameters import CartPoleParams
 
 __all__ = ["load_plant", "plant_name", "PLANT_ENV", "plant_file", "active_plant", "BODY"]

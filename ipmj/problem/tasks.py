@@ -12,13 +12,36 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Protocol
 
 import numpy as np
 
 from ipmj.plant.parameters import field_values
+from ipmj.settings import SETTLING_BAND, check_band
 
-__all__ = ["Step", "Task", "Bands", "TASKS", "SWINGUP", "ALL_TASKS", "OUTPUT_INDEX", "TRACK_HALF_TRAVEL", "task",
+__all__ = ["ReferenceSignal", "Step", "Ramp", "REFERENCES", "reference_signal", "check_band", "SETTLING_BAND",
+           "Task", "Bands", "TASKS", "SWINGUP", "ALL_TASKS", "OUTPUT_INDEX", "TRACK_HALF_TRAVEL", "task",
            "check_task_configuration"]
+
+class ReferenceSignal(Protocol):
+    """What every reference signal gives (``Step``, ``Ramp``): its value at a time and over
+    times, where it starts and ends, and the size normalised indices divide by."""
+
+    start: float
+    initial: float
+
+    def __call__(self, t: float) -> float: ...
+
+    def sample(self, times: np.ndarray) -> np.ndarray: ...
+
+    @property
+    def final(self) -> float: ...
+
+    @property
+    def size(self) -> float: ...
+
+    def describe(self) -> dict: ...
+
 
 #: Index into the paper-order state ``[theta, theta_dot, x, x_dot]`` of each tracked output.
 OUTPUT_INDEX = {"angle": 0, "position": 2, "velocity": 3}
@@ -53,8 +76,86 @@ class Step:
         """The reference at ``times`` (s), shape like ``times``."""
         return np.where(np.asarray(times) >= self.start, self.amplitude, self.initial).astype(float)
 
+    @property
+    def final(self) -> float:
+        """The value it ends at (the output's unit)."""
+        return self.amplitude
+
+    @property
+    def size(self) -> float:
+        """``|amplitude - initial|``: what a normalised index divides by."""
+        return abs(self.amplitude - self.initial)
+
     def describe(self) -> dict:
         return {"kind": "step", **field_values(self)}
+
+
+@dataclasses.dataclass(frozen=True)
+class Ramp:
+    """A ramp reference: ``initial`` until ``start``, then a constant-speed move to
+    ``amplitude`` over ``duration`` s, then held there.
+
+    Attributes:
+        amplitude: final value, in the output's unit (m or m/s).
+        duration: the time of the move, s (> 0).
+        start: time the move begins, s.
+        initial: value before it.
+    """
+
+    amplitude: float
+    duration: float = 1.0
+    start: float = 0.0
+    initial: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("amplitude", "duration", "start", "initial"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"ramp {name} must be a finite number, got {v!r}")
+        if self.start < 0:
+            raise ValueError(f"ramp start must be >= 0 s, got {self.start!r}")
+        if not 0 < self.duration <= 1e4:
+            raise ValueError(f"ramp duration must be above 0 s and at most 1e4 s, got {self.duration!r}")
+
+    def __call__(self, t: float) -> float:
+        return float(self.sample(np.array([t]))[0])
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        """The reference at ``times`` (s), shape like ``times``."""
+        frac = np.clip((np.asarray(times, dtype=float) - self.start) / self.duration, 0.0, 1.0)
+        return self.initial + (self.amplitude - self.initial) * frac
+
+    @property
+    def final(self) -> float:
+        return self.amplitude
+
+    @property
+    def size(self) -> float:
+        return abs(self.amplitude - self.initial)
+
+    def describe(self) -> dict:
+        return {"kind": "ramp", **field_values(self)}
+
+
+#: The reference signals a run may choose, by the name ``--reference`` takes: each built from
+#: the task's step (its amplitude, start and initial value) and the text after ``:`` (a ramp's
+#: duration, s: ``ramp:2``; ``ramp`` alone takes 1 s).
+REFERENCES = ("step", "ramp")
+
+
+def reference_signal(spec: str, step: Step) -> ReferenceSignal:
+    """The reference ``spec`` names (``REFERENCES``, ``kind`` or ``kind:value``) built on the
+    task's ``step``; ``ValueError`` (one line) naming the choices otherwise."""
+    kind, _, value = str(spec).partition(":")
+    if kind == "step" and not value:
+        return step
+    if kind == "ramp":
+        try:
+            duration = float(value) if value else 1.0
+        except ValueError:
+            raise ValueError(f"reference {spec!r}: a ramp's time must be a number of s (ramp:2), got {value!r}") from None
+        return Ramp(step.amplitude, duration, step.start, step.initial)
+    raise ValueError(f"reference must be step, ramp or ramp:T (T the ramp's time, s); got {spec!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,13 +190,15 @@ class Task:
             m/s, the angle of ``configuration``); None: at rest at the configuration's equilibrium.
         configuration: the one configuration the task runs in (None: either).
         bands: the bands of a swing-up's index (``Bands``; None for the paper's tasks).
+        band: the settling band, a fraction (``SETTLING_BAND``, 2%, by default).
 
-    ``describe`` leaves out the last three where None, so the paper's tasks describe as they did.
+    ``describe`` leaves out the start, configuration and bands where None, and the band at
+    its default, so the paper's tasks describe as they did.
     """
 
     name: str
     output: str
-    reference: Step
+    reference: ReferenceSignal
     duration: float
     angle_limit: float
     track_limit: float
@@ -103,6 +206,20 @@ class Task:
     start: tuple[float, float, float, float] | None = None
     configuration: str | None = None
     bands: Bands | None = None
+    band: float = SETTLING_BAND
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "band", check_band(self.band))
+
+    def with_options(self, *, reference: str = "step", band: float = SETTLING_BAND) -> "Task":
+        """This task with another reference signal (``reference_signal``: ``step``, ``ramp``,
+        ``ramp:T``) and settling band; itself where both are the defaults."""
+        if reference == "step" and band == self.band:
+            return self
+        if reference != "step" and self.bands is not None:
+            raise ValueError(f"reference must be step for the task {self.name!r} (it has no step to ramp), "
+                             f"got {reference!r}")
+        return dataclasses.replace(self, reference=reference_signal(reference, self.reference), band=check_band(band))
 
     @property
     def output_index(self) -> int:
@@ -118,6 +235,8 @@ class Task:
         for name in ("start", "configuration", "bands"):
             if d[name] is None:
                 del d[name]
+        if self.band == SETTLING_BAND:
+            del d["band"]
         if self.start is not None:
             d["start"] = list(self.start)
         if self.bands is not None:
@@ -159,7 +278,7 @@ TRACK_HALF_TRAVEL = 0.4
 SWINGUP = Task("swingup", "position", Step(0.0), 10.0, math.inf, TRACK_HALF_TRAVEL,
                "beyond the paper: swing the pendulum up from hanging at rest and hold it upright, the cart back at 0",
                start=(math.pi, 0.0, 0.0, 0.0), configuration="upright",
-               bands=Bands(angle=0.02 * math.pi, cart=0.02 * TRACK_HALF_TRAVEL))
+               bands=Bands(angle=SETTLING_BAND * math.pi, cart=SETTLING_BAND * TRACK_HALF_TRAVEL))
 
 #: Every task a run may have: the paper's (``TASKS``) and the swing-up.
 ALL_TASKS: dict[str, Task] = {**TASKS, SWINGUP.name: SWINGUP}

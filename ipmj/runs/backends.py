@@ -39,6 +39,7 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from ipmj import settings as job_settings
 from ipmj.files import signals_held
 
 __all__ = ["BACKENDS", "RAY_MISSING", "RAY_RETRIES", "BackendUnavailable", "WorkerLost", "worker_environment",
@@ -141,8 +142,10 @@ class SpawnPool(concurrent.futures.ProcessPoolExecutor):
         return WorkerLost(f"a worker process died{_death(code)}; rerun to resume")
 
     def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> concurrent.futures.Future:
+        """``fn(*args, **kwargs)`` in a worker, under this process's job settings
+        (``ipmj.settings.current``: the worker judges as its parent does)."""
         try:
-            return super().submit(fn, *args, **kwargs)
+            return super().submit(job_settings.run_with, job_settings.current(), fn, *args, **kwargs)
         except BrokenProcessPool:
             raise self.lost() from None
 
@@ -224,9 +227,11 @@ class BackendUnavailable(RuntimeError):
     """The backend cannot be used here (Ray missing, no cluster at the address): one line."""
 
 
-def _call(fn: Callable[[Any], Any], arg: Any) -> Any:
-    """A task, as the workers run it."""
-    return fn(arg)
+def _call(fn: Callable[[Any], Any], arg: Any, settings: job_settings.JobSettings | None = None) -> Any:
+    """A task, as the workers run it: under the parent's job settings where given (Ray's)."""
+    if settings is None:
+        return fn(arg)
+    return job_settings.run_with(settings, fn, arg)
 
 
 class Pool:
@@ -387,7 +392,7 @@ class RayPool(Pool):
 
     def submit(self, fn: Callable[[Any], Any], arg: Any) -> int:
         self._tickets += 1
-        self._refs[self._remote.remote(fn, arg)] = self._tickets
+        self._refs[self._remote.remote(fn, arg, job_settings.current())] = self._tickets
         return self._tickets
 
     def next_done(self) -> tuple[int, Any]:

@@ -32,7 +32,8 @@ from ipmj.plant.parameters import ACTUATOR_LIMIT, LATER_FIELDS, TABLE_I, CartPol
 from ipmj.plant.parameters import PLANT_OPTIONS as PARAMETER_OPTIONS, plant_option_fields
 from ipmj.plant.mjcf import CartPolePlant, shared_plant
 from ipmj.paper.readings import DEFAULT_READING, check_reading
-from ipmj.problem.tasks import check_task_configuration, task as get_task
+from ipmj import settings as job_settings
+from ipmj.problem.tasks import Task, check_task_configuration, task as get_task
 from ipmj.plant.sensors import IDEAL, SensorModel, delay_ticks
 from ipmj.loop.simulation import ENGINES, Run, has_twin, simulate
 
@@ -72,6 +73,12 @@ class Scenario:
             one that does not apply to the controller, task and gains is a ``ValueError``.
         tune: which independent tune the ``tuned`` gains come from (``ipmj.gains.sets``: 0, the
             default, is the tuned-gains file; S >= 1 ``ipmj/tunes/tune_S.json``).
+        reference: the task's reference signal (``ipmj.problem.tasks.reference_signal``):
+            ``step`` (the default, the paper's), ``ramp`` (a constant-speed move to the step's
+            value over 1 s, then a hold) or ``ramp:T`` (over T s).
+
+    ``task_value`` is the run's task as a value: the named task with this reference and the
+    job's settling band (``ipmj.settings.current``); everything below reads it, not the name.
 
     The plant options are checked as ``CartPoleParams`` checks them, the sensor options as
     ``ipmj.plant.sensors`` checks them; at their defaults a scenario, its ``as_dict``, its key and
@@ -93,6 +100,7 @@ class Scenario:
     delay: float = 0.0
     reading: str = DEFAULT_READING
     tune: int = 0
+    reference: str = "step"
 
     def __post_init__(self) -> None:
         plugin = is_plugin(self.controller)
@@ -104,6 +112,9 @@ class Scenario:
             object.__setattr__(self, "gains", default_gain_set(self.controller, task=self.task,
                                                                configuration=self.configuration))
         check_task_configuration(self.task, self.configuration)  # the swing-up runs upright only
+        if not isinstance(self.reference, str):
+            raise ValueError(f"reference must be a text (step, ramp, ramp:T), got {self.reference!r}")
+        self.task_value  # ValueError (one line) for a reference the task cannot take
         get_condition(self.condition)
         check_configuration(self.configuration)
         check_gain_set(self.gains, self.controller)  # design exists only for lqr
@@ -127,6 +138,11 @@ class Scenario:
         elif self.reading != DEFAULT_READING:
             raise ValueError(f"a reading of the paper applies only to its controllers, not to the plug-in "
                              f"{self.controller!r}; got reading {self.reading!r}")
+
+    @property
+    def task_value(self) -> Task:
+        """The run's task as a value: ``task``'s definition with ``reference`` and the job's band."""
+        return get_task(self.task).with_options(reference=self.reference, band=job_settings.current().band)
 
     @property
     def sensor_model(self) -> SensorModel:
@@ -158,6 +174,8 @@ class Scenario:
             del out["reading"]
         if self.tune == 0:
             del out["tune"]
+        if self.reference == "step":
+            del out["reference"]
         return out
 
     @classmethod
@@ -175,7 +193,7 @@ class Scenario:
     @property
     def horizon(self) -> float:
         """Length of the run, s: ``duration``, or the task's default horizon."""
-        return float(self.duration) if self.duration is not None else get_task(self.task).duration
+        return float(self.duration) if self.duration is not None else self.task_value.duration
 
     @property
     def key(self) -> tuple:
@@ -192,7 +210,8 @@ class Scenario:
                    if getattr(self, name) != default]
         reading = [("reading", self.reading)] if self.reading != DEFAULT_READING else []
         tune = [("tune", self.tune)] if self.tune else []
-        return tuple(plant + sensors + reading + tune)
+        reference = [("reference", self.reference)] if self.reference != "step" else []
+        return tuple(plant + sensors + reading + tune + reference)
 
     @property
     def key_text(self) -> str:
@@ -209,14 +228,15 @@ class Scenario:
         ``_pd{pivot_damping}``, ``_cc{cart_coulomb}``, ``_fl{force_limit}`` for the plant options
         and ``_sn{sensor_noise}``, ``_q{quantization}``, ``_dl{delay}`` for the sensor options
         not at their defaults (four numbers joined by ``x``, or one where all four are equal),
-        ``_{reading}`` for a reading not the default and ``_t{tune}`` for a tune other than 0. A plug-in spec is written as
+        ``_{reading}`` for a reading not the default, ``_t{tune}`` for a tune other than 0 and ``_ramp``
+        (``_ramp2``: ``ramp:2``) for a reference other than the step. A plug-in spec is written as
         ``ipmj.gains.plugins.spec_stem`` writes it. Distinct keys, distinct stems."""
         stem = f"{self.task}_{self.condition}_{self.configuration}_{self.gains}_{spec_stem(self.controller)}_s{self.seed}"
-        if self.horizon != get_task(self.task).duration:
+        if self.horizon != self.task_value.duration:
             stem += f"_d{_number(self.horizon)}"
         for name, value in self._changed_options():
             stem += f"_{value}" if name == "reading" else f"_t{value}" if name == "tune" else \
-                f"_{_STEM_TAGS[name]}{_numbers(value)}"
+                f"_{value.replace(':', '')}" if name == "reference" else f"_{_STEM_TAGS[name]}{_numbers(value)}"
         return stem
 
 
@@ -374,7 +394,7 @@ def scenario_run(scenario: Scenario, *, gains: dict[str, Any] | None = None,
     from ipmj.loop.simulation import RunSpec
 
     cond = get_condition(scenario.condition)
-    t = get_task(scenario.task)
+    t = scenario.task_value
     if gains is None:
         g, controller = _gains_and_controller(scenario, design_params)
     else:
@@ -490,7 +510,7 @@ def _check_compiled_step(scenario: Scenario, controller: Any) -> None:
                           f"{type(step).__name__} (or leave it out: the Python engine runs the object)")
     key = (scenario.controller, scenario.task, scenario.configuration)
     if key not in _checked_steps:
-        t = get_task(scenario.task)
+        t = scenario.task_value
         runs = {engine: simulate(CartPolePlant(TABLE_I, configuration=scenario.configuration), controller,
                                  reference=t.reference, duration=STEP_CHECK_SECONDS, angle_limit=t.angle_limit,
                                  track_limit=t.track_limit, engine=engine) for engine in ENGINES}

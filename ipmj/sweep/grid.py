@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ipmj.plant.parameters import PLANT_OPTIONS
+from ipmj.settings import SETTLING_BAND, check_band
 
 __all__ = ["AxisKind", "AXES", "PARAM_AXES", "Axis", "parse_axis", "Grid", "Cell", "cell_seed", "MAX_COUNT",
            "MAX_RUNS", "CONTROL_TICK"]
@@ -190,6 +191,11 @@ class Grid:
     axes: tuple[Axis, ...]
     #: A plant file's plant as ``((field, value), ...)`` of ``CartPoleParams`` (None: Table I).
     plant: tuple[tuple[str, float], ...] | None = None
+    #: The task's reference signal (``ipmj.runs.scenario.Scenario.reference``).
+    reference: str = "step"
+    #: The settling band the rows are judged in (the job's, ``ipmj.settings``): part of the
+    #: definition, so that a sweep resumed with another band is refused rather than mixed.
+    band: float = SETTLING_BAND
 
     def __post_init__(self) -> None:
         from ipmj.runs.scenario import Scenario
@@ -214,7 +220,8 @@ class Grid:
             CartPoleParams.from_mapping(dict(self.plant))  # ValueError naming a bad field
         for c in self.controllers:  # names checked now, not in a worker
             Scenario(controller=c, task=self.task, condition=self.condition, configuration=self.configuration,
-                     gains=self.gains, duration=self.duration, force_limit=self.force_limit)
+                     gains=self.gains, duration=self.duration, force_limit=self.force_limit, reference=self.reference)
+        object.__setattr__(self, "band", check_band(self.band))
 
     def gains_of(self, controller: str) -> str:
         """The gain set ``controller`` runs with: ``gains``, or where it is None each
@@ -265,7 +272,9 @@ class Grid:
                 "condition": self.condition, "gains": self.gains, "seeds": self.seeds, "duration": self.duration,
                 "force_limit": None if math.isinf(self.force_limit) else self.force_limit,
                 "axes": [a.as_dict() for a in self.axes], "gains_data": json.loads(json.dumps(gains)),
-                **({} if self.plant is None else {"plant": dict(self.plant)})}
+                **({} if self.plant is None else {"plant": dict(self.plant)}),
+                **({} if self.reference == "step" else {"reference": self.reference}),
+                **({} if self.band == SETTLING_BAND else {"band": self.band})}
 
     @classmethod
     def from_definition(cls, d: dict[str, Any]) -> "Grid":
@@ -274,7 +283,8 @@ class Grid:
         plant = d.get("plant")
         return cls(tuple(d["controllers"]), d["task"], d["configuration"], d["condition"], d["gains"], d["seeds"],
                    d["duration"], math.inf if fl is None else fl, axes,
-                   None if plant is None else tuple((k, float(v)) for k, v in plant.items()))
+                   None if plant is None else tuple((k, float(v)) for k, v in plant.items()),
+                   d.get("reference", "step"), d.get("band", SETTLING_BAND))
 
     def spec(self, gains_data: dict[str, Any] | None = None) -> dict[str, Any]:
         """What a worker needs to run any cell (small, picklable), the gains included: each
@@ -290,5 +300,6 @@ class Grid:
         return {"task": self.task, "configuration": self.configuration, "condition": self.condition,
                 "gains": self.gains, "duration": self.duration, "force_limit": self.force_limit,
                 "axes": self.axis_names, "plant": None if self.plant is None else dict(self.plant),
+                "reference": self.reference,
                 "gain_sets": {c: self.gains_of(c) for c in self.controllers},
                 "gains_data": {c: gains_data[c] for c in self.controllers}}

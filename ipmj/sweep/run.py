@@ -126,7 +126,7 @@ def _scenario(spec: dict[str, Any], cell: Cell, seed: int):
     params.update({k: v for k, v in axes.items() if k in PARAM_AXES})
     s = Scenario(controller=cell.controller, task=spec["task"], condition=spec["condition"],
                  configuration=spec["configuration"], gains=spec["gain_sets"][cell.controller], seed=seed,
-                 duration=spec["duration"], **options)
+                 duration=spec["duration"], reference=spec.get("reference", "step"), **options)
     return s, params, spec["gains_data"][cell.controller]
 
 
@@ -145,10 +145,9 @@ def _failed(row: dict[str, Any], exc: Exception, t0: float) -> dict[str, Any]:
 def _finish_row(row: dict[str, Any], s, run, t0: float) -> dict[str, Any]:
     """``row`` completed from the cell's ``run``: status, indices, whether it held."""
     from ipmj.indices.evaluation import evaluate
-    from ipmj.problem.tasks import task as get_task
 
     try:
-        t = get_task(s.task)
+        t = s.task_value
         indices = {m: evaluate(run, t, m)["indices"] for m in dict.fromkeys(m for _, m, _ in index_columns(s.task))}
     except Exception as exc:  # a cell that cannot be run is a row (the environment's failures are raised)
         return _failed(row, exc, t0)

@@ -59,7 +59,7 @@ import numpy as np
 from ipmj.indices import metrics
 from ipmj.indices.evaluation import evaluate, swingup_energy_error
 from ipmj.plant.parameters import ACTUATOR_LIMIT, TABLE_I
-from ipmj.problem.tasks import SWINGUP, check_task_configuration, task as get_task
+from ipmj.problem.tasks import SWINGUP, Task, check_task_configuration, task as get_task
 from ipmj.gains.records import FAMILIES
 
 __all__ = [
@@ -149,10 +149,12 @@ def _settling(ts: float | None, horizon: float) -> float:
     return horizon + NOT_SETTLED_PENALTY if ts is None else ts
 
 
-def run_cost(run, task_name: str, *, angle_settling: bool = True) -> tuple[float, dict[str, Any]]:
-    """The cost of one run (module docstring) and the indices behind it; ``angle_settling``:
-    whether the pendulum angle's settling time counts (balance, noise-free conditions)."""
-    t = get_task(task_name)
+def run_cost(run, task: Task | str, *, angle_settling: bool = True) -> tuple[float, dict[str, Any]]:
+    """The cost of one run of ``task`` (a ``Task``, as ``Scenario.task_value`` gives it, or a
+    task's name) and the indices behind it (module docstring); ``angle_settling``: whether the
+    pendulum angle's settling time counts (balance, noise-free conditions)."""
+    t = get_task(task) if isinstance(task, str) else task
+    task_name = t.name
     horizon = float(run.metadata.get("scenario", {}).get("duration") or t.duration)
     if run.status != "completed":
         return INFEASIBLE + (horizon - run.end_time), {"status": run.status, "end_time": run.end_time}
@@ -161,7 +163,7 @@ def run_cost(run, task_name: str, *, angle_settling: bool = True) -> tuple[float
     measure = "cart velocity" if t.output == "velocity" else "cart position"
     idx = evaluate(run, t, measure)["indices"]
     j = (_settling(idx["settling_time"], horizon) + OVERSHOOT_WEIGHT * idx["overshoot_pct"]
-         + ITAE_WEIGHT * idx["itae"] / abs(t.reference.amplitude))
+         + ITAE_WEIGHT * idx["itae"] / t.reference.size)
     info: dict[str, Any] = {"status": run.status, "settling_time": idx["settling_time"],
                             "overshoot_pct": idx["overshoot_pct"], "itae": idx["itae"], "peak_force": idx["peak_force"]}
     if task_name == "balance":
@@ -198,7 +200,7 @@ def _one(item) -> tuple[float, dict[str, Any]]:
         if not _refused_gains(scenario, exc):
             raise
         return _refused(scenario, exc)
-    return run_cost(run, scenario.task, angle_settling=scenario.condition != "disturbance")
+    return run_cost(run, scenario.task_value, angle_settling=scenario.condition != "disturbance")
 
 
 def _refused_gains(scenario, exc: BaseException) -> bool:
@@ -238,7 +240,7 @@ def evaluate_batch(batch: list) -> list[tuple[float, dict[str, Any]]]:
         elif isinstance(run, Exception):  # as _one: only a refused gain set is a cost
             raise run
         else:
-            out.append(run_cost(run, scenario.task, angle_settling=scenario.condition != "disturbance"))
+            out.append(run_cost(run, scenario.task_value, angle_settling=scenario.condition != "disturbance"))
     return out
 
 
