@@ -332,7 +332,6 @@ def test_a_plugin_that_refuses_its_options_is_a_row_not_a_failure(tmp_path, monk
 def test_the_reproduction_and_the_tuning_raise_an_environment_failure(monkeypatch):
     # The same rule outside the sweeps: a reproduction's job and a tuning candidate's run raise
     # a missing file or an unloadable plug-in; a plug-in's refusal of its gains is still a cost.
-    import ipmj.experiments.runner as runner
     import ipmj.runs.scenario
     from ipmj.experiments.runner import Job, run_job, run_jobs_together
     from ipmj.gains.plugins import PluginError

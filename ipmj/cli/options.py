@@ -409,5 +409,8 @@ def add_reference_option(p: argparse.ArgumentParser) -> None:
 
 
 def job_settings_of(args: argparse.Namespace) -> JobSettings:
-    """The job settings a command was given (``--band``; the defaults for a command without)."""
-    return JobSettings(band=getattr(args, "band", SETTLING_BAND))
+    """The job settings a command starts with: the environment's (``ipmj.settings.from_environment``)
+    and its ``--band`` (2% for a command without)."""
+    from ipmj.settings import current
+
+    return current().replace(band=getattr(args, "band", SETTLING_BAND))

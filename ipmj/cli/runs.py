@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import shlex
 import sys
 from pathlib import Path
@@ -123,7 +122,6 @@ def _simulate_and_write(args: argparse.Namespace, scenario, json_path: Path, log
     from ipmj import log
     from ipmj.indices.evaluation import evaluate, measures_for
     from ipmj.paper.readings import DEFAULT_READING
-    from ipmj.problem.tasks import task
     from ipmj.runs.scenario import run_scenario
 
     out = json_path.parent
@@ -135,7 +133,7 @@ def _simulate_and_write(args: argparse.Namespace, scenario, json_path: Path, log
         raise CliError(str(exc)) from None
     result = {"scenario": scenario.as_dict(), "status": run.status, "reason": run.reason,
               "end_time": run.end_time, "log": str(log_path), "measures": {},
-              **job_settings.current().describe()}  # the band the indices are judged in, where not 2%
+              **job_settings.current().judging()}  # the band the indices are judged in, where not 2%
     if plant is not None:  # the run's log records the plant file's contents
         run.metadata["plant_file"] = result["plant_file"] = {"name": plant["name"], "path": plant["path"],
                                                              "contents": plant["contents"]}

@@ -14,12 +14,15 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ipmj import settings as job_settings
 from ipmj.experiments.tables import TABLES, TableDef
+
+if TYPE_CHECKING:
+    from ipmj.bounds import BoundSpec
 
 __all__ = ["report_specs", "regenerate_shipped_bounds", "limit_section", "FEASIBILITY", "IMPOSSIBLE", "POSSIBLE", "NOT_SHOWN", "table_bounds", "feasibility", "judge_feasibility",
            "bound_trajectory", "opening_table", "ruled_out_text"]

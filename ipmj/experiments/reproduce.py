@@ -36,7 +36,7 @@ from ipmj.experiments.tables import (
     BASELINES, CONFIGURATIONS, DEFAULT_SEEDS, FORCE_LIMIT, GAINS, INDEX_KEYS, LOG_CHOICES, LOG_RULES, QUICK_HORIZON,
     QUICK_SEEDS, SUMMARIES, TABLES, TableDef, other_configuration, table,
 )
-from ipmj.gains.sets import PLUGIN_GAINS_ENV, gains_file
+from ipmj.gains.sets import gains_file
 from ipmj.log import versions
 from ipmj.mpc import settling_floor
 from ipmj.gains.plugins import versions as plugin_versions
@@ -492,7 +492,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
     doc = {
         "meta": {
             "command": command, "quick": quick, "jobs": jobs, "seeds": seeds, "force_limit": FORCE_LIMIT,
-            **job_settings.current().describe(),  # a settling band other than 2%, where one was asked for
+            **job_settings.current().judging(),  # a settling band other than 2%, where one was asked for
             "baselines": BASELINES,
             "horizons": horizons, "runs": len(results), "wall_s": time.perf_counter() - t_start,
             "phases_s": phases,
@@ -503,7 +503,7 @@ def _reproduce_into(stage: Path, tdefs: list[TableDef], t_start: float, *, quick
             "versions": dict(versions()),
             **{row.key: {**plugin_versions(row.spec), "gains": row.gains,
                          "untuned": [{"task": t, "configuration": c} for t, c in sorted(row.untuned)],
-                         "gains_file": os.environ.get(PLUGIN_GAINS_ENV) if row.key == plugin_rows.ROW else None}
+                         "gains_file": job_settings.current().plugin_gains if row.key == plugin_rows.ROW else None}
                for row in rows},
         },
         "tables": table_json,

@@ -25,7 +25,7 @@ paper's design procedure, equations (8)-(11) with its Q and R (``ipmj.paper.prin
 ``LQR_R``), carried out on the linearisation of the run's configuration (``ipmj.gains.build.lqr_law``
 solves the Riccati equation and computes N from equation (11)); the paper gives only numbers
 for the other families, so they have no ``design`` set; ``tuned`` is read from the data file
-(or the file the environment variable ``IPMJ_TUNED_GAINS`` names: ``ipmj run --tuned-gains``),
+(or the job's own, ``ipmj.settings.JobSettings.tuned_gains``: ``ipmj run --tuned-gains``),
 parsed once per process into frozen records (a reproduction resolves gains for each of its
 hundreds of runs). ``ipmj.gains.build.build_controller`` turns a gain set into a controller.
 
@@ -57,7 +57,7 @@ from types import MappingProxyType
 from typing import Any, Protocol
 
 from ipmj.paper import printed as paper
-from ipmj.settings import environment_variable
+from ipmj import settings as job_settings
 from ipmj.gains.records import (
     BEYOND_PAPER, CHANNEL_RECORDS, FAMILIES, FUZZY_SCALING, MRAC_ADAPTATION, SHARED_GAINS, SWINGUP_TUNED, AdaptiveGains,
     FuzzyGains, GainSet, HybridGains, LoopGains, LQRGains, PIDGains, check_family,
@@ -87,27 +87,29 @@ GAIN_SETS = ("paper", "design", "tuned")
 #: Gain sets of a plug-in controller (``ipmj.gains.plugins``): ``default``, its own defaults (empty
 #: gains), or ``tuned``, its entry in a tuned-gains file (``ipmj tune --controller SPEC`` writes one).
 PLUGIN_GAIN_SETS = ("default", "tuned")
-#: Environment variable naming a file of plug-in tuned gains, read before the tuned-gains file
-#: (``ipmj reproduce --gains FILE``: the plug-in's gains, ipmj's own for the paper's controllers).
-PLUGIN_GAINS_ENV = "IPMJ_PLUGIN_GAINS"
+#: The environment variable a user may set to name a file of plug-in tuned gains, read before
+#: the tuned-gains file (``ipmj reproduce --gains FILE`` sets ``JobSettings.plugin_gains``).
+PLUGIN_GAINS_ENV = job_settings.ENVIRONMENT["plugin_gains"]
 #: The families that have a ``design`` gain set: only LQR, whose design procedure the paper gives.
 DESIGN_FAMILIES = ("lqr",)
 #: The tuned gain sets, written by ``ipmj tune`` (``ipmj/tuning.py``), shipped in ``ipmj/``.
 TUNED_GAINS_FILE = "tuned_gains.json"
-#: Environment variable naming a tuned-gains file to use instead (``ipmj run --tuned-gains``).
-TUNED_GAINS_ENV = "IPMJ_TUNED_GAINS"
+#: The environment variable a user may set to name a tuned-gains file to use instead
+#: (``ipmj run --tuned-gains`` sets ``JobSettings.tuned_gains``).
+TUNED_GAINS_ENV = job_settings.ENVIRONMENT["tuned_gains"]
 #: Independent tunes of the searches the paper's claims rest on, ``tunes/tune_S.json`` in
 #: ``ipmj/`` (``ipmj tune --seed S``): tune S >= 1 of a scenario's ``tuned`` gains. Tune 0 is
 #: the tuned-gains file itself (``TUNED_GAINS_FILE``, or ``TUNED_GAINS_ENV``'s), what ``tuned``
 #: gives by default.
 TUNES_FOLDER = "tunes"
-#: Environment variable naming a folder of ``tune_S.json`` files to use instead (your own tunes).
-TUNES_ENV = "IPMJ_TUNES"
+#: The environment variable a user may set to name a folder of ``tune_S.json`` files to use
+#: instead (your own tunes: ``JobSettings.tunes``).
+TUNES_ENV = job_settings.ENVIRONMENT["tunes"]
 
 
 def tunes_folder():
-    """The folder of the independent tunes: ``TUNES_ENV``'s, else ipmj's own."""
-    own = os.environ.get(TUNES_ENV)
+    """The folder of the independent tunes: the job's (``JobSettings.tunes``), else ipmj's own."""
+    own = job_settings.current().tunes
     return Path(own) if own else resources.files("ipmj").joinpath(TUNES_FOLDER)
 
 
@@ -336,9 +338,8 @@ def paper_gains(family: str, task_name: str, configuration: str, *,
 
 
 def tuned_gains_path() -> str | None:
-    """The tuned-gains file named by the environment variable ``IPMJ_TUNED_GAINS``, or None:
-    the file shipped with ipmj."""
-    return os.environ.get(TUNED_GAINS_ENV) or None
+    """The job's tuned-gains file (``JobSettings.tuned_gains``), or None: the file shipped with ipmj."""
+    return job_settings.current().tuned_gains
 
 
 @functools.lru_cache(maxsize=8)
@@ -398,11 +399,11 @@ def _plugin_entry(entry: Any, where: str) -> dict[str, float]:
 
 def plugin_gains(spec: str, configuration: str, task_name: str) -> dict[str, float]:
     """The tuned gains of the plug-in ``spec`` for a configuration and task: its entry in the
-    file ``IPMJ_PLUGIN_GAINS`` names, else in the tuned-gains file (``tuned_gains_path``), else
+    job's plug-in gains file (``JobSettings.plugin_gains``), else in the tuned-gains file (``tuned_gains_path``), else
     for a plug-in of ``SHARED_GAINS`` the entry of the one whose gains it shares; ``ValueError``
     saying how to make one where none has it."""
     # The plug-in file where one is given, then the tuned-gains file in use (None: ipmj's own).
-    sources = [p for p in (os.environ.get(PLUGIN_GAINS_ENV) or None,) if p] + [tuned_gains_path()]
+    sources = [p for p in (job_settings.current().plugin_gains,) if p] + [tuned_gains_path()]
     for name in (spec, *((SHARED_GAINS[spec],) if spec in SHARED_GAINS else ())):
         for path in dict.fromkeys(sources):
             data = _tune_json(path)  # parsed once per process and file: looked up per run
@@ -478,12 +479,11 @@ def resolve_gains(scenario: _ScenarioLike) -> dict[str, Any]:
 
 @contextlib.contextmanager
 def gains_file(path: str | os.PathLike | None, *, plugin: bool = False) -> Iterator[None]:
-    """Within the block (and in the worker processes started in it, which inherit the
-    environment) the ``tuned`` gain sets come from ``path``: ``TUNED_GAINS_ENV``, or with
-    ``plugin`` a plug-in's, ``PLUGIN_GAINS_ENV``; None: no change."""
-    name = PLUGIN_GAINS_ENV if plugin else TUNED_GAINS_ENV
+    """Within the block (and in its workers: the job's settings travel to them) the ``tuned``
+    gain sets come from ``path``: ``JobSettings.tuned_gains``, or with ``plugin`` a plug-in's,
+    ``JobSettings.plugin_gains``; None: no change."""
     if path is None:
         yield
         return
-    with environment_variable(name, str(path)):
+    with job_settings.using(**{"plugin_gains" if plugin else "tuned_gains": str(path)}):
         yield

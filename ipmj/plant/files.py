@@ -18,14 +18,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from ipmj.settings import environment_variable
+from ipmj import settings as job_settings
 from ipmj.plant.parameters import CartPoleParams
 
 __all__ = ["load_plant", "plant_name", "PLANT_ENV", "plant_file", "active_plant", "BODY"]
 
 #: The environment variable through which a run (and the workers of a reproduction) meets a
 #: plant file's plant in place of Table I (``plant_file``).
-PLANT_ENV = "IPMJ_PLANT_FILE"
+PLANT_ENV = job_settings.ENVIRONMENT["plant_file"]
 #: The fields of a plant file that make its body (the scenario's plant options are the rest).
 BODY = ("M", "m", "l", "g", "bob_inertia")
 
@@ -65,20 +65,20 @@ def plant_name(path: str | Path) -> str:
 
 @contextlib.contextmanager
 def plant_file(path: str | os.PathLike | None) -> Iterator[None]:
-    """Within the block (and in the worker processes started in it, which inherit the
-    environment) every scenario's run meets the plant of ``path`` (``ipmj.runs.scenario``); None: no
-    change. ``ValueError`` at once if the file fails validation."""
+    """Within the block (and in its workers: the job's settings travel to them,
+    ``ipmj.settings.JobSettings.plant_file``) every scenario's run meets the plant of ``path``
+    (``ipmj.runs.scenario``); None: no change. ``ValueError`` at once if the file fails validation."""
     if path is None:
         yield
         return
     load_plant(path)
-    with environment_variable(PLANT_ENV, str(Path(path).resolve())):
+    with job_settings.using(plant_file=str(Path(path).resolve())):
         yield
 
 
 def active_plant() -> tuple[CartPoleParams, str, str] | None:
     """The plant of ``plant_file``'s block: (parameters, name, path), or None outside one."""
-    path = os.environ.get(PLANT_ENV)
+    path = job_settings.current().plant_file
     if not path:
         return None
     stat = os.stat(path)

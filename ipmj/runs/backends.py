@@ -364,12 +364,7 @@ class RayPool(Pool):
         ray = self._ray = _ray()
         self._owns = False
         if not ray.is_initialized():
-            env = dict(WORKER_ENV)
-            from ipmj.gains.sets import PLUGIN_GAINS_ENV, TUNED_GAINS_ENV  # the workers read the same gains
-
-            for name in (TUNED_GAINS_ENV, PLUGIN_GAINS_ENV):
-                if os.environ.get(name):
-                    env[name] = os.environ[name]
+            env = dict(WORKER_ENV)  # the job's settings go with each task (``_call``)
             options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                        "logging_level": logging.WARNING, "runtime_env": {"env_vars": env}}
             if address is None:  # "local": a new instance even where a cluster runs here

@@ -259,7 +259,7 @@ def tune_all(*, families: Sequence[str] = TUNED_FAMILIES, configurations: Sequen
                        "same robust cost, actuator limit and convergence rule for every controller.",
         "command": command,
         "cost": {**tc.describe(), **({} if horizon is None else {"horizon_s": horizon}),
-                 **job_settings.current().describe(),  # a band other than 2%, where the job judged in one
+                 **job_settings.current().judging(),  # a band other than 2%, where the job judged in one
                  "optimizer": "CMA-ES (cma) on log parameters in a box, restarts; ipmj.tuning.search",
                  "convergence": "a restart stops when its best improved < 0.1% over its last 30% of evaluations; a "
                                 "search has converged when its best and another restart agree within 1%",
