@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from ipmj.controllers.fuzzy import CompiledFuzzyInference, FuzzyPIDController, SkfuzzyReference
+from ipmj.controllers.fuzzy import CompiledFuzzyInference, FuzzyPIDController, SkfuzzyEvaluator
 from ipmj.loop.native.fuzzy import evaluate_grid
 from ipmj.loop.native.lower import fuzzy_block
 
@@ -48,7 +48,7 @@ def measure(args) -> dict:
     # numpy 2 deprecates skfuzzy's np.maximum(a, b, out) call; harmless here.
     warnings.filterwarnings("ignore", category=DeprecationWarning, module="skfuzzy")
     rng = np.random.default_rng(0)
-    reference = SkfuzzyReference()
+    reference = SkfuzzyEvaluator()
     compiled = CompiledFuzzyInference()
 
     # Distinct inputs every call, in and beyond the universe, so skfuzzy's cache never hits.

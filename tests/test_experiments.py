@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from ipmj.experiments import analysis, readings
+from ipmj.experiments import analysis, readings_section as readings
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs
 from ipmj.experiments.tables import (
     BASELINES, CLAIMS, CONFIGURATIONS, CONTROLLERS, GAIN_CONTROLLERS, GAINS, LOG_RULES, QUICK_HORIZON, QUICK_SEEDS,

@@ -17,7 +17,7 @@ from ipmj.controllers.fuzzy import (
     FuzzyTerm,
     LinguisticVariable,
     RuleBase,
-    SkfuzzyReference,
+    SkfuzzyEvaluator,
     default_rule_base,
     diagonal_rule_table,
 )
@@ -32,8 +32,8 @@ def compiled() -> CompiledFuzzyInference:
 
 
 @pytest.fixture(scope="module")
-def reference() -> SkfuzzyReference:
-    return SkfuzzyReference()
+def reference() -> SkfuzzyEvaluator:
+    return SkfuzzyEvaluator()
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +73,7 @@ def test_compiled_equals_skfuzzy_on_coarse_universes(points):
     rb = dataclasses.replace(default_rule_base(), universe_points=points)
     g = np.linspace(-1.2, 1.2, 31)
     a, b = np.meshgrid(g, g, indexing="ij")
-    ref = SkfuzzyReference(rb).evaluate(a, b)
+    ref = SkfuzzyEvaluator(rb).evaluate(a, b)
     comp = CompiledFuzzyInference(rb).evaluate(a, b)
     assert np.max(np.abs(comp - ref)) <= TOL
 
@@ -89,7 +89,7 @@ def test_compiled_equals_skfuzzy_on_uneven_partitions():
                              pi_error=LinguisticVariable("pi_error", (-1.0, 1.0), terms))
     g = np.linspace(-1.3, 1.3, 41)
     a, b = np.meshgrid(g, g, indexing="ij")
-    ref = SkfuzzyReference(rb).evaluate(a, b)
+    ref = SkfuzzyEvaluator(rb).evaluate(a, b)
     assert np.max(np.abs(CompiledFuzzyInference(rb).evaluate(a, b) - ref)) <= TOL
 
 
@@ -100,7 +100,7 @@ def test_skfuzzy_gives_no_output_when_no_rule_fires():
     rb = RuleBase(v, dataclasses.replace(v, name="b"), dataclasses.replace(v, name="u"),
                   ((0, 1), (1, 0)), 21)
     with pytest.raises(KeyError):
-        SkfuzzyReference(rb)(0.0, 0.0)
+        SkfuzzyEvaluator(rb)(0.0, 0.0)
     with pytest.raises(ValueError, match="Ruspini partition"):
         CompiledFuzzyInference(rb)
 

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ipmj.controllers.fuzzy import (CompiledFuzzyInference, FuzzyTerm, LinguisticVariable, SkfuzzyReference,
+from ipmj.controllers.fuzzy import (CompiledFuzzyInference, FuzzyTerm, LinguisticVariable, SkfuzzyEvaluator,
                                     default_rule_base)
 from ipmj.loop.native.fuzzy import evaluate
 
@@ -25,7 +25,7 @@ def test_compiled_evaluator_equals_skfuzzy_and_the_python_evaluator_on_the_101_g
     native = evaluate(python, a, b)
     assert native.shape == (101, 101) and np.all(np.isfinite(native))
     assert np.array_equal(native, python.evaluate(a, b))  # bit for bit
-    assert np.max(np.abs(native - SkfuzzyReference().evaluate(a, b))) <= TOL
+    assert np.max(np.abs(native - SkfuzzyEvaluator().evaluate(a, b))) <= TOL
 
 
 @pytest.mark.parametrize("points", [9, 17, 41, 201])

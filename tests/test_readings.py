@@ -2,7 +2,7 @@
 
 The stability statements of the ``table2-velocity-loop`` reading are checked three ways: the
 low-frequency Routh condition the issue quotes, the eigenvalues of the linearised hanging loop
-(``ipmj.experiments.readings.cart_loop_matrix``) against python-control's own interconnection,
+(``ipmj.experiments.readings_section.cart_loop_matrix``) against python-control's own interconnection,
 and a MuJoCo run.
 """
 
@@ -23,7 +23,7 @@ from ipmj.controllers.mrac import AdaptivePID
 from ipmj.controllers.pid import DERIVATIVE_FILTER_TIME
 from ipmj.plant.equations import linearise
 from ipmj.indices.evaluation import evaluate
-from ipmj.experiments import readings as rx
+from ipmj.experiments import readings_section as rx
 from ipmj.experiments.tables import TABLES
 from ipmj.gains.sets import PIDGains, paper_gain_set, resolve
 from ipmj.plant.parameters import TABLE_I

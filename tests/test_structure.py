@@ -106,7 +106,7 @@ def test_cli_is_a_package_of_small_modules():
     assert not (PACKAGE / "cli.py").exists() and not (PACKAGE / "cli_logs.py").exists()
     assert not (PACKAGE / "experiments" / "cli.py").exists()
     names = {p.name for p in cli.glob("*.py")}
-    assert {"__init__.py", "__main__.py", "options.py", "command.py", "assess.py", "runs.py", "logs.py",
+    assert {"__init__.py", "__main__.py", "options.py", "command.py", "assess.py", "run.py", "tune.py", "logs.py",
             "reproduce.py"} <= names
     for p in cli.glob("*.py"):
         assert len(p.read_text().splitlines()) < 500, p.name

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from ipmj.cli import assess, bound, faults, gl, identify, logs, reproduce, runs, sweep
+from ipmj.cli import assess, bound, faults, gl, identify, logs, reproduce, run, sweep, tune
 from ipmj import settings as job_settings
 from ipmj.cli.options import OneLineParser, job_settings_of
 
@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The parser of every sub-command; each sets ``func``, the command to call with the options."""
     parser = OneLineParser(prog="ipmj", description="MuJoCo cart-pole testbed")
     sub = parser.add_subparsers(dest="command", required=True)
-    for module in (assess, runs, logs, reproduce, sweep, bound, identify):
+    for module in (assess, run, tune, logs, reproduce, sweep, bound, identify):
         module.register(sub)
     return parser
 

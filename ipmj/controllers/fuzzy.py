@@ -10,7 +10,7 @@ Pieces, from data to control loop:
 * ``ipmj.controllers.fuzzy_rules``: :class:`FuzzyTerm`, :class:`LinguisticVariable`,
   :class:`RuleBase`, the rule base as plain, frozen data; :func:`default_rule_base` builds the
   one used here, with the defaults of :class:`FuzzyDefaults`.
-* ``ipmj.controllers.fuzzy_reference``: :class:`SkfuzzyReference`, the same rule base evaluated
+* ``ipmj.controllers.fuzzy_skfuzzy``: :class:`SkfuzzyEvaluator`, the same rule base evaluated
   by ``skfuzzy.control``, the reference the tests compare against (far too slow for the loop).
 * ``ipmj.controllers.fuzzy_inference``: :class:`CompiledFuzzyInference`, an exact, closed-form
   reproduction of what the reference computes (to rounding), fast enough for the 1 kHz loop
@@ -29,7 +29,7 @@ import numpy as np
 
 from ipmj.controllers.base import check_finite, check_output_index, check_positive
 from ipmj.controllers.fuzzy_inference import CompiledFuzzyInference
-from ipmj.controllers.fuzzy_reference import SkfuzzyReference
+from ipmj.controllers.fuzzy_skfuzzy import SkfuzzyEvaluator
 from ipmj.controllers.fuzzy_rules import (
     DEFAULTS,
     TERM_LABELS,
@@ -52,7 +52,7 @@ __all__ = [
     "evenly_spaced_terms",
     "diagonal_rule_table",
     "default_rule_base",
-    "SkfuzzyReference",
+    "SkfuzzyEvaluator",
     "CompiledFuzzyInference",
     "FuzzyPIDController",
 ]

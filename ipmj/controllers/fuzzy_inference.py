@@ -52,7 +52,7 @@ class _Partition:
 
 
 class CompiledFuzzyInference:
-    """Exact fast reproduction of :class:`SkfuzzyReference` for scalar inputs.
+    """Exact fast reproduction of :class:`SkfuzzyEvaluator` for scalar inputs.
 
     What ``skfuzzy.control`` 0.5.0 computes, and what this class does in closed form:
 

@@ -24,7 +24,7 @@ from typing import Any
 from ipmj import files
 from ipmj.experiments import physical_limit
 from ipmj.experiments.analysis import NOT_SETTLED
-from ipmj.experiments.readings import render as render_readings
+from ipmj.experiments.readings_section import render as render_readings
 from ipmj.experiments.tables import (
     GAINS, INDEX_KEYS, SECTION_CONFIGURATION, SUMMARIES, TABLES, TableDef, other_configuration,
 )
@@ -330,7 +330,7 @@ def write_report(out: Path, doc: dict[str, Any], *, sections: Sequence[ReportSec
         "",
     ]
     lines += claims_section(doc["claims"], primary=True)
-    if doc.get("readings"):  # ipmj.experiments.readings: the verdicts under each reading of the paper
+    if doc.get("readings"):  # ipmj.experiments.readings_section: the verdicts under each reading of the paper
         lines += ["", *render_readings(doc["readings"]).rstrip("\n").split("\n")]
     for section in sections:
         extra = section(doc, out)

@@ -27,7 +27,7 @@ from typing import Any
 from ipmj import settings as job_settings
 from ipmj import files
 from ipmj.experiments import (
-    analysis, beyond_paper, physical_limit, plugin_rows, readings, report, swingup_section, tuning_report, tunes,
+    analysis, beyond_paper, physical_limit, plugin_rows, readings_section as readings, report, swingup_section, tuning_report, tunes,
 )
 from ipmj.experiments.figures import make_figure, response_spec, summary_spec
 from ipmj.experiments.runner import Executor, Job, run_job, run_jobs

@@ -11,8 +11,8 @@ Two engines run ``simulate``, with the same rules and the same results:
   large batches: every run costs about what the bare physics costs. Every controller class
   of ``ipmj.controllers`` has a twin (``ipmj.loop.native.lower.supports``); its arithmetic is the
   Python class's, operation for operation, and the runs are equal bit for bit.
-- ``python``: the controller object itself, called from a Python callback. It is the
-  reference the native engine is tested against, and the engine of any other controller:
+- ``python``: the controller object itself, called from a Python callback. It is the plain
+  engine the native engine is tested against, and the engine of any other controller:
   ``engine="native"`` falls back to it with a ``PythonEngineFallback`` warning, once per
   controller class (and, silently, for a reference that is not finite everywhere).
 

@@ -4,7 +4,7 @@ The paper is ambiguous in places where the choice can decide a verdict (issue 14
 ipmj builds one reading by default (``as-built``, what the code has always done: runs under
 it are bit-identical to runs before readings existed); each other reading changes exactly one
 thing, and the reproduction runs it beside the default and says whether a verdict changes
-(``ipmj.experiments.readings``). A reading is part of a scenario (``Scenario.reading``), so
+(``ipmj.experiments.readings_section``). A reading is part of a scenario (``Scenario.reading``), so
 its runs have their own keys, file stems and log metadata, and ``replay`` repeats them.
 
 ``as-built``

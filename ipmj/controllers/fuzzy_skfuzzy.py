@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike
 
 from ipmj.controllers.fuzzy_rules import LinguisticVariable, RuleBase, default_rule_base
 
-__all__ = ["SkfuzzyReference"]
+__all__ = ["SkfuzzyEvaluator"]
 
 def _quiet_skfuzzy() -> None:
     """Silence two harmless skfuzzy 0.5.0 warnings inside a ``catch_warnings`` block."""
@@ -24,7 +24,7 @@ def _quiet_skfuzzy() -> None:
     warnings.filterwarnings("ignore", message="Input array is shape", category=UserWarning)
 
 
-class SkfuzzyReference:
+class SkfuzzyEvaluator:
     """The rule base evaluated by ``skfuzzy.control`` (reference for tests; too slow for the loop).
 
     Mamdani: AND = min (``np.fmin``), aggregation = max (``np.fmax``), clipping implication,
