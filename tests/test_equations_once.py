@@ -65,15 +65,12 @@ def test_numpy_casadi_and_numba_forms_equal_mujoco(name, configuration):
     f = ca.Function("f", [x, u], [casadi_derivative(x, u, params, configuration)])
     got = np.array([np.asarray(f(s, F)).ravel()[[1, 3]] for s, F in zip(states, forces)])
     assert _close(got, want) < TOL
-    if params.rod_fraction == 0.0:  # the identification's model: a point bob, no bob inertia, no dry friction
+    if params.rod_fraction == 0.0:  # the identification's model: a point bob with Table I's bob inertia
         q = equations.hinge_angle(states[:, 0], configuration)
-        # m l^2 + 1e-300 is m l^2, the identification's inertia; MuJoCo needs more (its numpy form
-        # equals MuJoCo above), so this form is held to the numpy form of that plant.
-        point = equations.accelerations(states, forces, params.replace(bob_inertia=1e-300), configuration)
         got = np.array([identification_model._derivative(qi, s[1], s[3], F, params.M, params.m, params.l, params.g,
                                                          params.cart_damping, params.pivot_damping, 0.0, 1e-3)
                         for qi, s, F in zip(q, states, forces)])
-        assert _close(got, point) < TOL
+        assert _close(got, want) < TOL
 
 
 @pytest.mark.parametrize("name", list(PLANTS))

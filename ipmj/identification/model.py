@@ -7,8 +7,9 @@ soft constraint, not a step)::
     (M + m) x'' + m l cos q q'' - m l sin q q'^2 = F - b x' - f s(x')
     m l cos q x'' + m l^2 q'' - m g l sin q = -c q'
 
-with ``b = cart_damping``, ``c = pivot_damping``, ``f = cart_coulomb`` (the bob a point:
-Table I's bob inertia, 1e-9 kg m^2, is far below anything data can see). ``simulate`` integrates
+with ``b = cart_damping``, ``c = pivot_damping``, ``f = cart_coulomb`` (the bob a point with
+Table I's bob inertia, ``BOB_INERTIA``: far below anything data can see, and what MuJoCo's
+plant carries, so that this model equals MuJoCo's to rounding). ``simulate`` integrates
 it (classical RK4 at the data's period, the force held over each sample), compiled by numba from
 the one definition of the equations (``ipmj.plant.equations.lagrange_terms``).
 """
@@ -21,6 +22,7 @@ import numba
 import numpy as np
 
 from ipmj.plant.equations import Coefficients, cramer, lagrange_terms
+from ipmj.plant.parameters import BOB_INERTIA
 
 __all__ = ["COULOMB_SPEED", "PARAMETERS", "simulate"]
 
@@ -38,7 +40,7 @@ _cramer = numba.njit(cache=True)(cramer)
 
 @numba.njit(cache=True)
 def _derivative(q, qd, xd, force, M, m, l, g, b, c, f, eps):
-    k = Coefficients(M + m, m * l, m * l * l, m * g * l, b, c, f)
+    k = Coefficients(M + m, m * l, m * l * l + BOB_INERTIA, m * g * l, b, c, f)
     h00, h01, h11, r0, r1 = _terms(math.sin(q), math.cos(q), qd, xd, force, k, math.tanh(xd / eps))
     return _cramer(h00, h01, h11, r0, r1)
 
