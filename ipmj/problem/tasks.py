@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -47,8 +47,28 @@ class ReferenceSignal(Protocol):
 OUTPUT_INDEX = {"angle": 0, "position": 2, "velocity": 3}
 
 
+class _ToAmplitude:
+    """What a reference that goes from ``initial`` to ``amplitude`` gives besides its values:
+    ``final``, ``size`` and ``describe`` (``ReferenceSignal``); ``KIND`` names it."""
+
+    KIND: ClassVar[str] = ""
+
+    @property
+    def final(self) -> float:
+        """The value it ends at (the output's unit)."""
+        return self.amplitude
+
+    @property
+    def size(self) -> float:
+        """``|amplitude - initial|``: what a normalised index divides by."""
+        return abs(self.amplitude - self.initial)
+
+    def describe(self) -> dict:
+        return {"kind": self.KIND, **field_values(self)}
+
+
 @dataclasses.dataclass(frozen=True)
-class Step:
+class Step(_ToAmplitude):
     """A step reference: ``initial`` before ``start``, ``amplitude`` from ``start`` on.
 
     Attributes:
@@ -57,6 +77,7 @@ class Step:
         initial: value before the step.
     """
 
+    KIND: ClassVar[str] = "step"
     amplitude: float
     start: float = 0.0
     initial: float = 0.0
@@ -76,22 +97,10 @@ class Step:
         """The reference at ``times`` (s), shape like ``times``."""
         return np.where(np.asarray(times) >= self.start, self.amplitude, self.initial).astype(float)
 
-    @property
-    def final(self) -> float:
-        """The value it ends at (the output's unit)."""
-        return self.amplitude
-
-    @property
-    def size(self) -> float:
-        """``|amplitude - initial|``: what a normalised index divides by."""
-        return abs(self.amplitude - self.initial)
-
-    def describe(self) -> dict:
-        return {"kind": "step", **field_values(self)}
 
 
 @dataclasses.dataclass(frozen=True)
-class Ramp:
+class Ramp(_ToAmplitude):
     """A ramp reference: ``initial`` until ``start``, then a constant-speed move to
     ``amplitude`` over ``duration`` s, then held there.
 
@@ -102,6 +111,7 @@ class Ramp:
         initial: value before it.
     """
 
+    KIND: ClassVar[str] = "ramp"
     amplitude: float
     duration: float = 1.0
     start: float = 0.0
@@ -125,16 +135,6 @@ class Ramp:
         frac = np.clip((np.asarray(times, dtype=float) - self.start) / self.duration, 0.0, 1.0)
         return self.initial + (self.amplitude - self.initial) * frac
 
-    @property
-    def final(self) -> float:
-        return self.amplitude
-
-    @property
-    def size(self) -> float:
-        return abs(self.amplitude - self.initial)
-
-    def describe(self) -> dict:
-        return {"kind": "ramp", **field_values(self)}
 
 
 #: The reference signals a run may choose, by the name ``--reference`` takes: each built from
