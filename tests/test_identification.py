@@ -9,6 +9,7 @@ interval (an interval whose level is a promise: this test checks it on these see
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 
@@ -201,3 +202,74 @@ def test_ipmj_tune_and_the_environments_take_the_plant_file(heavy_log, tmp_path)
     assert params.M == pytest.approx(1.5 * 1.2)  # the condition's variation on the rig's cart
     with pytest.raises(ValueError, match="cannot read plant file"):
         EnvOptions(plant=str(tmp_path / "missing.json"))
+
+
+# --- any rate, and no silent failure (issue 44, item 6) -----------------------------------------
+
+def _recording_at(rate: int, *, seconds: float = 20.0, seed: int = 3):
+    """The heavy rig recorded at ``rate`` Hz: its MuJoCo plant stepped at 1 kHz under a force
+    held over each recorded sample, sampled at the recording's period through the sensors' noise."""
+    from ipmj.identification.recording import Recording
+
+    k = 1000 // rate
+    u = multisine(seconds, seed=seed)[::k]
+    sensors = SensorModel((1e-3, 0, 1e-4, 0), (0.0015, 0, 1e-5, 0), 0)
+    run = simulate(np.repeat(u, k), params=TABLE_I.replace(**RIGS["heavy"]), configuration="hanging",
+                   sensors=sensors, seed=1)
+    s = run.measured_state[::k][:len(u)]
+    return Recording(t=np.arange(len(u)) * k * 1e-3, x=s[:, 2].copy(), theta=s[:, 0].copy(), force=u.copy(),
+                     configuration="hanging", source="memory", sha256="")
+
+
+def test_a_500_hz_recording_is_identified_at_its_own_period():
+    # The plant is stepped twice per sample with the force held (ipmj.identification.plant_fit):
+    # stepping once per sample, as before, gave M 0.012 kg for 0.95 on such data. The intervals'
+    # coverage is issue 44's item 4; here the estimates.
+    from ipmj.identification.plant_fit import steps_per_sample
+
+    assert steps_per_sample(0.002) == (2, 0.001) and steps_per_sample(0.01) == (10, 0.001)
+    assert steps_per_sample(0.0005) == (1, 0.0005)
+    found = identify(_recording_at(500))
+    for name, true in RIGS["heavy"].items():
+        if name in TOLERANCE:
+            assert abs(found.values[name] / true - 1) <= TOLERANCE[name], (name, found.values[name], true)
+    assert max(found.fit["nrmse_held_back"].values()) < 0.02 and found.fit["converged"]
+
+
+def test_a_rate_outside_the_range_is_refused_and_a_poor_fit_is_named(tmp_path, capsys):
+    from ipmj.identification.estimate import fit_problems
+    from ipmj.identification.recording import Recording
+
+    rec = _recording_at(500, seconds=8.0)
+    slow = Recording(t=rec.t * 20, x=rec.x, theta=rec.theta, force=rec.force, configuration="hanging",
+                     source="memory", sha256="")
+    with pytest.raises(IdentificationError, match="rate is 25 Hz: ipmj identifies recordings from 100 Hz to 2000 Hz"):
+        identify(slow)
+    found = identify(rec)
+    poor = dataclasses.replace(found, fit={**found.fit, "nrmse_held_back": {"x": 0.27, "theta": 0.96}})
+    assert fit_problems(found) == [] and fit_problems(poor) == [
+        "the model does not predict the held-back part: normalised RMS error x 0.27, theta 0.96 (above 0.1)"]
+    assert "interval_note" in found.fit  # 5 blocks of fitted data for 6 parameters
+    stuck = dataclasses.replace(found, fit={**found.fit, "converged": False, "solver": "max_nfev"})
+    assert fit_problems(stuck)[0].startswith("the fit on the MuJoCo plant did not converge")
+
+
+def test_a_poor_fit_writes_no_plant_file_unless_asked(tmp_path, monkeypatch, capsys):
+    import ipmj.identification.estimate as estimate
+
+    rec = _recording_at(500, seconds=8.0)
+    path = tmp_path / "rig.csv"
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "x", "theta", "force"])
+        for row in zip(rec.t, rec.x, rec.theta, rec.force):
+            w.writerow([repr(float(v)) for v in row])
+    plant = tmp_path / "plant.json"
+    monkeypatch.setattr(estimate, "POOR_FIT", 1e-9)  # every fit is poor against this bar
+    argv = ["identify", str(path), "--configuration", "hanging", "--out", str(plant)]
+    assert main(argv) == 2 and not plant.exists()
+    err = capsys.readouterr().err
+    assert "the model does not predict the held-back part" in err and "--write-anyway" in err
+    assert len(err.strip().splitlines()) == 2  # the progress line, and the one line of the refusal
+    assert main([*argv, "--write-anyway"]) == 0 and plant.exists()
+    assert "note: the model does not predict" in capsys.readouterr().err

@@ -48,6 +48,7 @@ def _fixed(items: list[str] | None) -> dict[str, float]:
 
 def cmd_identify(args: argparse.Namespace) -> int:
     from ipmj.identification import IdentificationError, identify, read_recording
+    from ipmj.identification.estimate import fit_problems
     from ipmj.identification.document import draw_fit, plant_document
     from ipmj.identification.recording import parse_columns
 
@@ -65,6 +66,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
         found = identify(rec, fixed=fixed)
     except (IdentificationError, ValueError) as exc:
         raise CliError(str(exc)) from None
+    problems = fit_problems(found)
+    if problems and not args.write_anyway:
+        raise CliError("; ".join(problems) + f": no plant file written (--write-anyway writes {one_line(str(out))})")
+    for line in problems + ([found.fit["interval_note"]] if "interval_note" in found.fit else []):
+        print(f"ipmj identify: note: {line}", file=sys.stderr)
     wall = time.perf_counter() - t0
     command = "ipmj identify " + shlex.join(args.argv[1:] if args.argv and args.argv[0] == "identify" else args.argv)
     doc = plant_document(found, rec, name=args.name or out.stem, command=command)
@@ -135,6 +141,9 @@ def register(sub: Any) -> None:
     p.add_argument("--fix", nargs="+", metavar="NAME=VALUE",
                    help=f"hold parameters at known values ({', '.join(PARAMETERS)})")
     p.add_argument("--name", default=None, help="the plant's name (default: the file's stem)")
+    p.add_argument("--write-anyway", action="store_true",
+                   help="write the plant file even where the fit did not converge or predicts the held-back "
+                        "part poorly (normalised RMS error above 0.1)")
     p.set_defaults(func=cmd_identify)
 
     e = sub.add_parser("excite", help="a designed excitation (multisine) for a rig to play, as CSV")

@@ -41,7 +41,7 @@ def draw_fit(rec: Recording, found: Identified, path: Path) -> None:
 
     from ipmj.identification.plant_fit import simulate_on_plant
 
-    sim = simulate_on_plant(rec.configuration, found.values, rec.force, rest_state(rec))
+    sim = simulate_on_plant(rec.configuration, found.values, rec.force, rest_state(rec), rec.period)
     d = found.delay
     n = len(rec.t) - d
     t = rec.t[d:]

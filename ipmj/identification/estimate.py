@@ -31,8 +31,8 @@ from ipmj.identification.model import COULOMB_SPEED, PARAMETERS, simulate
 from ipmj.identification.recording import Recording
 from ipmj.plant.equations import regressors
 
-__all__ = ["SMOOTHING", "MAX_DELAY", "HELD_BACK", "IdentificationError", "Identified", "equation_error",
-           "hinge_angle", "rest_state", "output_error", "identify"]
+__all__ = ["SMOOTHING", "MAX_DELAY", "HELD_BACK", "RATES", "POOR_FIT", "IdentificationError", "Identified",
+           "equation_error", "hinge_angle", "rest_state", "output_error", "identify", "fit_problems"]
 
 #: Window of the Savitzky-Golay differentiator, s.
 SMOOTHING = 0.05
@@ -48,6 +48,11 @@ BLOCK = 1.0
 CONDITION = 1e-6
 #: A parameter group whose column is below this fraction of the largest carries nothing.
 EXCITATION = 1e-3
+#: The recording rates identified, Hz: the plant is stepped at the recording's period.
+RATES = (100.0, 2000.0)
+#: Above this normalised RMS error on the held-back part (x or theta), the model does not
+#: predict the rig: no plant file is written unless asked for (``ipmj identify --write-anyway``).
+POOR_FIT = 0.1
 
 
 class IdentificationError(ValueError):
@@ -127,6 +132,7 @@ def _solve(a: np.ndarray, rhs: np.ndarray, fixed: dict[str, float]) -> tuple[np.
     free = [i for i in range(6) if i not in {known[n] for n in fixed if n in known}]
     rhs = rhs - sum(a[:, known[n]] * v for n, v in fixed.items() if n in known)
     scale = np.linalg.norm(a[:, free], axis=0)
+    _check_regressors(a[:, free], scale, [GROUPS[i] for i in free])
     scale[scale == 0] = 1.0
     sol, *_ = np.linalg.lstsq(a[:, free] / scale, rhs, rcond=None)
     p = np.zeros(6)
@@ -135,6 +141,26 @@ def _solve(a: np.ndarray, rhs: np.ndarray, fixed: dict[str, float]) -> tuple[np.
         if n in known:
             p[known[n]] = v
     return p, float(np.sum((a @ p - rhs) ** 2))
+
+
+#: The equation error's parameter groups, in its columns' order (``_solve``).
+GROUPS = ("M + m", "m l", "cart_damping", "cart_coulomb", "m l^2", "pivot_damping")
+
+
+def _check_regressors(a: np.ndarray, norms: np.ndarray, groups: list[str]) -> None:
+    """Refuse a regressor that cannot separate its groups (module docstring): a column below
+    ``EXCITATION`` of the largest carries nothing; scaled columns whose reciprocal condition is
+    below ``CONDITION`` are nearly dependent (the groups of the weakest direction named)."""
+    weak = [g for g, n in zip(groups, norms) if not n >= EXCITATION * float(np.max(norms))]
+    if weak:
+        raise IdentificationError(f"the data cannot separate {', '.join(weak)}: its regressor carries almost nothing "
+                                  "(excite the motion it multiplies)")
+    _, s, vt = np.linalg.svd(a / norms, full_matrices=False)
+    if not s[-1] >= CONDITION * s[0]:
+        direction = np.abs(vt[-1])
+        named = [g for g, w in zip(groups, direction) if w >= 0.3 * float(np.max(direction))]
+        raise IdentificationError(f"the data cannot separate {', '.join(named)}: their regressors are nearly "
+                                  f"dependent (reciprocal condition {s[-1] / s[0]:.1e}); excite more varied motion")
 
 
 def _check_excitation(rec: Recording, xd: np.ndarray, qd: np.ndarray) -> None:
@@ -217,6 +243,26 @@ def output_error(rec: Recording, first: dict[str, float], delay: int, *, g: floa
                       fixed=tuple(fixed))
 
 
+def _check_rate(rec: Recording) -> None:
+    """Refuse a recording outside ``RATES``, naming its rate."""
+    rate = 1.0 / rec.period
+    if not RATES[0] * (1 - 1e-6) <= rate <= RATES[1] * (1 + 1e-6):
+        raise IdentificationError(f"the recording's rate is {rate:.4g} Hz: ipmj identifies recordings from "
+                                  f"{RATES[0]:g} Hz to {RATES[1]:g} Hz")
+
+
+def fit_problems(found: Identified) -> list[str]:
+    """Why the plant file should not be written (empty: none): the refinement's solver did not
+    converge, or the model predicts the held-back part poorly (``POOR_FIT``)."""
+    fit = found.fit
+    out = [] if fit.get("converged", True) else [f"the fit on the MuJoCo plant did not converge ({fit.get('solver')})"]
+    poor = {k: v for k, v in fit["nrmse_held_back"].items() if not v <= POOR_FIT}
+    if poor:
+        out.append("the model does not predict the held-back part: normalised RMS error "
+                   + ", ".join(f"{k} {v:.3g}" for k, v in poor.items()) + f" (above {POOR_FIT:g})")
+    return out
+
+
 def _batch_means_intervals(jac: np.ndarray, r: np.ndarray, n: int, k: int, dt: float) -> tuple[np.ndarray, int]:
     """95% half-widths of the fitted (scaled) parameters: the sandwich covariance
     ``(J'J)^-1 S (J'J)^-1`` with ``S`` from batch means of the score ``J_t r_t`` over blocks of
@@ -241,18 +287,20 @@ def identify(rec: Recording, *, fixed: dict[str, float] | None = None, g: float 
     from ipmj.identification.plant_fit import refine_on_plant, simulate_on_plant
 
     fixed = dict(fixed or {})
+    _check_rate(rec)
     first, delay = equation_error(rec, g=g, fixed=fixed)
+    end = int(round(len(rec.t) * (1 - HELD_BACK)))
+    # Delays fit windows of different lengths (end - delay residuals): compared by the mean cost.
     fits = sorted((output_error(rec, first, d, g=g, fixed=fixed) for d in range(max(0, delay - 2), delay + 2)),
-                  key=lambda f: f.fit["cost"])
+                  key=lambda f: f.fit["cost"] / (end - f.delay))
     if not on_plant:
         return fits[0]
-    end = int(round(len(rec.t) * (1 - HELD_BACK)))
     start, hinge = rest_state(rec), hinge_angle(rec)
     # The analytic model's dry friction blurs the delay too: the plant decides between the two
     # delays it fits best.
     refined = [(f, refine_on_plant(rec, f.values, f.delay, fixed=fixed, end=end, start=start, hinge=hinge))
                for f in fits[:2]]
-    best, (values, r, jac, info) = min(refined, key=lambda fr: fr[1][3]["cost"])
+    best, (values, r, jac, info) = min(refined, key=lambda fr: fr[1][3]["cost"] / (end - fr[0].delay))
     try:
         half, blocks = _batch_means_intervals(jac, r, end - best.delay, len(info["free"]), rec.period)
     except np.linalg.LinAlgError:
@@ -261,7 +309,7 @@ def identify(rec: Recording, *, fixed: dict[str, float] | None = None, g: float 
     half = half * info["scale"]
     intervals = {n: (values[n] - h, values[n] + h) for n, h in zip(info["free"], half)}
     intervals.update({n: (v, v) for n, v in fixed.items()})
-    whole = simulate_on_plant(rec.configuration, values, rec.force, start)
+    whole = simulate_on_plant(rec.configuration, values, rec.force, start, rec.period)
     d = best.delay
     m_all = len(rec.t) - d
 
@@ -275,5 +323,8 @@ def identify(rec: Recording, *, fixed: dict[str, float] | None = None, g: float 
            "nrmse_held_back": {"x": nrmse(whole[:m_all, 0], rec.x[d:], held),
                                "theta": nrmse(whole[:m_all, 1], hinge[d:], held)},
            "held_back": HELD_BACK, "samples": len(rec.t), "interval_blocks": blocks, "cost": info["cost"],
-           "nfev": info["nfev"], "model_fit": best.fit}
+           "nfev": info["nfev"], "converged": info["status"] > 0, "solver": info["message"], "model_fit": best.fit}
+    if blocks < 2 * len(info["free"]):
+        fit["interval_note"] = (f"{blocks} blocks of {BLOCK:g} s for {len(info['free'])} parameters: the 95% "
+                                f"intervals are unreliable below {2 * len(info['free'])} (record longer)")
     return Identified(values=values, intervals=intervals, first=best.first, delay=d, fit=fit, fixed=tuple(fixed))

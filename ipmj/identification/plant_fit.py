@@ -20,20 +20,34 @@ import scipy.optimize
 from ipmj.identification.model import PARAMETERS
 from ipmj.plant.parameters import TABLE_I
 
-__all__ = ["refine_on_plant", "simulate_on_plant", "STEP"]
+__all__ = ["refine_on_plant", "simulate_on_plant", "steps_per_sample", "STEP", "PLANT_TIMESTEP"]
 
 #: Relative step of the Jacobian's forward differences.
 STEP = 1e-5
+#: The plant's physics step, s (models/cartpole.xml).
+PLANT_TIMESTEP = 0.001
+
+
+def steps_per_sample(period: float) -> tuple[int, float]:
+    """How the plant is stepped over one recorded sample of ``period`` s, the force held:
+    ``(steps, timestep)``, whole physics steps of the plant's own 1 ms where the period is a
+    whole number of them (100 Hz: 10), else one step of the period itself (2 kHz: 0.5 ms)."""
+    steps = int(round(period / PLANT_TIMESTEP))
+    if steps >= 1 and abs(steps * PLANT_TIMESTEP - period) <= 1e-9 * period:
+        return steps, PLANT_TIMESTEP
+    return 1, float(period)
 
 
 class _Rollouts:
-    """``k + 1`` plants of one configuration and MuJoCo data for each core."""
+    """``k + 1`` plants of one configuration, stepped at the recording's ``period`` (s), and
+    MuJoCo data for each core."""
 
-    def __init__(self, configuration: str, count: int):
+    def __init__(self, configuration: str, count: int, period: float = PLANT_TIMESTEP):
         import mujoco
 
         from ipmj.plant.mjcf import CartPolePlant
 
+        self.steps, self.timestep = steps_per_sample(period)
         self.plants = [CartPolePlant(TABLE_I, configuration=configuration) for _ in range(count)]
         self.data = [mujoco.MjData(self.plants[0].model) for _ in range(max(1, min(count, os.cpu_count() or 1)))]
         self.spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -46,6 +60,7 @@ class _Rollouts:
         models = []
         for plant, v in zip(self.plants, values):
             plant.set_params(TABLE_I.replace(**dict(zip(PARAMETERS, (float(a) for a in v)))))
+            plant.model.opt.timestep = self.timestep
             models.append(plant.model)
         m, d = models[0], self.plants[0].data
         mujoco.mj_resetData(m, d)
@@ -53,8 +68,9 @@ class _Rollouts:
         d.qvel[:] = [start[3], start[1]]
         state0 = np.empty(mujoco.mj_stateSize(m, self.spec))
         mujoco.mj_getState(m, d, state0, self.spec)
-        states, _ = rollout.rollout(models, self.data, state0[None], forces[None, :, None])
-        return states[:, :, 1:3]
+        held = np.repeat(forces, self.steps)  # each recorded force held over its sample
+        states, _ = rollout.rollout(models, self.data, state0[None], held[None, :, None])
+        return states[:, self.steps - 1::self.steps, 1:3]
 
 
 def refine_on_plant(rec, values: dict[str, float], delay: int, *, fixed: dict[str, float], end: int,
@@ -64,7 +80,7 @@ def refine_on_plant(rec, values: dict[str, float], delay: int, *, fixed: dict[st
     free = [n for n in PARAMETERS if n not in fixed]
     k = len(free)
     scale = np.array([max(abs(values[n]), 1e-3) for n in free])
-    ro = _Rollouts(rec.configuration, k + 1)
+    ro = _Rollouts(rec.configuration, k + 1, rec.period)
     n = end - delay
     forces = np.ascontiguousarray(rec.force[:end], dtype=float)
     sx, sq = float(np.std(rec.x[:end])), float(np.std(hinge[:end]))
@@ -102,12 +118,15 @@ def refine_on_plant(rec, values: dict[str, float], delay: int, *, fixed: dict[st
                                        bounds=(lower, np.inf), x_scale="jac", method="trf", max_nfev=30)
     r, jac = both(fit.x)
     out = dict(zip(PARAMETERS, full(fit.x)))
-    return out, r, jac, {"scale": scale, "free": free, "nfev": int(fit.nfev), "cost": float(0.5 * r @ r)}
+    return out, r, jac, {"scale": scale, "free": free, "nfev": int(fit.nfev), "cost": float(0.5 * r @ r),
+                         "status": int(fit.status), "message": str(fit.message)}
 
 
-def simulate_on_plant(configuration: str, values: dict[str, float], forces: np.ndarray, start: np.ndarray) -> np.ndarray:
+def simulate_on_plant(configuration: str, values: dict[str, float], forces: np.ndarray, start: np.ndarray,
+                      period: float = PLANT_TIMESTEP) -> np.ndarray:
     """(n + 1, 2) the cart position and hinge angle from ``start`` ([q, q_dot, x, x_dot]) and
-    after each of ``forces`` on the MuJoCo plant of ``values``."""
-    sim = _Rollouts(configuration, 1).run([np.array([values[p] for p in PARAMETERS])],
+    after each of ``forces``, each held over a sample of ``period`` s, on the MuJoCo plant of
+    ``values``."""
+    sim = _Rollouts(configuration, 1, period).run([np.array([values[p] for p in PARAMETERS])],
                                           np.ascontiguousarray(forces, dtype=float), start)[0]
     return np.vstack([[start[2], start[0]], sim])
