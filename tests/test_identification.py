@@ -236,16 +236,22 @@ def test_a_500_hz_recording_is_identified_at_its_own_period():
     assert max(found.fit["nrmse_held_back"].values()) < 0.02 and found.fit["converged"]
 
 
-def test_a_rate_outside_the_range_is_refused_and_a_poor_fit_is_named(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def short_500():
+    """An 8 s recording at 500 Hz and what identify finds in it (shared: one fit)."""
+    rec = _recording_at(500, seconds=8.0)
+    return rec, identify(rec)
+
+
+def test_a_rate_outside_the_range_is_refused_and_a_poor_fit_is_named(short_500):
     from ipmj.identification.estimate import fit_problems
     from ipmj.identification.recording import Recording
 
-    rec = _recording_at(500, seconds=8.0)
+    rec, found = short_500
     slow = Recording(t=rec.t * 20, x=rec.x, theta=rec.theta, force=rec.force, configuration="hanging",
                      source="memory", sha256="")
     with pytest.raises(IdentificationError, match="rate is 25 Hz: ipmj identifies recordings from 100 Hz to 2000 Hz"):
         identify(slow)
-    found = identify(rec)
     poor = dataclasses.replace(found, fit={**found.fit, "nrmse_held_back": {"x": 0.27, "theta": 0.96}})
     assert fit_problems(found) == [] and fit_problems(poor) == [
         "the model does not predict the held-back part: normalised RMS error x 0.27, theta 0.96 (above 0.1)"]
@@ -254,10 +260,11 @@ def test_a_rate_outside_the_range_is_refused_and_a_poor_fit_is_named(tmp_path, c
     assert fit_problems(stuck)[0].startswith("the fit on the MuJoCo plant did not converge")
 
 
-def test_a_poor_fit_writes_no_plant_file_unless_asked(tmp_path, monkeypatch, capsys):
+def test_a_poor_fit_writes_no_plant_file_unless_asked(short_500, tmp_path, monkeypatch, capsys):
+    import ipmj.identification as identification
     import ipmj.identification.estimate as estimate
 
-    rec = _recording_at(500, seconds=8.0)
+    rec, found = short_500
     path = tmp_path / "rig.csv"
     with path.open("w", newline="") as f:
         w = csv.writer(f)
@@ -265,6 +272,7 @@ def test_a_poor_fit_writes_no_plant_file_unless_asked(tmp_path, monkeypatch, cap
         for row in zip(rec.t, rec.x, rec.theta, rec.force):
             w.writerow([repr(float(v)) for v in row])
     plant = tmp_path / "plant.json"
+    monkeypatch.setattr(identification, "identify", lambda *a, **k: found)  # the fit is the fixture's
     monkeypatch.setattr(estimate, "POOR_FIT", 1e-9)  # every fit is poor against this bar
     argv = ["identify", str(path), "--configuration", "hanging", "--out", str(plant)]
     assert main(argv) == 2 and not plant.exists()
