@@ -10,9 +10,6 @@ and judges as its parent does. Outside any block, ``current()`` is ``from_enviro
 variables of ``ENVIRONMENT`` a user may set, read where the job starts, never a carrier to
 the workers.
 
-Also here: ``environment_variable``, one variable set within a block (no OpenGL for the
-workers: ``ipmj.cli.gl.gl_off``).
-
 The bottom floor: it imports nothing of ipmj.
 """
 
@@ -25,7 +22,7 @@ from collections.abc import Iterator
 from typing import Any
 
 __all__ = ["SETTLING_BAND", "ENVIRONMENT", "JobSettings", "check_band", "current", "from_environment", "use",
-           "using", "run_with", "environment_variable"]
+           "using", "run_with"]
 
 #: The settling band, a fraction of the step (or of a regulated output's largest excursion):
 #: the paper's 2%. Every index, bound and tuning cost reads it from a task or a job's settings.
@@ -122,17 +119,3 @@ def run_with(settings: JobSettings, fn, *args: Any, **kwargs: Any) -> Any:
     """``fn(*args, **kwargs)`` under ``settings``: how a worker runs its parent's task."""
     with use(settings):
         return fn(*args, **kwargs)
-
-
-@contextlib.contextmanager
-def environment_variable(name: str, value: str) -> Iterator[None]:
-    """``os.environ[name] = value`` within the block; afterwards its earlier value, or unset."""
-    saved = os.environ.get(name)
-    os.environ[name] = value
-    try:
-        yield
-    finally:
-        if saved is None:
-            os.environ.pop(name, None)
-        else:
-            os.environ[name] = saved

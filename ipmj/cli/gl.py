@@ -20,9 +20,23 @@ import sys
 from collections.abc import Iterator, Sequence
 
 from ipmj.cli.options import CliError, one_line
-from ipmj.settings import environment_variable
 
 __all__ = ["BACKENDS", "renders", "gl_off", "probe", "working_settings", "check_rendering"]
+
+@contextlib.contextmanager
+def _environment_variable(name: str, value: str) -> Iterator[None]:
+    """``os.environ[name] = value`` within the block (mujoco reads ``MUJOCO_GL`` there, and the
+    worker processes started in it inherit it); afterwards its earlier value, or unset."""
+    saved = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = saved
+
 
 #: The offscreen backends mujoco offers on Linux, tried in this order.
 BACKENDS = ("egl", "osmesa", "glfw")
@@ -62,7 +76,7 @@ def gl_off(off: bool = True) -> Iterator[None]:
     if not off or "mujoco" in sys.modules:
         yield
         return
-    with environment_variable("MUJOCO_GL", _OFF):
+    with _environment_variable("MUJOCO_GL", _OFF):
         yield
 
 
