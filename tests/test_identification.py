@@ -206,7 +206,7 @@ def test_ipmj_tune_and_the_environments_take_the_plant_file(heavy_log, tmp_path)
 
 # --- any rate, and no silent failure (issue 44, item 6) -----------------------------------------
 
-def _recording_at(rate: int, *, seconds: float = 20.0, seed: int = 3):
+def _recording_at(rate: int, *, seconds: float = 20.0, seed: int = 3, rig: dict | None = None):
     """The heavy rig recorded at ``rate`` Hz: its MuJoCo plant stepped at 1 kHz under a force
     held over each recorded sample, sampled at the recording's period through the sensors' noise."""
     from ipmj.identification.recording import Recording
@@ -214,7 +214,7 @@ def _recording_at(rate: int, *, seconds: float = 20.0, seed: int = 3):
     k = 1000 // rate
     u = multisine(seconds, seed=seed)[::k]
     sensors = SensorModel((1e-3, 0, 1e-4, 0), (0.0015, 0, 1e-5, 0), 0)
-    run = simulate(np.repeat(u, k), params=TABLE_I.replace(**RIGS["heavy"]), configuration="hanging",
+    run = simulate(np.repeat(u, k), params=TABLE_I.replace(**(rig or RIGS["heavy"])), configuration="hanging",
                    sensors=sensors, seed=1)
     s = run.measured_state[::k][:len(u)]
     return Recording(t=np.arange(len(u)) * k * 1e-3, x=s[:, 2].copy(), theta=s[:, 0].copy(), force=u.copy(),
@@ -281,3 +281,13 @@ def test_a_poor_fit_writes_no_plant_file_unless_asked(short_500, tmp_path, monke
     assert len(err.strip().splitlines()) == 2  # the progress line, and the one line of the refusal
     assert main([*argv, "--write-anyway"]) == 0 and plant.exists()
     assert "note: the model does not predict" in capsys.readouterr().err
+
+
+def test_a_rig_without_dry_friction_gets_a_one_sided_interval_at_zero():
+    # Issue 44, item 3: a friction whose best value is 0 is an answer, with the interval [0, high].
+    rig = {**RIGS["heavy"], "cart_coulomb": 0.0}
+    found = identify(_recording_at(500, seconds=8.0, rig=rig))
+    lo, hi = found.intervals["cart_coulomb"]
+    assert lo == 0.0 < hi < 0.05 and found.values["cart_coulomb"] < 0.01
+    for name in ("M", "m", "l"):
+        assert abs(found.values[name] / rig[name] - 1) <= TOLERANCE[name]

@@ -82,7 +82,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
              "cart_coulomb": "N"}
     for name, v in found.values.items():
         lo, hi = found.intervals[name]
-        held = " (fixed)" if name in found.fixed else f"  95% [{lo:.5g}, {hi:.5g}]"
+        held = " (fixed)" if name in found.fixed else f"  95% [{lo:.5g}, {hi:.5g}]" + (
+            " (one-sided: none of it is within the data)" if lo == 0.0 and name not in ("M", "m", "l") else "")
         print(f"{name} = {v:.5g} {units[name]}{held}")
     e = found.fit["nrmse_held_back"]
     print(f"delay {found.delay} samples; held-back NRMSE: x {e['x']:.3g}, theta {e['theta']:.3g} ({wall:.1f} s)")

@@ -222,7 +222,7 @@ def output_error(rec: Recording, first: dict[str, float], delay: int, *, g: floa
     except np.linalg.LinAlgError:
         raise IdentificationError(f"the data cannot separate {', '.join(free)}: the fit's Jacobian is singular") from None
     half_width = intervals_z[:k] * scale
-    intervals = {nm: (values[nm] - h, values[nm] + h) for nm, h in zip(free, half_width)}
+    intervals = _at_bounds({nm: (values[nm] - h, values[nm] + h) for nm, h in zip(free, half_width)})
     for nm, v in fixed.items():
         intervals[nm] = (v, v)
     whole = simulate(full(fit.x), rec.force, rest_state(rec), g=g, dt=rec.period)
@@ -241,6 +241,16 @@ def output_error(rec: Recording, first: dict[str, float], delay: int, *, g: floa
                            "held_back": HELD_BACK, "samples": len(rec.t),
                            "interval_blocks": blocks, "cost": float(fit.cost), "nfev": int(fit.nfev)},
                       fixed=tuple(fixed))
+
+
+#: The parameters that cannot be negative, whose least value 0 is an answer (no such friction).
+NONNEGATIVE = ("cart_damping", "pivot_damping", "cart_coulomb")
+
+
+def _at_bounds(intervals: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+    """The intervals with a friction's lower end at 0 where it would fall below: one-sided,
+    ``[0, high]`` (a rig without that friction is identified, its level 0 or near it)."""
+    return {n: (max(lo, 0.0), hi) if n in NONNEGATIVE else (lo, hi) for n, (lo, hi) in intervals.items()}
 
 
 def _check_rate(rec: Recording) -> None:
@@ -307,7 +317,7 @@ def identify(rec: Recording, *, fixed: dict[str, float] | None = None, g: float 
         raise IdentificationError(f"the data cannot separate {', '.join(info['free'])}: the fit's Jacobian is "
                                   "singular") from None
     half = half * info["scale"]
-    intervals = {n: (values[n] - h, values[n] + h) for n, h in zip(info["free"], half)}
+    intervals = _at_bounds({n: (values[n] - h, values[n] + h) for n, h in zip(info["free"], half)})
     intervals.update({n: (v, v) for n, v in fixed.items()})
     whole = simulate_on_plant(rec.configuration, values, rec.force, start, rec.period)
     d = best.delay
