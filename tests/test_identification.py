@@ -83,7 +83,7 @@ def test_a_second_rig_from_a_csv_with_its_own_column_names_and_degrees(tmp_path)
     # A known mass held: the others are identified around it.
     rec = read_recording(path, configuration="hanging", columns={"t": "time", "x": "cart", "theta": "angle_deg",
                                                                    "force": "u"}, degrees=True)
-    held = identify(rec, fixed={"M": 0.9})
+    held = identify(rec, fixed={"M": 0.9}, on_plant=False)  # the analytic fit: the MuJoCo step is tested above
     assert held.values["M"] == 0.9 and held.intervals["M"] == (0.9, 0.9) and abs(held.values["l"] / 0.3 - 1) < 0.02
 
 
@@ -229,7 +229,7 @@ def test_a_500_hz_recording_is_identified_at_its_own_period():
 
     assert steps_per_sample(0.002) == (2, 0.001) and steps_per_sample(0.01) == (10, 0.001)
     assert steps_per_sample(0.0005) == (1, 0.0005)
-    found = identify(_recording_at(500))
+    found = identify(_recording_at(500, seconds=10.0))
     for name, true in RIGS["heavy"].items():
         if name in TOLERANCE:
             assert abs(found.values[name] / true - 1) <= TOLERANCE[name], (name, found.values[name], true)
