@@ -46,3 +46,16 @@ def _unresolved_paths(layout: dict, log_path) -> list[str]:
 @pytest.fixture
 def unresolved_paths():
     return _unresolved_paths
+
+
+#: The suite's heaviest files, heaviest first (seconds of one worker, measured on 2 cores: 92,
+#: 88, 74, 54, 53, 47, 37, 29). With ``--dist loadfile`` a file runs whole on one worker, and the
+#: workers take files in collection order: a heavy file taken last keeps one worker busy while
+#: the other idles. Collected first, they are spread across the workers from the start.
+HEAVY_FIRST = ("test_cli_faults.py", "test_benchmarks.py", "test_identification.py", "test_examples.py",
+               "test_experiments.py", "test_tuning.py", "test_no_gl.py", "test_bounds.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file keeps its order
